@@ -1,0 +1,56 @@
+"""What every control law shares: the channel limits and the protocol's types.
+
+A control law is a pair of pure functions on ONE flight (batching happens only at the edge)::
+
+    init(params, est0, dt) -> state
+    step(state, estimate, reference, params, dt) -> (Inputs, state)
+
+``params`` is the whole :class:`~mfsmc_jax.params.Params` tree (a law reads its own group and the
+nominal ``model``), ``estimate`` an :class:`~mfsmc_jax.estimator.Estimate`, ``reference`` a
+:class:`~mfsmc_jax.trajectory.Reference`, and ``dt`` the static control period [s].
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, NamedTuple
+
+import jax.numpy as jnp
+
+from mfsmc_jax.params import QuadParams
+
+
+class ControlLaw(NamedTuple):
+    """A controller: its name, its ``init`` and ``step`` functions, and its parameter group."""
+
+    name: str
+    init: Callable[..., Any]
+    step: Callable[..., Any]
+    group: str  # the Params field holding its gains ("pid", "mfsmc", ...)
+
+
+class ChannelLimits(NamedTuple):
+    """Largest achievable (U1, |U2|, |U3|, |U4|) with every rotor in ``[0, t_max]``."""
+
+    u1_max: jnp.ndarray
+    u2_max: jnp.ndarray
+    u3_max: jnp.ndarray
+    u4_max: jnp.ndarray
+
+
+def channel_limits(p: QuadParams) -> ChannelLimits:
+    """Thrust in ``[0, 4 t_max]``; each moment from two rotors at ``t_max`` and two at zero."""
+    a = p.arm / math.sqrt(2.0)
+    k = p.ct / p.cf
+    return ChannelLimits(4.0 * p.t_max, 2.0 * a * p.t_max, 2.0 * a * p.t_max, 2.0 * k * p.t_max)
+
+
+def channel_bounds(p: QuadParams):
+    """(lower, upper) bound of each channel U1..U4, in that order."""
+    lim = channel_limits(p)
+    return (
+        (jnp.zeros_like(lim.u1_max), lim.u1_max),
+        (-lim.u2_max, lim.u2_max),
+        (-lim.u3_max, lim.u3_max),
+        (-lim.u4_max, lim.u4_max),
+    )

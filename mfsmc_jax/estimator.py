@@ -1,0 +1,176 @@
+"""State estimator (paper 4.1, REFERENCE section 4), run at the control rate T = 1/f_c.
+
+Discretisation: every first-order filter uses the backward-Euler (implicit) form, which keeps
+the exact steady-state gains of the continuous filters:
+
+* low-pass ``1/(tau s + 1)``:  ``y_k = alpha y_{k-1} + (1 - alpha) u_k``, ``alpha = tau/(tau+T)``;
+* complementary filter (Eq. 17): ``a_k = alpha (a_{k-1} + T rate_k) + (1 - alpha) meas_k``;
+  with a constant gyro bias b its steady state is ``a - meas = tau b`` exactly;
+* filtered derivative ``s/(tau s + 1)``: ``y_k = alpha y_{k-1} + (u_k - u_{k-1}) / (tau + T)``.
+
+Signals: altitude = low-passed ultrasonic range (no tilt correction, as in the paper); roll and
+pitch measurements from the accelerometer assuming no linear acceleration,
+``phi_acc = atan2(a_y, a_z)``, ``theta_acc = atan2(-a_x, sqrt(a_y^2 + a_z^2))``; yaw measurement
+from the magnetometer; angular rates are the gyro readings; angular accelerations the filtered
+derivative of the gyro readings; vertical velocity and acceleration come from a Levant
+sliding-mode differentiator of order n on the altitude estimate (:func:`smd_step`).
+Yaw is not wrapped: flights stay far from +-pi.
+
+The estimator starts converged on the initial true state (its filters hold the initial altitude
+and attitude, zero velocities): the gyro-bias offset then builds up over ``cf_tau``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from mfsmc_jax.params import EstimatorParams
+from mfsmc_jax.plant import PlantState
+from mfsmc_jax.sensors import Measurement
+
+# Levant's recursive-form gains lambda_0, lambda_1, ... (Levant 2003), REFERENCE section 4.
+LEVANT_GAINS = (1.1, 1.5, 2.0, 3.0, 5.0, 8.0)
+
+
+class Estimate(NamedTuple):
+    """What the controllers see: each controlled DOF with its first two derivatives."""
+
+    z: jnp.ndarray
+    zd: jnp.ndarray
+    zdd: jnp.ndarray
+    phi: jnp.ndarray
+    phid: jnp.ndarray
+    phidd: jnp.ndarray
+    theta: jnp.ndarray
+    thetad: jnp.ndarray
+    thetadd: jnp.ndarray
+    psi: jnp.ndarray
+    psid: jnp.ndarray
+    psidd: jnp.ndarray
+
+
+class EstimatorState(NamedTuple):
+    alt: jnp.ndarray  # low-passed range [m]
+    phi: jnp.ndarray  # complementary filter outputs [rad]
+    theta: jnp.ndarray
+    psi: jnp.ndarray
+    acc_phi: jnp.ndarray  # filtered derivatives of the gyro [rad/s^2]
+    acc_theta: jnp.ndarray
+    acc_psi: jnp.ndarray
+    gyro_prev: tuple  # previous gyro readings (3) [rad/s]
+    smd: tuple  # differentiator states z_0..z_n (z_i estimates the i-th derivative)
+
+
+def lowpass(y_prev, u, tau, dt: float):
+    """Backward-Euler first-order low-pass ``1/(tau s + 1)``."""
+    alpha = tau / (tau + dt)
+    return alpha * y_prev + (1.0 - alpha) * u
+
+
+def complementary(a_prev, rate, meas, tau, dt: float):
+    """Eq. 17, ``tau/(tau s+1) rate + 1/(tau s+1) meas``, backward Euler."""
+    alpha = tau / (tau + dt)
+    return alpha * (a_prev + dt * rate) + (1.0 - alpha) * meas
+
+
+def filtered_derivative(y_prev, u, u_prev, tau, dt: float):
+    """Backward-Euler ``s/(tau s + 1)``."""
+    alpha = tau / (tau + dt)
+    return alpha * y_prev + (u - u_prev) / (tau + dt)
+
+
+def _signed_power(e, p: float):
+    """``|e|^p sign(e)``."""
+    return jnp.sign(e) * jnp.abs(e) ** p
+
+
+def smd_step(z: tuple, f, L, dt: float) -> tuple:
+    """One Livne-Levant step of Levant's recursive sliding-mode differentiator of order n.
+
+    Continuous form, with ``v_{-1} = f`` and ``n = len(z) - 1``::
+
+        z_i' = v_i = -lam_{n-i} L^{1/(n-i+1)} |z_i - v_{i-1}|^{(n-i)/(n-i+1)} sign(z_i - v_{i-1})
+                     + z_{i+1}                                   (i < n)
+        z_n' = v_n = -lam_0 L sign(z_n - v_{n-1})
+
+    ``L`` bounds ``|f^(n+1)|``. The discrete update adds the Taylor terms of the chain of
+    integrators (Livne & Levant 2014): ``z_i[k+1] = z_i[k] + T phi_i
+    + sum_{j=1}^{n-i} T^j/j! z_{i+j}[k]``, where ``phi_i = v_i - z_{i+1}`` is the correction.
+    For n = 1 this is explicit Euler. Theoretical accuracy without noise:
+    ``|z_i - f^(i)| <= mu_i L T^{n+1-i}``.
+    """
+    n = len(z) - 1
+    if n + 1 > len(LEVANT_GAINS):
+        raise ValueError(f"differentiator order {n} > {len(LEVANT_GAINS) - 1} is not supported")
+    corrections = []
+    v_prev = f
+    for i in range(n + 1):
+        lam = LEVANT_GAINS[n - i]
+        e = z[i] - v_prev
+        if i < n:
+            p = (n - i) / (n - i + 1)
+            phi = -lam * L ** (1.0 / (n - i + 1)) * _signed_power(e, p)
+            v_prev = phi + z[i + 1]
+        else:
+            phi = -lam * L * jnp.sign(e)
+        corrections.append(phi)
+    out = []
+    for i in range(n + 1):
+        taylor = sum(dt**j / math.factorial(j) * z[i + j] for j in range(1, n - i + 1))
+        out.append(z[i] + dt * corrections[i] + taylor)
+    return tuple(out)
+
+
+def init(s: PlantState, order: int) -> EstimatorState:
+    """Estimator converged on the true initial state (module docstring)."""
+    zero = jnp.zeros_like(s.z)
+    return EstimatorState(
+        alt=s.z,
+        phi=s.phi,
+        theta=s.theta,
+        psi=s.psi,
+        acc_phi=zero,
+        acc_theta=zero,
+        acc_psi=zero,
+        gyro_prev=(s.phid, s.thetad, s.psid),
+        smd=(s.z, s.zd) + tuple(zero for _ in range(order - 1)),
+    )
+
+
+def accelerometer_attitude(m: Measurement):
+    """Roll and pitch from the specific force, assuming no linear acceleration [rad]."""
+    phi = jnp.arctan2(m.acc_y, m.acc_z)
+    theta = jnp.arctan2(-m.acc_x, jnp.sqrt(m.acc_y**2 + m.acc_z**2))
+    return phi, theta
+
+
+def step(
+    st: EstimatorState, m: Measurement, p: EstimatorParams, dt: float
+) -> tuple[Estimate, EstimatorState]:
+    """Update every filter with the held measurements of this tick; return the new estimate."""
+    phi_acc, theta_acc = accelerometer_attitude(m)
+    alt = lowpass(st.alt, m.sonar, p.alt_tau, dt)
+    phi = complementary(st.phi, m.gyro_phi, phi_acc, p.cf_tau, dt)
+    theta = complementary(st.theta, m.gyro_theta, theta_acc, p.cf_tau, dt)
+    psi = complementary(st.psi, m.gyro_psi, m.mag_psi, p.cf_tau, dt)
+    gp, gt, gs = st.gyro_prev
+    acc_phi = filtered_derivative(st.acc_phi, m.gyro_phi, gp, p.angacc_tau, dt)
+    acc_theta = filtered_derivative(st.acc_theta, m.gyro_theta, gt, p.angacc_tau, dt)
+    acc_psi = filtered_derivative(st.acc_psi, m.gyro_psi, gs, p.angacc_tau, dt)
+    # z_i[k] estimates the i-th derivative at t_k; the update with alt_k gives z_i[k+1].
+    zdd = st.smd[2] if len(st.smd) > 2 else jnp.zeros_like(alt)
+    smd = smd_step(st.smd, alt, p.smd_L, dt)
+    est = Estimate(
+        z=alt, zd=st.smd[1], zdd=zdd,
+        phi=phi, phid=m.gyro_phi, phidd=acc_phi,
+        theta=theta, thetad=m.gyro_theta, thetadd=acc_theta,
+        psi=psi, psid=m.gyro_psi, psidd=acc_psi,
+    )  # fmt: skip
+    new = EstimatorState(
+        alt, phi, theta, psi, acc_phi, acc_theta, acc_psi,
+        (m.gyro_phi, m.gyro_theta, m.gyro_psi), smd,
+    )  # fmt: skip
+    return est, new

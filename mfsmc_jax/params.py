@@ -1,0 +1,461 @@
+"""Parameter pytrees with documented defaults (AR.Drone 2.0, paper sections 4.1-4.3).
+
+Every physical value, gain and threshold is a float leaf of a ``NamedTuple``, so a sweep can
+``vmap`` over any of them without recompiling. Everything that changes the *shape* of the
+computation (which controller runs, the control rate, the flight duration, RK4 substeps, the
+delay-buffer length, the differentiator order) lives in the static, hashable :class:`SimConfig`.
+
+Parameters are addressed by dotted paths, ``group.field`` (``plant.mass``, ``delay.input``,
+``pid.phi.kp``, ``trajectory.z.steps.0.amp``); :func:`get_path` and :func:`replace_path` read and
+write them, and :data:`LIMITS` states the allowed range of each, for config validation.
+
+Sources of the defaults are given beside each group; ``shared/REFERENCE.md`` explains the choices
+where the paper is silent or wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple
+
+# --------------------------------------------------------------------------------------------
+# Physical plant
+
+
+class QuadParams(NamedTuple):
+    """Rigid body, drag and rotors of the AR.Drone 2.0 (Li, TU Delft MSc 2014).
+
+    The true plant mass is ``mass * mass_scale`` and its inertias ``I * inertia_scale``; the
+    controllers' nominal model (:class:`ModelParams`) does not follow the scales, which is how a
+    sweep expresses model uncertainty.
+    """
+
+    mass: float = 0.429  # kg
+    Ix: float = 2.237568e-3  # kg m^2
+    Iy: float = 2.985236e-3  # kg m^2
+    Iz: float = 4.80374e-3  # kg m^2
+    arm: float = 0.1785  # m, centre to rotor
+    cf: float = 8.048e-6  # N/(rad/s)^2, rotor thrust coefficient
+    ct: float = 2.423e-7  # N m/(rad/s)^2, rotor torque coefficient
+    g: float = 9.81  # m/s^2
+    kt: float = 0.25  # kg/s, linear translational drag A_x = kt xd / m (Luukkonen 2011)
+    kr: float = 5.567e-4  # N m s^2, quadratic rotational drag A_p = kr phid|phid| / Ix
+    t_max: float = 2.4  # N, per-rotor thrust limit (about 2.3x hover thrust per rotor)
+    mass_scale: float = 1.0  # true mass / nominal mass
+    inertia_scale: float = 1.0  # true inertia / nominal inertia (all three axes)
+
+
+class ActuatorParams(NamedTuple):
+    """Per-rotor first-order thrust lag ``Tdot = (Tcmd - T) / tau`` (paper 4.2)."""
+
+    tau: float = 0.25  # s
+
+
+class DelayParams(NamedTuple):
+    """Transport delay between controller output and actuator input (paper 4.3)."""
+
+    input: float = 0.003  # s; any value >= 0 up to SimConfig.max_delay, not a multiple of 1/rate
+
+
+class SensorParams(NamedTuple):
+    """Sensor rates, noise and gyro bias (paper 4.3, REFERENCE section 3).
+
+    The paper states noise as a "variance" in the signal's own units; the units say these are
+    standard deviations, and they are used as such. ``noise_scale`` multiplies every sigma.
+    """
+
+    gyro_rate: float = 200.0  # Hz
+    acc_rate: float = 200.0  # Hz
+    mag_rate: float = 200.0  # Hz
+    sonar_rate: float = 25.0  # Hz
+    gyro_sigma: float = 3.49e-3  # rad/s
+    acc_sigma: float = 1.5e-4  # g (multiplied by plant.g)
+    mag_sigma: float = 1.0e-3  # rad, on the yaw signal
+    sonar_sigma: float = 0.004  # m (3 sigma = 1.2 cm)
+    gyro_bias_phi: float = 0.01  # rad/s
+    gyro_bias_theta: float = 0.01  # rad/s
+    gyro_bias_psi: float = 0.01  # rad/s
+    noise_scale: float = 1.0  # multiplies every sigma
+
+
+class EstimatorParams(NamedTuple):
+    """State estimator time constants (paper 4.1) and the differentiator's Lipschitz bound."""
+
+    alt_tau: float = 0.1  # s, low-pass on the ultrasonic range
+    cf_tau: float = 1.0  # s, complementary filters (Eq. 17)
+    angacc_tau: float = 0.1  # s, filtered derivative of the gyro rates
+    smd_L: float = 5.0  # m/s^3 for order 2: bound on |z_hat'''| in Levant's differentiator
+
+
+# --------------------------------------------------------------------------------------------
+# What the controllers believe
+
+
+class ModelParams(NamedTuple):
+    """The controllers' nominal model: what a designer would measure, not the true plant.
+
+    ``uncertainty`` is the fraction used for the input-gain bounds of the sliding mode laws
+    (``b_l = b_nom (1 - u)``, ``b_u = b_nom (1 + u)``). ``tau`` is the actuator time constant the
+    controllers assume (0.3 s against the plant's 0.25 s, paper 4.2), ``delay`` the delay they
+    assume.
+    """
+
+    mass: float = 0.429  # kg
+    Ix: float = 2.237568e-3  # kg m^2
+    Iy: float = 2.985236e-3  # kg m^2
+    Iz: float = 4.80374e-3  # kg m^2
+    g: float = 9.81  # m/s^2
+    tau: float = 0.3  # s
+    delay: float = 0.003  # s
+    uncertainty: float = 0.2  # fraction, in [0, 1)
+
+
+class PIDAxis(NamedTuple):
+    """One discrete PID: ``u = kp e + ki int(e) - kd D``, D a filtered derivative of the estimate.
+
+    ``tau_d`` is the derivative filter time constant. The integrator is clamped so the output stays
+    inside the channel's actuator limits (conditional integration, anti-windup).
+    """
+
+    kp: float
+    ki: float
+    kd: float
+    tau_d: float = 0.01  # s
+
+
+class PIDParams(NamedTuple):
+    """Gains for the four PIDs (z, phi, theta, psi); defaults from :func:`pid_design`."""
+
+    z: PIDAxis
+    phi: PIDAxis
+    theta: PIDAxis
+    psi: PIDAxis
+
+
+# --------------------------------------------------------------------------------------------
+# Scenario
+
+
+class Step(NamedTuple):
+    """Smooth step of ``amp`` starting at ``t0``, lasting ``duration`` (quintic, C2)."""
+
+    t0: float
+    duration: float
+    amp: float
+
+
+class Ramp(NamedTuple):
+    """Constant rate ``rate`` between ``t0`` and ``t1``; corners rounded over ``blend`` seconds."""
+
+    t0: float
+    t1: float
+    rate: float
+    blend: float = 0.5
+
+
+class Sine(NamedTuple):
+    """``amp sin(2 pi freq (t - t0))`` between ``t0`` and ``t1``, faded in and out over ``fade``."""
+
+    t0: float
+    t1: float
+    amp: float
+    freq: float
+    fade: float = 1.0
+
+
+class DofTrajectory(NamedTuple):
+    """Desired trajectory of one DOF: ``base`` plus the sum of its components."""
+
+    base: float = 0.0
+    steps: tuple[Step, ...] = ()
+    ramps: tuple[Ramp, ...] = ()
+    sines: tuple[Sine, ...] = ()
+
+
+class Trajectory(NamedTuple):
+    """Desired z [m], phi, theta, psi [rad]. x and y are not controlled (no guidance loop)."""
+
+    z: DofTrajectory
+    phi: DofTrajectory
+    theta: DofTrajectory
+    psi: DofTrajectory
+
+
+def default_trajectory() -> Trajectory:
+    """The documented default scenario (the paper does not publish its trajectories).
+
+    10 s, starting in hover at 1 m: climb 0.5 m (1-3 s) and descend again (6.5-8.5 s); a 0.1 rad
+    roll pulse (1.5-3 s up, 4.5-6 s down); a 0.05 rad, 0.2 Hz pitch sine (3.5-8.5 s, faded over
+    1 s); a 0.1 rad/s yaw ramp (2-5 s, 0.3 rad in all). Every angle reference is constant from
+    8.5 s on, so the end of the flight shows the steady-state attitude offsets the paper discusses.
+    The pace suits the closed-loop bandwidth that the 0.25 s rotor lag allows (about 1 rad/s).
+    """
+    return Trajectory(
+        z=DofTrajectory(base=1.0, steps=(Step(1.0, 2.0, 0.5), Step(6.5, 2.0, -0.5))),
+        phi=DofTrajectory(steps=(Step(1.5, 1.5, 0.1), Step(4.5, 1.5, -0.1))),
+        theta=DofTrajectory(sines=(Sine(3.5, 8.5, 0.05, 0.2, 1.0),)),
+        psi=DofTrajectory(ramps=(Ramp(2.0, 5.0, 0.1, 0.5),)),
+    )
+
+
+def hover_trajectory(z: float = 1.0) -> Trajectory:
+    """Constant hover at altitude ``z`` with zero attitude."""
+    return Trajectory(DofTrajectory(base=z), DofTrajectory(), DofTrajectory(), DofTrajectory())
+
+
+class InitialOffsets(NamedTuple):
+    """Initial true state minus the reference at t = 0 (units of each DOF and its rate)."""
+
+    z: float = 0.0
+    phi: float = 0.0
+    theta: float = 0.0
+    psi: float = 0.0
+    zd: float = 0.0
+    phid: float = 0.0
+    thetad: float = 0.0
+    psid: float = 0.0
+
+
+class MetricParams(NamedTuple):
+    """Evaluation window of the RMS metrics and the divergence thresholds.
+
+    A flight diverges at the first tick where the true state is non-finite, |phi| or |theta|
+    exceeds ``tilt_limit``, or |z - z_ref| exceeds ``z_error_limit``; from then on its plant is
+    frozen and nothing more is accumulated.
+    """
+
+    eval_start: float = 0.0  # s
+    eval_end: float = math.inf  # s
+    tilt_limit: float = 1.2  # rad
+    z_error_limit: float = 5.0  # m
+
+
+# --------------------------------------------------------------------------------------------
+# Everything together
+
+
+class Params(NamedTuple):
+    """All float parameters of one flight, grouped as the dotted paths name them."""
+
+    plant: QuadParams
+    actuator: ActuatorParams
+    delay: DelayParams
+    sensors: SensorParams
+    estimator: EstimatorParams
+    model: ModelParams
+    pid: PIDParams
+    trajectory: Trajectory
+    initial: InitialOffsets
+    metrics: MetricParams
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static settings: a change here means a new compile.
+
+    Attributes:
+        controller: control law name (see :mod:`mfsmc_jax.controllers`).
+        control_rate: controller, estimator and delay-buffer rate [Hz] (paper: 400 Hz).
+        duration: flight length [s]; the flight has ``round(duration * control_rate)`` ticks.
+        substeps: RK4 steps per piece of a control period (each period is split in two at the
+            instant the delayed command switches). 1 is enough; see ``tests/test_plant.py``.
+        max_delay: largest input delay the buffer can hold [s]; ``delay.input`` may not exceed it.
+        smd_order: order n of the sliding-mode differentiator (2 gives zd and zdd).
+    """
+
+    controller: str = "pid"
+    control_rate: float = 400.0
+    duration: float = 10.0
+    substeps: int = 1
+    max_delay: float = 0.02
+    smd_order: int = 2
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.control_rate
+
+    @property
+    def n_ticks(self) -> int:
+        return int(round(self.duration * self.control_rate))
+
+    @property
+    def buffer_len(self) -> int:
+        """Commands kept for the delay: enough for ``max_delay`` plus the one before it."""
+        return int(math.floor(self.max_delay * self.control_rate + 1e-9)) + 2
+
+
+def pid_design(model: ModelParams = ModelParams(), tau_d: float = 0.01) -> PIDParams:
+    """Default PID gains by pole placement on the controllers' nominal linear model.
+
+    Each channel is modelled as ``b / (s^2 (tau s + 1))`` (double integrator behind the assumed
+    first-order actuator, ``b = 1/m, 1/Ix, 1/Iy, 1/Iz``). With ``u = kp e + ki/s e + kd s e`` the
+    closed loop has the characteristic polynomial ``tau s^4 + s^3 + b kd s^2 + b kp s + b ki``;
+    its s^3 coefficient is fixed by the actuator, so the procedure puts all four poles at
+    ``-a`` with ``a = 1/(4 tau)``, the fastest repeated-pole placement the actuator allows:
+    ``kd = 6 a^2 tau / b``, ``kp = 4 a^3 tau / b``, ``ki = a^4 tau / b``. Delay and the
+    derivative filter are neglected in the design.
+    """
+    a = 1.0 / (4.0 * model.tau)
+
+    def axis(b: float) -> PIDAxis:
+        t = model.tau
+        return PIDAxis(kp=4 * a**3 * t / b, ki=a**4 * t / b, kd=6 * a**2 * t / b, tau_d=tau_d)
+
+    return PIDParams(
+        z=axis(1.0 / model.mass),
+        phi=axis(1.0 / model.Ix),
+        theta=axis(1.0 / model.Iy),
+        psi=axis(1.0 / model.Iz),
+    )
+
+
+def default_params() -> Params:
+    """The paper's simulation conditions (REFERENCE sections 1-5) with the default scenario."""
+    model = ModelParams()
+    return Params(
+        plant=QuadParams(),
+        actuator=ActuatorParams(),
+        delay=DelayParams(),
+        sensors=SensorParams(),
+        estimator=EstimatorParams(),
+        model=model,
+        pid=pid_design(model),
+        trajectory=default_trajectory(),
+        initial=InitialOffsets(),
+        metrics=MetricParams(),
+    )
+
+
+def ideal_conditions(params: Params) -> Params:
+    """The same flight without noise, gyro bias or delay, and with fast, known actuators.
+
+    Used to check that a control law works at all before the paper's imperfections are added.
+    """
+    s = params.sensors._replace(
+        noise_scale=0.0, gyro_bias_phi=0.0, gyro_bias_theta=0.0, gyro_bias_psi=0.0
+    )
+    return params._replace(
+        sensors=s,
+        delay=DelayParams(0.0),
+        actuator=ActuatorParams(tau=0.02),
+        model=params.model._replace(tau=0.02, delay=0.0),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Dotted paths
+
+
+def _child(node: Any, name: str, path: str) -> Any:
+    if isinstance(node, tuple) and not hasattr(node, "_fields"):
+        if not name.isdigit() or int(name) >= len(node):
+            raise KeyError(f"{path}: index {name!r} out of range (0..{len(node) - 1})")
+        return node[int(name)]
+    if not hasattr(node, "_fields") or name not in node._fields:
+        allowed = ", ".join(getattr(node, "_fields", ()))
+        raise KeyError(f"{path}: no parameter {name!r} here (allowed: {allowed})")
+    return getattr(node, name)
+
+
+def get_path(tree: Any, path: str) -> Any:
+    """Value at a dotted path, e.g. ``get_path(p, "pid.phi.kp")``; KeyError names what exists."""
+    node = tree
+    for name in path.split("."):
+        node = _child(node, name, path)
+    return node
+
+
+def replace_path(tree: Any, path: str, value: Any) -> Any:
+    """Copy of ``tree`` with the leaf or subtree at ``path`` replaced by ``value``."""
+    head, _, rest = path.partition(".")
+    child = _child(tree, head, path)
+    new = replace_path(child, rest, value) if rest else value
+    if hasattr(tree, "_fields"):
+        return tree._replace(**{head: new})
+    items = list(tree)
+    items[int(head)] = new
+    return tuple(items)
+
+
+def leaf_paths(tree: Any, prefix: str = "") -> list[str]:
+    """All dotted paths of float leaves under ``tree``, in pytree order."""
+    if hasattr(tree, "_fields"):
+        items = [(f, getattr(tree, f)) for f in tree._fields]
+    elif isinstance(tree, tuple):
+        items = [(str(i), v) for i, v in enumerate(tree)]
+    else:
+        return [prefix]
+    out: list[str] = []
+    for name, value in items:
+        out += leaf_paths(value, f"{prefix}.{name}" if prefix else name)
+    return out
+
+
+class Interval(NamedTuple):
+    """Allowed range of a parameter; ``open_lo`` excludes the lower bound itself."""
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    open_lo: bool = False
+    allow_inf: bool = False
+
+    def contains(self, v: float) -> bool:
+        if math.isnan(v) or (math.isinf(v) and not self.allow_inf):
+            return False
+        return (v > self.lo if self.open_lo else v >= self.lo) and v <= self.hi
+
+    def describe(self) -> str:
+        lo = "-inf" if self.lo == -math.inf else f"{self.lo:g}"
+        hi = "inf" if self.hi == math.inf else f"{self.hi:g}"
+        left = "(" if self.open_lo else "["
+        kind = "a number" if self.allow_inf else "a finite number"
+        return f"{kind} in {left}{lo}, {hi}]"
+
+
+POSITIVE = Interval(0.0, open_lo=True)
+NONNEG = Interval(0.0)
+FINITE = Interval()
+
+# Patterns match dotted paths; '*' matches one path element. First match wins; default FINITE.
+LIMITS: dict[str, Interval] = {
+    "plant.g": NONNEG,
+    "plant.kt": NONNEG,
+    "plant.kr": NONNEG,
+    "plant.*": POSITIVE,
+    "actuator.tau": POSITIVE,
+    "delay.input": NONNEG,
+    "sensors.*_rate": POSITIVE,
+    "sensors.*_sigma": NONNEG,
+    "sensors.noise_scale": NONNEG,
+    "sensors.gyro_bias_*": FINITE,
+    "estimator.*": POSITIVE,
+    "model.uncertainty": Interval(0.0, 0.99),
+    "model.delay": NONNEG,
+    "model.g": NONNEG,
+    "model.*": POSITIVE,
+    "pid.*.tau_d": POSITIVE,
+    "pid.*.*": NONNEG,
+    "trajectory.*.*.*.duration": POSITIVE,
+    "trajectory.*.*.*.blend": POSITIVE,
+    "trajectory.*.*.*.fade": POSITIVE,
+    "trajectory.*.*.*.freq": NONNEG,
+    "metrics.eval_end": Interval(0.0, allow_inf=True),
+    "metrics.eval_start": NONNEG,
+    "metrics.*": POSITIVE,
+}
+
+
+def _match(pattern: str, path: str) -> bool:
+    import fnmatch
+
+    p, q = pattern.split("."), path.split(".")
+    return len(p) == len(q) and all(fnmatch.fnmatchcase(b, a) for a, b in zip(p, q))
+
+
+def limits_for(path: str) -> Interval:
+    """Allowed range of the parameter at ``path`` (see :data:`LIMITS`)."""
+    for pattern, interval in LIMITS.items():
+        if _match(pattern, path):
+            return interval
+    return FINITE

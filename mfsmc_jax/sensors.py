@@ -1,0 +1,111 @@
+"""Sensor models (paper 4.3, REFERENCE section 3), each a zero-order hold at its own rate.
+
+=============  ==========================================================  ====================
+sensor         signal                                                      noise sigma
+=============  ==========================================================  ====================
+gyroscope      Euler rates (phid, thetad, psid) + bias                     gyro_sigma [rad/s]
+accelerometer  specific force in the body frame, ``R^T (a + g e_z)``        acc_sigma [g]
+magnetometer   yaw angle psi                                               mag_sigma [rad]
+ultrasonic     slant range to a flat floor, ``z / (cos phi cos theta)``     sonar_sigma [m]
+=============  ==========================================================  ====================
+
+All sigmas are multiplied by ``noise_scale``. A sensor with rate ``r`` samples at the control
+ticks where ``floor(k r / f_c)`` increases (tick 0 included), and holds its value in between. The
+noise of tick k comes from ``fold_in(flight_key, k)`` (:func:`tick_noise`), so a flight's noise
+does not depend on how flights are batched, chunked or sharded.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from mfsmc_jax.plant import PlantState, rigid_body_accelerations
+from mfsmc_jax.params import QuadParams, SensorParams
+
+N_NOISE = 8  # standard normals per tick: gyro (3), accelerometer (3), magnetometer, ultrasonic
+
+
+class Measurement(NamedTuple):
+    """Held sensor outputs: gyro rates [rad/s], specific force [m/s^2], yaw [rad], range [m]."""
+
+    gyro_phi: jnp.ndarray
+    gyro_theta: jnp.ndarray
+    gyro_psi: jnp.ndarray
+    acc_x: jnp.ndarray
+    acc_y: jnp.ndarray
+    acc_z: jnp.ndarray
+    mag_psi: jnp.ndarray
+    sonar: jnp.ndarray
+
+
+def tick_noise(flight_key, k):
+    """The 8 standard normals of tick ``k`` of one flight (used only by sensors that sample)."""
+    return jax.random.normal(jax.random.fold_in(flight_key, k), (N_NOISE,))
+
+
+def samples_at(k, rate, control_rate: float):
+    """Whether a sensor of ``rate`` [Hz] takes a new sample at control tick ``k``."""
+    ratio = rate / control_rate
+    now = jnp.floor(k * ratio + 1e-4)
+    before = jnp.floor((k - 1) * ratio + 1e-4)
+    return (k == 0) | (now > before)
+
+
+def ideal(s: PlantState, p: QuadParams, sp: SensorParams) -> Measurement:
+    """Noise-free sensor signals of the current true state (gyro bias included)."""
+    xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p)
+    sphi, cphi = jnp.sin(s.phi), jnp.cos(s.phi)
+    sth, cth = jnp.sin(s.theta), jnp.cos(s.theta)
+    spsi, cpsi = jnp.sin(s.psi), jnp.cos(s.psi)
+    ax, ay, az = xdd, ydd, zdd + p.g
+    # R^T a with R = Rz(psi) Ry(theta) Rx(phi): rows of R^T are the columns of R.
+    r11, r21, r31 = cth * cpsi, cth * spsi, -sth
+    r12 = sphi * sth * cpsi - cphi * spsi
+    r22 = sphi * sth * spsi + cphi * cpsi
+    r32 = sphi * cth
+    r13 = cphi * sth * cpsi + sphi * spsi
+    r23 = cphi * sth * spsi - sphi * cpsi
+    r33 = cphi * cth
+    return Measurement(
+        gyro_phi=s.phid + sp.gyro_bias_phi,
+        gyro_theta=s.thetad + sp.gyro_bias_theta,
+        gyro_psi=s.psid + sp.gyro_bias_psi,
+        acc_x=r11 * ax + r21 * ay + r31 * az,
+        acc_y=r12 * ax + r22 * ay + r32 * az,
+        acc_z=r13 * ax + r23 * ay + r33 * az,
+        mag_psi=s.psi,
+        sonar=s.z / (cphi * cth),
+    )
+
+
+def init(s: PlantState, p: QuadParams, sp: SensorParams) -> Measurement:
+    """Held outputs before the first tick (overwritten at tick 0, when every sensor samples)."""
+    return ideal(s, p, sp)
+
+
+def step(
+    held: Measurement, s: PlantState, noise, k, p: QuadParams, sp: SensorParams, control_rate: float
+) -> Measurement:
+    """Sensor outputs at tick ``k``: a fresh noisy sample where a sensor is due, else the hold."""
+    clean = ideal(s, p, sp)
+    sc = sp.noise_scale
+    sig_g, sig_a = sc * sp.gyro_sigma, sc * sp.acc_sigma * p.g
+    noisy = Measurement(
+        clean.gyro_phi + sig_g * noise[0],
+        clean.gyro_theta + sig_g * noise[1],
+        clean.gyro_psi + sig_g * noise[2],
+        clean.acc_x + sig_a * noise[3],
+        clean.acc_y + sig_a * noise[4],
+        clean.acc_z + sig_a * noise[5],
+        clean.mag_psi + sc * sp.mag_sigma * noise[6],
+        clean.sonar + sc * sp.sonar_sigma * noise[7],
+    )
+    g = samples_at(k, sp.gyro_rate, control_rate)
+    a = samples_at(k, sp.acc_rate, control_rate)
+    m = samples_at(k, sp.mag_rate, control_rate)
+    u = samples_at(k, sp.sonar_rate, control_rate)
+    due = (g, g, g, a, a, a, m, u)
+    return Measurement(*(jnp.where(d, n, h) for d, n, h in zip(due, noisy, held)))

@@ -82,6 +82,14 @@ def _initial_estimate(s: PlantState) -> estimator.Estimate:
     )
 
 
+def true_estimate(s: PlantState, params: Params) -> estimator.Estimate:
+    """Perfect state knowledge: the true z, angles, their rates and accelerations."""
+    _, _, zdd, phidd, thetadd, psidd = plant.rigid_body_accelerations(s, params.plant)
+    return estimator.Estimate(
+        s.z, s.zd, zdd, s.phi, s.phid, phidd, s.theta, s.thetad, thetadd, s.psi, s.psid, psidd
+    )
+
+
 def initial_carry(params: Params, config: SimConfig) -> Carry:
     law = controllers.get(config.controller)
     s0 = initial_plant_state(params)
@@ -91,8 +99,8 @@ def initial_carry(params: Params, config: SimConfig) -> Carry:
         delay=plant.delay_init(trim, config.buffer_len),
         held=sensors.init(s0, params.plant, params.sensors),
         est=estimator.init(s0, config.smd_order),
-        ctrl=law.init(params, _initial_estimate(s0), config.dt),
-        acc=metrics.init(s0.z),
+        ctrl=law.init(params, _initial_estimate(s0), config),
+        acc=metrics.init(plant.mix(trim, params.plant)),
     )
 
 
@@ -109,7 +117,9 @@ def make_tick(params: Params, key, config: SimConfig):
         noise = sensors.tick_noise(key, k)
         held = sensors.step(c.held, s, noise, k, params.plant, params.sensors, config.control_rate)
         est, est_state = estimator.step(c.est, held, params.estimator, dt)
-        U, ctrl = law.step(c.ctrl, est, ref, params, dt)
+        if config.feedback == "true":
+            est = true_estimate(s, params)
+        U, ctrl = law.step(c.ctrl, est, ref, params, config)
         cmd, saturated = plant.saturate(plant.unmix(U, params.plant), params.plant)
         cmd_before, cmd_after, line = plant.delay_push_read(c.delay, cmd, m_delay)
 
@@ -118,7 +128,9 @@ def make_tick(params: Params, key, config: SimConfig):
         est_err = tuple(x - r for x, r in zip((est.z, est.phi, est.theta, est.psi), refs))
         effort = (U.U1 - plant.hover_thrust(params.plant), U.U2, U.U3, U.U4)
         bad = metrics.is_diverged(true_err, s[:12], s.phi, s.theta, params.metrics)
-        acc = metrics.update(c.acc, t, true_err, est_err, effort, saturated, bad, params.metrics)
+        diag = law.diagnostics(ctrl)
+        signals = metrics.TickSignals(t, true_err, est_err, effort, U, saturated, diag.S, diag.phi)
+        acc = metrics.update(c.acc, signals, bad, params.metrics, config.duration)
 
         nxt = plant.advance_control_period(
             s, cmd_before, cmd_after, switch, dt, config.substeps, params.plant, params.actuator
@@ -149,7 +161,7 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     n = config.n_ticks
     if trace_every <= 0:
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, jnp.arange(n))
-        return FlightResult(metrics.finalize(carry.acc), None)
+        return FlightResult(metrics.finalize(carry.acc, config.dt), None)
 
     n_rows, rest = divmod(n, trace_every)
 
@@ -163,7 +175,7 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     if rest:
         ks = n_rows * trace_every + jnp.arange(rest)
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, ks)
-    return FlightResult(metrics.finalize(carry.acc), rows)
+    return FlightResult(metrics.finalize(carry.acc, config.dt), rows)
 
 
 simulate_jit = jax.jit(simulate, static_argnames=("config", "trace_every"))

@@ -6,6 +6,15 @@ theta and psi (section 4.4); they are accumulated over the evaluation window
 Also kept: the RMS of the estimated errors (what the controller sees), the largest and the final
 true errors, the RMS control effort (U1 about the true hover thrust, U2..U4 about zero), and the
 fraction of ticks in which at least one rotor command was clipped.
+
+For the sliding mode laws (and where meaningful for all): a chattering index per channel, the
+total variation of the controller output per second, ``sum_k |U_k - U_{k-1}| / T_window``
+[N/s, N m/s]; the mean boundary-layer width per DOF and the fraction of ticks with the sliding
+variable inside it, ``|S| <= phi`` (NaN for laws without a boundary layer).
+
+For the stability classification: an oscillation index per DOF, the standard deviation of the
+true tracking error over the last ``final_window`` seconds of the flight (m, rad): a flight that
+settles has a small one, a sustained oscillation or chattering a large one.
 """
 
 from __future__ import annotations
@@ -27,6 +36,13 @@ class Accumulators(NamedTuple):
     last_true: tuple  # true error at the latest tick before divergence, per DOF
     sq_effort: tuple  # sums of squared (U1 - m g, U2, U3, U4)
     n_sat: jnp.ndarray  # ticks in the window with a clipped rotor command
+    u_prev: tuple  # U1..U4 of the previous tick
+    tv: tuple  # total variation of U1..U4 in the window
+    bl_sum: tuple  # sums of boundary-layer widths, per DOF
+    n_in_layer: tuple  # ticks with |S| <= phi, per DOF
+    n_final: jnp.ndarray  # ticks in the final window
+    fin_sum: tuple  # sums of true errors in the final window, per DOF
+    fin_sq: tuple  # sums of squared true errors in the final window, per DOF
     diverged: jnp.ndarray  # bool
     t_fail: jnp.ndarray  # time of divergence [s], inf if none
 
@@ -55,14 +71,34 @@ class FlightMetrics(NamedTuple):
     effort_U3: jnp.ndarray
     effort_U4: jnp.ndarray
     sat_frac: jnp.ndarray
+    chatter_U1: jnp.ndarray
+    chatter_U2: jnp.ndarray
+    chatter_U3: jnp.ndarray
+    chatter_U4: jnp.ndarray
+    bl_width_z: jnp.ndarray
+    bl_width_phi: jnp.ndarray
+    bl_width_theta: jnp.ndarray
+    bl_width_psi: jnp.ndarray
+    in_layer_z: jnp.ndarray
+    in_layer_phi: jnp.ndarray
+    in_layer_theta: jnp.ndarray
+    in_layer_psi: jnp.ndarray
+    osc_z: jnp.ndarray
+    osc_phi: jnp.ndarray
+    osc_theta: jnp.ndarray
+    osc_psi: jnp.ndarray
     diverged: jnp.ndarray
     t_fail: jnp.ndarray
 
 
-def init(like) -> Accumulators:
-    z = jnp.zeros_like(like)
+def init(u0: tuple) -> Accumulators:
+    """Empty accumulators; ``u0`` is the trim input (U1..U4) before the first tick."""
+    z = jnp.zeros_like(u0[0])
     four = (z, z, z, z)
-    return Accumulators(z, four, four, four, four, four, z, jnp.zeros((), bool), z + jnp.inf)
+    return Accumulators(
+        z, four, four, four, four, four, z, tuple(u0), four, four, four,
+        z, four, four, jnp.zeros((), bool), z + jnp.inf,
+    )  # fmt: skip
 
 
 def is_diverged(true_err: tuple, states: tuple, phi, theta, mp: MetricParams):
@@ -74,12 +110,28 @@ def is_diverged(true_err: tuple, states: tuple, phi, theta, mp: MetricParams):
     return bad | (jnp.abs(true_err[0]) > mp.z_error_limit)
 
 
-def update(acc: Accumulators, t, true_err, est_err, effort, saturated, diverged_now, mp):
+class TickSignals(NamedTuple):
+    """What one tick contributes to the metrics."""
+
+    t: jnp.ndarray  # s
+    true_err: tuple  # true minus desired z, phi, theta, psi
+    est_err: tuple  # estimated minus desired
+    effort: tuple  # U1 - m g, U2, U3, U4
+    U: tuple  # U1..U4
+    saturated: jnp.ndarray  # a rotor command was clipped
+    S: tuple  # sliding variables (NaN where n/a)
+    layer: tuple  # boundary-layer widths (NaN where n/a)
+
+
+def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, t_end: float):
     """Add one tick. ``diverged_now`` is this tick's check; ticks after divergence add nothing."""
+    t, true_err, est_err, effort = sig.t, sig.true_err, sig.est_err, sig.effort
     alive = ~(acc.diverged | diverged_now)
     inside = alive & (t >= mp.eval_start) & (t <= mp.eval_end)
     w = inside.astype(acc.n_eval.dtype)
+    wf = (alive & (t >= t_end - mp.final_window)).astype(w.dtype)
     safe = lambda v: jnp.where(alive, v, 0.0)  # noqa: E731 - keeps NaNs out of the sums
+    in_layer = tuple((jnp.abs(s) <= p).astype(w.dtype) for s, p in zip(sig.S, sig.layer))
     return Accumulators(
         n_eval=acc.n_eval + w,
         sq_true=tuple(a + w * safe(e) ** 2 for a, e in zip(acc.sq_true, true_err)),
@@ -89,15 +141,28 @@ def update(acc: Accumulators, t, true_err, est_err, effort, saturated, diverged_
         ),
         last_true=tuple(jnp.where(alive, e, a) for a, e in zip(acc.last_true, true_err)),
         sq_effort=tuple(a + w * safe(u) ** 2 for a, u in zip(acc.sq_effort, effort)),
-        n_sat=acc.n_sat + w * saturated,
+        n_sat=acc.n_sat + w * sig.saturated,
+        u_prev=tuple(jnp.where(alive, u, a) for a, u in zip(acc.u_prev, sig.U)),
+        tv=tuple(a + w * safe(jnp.abs(u - p)) for a, u, p in zip(acc.tv, sig.U, acc.u_prev)),
+        bl_sum=tuple(a + w * safe(p) for a, p in zip(acc.bl_sum, sig.layer)),
+        n_in_layer=tuple(a + w * f for a, f in zip(acc.n_in_layer, in_layer)),
+        n_final=acc.n_final + wf,
+        fin_sum=tuple(a + wf * safe(e) for a, e in zip(acc.fin_sum, true_err)),
+        fin_sq=tuple(a + wf * safe(e) ** 2 for a, e in zip(acc.fin_sq, true_err)),
         diverged=acc.diverged | diverged_now,
         t_fail=jnp.where(~acc.diverged & diverged_now, t, acc.t_fail),
     )
 
 
-def finalize(acc: Accumulators) -> FlightMetrics:
+def finalize(acc: Accumulators, dt: float) -> FlightMetrics:
     n = jnp.maximum(acc.n_eval, 1.0)
+    nf = jnp.maximum(acc.n_final, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
+    layer = tuple(b / n for b in acc.bl_sum)
+    frac_in = tuple(jnp.where(jnp.isnan(b), jnp.nan, c / n) for b, c in zip(layer, acc.n_in_layer))
+    std = tuple(
+        jnp.sqrt(jnp.maximum(q / nf - (s / nf) ** 2, 0.0)) for s, q in zip(acc.fin_sum, acc.fin_sq)
+    )
     return FlightMetrics(
         *rms(acc.sq_true),
         *rms(acc.sq_est),
@@ -105,6 +170,10 @@ def finalize(acc: Accumulators) -> FlightMetrics:
         *acc.last_true,
         *rms(acc.sq_effort),
         acc.n_sat / n,
+        *(v / (n * dt) for v in acc.tv),
+        *layer,
+        *frac_in,
+        *std,
         acc.diverged,
         acc.t_fail,
     )

@@ -133,6 +133,38 @@ class PIDParams(NamedTuple):
     psi: PIDAxis
 
 
+class SlidingParams(NamedTuple):
+    """Gains of the sliding mode laws (paper section 2.2; REFERENCE section 5).
+
+    ``lam`` is the sliding-surface slope of ``S = xt' + lam xt`` [1/s] (Eq. 2, n = 2) and the
+    rate of the boundary-layer dynamics ``phi' = K - lam phi`` (Eq. 8); ``sigma`` bounds the
+    relative error of the estimated term (Eqs. 5, 11; for the model-based law, of the nominal
+    drift); ``eta`` is the reaching margin of the sliding condition. ``phi_min`` keeps the
+    boundary layer strictly positive (units of S: m/s for z, rad/s for the angles).
+    """
+
+    lam: float = 1.0  # 1/s
+    sigma: float = 0.5
+    eta: float = 0.15
+    phi_min: float = 1e-6
+
+
+class HOSMParams(NamedTuple):
+    """Levant's quasi-continuous model-free HOSM (paper 2.1, ref [18]; Levant 2005).
+
+    Each channel applies ``u = c - alpha h Psi_r(s, s', ...)`` with ``s = x - x_d``, ``c`` and
+    ``h`` the centre and half-width of the channel's range (thrust ``[0, 4 t_max]``, moments
+    symmetric), and ``Psi_r`` in ``[-1, 1]``. The relay gain alpha is a fraction of the range:
+    ``alpha_z`` for thrust (it must exceed ``|c - m g| / h``, about 0.13, to hold hover at all),
+    ``alpha_att`` for the three moments. ``beta`` weighs ``|s|^{(r-1)/r}`` against the
+    derivatives.
+    """
+
+    alpha_z: float = 0.3
+    alpha_att: float = 0.1
+    beta: float = 1.0
+
+
 # --------------------------------------------------------------------------------------------
 # Scenario
 
@@ -229,6 +261,7 @@ class MetricParams(NamedTuple):
     eval_end: float = math.inf  # s
     tilt_limit: float = 1.2  # rad
     z_error_limit: float = 5.0  # m
+    final_window: float = 2.0  # s, for the oscillation index (metrics.py)
 
 
 # --------------------------------------------------------------------------------------------
@@ -245,6 +278,9 @@ class Params(NamedTuple):
     estimator: EstimatorParams
     model: ModelParams
     pid: PIDParams
+    mfsmc: SlidingParams
+    smc: SlidingParams
+    hosm: HOSMParams
     trajectory: Trajectory
     initial: InitialOffsets
     metrics: MetricParams
@@ -262,6 +298,11 @@ class SimConfig:
             instant the delayed command switches). 1 is enough; see ``tests/test_plant.py``.
         max_delay: largest input delay the buffer can hold [s]; ``delay.input`` may not exceed it.
         smd_order: order n of the sliding-mode differentiator (2 gives zd and zdd).
+        feedback: ``"estimated"`` (the paper's estimator) or ``"true"`` (perfect state knowledge,
+            for checking a control law apart from the estimator).
+        boundary_layer: ``"paper"`` (Eq. 8 read literally, ``K - phi' = lam phi``) or
+            ``"slotine"`` (Slotine & Li: the layer follows K evaluated on the desired trajectory).
+        hosm_order: relative degree r assumed by the HOSM law (2 or 3).
     """
 
     controller: str = "pid"
@@ -270,6 +311,9 @@ class SimConfig:
     substeps: int = 1
     max_delay: float = 0.02
     smd_order: int = 2
+    feedback: str = "estimated"
+    boundary_layer: str = "paper"
+    hosm_order: int = 2
 
     @property
     def dt(self) -> float:
@@ -321,6 +365,9 @@ def default_params() -> Params:
         estimator=EstimatorParams(),
         model=model,
         pid=pid_design(model),
+        mfsmc=SlidingParams(),
+        smc=SlidingParams(),
+        hosm=HOSMParams(),
         trajectory=default_trajectory(),
         initial=InitialOffsets(),
         metrics=MetricParams(),
@@ -434,6 +481,12 @@ LIMITS: dict[str, Interval] = {
     "model.delay": NONNEG,
     "model.g": NONNEG,
     "model.*": POSITIVE,
+    "mfsmc.sigma": NONNEG,
+    "smc.sigma": NONNEG,
+    "mfsmc.*": POSITIVE,
+    "smc.*": POSITIVE,
+    "hosm.alpha_*": Interval(0.0, 1.0, open_lo=True),
+    "hosm.*": POSITIVE,
     "pid.*.tau_d": POSITIVE,
     "pid.*.*": NONNEG,
     "trajectory.*.*.*.duration": POSITIVE,

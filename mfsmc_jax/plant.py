@@ -189,12 +189,16 @@ def advance_control_period(
 
 
 class DelayLine(NamedTuple):
-    """Last ``n`` saturated rotor commands, newest first: ``cmds[j]`` was issued j periods ago."""
+    """Last ``n`` commands, newest first: ``cmds[j]`` was issued j periods ago.
 
-    cmds: tuple[Rotors, ...]
+    A command is any NamedTuple of scalars: rotor thrusts here, (U1..U4) in the controllers'
+    actuator models.
+    """
+
+    cmds: tuple
 
 
-def delay_init(cmd0: Rotors, n: int) -> DelayLine:
+def delay_init(cmd0, n: int) -> DelayLine:
     """A delay line that has held ``cmd0`` forever (the trim command before the flight)."""
     return DelayLine(tuple(cmd0 for _ in range(n)))
 
@@ -207,7 +211,7 @@ def delay_split(delay, dt: float):
     return m, frac * dt
 
 
-def delay_push_read(line: DelayLine, cmd: Rotors, m) -> tuple[Rotors, Rotors, DelayLine]:
+def delay_push_read(line: DelayLine, cmd, m):
     """Push the newest command and read the two that straddle the delay.
 
     With the command ``u_k`` issued at ``t_k`` and held for one period, the actuator input at
@@ -216,13 +220,15 @@ def delay_push_read(line: DelayLine, cmd: Rotors, m) -> tuple[Rotors, Rotors, De
     ``m`` is a traced per-flight float, so the read is a one-hot weighted sum (no gather).
     """
     cmds = (cmd,) + line.cmds[:-1]
-    n = len(cmds)
-    after = [jnp.zeros_like(cmd.T1) for _ in range(4)]
-    before = [jnp.zeros_like(cmd.T1) for _ in range(4)]
-    for j in range(n):
-        w_after = (m == j).astype(cmd.T1.dtype)
-        w_before = (m == j - 1).astype(cmd.T1.dtype)
-        for i in range(4):
+    width = len(cmd)
+    dtype = jnp.result_type(cmd[0])
+    after = [jnp.zeros_like(cmd[0]) for _ in range(width)]
+    before = [jnp.zeros_like(cmd[0]) for _ in range(width)]
+    for j in range(len(cmds)):
+        w_after = (m == j).astype(dtype)
+        w_before = (m == j - 1).astype(dtype)
+        for i in range(width):
             after[i] = after[i] + w_after * cmds[j][i]
             before[i] = before[i] + w_before * cmds[j][i]
-    return Rotors(*before), Rotors(*after), DelayLine(cmds)
+    kind = type(cmd)
+    return kind(*before), kind(*after), DelayLine(cmds)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from mfsmc_jax.controllers import pid
+from mfsmc_jax.controllers import hosm, mfsmc, pid, smc
 from mfsmc_jax.controllers.common import ControlLaw
 
-LAWS: dict[str, ControlLaw] = {law.name: law for law in (pid.LAW,)}
+LAWS: dict[str, ControlLaw] = {
+    law.name: law for law in (pid.LAW, mfsmc.INPUT_LAW, mfsmc.STATE_LAW, hosm.LAW, smc.LAW)
+}
 
 
 def get(name: str) -> ControlLaw:

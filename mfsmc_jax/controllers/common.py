@@ -2,12 +2,14 @@
 
 A control law is a pair of pure functions on ONE flight (batching happens only at the edge)::
 
-    init(params, est0, dt) -> state
-    step(state, estimate, reference, params, dt) -> (Inputs, state)
+    init(params, est0, config) -> state
+    step(state, estimate, reference, params, config) -> (Inputs, state)
+    diagnostics(state) -> sliding.Diagnostics        (S and boundary layer, NaN where n/a)
 
 ``params`` is the whole :class:`~mfsmc_jax.params.Params` tree (a law reads its own group and the
 nominal ``model``), ``estimate`` an :class:`~mfsmc_jax.estimator.Estimate`, ``reference`` a
-:class:`~mfsmc_jax.trajectory.Reference`, and ``dt`` the static control period [s].
+:class:`~mfsmc_jax.trajectory.Reference`, and ``config`` the static
+:class:`~mfsmc_jax.params.SimConfig` (control period ``config.dt`` [s], law options).
 """
 
 from __future__ import annotations
@@ -21,12 +23,13 @@ from mfsmc_jax.params import QuadParams
 
 
 class ControlLaw(NamedTuple):
-    """A controller: its name, its ``init`` and ``step`` functions, and its parameter group."""
+    """A controller: its name, its protocol functions, and the parameter groups it reads."""
 
     name: str
     init: Callable[..., Any]
     step: Callable[..., Any]
-    group: str  # the Params field holding its gains ("pid", "mfsmc", ...)
+    diagnostics: Callable[..., Any]
+    groups: tuple[str, ...]  # Params fields holding its gains ("pid", "mfsmc", ...)
 
 
 class ChannelLimits(NamedTuple):

@@ -20,8 +20,9 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from mfsmc_jax.controllers.common import ControlLaw, channel_bounds
+from mfsmc_jax.controllers.sliding import Diagnostics, no_diagnostics
 from mfsmc_jax.estimator import Estimate
-from mfsmc_jax.params import Params, PIDAxis
+from mfsmc_jax.params import Params, PIDAxis, SimConfig
 from mfsmc_jax.plant import Inputs
 from mfsmc_jax.trajectory import Reference
 
@@ -39,8 +40,8 @@ class PIDState(NamedTuple):
     psi: AxisState
 
 
-def init(params: Params, est0: Estimate, dt: float) -> PIDState:
-    del dt
+def init(params: Params, est0: Estimate, config: SimConfig) -> PIDState:
+    del config
     zero = jnp.zeros_like(est0.z)
     hover = params.model.mass * params.model.g + zero
     return PIDState(
@@ -62,7 +63,8 @@ def axis_step(st: AxisState, r, y, g: PIDAxis, lo, hi, dt: float):
     return jnp.clip(u, lo, hi), AxisState(integral, deriv, y)
 
 
-def step(st: PIDState, est: Estimate, ref: Reference, params: Params, dt: float):
+def step(st: PIDState, est: Estimate, ref: Reference, params: Params, config: SimConfig):
+    dt = config.dt
     (l1, h1), (l2, h2), (l3, h3), (l4, h4) = channel_bounds(params.plant)
     g = params.pid
     u1, z = axis_step(st.z, ref.z.x, est.z, g.z, l1, h1, dt)
@@ -72,4 +74,8 @@ def step(st: PIDState, est: Estimate, ref: Reference, params: Params, dt: float)
     return Inputs(u1, u2, u3, u4), PIDState(z, phi, theta, psi)
 
 
-LAW = ControlLaw("pid", init, step, "pid")
+def diagnostics(st: PIDState) -> Diagnostics:
+    return no_diagnostics(st.z.integral)
+
+
+LAW = ControlLaw("pid", init, step, diagnostics, ("pid",))

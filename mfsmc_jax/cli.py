@@ -1,0 +1,440 @@
+"""Command line interface: ``mfsmc-jax simulate [CONFIG.toml] [--set key=value ...] ...``.
+
+Parse, validate, build, run. Each subcommand is registered by an ``_add_<name>`` function that
+sets its ``run`` callable; the scenario arguments (CONFIG, ``--controller``, ``--set``) are a
+shared parent parser, so later subcommands (``sweep``, ``plot``, ``report``) take them the same
+way. User mistakes (a :class:`~mfsmc_jax.config.ConfigError`, bad arguments) print
+``error: <message>`` on stderr and exit with status 2, without a traceback.
+
+This module imports JAX, pandas and matplotlib only inside the commands. The CLI turns on JAX's
+persistent compilation cache (:func:`enable_compilation_cache`), so running the same static
+configuration again does not recompile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+from mfsmc_jax.config import ConfigError, load_scenario, scenario_dict, validate_value
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from mfsmc_jax.params import Params, SimConfig
+
+EXIT_USAGE = 2
+CACHE_ENV = "MFSMC_JAX_CACHE"
+DEFAULT_CACHE_DIR = "~/.cache/mfsmc_jax"
+MAX_SEED = 2**32 - 1  # jax.random.key keeps 32 bits of the seed without x64
+DEFAULT_TRACE_EVERY = 4  # control ticks per trace row: 100 Hz at 400 Hz
+
+DOFS = ("z", "phi", "theta", "psi")
+CHANNELS = ("U1", "U2", "U3", "U4")
+
+# The printed table: blocks of rows under a header of four columns. Each row is a family of
+# FlightMetrics fields, ``<prefix>_<column>``; a family not listed here joins the first block
+# whose columns it has, labelled by its prefix; rows whose values are all NaN (the boundary
+# layers of PID) are left out. Single values follow, with the labels of SCALAR_LABELS.
+TABLE_BLOCKS: tuple[tuple[tuple[str, ...], tuple[str, ...], dict[str, str]], ...] = (
+    (DOFS, ("z [m]", "phi [rad]", "theta [rad]", "psi [rad]"), {
+        "rms": "RMS error (true)",
+        "rms_est": "RMS error (estimated)",
+        "max": "max |error| (true)",
+        "final": "final error (true)",
+    }),
+    (CHANNELS, ("U1 [N]", "U2 [N m]", "U3 [N m]", "U4 [N m]"), {
+        "effort": "RMS effort",
+        "chatter": "chattering [per s]",
+    }),
+    (DOFS, DOFS, {  # units as defined in mfsmc_jax.metrics
+        "osc": "oscillation index",
+        "bl_width": "boundary layer (mean)",
+        "in_layer": "fraction in layer",
+    }),
+)  # fmt: skip
+SCALAR_LABELS = {"sat_frac": "saturated fraction", "t_fail": "t_fail [s]"}
+LABEL_WIDTH = 24
+CELL_WIDTH = 12
+
+
+class UsageError(Exception):
+    """A bad command line (unknown option, missing value ...)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser that raises instead of printing usage and exiting."""
+
+    def error(self, message: str):
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _seed(text: str) -> int:
+    value = int(text) if text.lstrip("-").isdigit() else -1
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: an integer in [0, {MAX_SEED}]")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = int(text) if text.isdigit() else 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: an integer >= 1")
+    return value
+
+
+# --------------------------------------------------------------------------------------------
+# Scenario arguments, shared by the subcommands
+
+
+def _scenario_arguments() -> argparse.ArgumentParser:
+    parent = _Parser(add_help=False)
+    parent.add_argument(
+        "config", nargs="?", metavar="CONFIG.toml",
+        help="scenario file (default: the package defaults, as in sweeps/default.toml)",
+    )  # fmt: skip
+    parent.add_argument(
+        "--controller", metavar="NAME", help="control law; overrides the scenario's controller"
+    )
+    parent.add_argument(
+        "--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+        help="override a setting or parameter by dotted key, e.g. --set delay.input=0.005 "
+        "duration=5 (values are TOML; repeatable)",
+    )  # fmt: skip
+    return parent
+
+
+def scenario_from_args(args: argparse.Namespace) -> tuple[Params, SimConfig]:
+    """The validated scenario of the CONFIG, ``--set`` and ``--controller`` arguments."""
+    params, config = load_scenario(args.config, args.overrides)
+    if args.controller is not None:
+        try:
+            name = validate_value("controller", args.controller)
+        except ConfigError as e:
+            raise ConfigError(f"--{e}") from None
+        config = dataclasses.replace(config, controller=name)
+    return params, config
+
+
+# --------------------------------------------------------------------------------------------
+# One flight
+
+
+class Flight(NamedTuple):
+    """Result of :func:`run_flight`: metrics as Python values and the trace as a table."""
+
+    metrics: dict[str, float | bool]
+    trace: pd.DataFrame
+
+
+def run_flight(
+    params: Params, config: SimConfig, seed: int = 0, trace_every: int = DEFAULT_TRACE_EVERY
+) -> Flight:
+    """Simulate one flight with the PRNG key ``jax.random.key(seed)``.
+
+    Args:
+        params: validated parameters (scalar leaves).
+        config: static settings; the controller is ``config.controller``.
+        seed: PRNG seed of the sensor noise.
+        trace_every: record every n-th control tick (4 at 400 Hz: a 100 Hz trace).
+
+    Returns:
+        Flight with the :class:`~mfsmc_jax.metrics.FlightMetrics` fields (``diverged`` a bool,
+        ``t_fail`` inf when the flight did not diverge) and a DataFrame with the columns of
+        :func:`~mfsmc_jax.closed_loop.trace_columns`.
+    """
+    import jax
+    import numpy as np
+    import pandas as pd
+
+    from mfsmc_jax.closed_loop import simulate_jit, trace_columns
+
+    result = simulate_jit(params, jax.random.key(seed), config, trace_every)
+    metrics = {
+        name: bool(value) if name == "diverged" else float(value)
+        for name, value in result.metrics._asdict().items()
+    }
+    columns = {name: np.asarray(v) for name, v in trace_columns(result.trace).items()}
+    return Flight(metrics, pd.DataFrame(columns))
+
+
+def metric_rows(names: Sequence[str]) -> list[tuple[tuple[str, ...], list[tuple[str, tuple]]]]:
+    """The table layout for these metric names: ``[(header, [(label, fields), ...]), ...]``."""
+    placed: set[str] = set()
+
+    def family(prefix: str, columns: tuple[str, ...]) -> tuple[str, ...] | None:
+        fields = tuple(f"{prefix}_{c}" for c in columns)
+        if all(f in names and f not in placed for f in fields):
+            placed.update(fields)
+            return fields
+        return None
+
+    blocks = []
+    for columns, header, labels in TABLE_BLOCKS:
+        rows = [(label, f) for prefix, label in labels.items() if (f := family(prefix, columns))]
+        blocks.append((header, rows))
+    for name in names:  # families this table does not know yet
+        prefix, _, column = name.rpartition("_")
+        for (columns, _, _), (_, rows) in zip(TABLE_BLOCKS, blocks):
+            if column in columns and (fields := family(prefix, columns)):
+                rows.append((prefix, fields))
+                break
+    scalars = [(SCALAR_LABELS.get(n, n), (n,)) for n in names if n not in placed]
+    return blocks + [((), scalars)]
+
+
+def _cell(value: float | bool) -> str:
+    if isinstance(value, bool):
+        return f"{'yes' if value else 'no':>{CELL_WIDTH}}"
+    if not math.isfinite(value):
+        return f"{'-':>{CELL_WIDTH}}"
+    return f"{value:>{CELL_WIDTH}.6g}"
+
+
+def format_metrics(metrics: dict[str, float | bool]) -> str:
+    """The metrics of one flight as a table; non-finite values (t_fail of a stable flight) as -."""
+    lines = []
+    for header, rows in metric_rows(list(metrics)):
+        rows = [(l, f) for l, f in rows if not all(_is_nan(metrics[n]) for n in f)]
+        if not rows:
+            continue
+        if header:
+            lines.append(" " * LABEL_WIDTH + "".join(f"{h:>{CELL_WIDTH}}" for h in header))
+        for label, fields in rows:
+            lines.append(f"{label:<{LABEL_WIDTH}}" + "".join(_cell(metrics[n]) for n in fields))
+    return "\n".join(lines)
+
+
+def _is_nan(value: float | bool) -> bool:
+    return isinstance(value, float) and math.isnan(value)
+
+
+# --------------------------------------------------------------------------------------------
+# Environment and outputs
+
+
+def enable_compilation_cache() -> Path | None:
+    """Turn on JAX's persistent compilation cache; returns its folder, None when disabled.
+
+    The folder is ``$MFSMC_JAX_CACHE`` or ``~/.cache/mfsmc_jax``; ``MFSMC_JAX_CACHE=off``
+    disables it. Every compile is cached, however short.
+    """
+    import jax
+
+    setting = os.environ.get(CACHE_ENV, "").strip()
+    if setting.lower() == "off":
+        return None
+    folder = Path(setting or DEFAULT_CACHE_DIR).expanduser()
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return folder
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python, this package and its numerical dependencies, and the JAX device."""
+    import platform
+
+    import jax
+    import jaxlib
+    import numpy as np
+
+    from mfsmc_jax import __version__
+
+    return {
+        "mfsmc_jax": __version__,
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "numpy": np.__version__,
+        "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
+    }
+
+
+def _json_safe(value: Any) -> Any:
+    """JSON has no inf or NaN: non-finite numbers become null."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _output_dir(text: str) -> Path:
+    folder = Path(text)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"--out {text}: cannot create the folder ({e.strerror})") from None
+    if not os.access(folder, os.W_OK):
+        raise ConfigError(f"--out {text}: the folder is not writable")
+    return folder
+
+
+# --------------------------------------------------------------------------------------------
+# simulate
+
+
+def _add_simulate(subparsers, scenario: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser(
+        "simulate", parents=[scenario], help="run one flight; write metrics, trace and figure",
+        description="Run one closed-loop flight and write DIR/metrics.json, DIR/trace.parquet "
+        "and DIR/flight.png. Non-finite numbers in metrics.json are null (t_fail: no "
+        "divergence; metrics.eval_end: end of flight).",
+    )  # fmt: skip
+    p.add_argument("--out", default="out/simulate", metavar="DIR",
+                   help="output folder (default: out/simulate)")  # fmt: skip
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--trace-every", type=_positive_int, default=DEFAULT_TRACE_EVERY, metavar="N",
+                   help="record every N-th control tick (default 4: 100 Hz at 400 Hz)")  # fmt: skip
+    p.set_defaults(run=cmd_simulate)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    params, config = scenario_from_args(args)
+    if args.trace_every > config.n_ticks:
+        raise ConfigError(
+            f"--trace-every {args.trace_every}: more than the flight's {config.n_ticks} ticks; "
+            f"allowed: 1..{config.n_ticks}"
+        )
+    out = _output_dir(args.out)
+    cache = enable_compilation_cache()
+
+    start = time.perf_counter()
+    flight = run_flight(params, config, args.seed, args.trace_every)
+    wall = time.perf_counter() - start
+
+    from mfsmc_jax.figures import flight_figure
+
+    source = args.config or "package defaults"
+    print(
+        f"controller {config.controller} | {config.duration:g} s at {config.control_rate:g} Hz "
+        f"({config.n_ticks} ticks) | seed {args.seed} | {source}"
+        + (f" with {len(args.overrides)} override(s)" if args.overrides else "")
+    )
+    cache_note = f"compile cache {cache}" if cache else "compile cache off"
+    print(f"simulated in {wall:.2f} s wall, compile included ({cache_note})\n")
+    print(format_metrics(flight.metrics))
+
+    record = {
+        "metrics": flight.metrics,
+        "run": {
+            "scenario_file": args.config,
+            "overrides": list(args.overrides),
+            "controller_option": args.controller,
+            "seed": args.seed,
+            "trace_every": args.trace_every,
+        },
+        "scenario": scenario_dict(params, config),
+        "versions": versions(),
+    }
+    (out / "metrics.json").write_text(json.dumps(_json_safe(record), indent=2, allow_nan=False))
+    flight.trace.to_parquet(out / "trace.parquet", index=False)
+    title = f"{config.controller}, {source}, seed {args.seed}"
+    flight_figure({config.controller: flight.trace}, title=title).savefig(
+        out / "flight.png", dpi=120
+    )
+    print(f"\nwrote {out / 'metrics.json'}, {out / 'trace.parquet'}, {out / 'flight.png'}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# sweep
+
+
+def _add_sweep(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sweep", help="run a Monte Carlo sweep config into a results table",
+        description="Run every flight of a sweep config (controllers x grid x seeds, random "
+        "axes drawn per flight) in compiled, chunked, device-sharded batches; write "
+        "DIR/results.parquet, DIR/manifest.json and a copy of the config. Each chunk is saved "
+        "as it finishes: --resume continues an interrupted sweep.",
+    )  # fmt: skip
+    p.add_argument("config", metavar="CONFIG.toml", help="sweep config (see sweeps/)")
+    p.add_argument("--out", metavar="DIR", help="results folder (required unless --dry-run)")
+    p.add_argument("--resume", action="store_true", help="continue the sweep already in DIR")
+    p.add_argument("--chunk-size", type=_positive_int, metavar="N",
+                   help="flights per compiled call (default: the config's, else 512)")  # fmt: skip
+    p.add_argument("--devices", type=_positive_int, metavar="N",
+                   help="JAX devices to shard over (default: one per CPU core, or all GPUs)")  # fmt: skip
+    p.add_argument(
+        "--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+        help="override a [scenario] key, e.g. --set duration=5",
+    )  # fmt: skip
+    p.add_argument("--dry-run", action="store_true",
+                   help="print flights, kernels, time and memory estimates; run nothing")  # fmt: skip
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=cmd_sweep)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from mfsmc_jax import sweep
+    from mfsmc_jax.parallel import use_cpu_devices
+
+    sw = sweep.load_sweep(args.config, tuple(args.overrides))
+    chunk = args.chunk_size or sw.chunk_size
+    if args.dry_run:
+        print(sweep.dry_run_summary(sw, chunk, args.devices or os.cpu_count() or 1))
+        return 0
+    if not args.out:
+        raise UsageError("sweep: --out DIR is required (or use --dry-run)")
+    use_cpu_devices(args.devices)  # before JAX starts its backend
+    import jax
+
+    available = len(jax.local_devices())
+    if args.devices and args.devices > available:
+        raise ConfigError(f"--devices {args.devices}: only {available} JAX device(s) here")
+    n_devices = args.devices or available
+    enable_compilation_cache()
+    start = time.perf_counter()
+    table = sweep.run_sweep(sw, args.out, resume=args.resume, chunk_size=chunk,
+                            n_devices=n_devices, progress=not args.quiet, source=args.config)  # fmt: skip
+    wall = time.perf_counter() - start
+    print(f"{len(table)} of {sw.n_flights} flights in {wall:.1f} s on {n_devices} device(s)")
+    if len(table):
+        print(sweep.summary(table).to_string(float_format=lambda v: f"{v:.4g}"))
+    print(f"wrote {Path(args.out) / 'results.parquet'} and manifest.json")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# Entry point
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="mfsmc-jax",
+        description="Closed-loop quadrotor simulation: model-free sliding mode control vs PID.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    scenario = _scenario_arguments()
+    _add_simulate(subparsers, scenario)
+    _add_sweep(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return args.run(args)
+    except (UsageError, ConfigError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except SystemExit as e:  # --help, --version
+        return e.code if isinstance(e.code, int) else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

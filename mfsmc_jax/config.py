@@ -1,0 +1,480 @@
+"""Scenario files: TOML -> validated ``(Params, SimConfig)``, plus ``key=value`` overrides.
+
+A scenario is a TOML file. Its top-level scalar keys are :class:`~mfsmc_jax.params.SimConfig`
+fields and its tables are :class:`~mfsmc_jax.params.Params` groups, named as the dotted paths
+name them::
+
+    duration = 5.0                 # SimConfig.duration [s]
+    controller = "pid"
+
+    [delay]
+    input = 0.005                  # params.delay.input [s]
+
+    [pid.phi]
+    kp = 0.02
+
+    [trajectory.z]
+    base = 1.0
+    steps = [{ t0 = 1.0, duration = 2.0, amp = 0.5 }]   # replaces the whole tuple of steps
+
+Anything not written keeps its package default (:func:`~mfsmc_jax.params.default_params`); the
+PID gains are not redesigned when ``[model]`` changes. Overrides are ``key=value`` strings with
+dotted keys (``delay.input=0.005``, ``duration=5``, ``controller=pid``,
+``trajectory.z.steps.0.amp=0.3``); the value is read as a TOML value, and a bare word that is not
+one is taken as a string.
+
+Every mistake raises :class:`ConfigError` before anything compiles, with a message that names the
+key, the value and what is allowed. :func:`validate_value` checks one ``(path, value)`` pair and
+:func:`check_consistency` the rules between keys, for reuse by a sweep engine on its axis values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+import tomllib
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from mfsmc_jax.params import (
+    NONNEG,
+    POSITIVE,
+    Interval,
+    Params,
+    Ramp,
+    Sine,
+    SimConfig,
+    Step,
+    default_params,
+    leaf_paths,
+    limits_for,
+    replace_path,
+)
+
+
+class ConfigError(Exception):
+    """A mistake in a scenario or an override; the message names key, value and what is allowed."""
+
+
+# Trajectory component tuples: the field name in DofTrajectory -> the component type.
+COMPONENTS: dict[str, type] = {"steps": Step, "ramps": Ramp, "sines": Sine}
+
+# Highest sliding-mode differentiator order: len(estimator.LEVANT_GAINS) - 1.
+MAX_SMD_ORDER = 5
+
+
+# --------------------------------------------------------------------------------------------
+# Messages
+
+
+def show_value(value: Any) -> str:
+    """A value as it would be written in TOML (short)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace('"', '\\"') + '"'
+    if isinstance(value, Mapping):
+        text = "{" + ", ".join(f"{k} = {show_value(v)}" for k, v in value.items()) + "}"
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ", ".join(show_value(v) for v in value) + "]"
+    else:
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _kind(value: Any) -> str:
+    """What a TOML value is, with its article ("a string")."""
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, int):
+        return "an integer"
+    if isinstance(value, float):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, Mapping):
+        return "a table"
+    if isinstance(value, (list, tuple)):
+        return "an array"
+    return f"a {type(value).__name__}"
+
+
+def _fail(path: str, value: Any, problem: str, allowed: str) -> ConfigError:
+    return ConfigError(f"{path} = {show_value(value)}: {problem}; allowed: {allowed}")
+
+
+def _did_you_mean(name: str, candidates: Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` for close matches of ``name``, case-insensitively; else ``''``."""
+    candidates = list(candidates)
+    lowered = {c.lower(): c for c in candidates}
+    close = difflib.get_close_matches(name.lower(), list(lowered), n=3, cutoff=0.6)
+    if not close:
+        return ""
+    return " (did you mean " + " or ".join(repr(lowered[c]) for c in close) + "?)"
+
+
+def unknown_key_error(path: str, value: Any, where: str, names: Iterable[str]) -> ConfigError:
+    name = path.split(".")[len(where.split(".")) if where else 0]
+    names = list(names)
+    place = f"in [{where}]" if where else "at the top level"
+    hint = _did_you_mean(name, names)
+    if not where and not hint:  # e.g. 'mass = 0.5' written outside its table
+        homes = [p for p in leaf_paths(default_params()) if p.rsplit(".", 1)[-1] == name]
+        if homes:
+            hint = " (did you mean " + " or ".join(repr(h) for h in homes[:3]) + "?)"
+    return _fail(path, value, f"unknown key {name!r} {place}{hint}", ", ".join(names))
+
+
+# --------------------------------------------------------------------------------------------
+# One value
+
+
+def _check_number(path: str, value: Any, interval: Interval) -> float:
+    """A float in ``interval``; ints are accepted, bools and strings are not."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _fail(path, value, f"wrong type, {_kind(value)}", interval.describe())
+    number = float(value)
+    if math.isnan(number):
+        raise _fail(path, value, "not a number", interval.describe())
+    if not interval.contains(number):
+        raise _fail(path, value, "out of range", interval.describe())
+    return number
+
+
+def _check_integer(path: str, value: Any, lo: int, hi: int | None) -> int:
+    allowed = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _fail(path, value, f"wrong type, {_kind(value)}", allowed)
+    if value < lo or (hi is not None and value > hi):
+        raise _fail(path, value, "out of range", allowed)
+    return value
+
+
+def _check_choice(path: str, value: Any, choices: tuple[str, ...], what: str) -> str:
+    allowed = ", ".join(choices)
+    if not isinstance(value, str):
+        raise _fail(path, value, f"wrong type, {_kind(value)}", f"a string: {allowed}")
+    if value not in choices:
+        raise _fail(path, value, f"unknown {what}{_did_you_mean(value, choices)}", allowed)
+    return value
+
+
+def _controller_names() -> tuple[str, ...]:
+    from mfsmc_jax import controllers  # imported on use: it pulls in the control laws
+
+    return tuple(controllers.LAWS)
+
+
+# Rules for the SimConfig fields; a field without a rule is checked by the type of its default.
+_SETTING_RULES: dict[str, Callable[[str, Any], Any]] = {
+    "controller": lambda k, v: _check_choice(k, v, _controller_names(), "controller"),
+    "control_rate": lambda k, v: _check_number(k, v, POSITIVE),
+    "duration": lambda k, v: _check_number(k, v, POSITIVE),
+    "substeps": lambda k, v: _check_integer(k, v, 1, None),
+    "max_delay": lambda k, v: _check_number(k, v, NONNEG),
+    "smd_order": lambda k, v: _check_integer(k, v, 1, MAX_SMD_ORDER),
+    "feedback": lambda k, v: _check_choice(k, v, ("estimated", "true"), "feedback"),
+    "boundary_layer": lambda k, v: _check_choice(k, v, ("paper", "slotine"), "boundary layer"),
+    "hosm_order": lambda k, v: _check_integer(k, v, 2, 3),
+}
+
+
+def setting_names() -> tuple[str, ...]:
+    """The top-level scalar keys of a scenario: the SimConfig fields."""
+    return tuple(f.name for f in dataclasses.fields(SimConfig))
+
+
+def _check_setting(name: str, value: Any) -> Any:
+    rule = _SETTING_RULES.get(name)
+    if rule is not None:
+        return rule(name, value)
+    default = getattr(SimConfig(), name)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise _fail(name, value, f"wrong type, {_kind(value)}", "a string")
+        return value
+    if isinstance(default, int) and not isinstance(default, bool):
+        return _check_integer(name, value, 0, None)
+    return _check_number(name, value, Interval())
+
+
+def _is_tree(node: Any) -> bool:
+    return hasattr(node, "_fields")
+
+
+def _is_component_tuple(node: Any) -> bool:
+    return isinstance(node, tuple) and not _is_tree(node)
+
+
+def _resolve(params: Params, path: str, value: Any) -> Any:
+    """The node of ``params`` at ``path``; unknown names and bad indices raise ConfigError."""
+    node: Any = params
+    names = path.split(".")
+    for i, name in enumerate(names):
+        where = ".".join(names[:i])
+        if _is_tree(node):
+            if name not in node._fields:
+                raise unknown_key_error(path, value, where, node._fields)
+            node = getattr(node, name)
+        elif _is_component_tuple(node):
+            if not name.isdigit() or int(name) >= len(node):
+                whole = f"set the whole array: {where} = [...]"
+                if node:
+                    count, allowed = f"{len(node)} entries", f"0..{len(node) - 1}, or {whole}"
+                else:
+                    count, allowed = "no entries", whole
+                problem = f"no entry {name!r} in {where}, which has {count}"
+                raise _fail(path, value, problem, allowed)
+            node = node[int(name)]
+        else:
+            raise _fail(path, value, f"{where} is a single number, it has no key {name!r}",
+                        f"{where} = <number>")  # fmt: skip
+    return node
+
+
+def validate_value(path: str, value: Any, params: Params | None = None) -> Any:
+    """The checked, converted value of one dotted key, for a scenario or a sweep axis.
+
+    Args:
+        path: a SimConfig field (``"duration"``) or the path of one float leaf of ``params``
+            (``"delay.input"``, ``"trajectory.z.steps.0.amp"``).
+        value: the value as TOML gives it (int, float, str, bool ...).
+        params: the tree whose paths are valid (default :func:`default_params`); it matters for
+            the indices of trajectory components.
+
+    Returns:
+        A Python float for a parameter; the setting's own type for a SimConfig field.
+
+    Raises:
+        ConfigError: unknown key, wrong type, NaN, or a value outside ``limits_for(path)``. Rules
+            between keys (delay against ``max_delay`` ...) are :func:`check_consistency`'s.
+    """
+    if path in setting_names():
+        return _check_setting(path, value)
+    params = default_params() if params is None else params
+    head = path.split(".")[0]
+    if head not in params._fields:
+        raise unknown_key_error(path, value, "", setting_names() + params._fields)
+    node = _resolve(params, path, value)
+    if _is_tree(node) or _is_component_tuple(node):
+        inner = ", ".join(node._fields) if _is_tree(node) else "an array of tables"
+        problem = f"{path} is a group, not a single number"
+        raise _fail(path, value, problem, f"{path}.<key>: {inner}")
+    return _check_number(path, value, limits_for(path))
+
+
+# --------------------------------------------------------------------------------------------
+# Subtrees
+
+
+def _build_component(kind: type, path: str, value: Any) -> NamedTuple:
+    fields = kind._fields
+    shape = "a table with " + ", ".join(fields)
+    if not isinstance(value, Mapping):
+        raise _fail(path, value, f"wrong type, {_kind(value)}", shape)
+    for key in value:
+        if key not in fields:
+            raise unknown_key_error(f"{path}.{key}", value[key], path, fields)
+    missing = [f for f in fields if f not in value and f not in kind._field_defaults]
+    if missing:
+        raise _fail(path, value, "missing " + ", ".join(missing), shape)
+    merged = {**kind._field_defaults, **value}
+    return kind(**{f: _check_number(f"{path}.{f}", merged[f], limits_for(f"{path}.{f}"))
+                   for f in fields})  # fmt: skip
+
+
+def _build(node: Any, path: str, value: Any) -> Any:
+    """The new subtree at ``path`` (currently ``node``) after writing ``value`` into it."""
+    if _is_tree(node):
+        if not isinstance(value, Mapping):
+            raise _fail(path, value, f"wrong type, {_kind(value)}",
+                        f"a table [{path}] with keys " + ", ".join(node._fields))  # fmt: skip
+        for key, item in value.items():
+            if key not in node._fields:
+                raise unknown_key_error(f"{path}.{key}", item, path, node._fields)
+            node = node._replace(**{key: _build(getattr(node, key), f"{path}.{key}", item)})
+        return node
+    if _is_component_tuple(node):
+        kind = COMPONENTS[path.rsplit(".", 1)[-1]]
+        if not isinstance(value, (list, tuple)):
+            raise _fail(path, value, f"wrong type, {_kind(value)}",
+                        "an array of tables with " + ", ".join(kind._fields))  # fmt: skip
+        return tuple(_build_component(kind, f"{path}.{i}", v) for i, v in enumerate(value))
+    return _check_number(path, value, limits_for(path))
+
+
+class _Scenario:
+    """Params and SimConfig fields being assembled, one assignment at a time."""
+
+    def __init__(self) -> None:
+        self.params = default_params()
+        self.settings = dataclasses.asdict(SimConfig())
+
+    def assign(self, path: str, value: Any) -> None:
+        head, _, rest = path.partition(".")
+        if head in self.settings:
+            if rest:
+                raise _fail(path, value, f"{head} is a single value, it has no key {rest!r}",
+                            f"{head} = <value>")  # fmt: skip
+            self.settings[head] = _check_setting(head, value)
+        elif head in self.params._fields:
+            node = _resolve(self.params, path, value)
+            self.params = replace_path(self.params, path, _build(node, path, value))
+        else:
+            raise unknown_key_error(path, value, "", tuple(self.settings) + self.params._fields)
+
+    def assign_table(self, table: Mapping[str, Any]) -> None:
+        for key, value in table.items():
+            self.assign(key, value)
+
+
+# --------------------------------------------------------------------------------------------
+# Rules between keys
+
+
+def check_consistency(params: Params, config: SimConfig) -> None:
+    """Raise ConfigError where keys contradict each other (scalar ``params``, one flight).
+
+    Rules: at least one control tick; ``delay.input <= max_delay``; every sensor rate at most
+    ``control_rate`` (sensors sample at control ticks); ``metrics.eval_start`` before both
+    ``metrics.eval_end`` and ``duration``; ``t1 > t0`` for every ramp and sine.
+    """
+    if config.n_ticks < 1:
+        shortest = 0.5 / config.control_rate
+        allowed = f"duration >= {shortest:g} s at control_rate = {config.control_rate:g} Hz"
+        raise _fail("duration", config.duration, "shorter than one control tick", allowed)
+    delay = float(params.delay.input)
+    if delay > config.max_delay:
+        raise _fail("delay.input", delay, f"longer than max_delay = {config.max_delay:g} s",
+                    "delay.input <= max_delay (raise max_delay for longer delays)")  # fmt: skip
+    for name in params.sensors._fields:
+        if name.endswith("_rate"):
+            rate = float(getattr(params.sensors, name))
+            if rate > config.control_rate:
+                raise _fail(f"sensors.{name}", rate,
+                            f"faster than control_rate = {config.control_rate:g} Hz",
+                            "a rate <= control_rate (sensors sample at control ticks)")  # fmt: skip
+    start, end = float(params.metrics.eval_start), float(params.metrics.eval_end)
+    if not start < end:
+        raise _fail("metrics.eval_start", start, f"not before metrics.eval_end = {end:g}",
+                    "metrics.eval_start < metrics.eval_end")  # fmt: skip
+    if start >= config.duration:
+        raise _fail("metrics.eval_start", start,
+                    f"not before the end of the flight (duration = {config.duration:g} s)",
+                    "metrics.eval_start < duration")  # fmt: skip
+    for dof in params.trajectory._fields:
+        for family in ("ramps", "sines"):
+            for i, c in enumerate(getattr(getattr(params.trajectory, dof), family)):
+                if not float(c.t1) > float(c.t0):
+                    raise _fail(f"trajectory.{dof}.{family}.{i}.t1", float(c.t1),
+                                f"not after t0 = {float(c.t0):g}", "t1 > t0")  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Files and overrides
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The raw table of a TOML file; a missing file or bad syntax raises ConfigError (file:line)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: scenario file not found") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a UTF-8 text file") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read scenario file ({e.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        message = str(e)
+        where = re.search(r"\(at line (\d+), column (\d+)\)$", message)
+        if where:
+            line = where.group(1)
+            message = f"{message[: where.start()].rstrip()} (column {where.group(2)})"
+        else:  # "(at end of document)"
+            line = str(text.count("\n") + 1)
+            message = re.sub(r"\s*\(at end of document\)$", " at end of file", message)
+        raise ConfigError(f"{path}:{line}: malformed TOML: {message}") from None
+
+
+_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"delay.input=0.005"`` -> ``("delay.input", 0.005)``; the value is read as TOML."""
+    key, sep, raw = text.partition("=")
+    key, raw = key.strip(), raw.strip()
+    if not sep or not _KEY.fullmatch(key):
+        hint = " (give the scenario file before --set)" if text.endswith(".toml") else ""
+        raise ConfigError(
+            f"override {text!r}: expected key=value with a dotted key, e.g. delay.input=0.005{hint}"
+        )
+    try:
+        value = tomllib.loads(f"value = {raw}")["value"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # a bare word such as controller=pid
+    return key, value
+
+
+def scenario_from_table(
+    table: Mapping[str, Any], overrides: Iterable[str] = (), source: str | None = None
+) -> tuple[Params, SimConfig]:
+    """Parameters and static settings of a scenario given as nested tables, then the overrides.
+
+    Args:
+        table: the layout of a scenario file (as :func:`tomllib.loads` or :func:`scenario_dict`
+            give it); keys left out keep their defaults.
+        overrides: ``key=value`` strings, applied in order after the table.
+        source: where the table came from, to start its error messages (a file name).
+
+    Raises:
+        ConfigError: for any mistake in the table or the overrides (see the module docstring).
+    """
+    scenario = _Scenario()
+    try:
+        scenario.assign_table(table)
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+    for text in overrides:
+        key, value = parse_override(text)
+        try:
+            scenario.assign(key, value)
+        except ConfigError as e:
+            raise ConfigError(f"--set {e}") from None
+    config = SimConfig(**scenario.settings)
+    check_consistency(scenario.params, config)
+    return scenario.params, config
+
+
+def load_scenario(
+    path: str | Path | None = None, overrides: Iterable[str] = ()
+) -> tuple[Params, SimConfig]:
+    """Parameters and static settings of a scenario file (or the defaults), then the overrides.
+
+    Args:
+        path: a TOML scenario file, or None for the package defaults.
+        overrides: ``key=value`` strings such as ``"delay.input=0.005"``, applied in order.
+
+    Raises:
+        ConfigError: for any mistake in the file or the overrides (see the module docstring).
+    """
+    table = {} if path is None else read_toml(path)
+    return scenario_from_table(table, overrides, source=None if path is None else str(path))
+
+
+def scenario_dict(params: Params, config: SimConfig) -> dict[str, Any]:
+    """The scenario as nested tables, the layout a scenario file uses (for manifests, JSON)."""
+
+    def tables(node: Any) -> Any:
+        if _is_tree(node):
+            return {f: tables(getattr(node, f)) for f in node._fields}
+        if _is_component_tuple(node):
+            return [tables(c) for c in node]
+        return float(node)
+
+    return {**dataclasses.asdict(config), **tables(params)}

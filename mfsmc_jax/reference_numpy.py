@@ -1,0 +1,550 @@
+"""Independent NumPy float64 reference of the closed-loop PID flight (tests and benchmark baseline).
+
+Written from ``shared/REFERENCE.md`` sections 1-5 and the module docstrings, not from the JAX
+functions; it imports nothing from :mod:`mfsmc_jax` except the parameter types. A batch of B
+flights runs together: every signal is a float64 array whose last axis is the flight (shape
+``(B,)``, or ``(n, B)`` for n stacked signals), and a Python ``for`` loop walks the ticks.
+
+One tick k, ``t_k = k T`` with ``T = 1 / control_rate``:
+
+1. sensors: a sensor of rate r samples where ``floor(k r T + 1e-4)`` increases (and at k = 0),
+   otherwise holds. Gyro ``w + c b + s_g n`` (c = gyro_bias_scale); accelerometer
+   ``R^T (a + g e_z) + s_a g n`` with ``R = Rz(psi) Ry(theta) Rx(phi)`` (body to earth) and ``a``
+   the true acceleration of Eq. 15 at the current state; magnetometer ``psi + s_m n``;
+   ultrasonic ``z / (cos phi cos theta) + s_u n``. n: the given standard normals.
+2. estimator, backward Euler with ``alpha = tau / (tau + T)``: low-pass
+   ``y = alpha y + (1 - alpha) u``; complementary filter (Eq. 17)
+   ``a = alpha (a + T w) + (1 - alpha) meas``; filtered derivative
+   ``y = alpha y + (u - u_prev) / (tau + T)``; Levant differentiator on the altitude estimate,
+   Livne-Levant update, its output read before the update. All start converged on the true
+   initial state: filters on the initial altitude and angles, the differentiator on (z, zd, 0..),
+   the derivative filters at 0 with the true initial rates (no bias) as previous reading.
+3. PID per channel (z, phi, theta, psi): ``e = r - y``, ``D = alpha D + (y - y_prev)/(tau_d + T)``,
+   ``u = kp e + I - kd D``; ``I += ki T e`` unless u is at a channel limit and e pushes it further
+   out; output clipped to the channel limits.
+4. rotor commands ``T_cmd = clip(M^-1 U, 0, t_max)`` (M the X mixing matrix of plant.py).
+5. plant: RK4 over ``[t_k, t_k + f T)`` with ``T_cmd[k-m-1]`` and over ``[t_k + f T, t_{k+1})``
+   with ``T_cmd[k-m]``, where ``d = (m + f) T`` is the input delay.
+6. metrics (metrics.py) at ``t_k``, over the ticks in ``[eval_start, eval_end]``: RMS of the
+   true and estimated errors, RMS effort (U1 about the true ``m g``), fraction of ticks with a
+   clipped rotor, chattering ``sum |U_k - U_{k-1}| / (n T)`` (U_{-1} the trim); over the whole
+   flight: max and last true error; over ``t >= duration - final_window``: the oscillation index
+   ``(sum |e_k - e_{k-1}| - |e_last - e_first|) / min(final_window, duration)``. The PID has no
+   boundary layer, so ``bl_width_*`` and ``in_layer_*`` are NaN. A flight whose state is
+   non-finite, tilted beyond ``tilt_limit`` or with ``|z - z_ref| > z_error_limit`` is frozen
+   from that tick on and adds nothing more to its metrics.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+from mfsmc_jax.params import Params, SimConfig
+
+METRIC_NAMES = (
+    "rms_z", "rms_phi", "rms_theta", "rms_psi",
+    "rms_est_z", "rms_est_phi", "rms_est_theta", "rms_est_psi",
+    "max_z", "max_phi", "max_theta", "max_psi",
+    "final_z", "final_phi", "final_theta", "final_psi",
+    "effort_U1", "effort_U2", "effort_U3", "effort_U4",
+    "sat_frac",
+    "chatter_U1", "chatter_U2", "chatter_U3", "chatter_U4",
+    "bl_width_z", "bl_width_phi", "bl_width_theta", "bl_width_psi",
+    "in_layer_z", "in_layer_phi", "in_layer_theta", "in_layer_psi",
+    "osc_z", "osc_phi", "osc_theta", "osc_psi",
+    "diverged", "t_fail",
+)  # fmt: skip
+
+STATE_NAMES = (
+    "x", "y", "z", "phi", "theta", "psi", "xd", "yd", "zd", "phid", "thetad", "psid",
+    "T1", "T2", "T3", "T4",
+)  # fmt: skip
+EST_NAMES = (
+    "z", "zd", "zdd", "phi", "phid", "phidd", "theta", "thetad", "thetadd", "psi", "psid", "psidd",
+)  # fmt: skip
+DOFS = ("z", "phi", "theta", "psi")
+
+# Sign pattern of the X mixing (plant.py): U = diag(1, a, a, k) SIGNS T, a = L/sqrt 2, k = Ct/Cf.
+SIGNS = np.array(
+    [[1.0, 1.0, 1.0, 1.0], [1.0, -1.0, -1.0, 1.0], [-1.0, -1.0, 1.0, 1.0], [1.0, -1.0, 1.0, -1.0]]
+)
+SIGNS_INV = np.linalg.inv(SIGNS)
+
+LEVANT_LAMBDAS = (1.1, 1.5, 2.0, 3.0, 5.0, 8.0)  # lambda_0, lambda_1, ... (REFERENCE 4)
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters
+
+
+def _map_leaves(tree: Any, fn: Callable) -> Any:
+    """Map ``fn`` over the float leaves of a NamedTuple/tuple tree."""
+    if hasattr(tree, "_fields"):
+        return type(tree)(*(_map_leaves(v, fn) for v in tree))
+    if isinstance(tree, tuple):
+        return tuple(_map_leaves(v, fn) for v in tree)
+    return fn(tree)
+
+
+def _stack(trees: list) -> Any:
+    """Stack a list of parameter trees of float leaves into one tree of (B,) leaves."""
+    first = trees[0]
+    if hasattr(first, "_fields"):
+        return type(first)(*(_stack([t[i] for t in trees]) for i in range(len(first))))
+    if isinstance(first, tuple):
+        return tuple(_stack([t[i] for t in trees]) for i in range(len(first)))
+    return np.array([float(t) for t in trees])
+
+
+def _prepare(params: Params | list, batch: int) -> Params:
+    """Every leaf as a float64 array of shape () or (batch,)."""
+    if isinstance(params, list) or (isinstance(params, tuple) and not hasattr(params, "_fields")):
+        params = _stack(list(params))
+
+    def leaf(v):
+        a = np.asarray(v, dtype=np.float64)
+        if a.shape not in ((), (batch,)):
+            raise ValueError(f"parameter leaf of shape {a.shape}: expected () or ({batch},)")
+        return a
+
+    return _map_leaves(params, leaf)
+
+
+def _rows(values, batch: int) -> np.ndarray:
+    """Stack scalars or (B,) arrays into an (n, B) array."""
+    return np.stack([np.broadcast_to(np.asarray(v, dtype=np.float64), (batch,)) for v in values])
+
+
+# --------------------------------------------------------------------------------------------
+# Trajectory (values and rates; the PID needs no accelerations)
+
+
+def _quintic(u):
+    """s(u) = 10u^3 - 15u^4 + 6u^5 on [0, 1] (0 below, 1 above) and ds/du."""
+    c = np.clip(u, 0.0, 1.0)
+    return c**3 * (10.0 - 15.0 * c + 6.0 * c * c), 30.0 * c * c * (1.0 - c) ** 2
+
+
+def _quintic_area(u):
+    """Integral of s from 0 to u: c^4 (5/2 - 3c + c^2) with c = clip(u, 0, 1), plus max(u-1, 0)."""
+    c = np.clip(u, 0.0, 1.0)
+    return c**4 * (2.5 - 3.0 * c + c * c) + np.maximum(u - 1.0, 0.0)
+
+
+def _dof(traj, t):
+    """Desired value and rate of one DOF at times t (any shape broadcasting with the leaves)."""
+    x = traj.base + 0.0 * t
+    xd = 0.0 * x
+    for st in traj.steps:  # amp s((t - t0)/duration)
+        s, ds = _quintic((t - st.t0) / st.duration)
+        x, xd = x + st.amp * s, xd + st.amp * ds / st.duration
+    for rp in traj.ramps:  # rate on [t0, t1], corners rounded: x' = rate (s(u0) - s(u1))
+        u0, u1 = (t - rp.t0) / rp.blend, (t - rp.t1) / rp.blend
+        x = x + rp.rate * rp.blend * (_quintic_area(u0) - _quintic_area(u1))
+        xd = xd + rp.rate * (_quintic(u0)[0] - _quintic(u1)[0])
+    for sn in traj.sines:  # amp env(t) sin(2 pi f (t - t0))
+        w0 = 2.0 * math.pi * sn.freq
+        a, da = _quintic((t - sn.t0) / sn.fade)
+        b, db = _quintic((t - sn.t1 + sn.fade) / sn.fade)
+        env, denv = a - b, (da - db) / sn.fade
+        ph = w0 * (t - sn.t0)
+        x = x + sn.amp * env * np.sin(ph)
+        xd = xd + sn.amp * (denv * np.sin(ph) + env * w0 * np.cos(ph))
+    return x, xd
+
+
+# --------------------------------------------------------------------------------------------
+# Plant
+
+
+def _rotate_to_earth(v, phi, theta, psi):
+    """R v with R = Rz(psi) Ry(theta) Rx(phi), applied as three elementary rotations."""
+    x, y, z = v
+    c, s = np.cos(phi), np.sin(phi)
+    y, z = c * y - s * z, s * y + c * z
+    c, s = np.cos(theta), np.sin(theta)
+    x, z = c * x + s * z, -s * x + c * z
+    c, s = np.cos(psi), np.sin(psi)
+    x, y = c * x - s * y, s * x + c * y
+    return x, y, z
+
+
+def _rotation_matrices(phi, theta, psi):
+    """R = Rz(psi) @ Ry(theta) @ Rx(phi), shape (B, 3, 3)."""
+    def elementary(angle, i, j):
+        r = np.zeros(angle.shape + (3, 3))
+        r[:, 0, 0] = r[:, 1, 1] = r[:, 2, 2] = 1.0
+        c, s = np.cos(angle), np.sin(angle)
+        r[:, i, i], r[:, j, j], r[:, i, j], r[:, j, i] = c, c, -s, s
+        return r
+
+    return elementary(psi, 0, 1) @ elementary(theta, 2, 0) @ elementary(phi, 1, 2)
+
+
+class _Plant:
+    """True-plant constants and the state derivative; X is (16, B): rows in STATE_NAMES order."""
+
+    def __init__(self, p, act, batch):
+        self.m = p.mass * p.mass_scale
+        self.inertia = _rows((p.Ix * p.inertia_scale, p.Iy * p.inertia_scale,
+                              p.Iz * p.inertia_scale), batch)  # fmt: skip
+        a = p.arm / math.sqrt(2.0)
+        self.scale = _rows((1.0, a, a, p.ct / p.cf), batch)  # U = scale * (SIGNS @ T)
+        self.g, self.kt, self.kr, self.t_max = p.g, p.kt, p.kr, p.t_max
+        self.tau = act.tau
+        # Channel limits: U1 in [0, 4 Tmax]; each moment from two rotors at Tmax, two at 0.
+        self.hi = _rows((2.0, a, a, p.ct / p.cf), batch) * 2.0 * p.t_max
+        self.lo = -self.hi
+        self.lo[0] = 0.0
+
+    def mix(self, T):
+        return self.scale * (SIGNS @ T)
+
+    def unmix(self, U):
+        return SIGNS_INV @ (U / self.scale)
+
+    def accelerations(self, X):
+        """Linear (3, B) and angular (3, B) accelerations of Eqs. 15-16 with drag."""
+        U = self.mix(X[12:16])
+        f = U[0] / self.m
+        ex, ey, ez = _rotate_to_earth((0.0, 0.0, 1.0), X[3], X[4], X[5])
+        c = self.kt / self.m
+        lin = np.stack((f * ex - c * X[6], f * ey - c * X[7], f * ez - self.g - c * X[8]))
+        w = X[9:12]
+        Ix, Iy, Iz = self.inertia
+        coupling = np.stack(((Iy - Iz) * w[1] * w[2], (Iz - Ix) * w[0] * w[2],
+                             (Ix - Iy) * w[0] * w[1]))  # fmt: skip
+        ang = (U[1:4] + coupling - self.kr * w * np.abs(w)) / self.inertia
+        return lin, ang
+
+    def rates(self, X, cmd):
+        dX = np.empty_like(X)
+        dX[0:6] = X[6:12]
+        dX[6:9], dX[9:12] = self.accelerations(X)
+        dX[12:16] = (cmd - X[12:16]) / self.tau
+        return dX
+
+    def rk4(self, X, cmd, h, n):
+        """n classical RK4 steps of length h (scalar or (B,)) with the rotor command held."""
+        for _ in range(n):
+            k1 = self.rates(X, cmd)
+            k2 = self.rates(X + 0.5 * h * k1, cmd)
+            k3 = self.rates(X + 0.5 * h * k2, cmd)
+            k4 = self.rates(X + h * k3, cmd)
+            X = X + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return X
+
+
+# --------------------------------------------------------------------------------------------
+# Estimator pieces
+
+
+def _levant(zs: np.ndarray, f, L, T: float) -> np.ndarray:
+    """Livne-Levant step of Levant's recursive differentiator of order n = len(zs) - 1.
+
+    With ``v_{-1} = f``: ``phi_i = -lam_{n-i} L^{1/(n-i+1)} |e_i|^{(n-i)/(n-i+1)} sign(e_i)``,
+    ``e_i = z_i - v_{i-1}``, ``v_i = phi_i + z_{i+1}`` (i < n), ``phi_n = -lam_0 L sign(e_n)``;
+    ``z_i <- z_i + T phi_i + sum_{j=1}^{n-i} T^j / j! z_{i+j}``.
+    """
+    n = zs.shape[0] - 1
+    corr = np.empty_like(zs)
+    v = f
+    for i in range(n + 1):
+        r = n - i  # remaining order
+        e = zs[i] - v
+        gain = LEVANT_LAMBDAS[r] * L ** (1.0 / (r + 1))
+        corr[i] = -gain * np.abs(e) ** (r / (r + 1)) * np.sign(e)
+        if i < n:
+            v = corr[i] + zs[i + 1]
+    new = zs + T * corr
+    for i in range(n):
+        for j in range(1, n - i + 1):
+            new[i] += T**j / math.factorial(j) * zs[i + j]
+    return new
+
+
+# --------------------------------------------------------------------------------------------
+# Closed loop
+
+
+@functools.cache
+def _noise_fn(n_ticks: int):
+    """Jitted keys (B,) -> normals (B, n_ticks, 8), one compile per n_ticks and batch size."""
+    import jax
+    import jax.numpy as jnp
+
+    def one(key):
+        ticks = jnp.arange(n_ticks)
+        return jax.vmap(lambda k: jax.random.normal(jax.random.fold_in(key, k), (8,)))(ticks)
+
+    return jax.jit(jax.vmap(one))
+
+
+def noise_for(keys, n_ticks: int) -> np.ndarray:
+    """The JAX flights' standard normals, shape (n_ticks, 8, B).
+
+    Row k of flight b is ``jax.random.normal(fold_in(keys[b], k), (8,))`` (sensors.py): gyro
+    phi, theta, psi; accelerometer x, y, z; magnetometer; ultrasonic. ``keys``: typed keys of
+    shape (B,) or raw uint32 keys of shape (B, 2); a single key gives B = 1. The dtype is JAX's
+    default float (float32, or float64 under ``jax.enable_x64``).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    keys = jnp.asarray(keys)
+    typed = jax.dtypes.issubdtype(keys.dtype, jax.dtypes.prng_key)
+    if keys.ndim == (0 if typed else 1):
+        keys = keys[None]
+    out = np.asarray(_noise_fn(int(n_ticks))(keys))  # (B, n_ticks, 8)
+    return np.ascontiguousarray(np.transpose(out, (1, 2, 0)))
+
+
+def simulate_numpy(
+    params: Params | list,
+    noise: np.ndarray | Callable[[int], np.ndarray],
+    config: SimConfig,
+    trace: bool = False,
+) -> dict[str, np.ndarray]:
+    """Run B PID flights of ``config.n_ticks`` ticks in float64.
+
+    Args:
+        params: one :class:`Params` whose leaves are floats or (B,) arrays, or a list of B Params.
+        noise: standard normals, shape (n_ticks, 8, B) (see :func:`noise_for`), or a function of
+            the tick k returning its (8, B) normals.
+        config: static settings (controller must be "pid"; control_rate, duration, substeps,
+            smd_order and feedback, "estimated" or "true", are used; the delay history is sized
+            from the delays themselves).
+        trace: also return every tick's signals under ``"trace"``: a dict of (n_ticks, B) arrays
+            named as ``closed_loop.trace_columns`` names them (t, true states, ``<name>_est``,
+            ``<dof>_ref``, U1..U4).
+
+    Returns:
+        dict of the :class:`~mfsmc_jax.metrics.FlightMetrics` names, each of shape (B,).
+    """
+    if config.controller != "pid":
+        raise ValueError(f"the NumPy reference runs the PID only, not {config.controller!r}")
+    feedback = getattr(config, "feedback", "estimated")
+    if feedback not in ("estimated", "true"):
+        raise ValueError(f"feedback must be 'estimated' or 'true', not {feedback!r}")
+    n_ticks = config.n_ticks
+    if callable(noise):
+        first = np.asarray(noise(0))  # called once per tick: a generator may draw fresh normals
+        noise_at = lambda k: first if k == 0 else noise(k)  # noqa: E731
+    else:
+        if np.shape(noise)[0] < n_ticks:
+            raise ValueError(f"noise has {np.shape(noise)[0]} ticks, the flight {n_ticks}")
+        first, noise_at = noise[0], noise.__getitem__
+    B = np.shape(first)[-1]
+    P = _prepare(params, B)
+    T = 1.0 / config.control_rate
+    pl = _Plant(P.plant, P.actuator, B)
+    sp, ep, mp = P.sensors, P.estimator, P.metrics
+
+    # Reference table (n_ticks, B) per DOF; t as float64 ticks.
+    t_all = np.arange(n_ticks)[:, None] * T
+    traj = P.trajectory
+    refs = [np.broadcast_to(_dof(getattr(traj, d), t_all)[0], (n_ticks, B)) for d in DOFS]
+    ref0 = [_dof(getattr(traj, d), np.zeros(1)) for d in DOFS]
+
+    # Initial state: hover trim on the reference at t = 0 plus offsets; rotors at m g / 4.
+    o = P.initial
+    X = np.zeros((16, B))
+    X[2], X[8] = ref0[0][0] + o.z, ref0[0][1] + o.zd
+    offsets = ((o.phi, o.phid), (o.theta, o.thetad), (o.psi, o.psid))
+    for i, (off, offd) in enumerate(offsets):
+        X[3 + i], X[9 + i] = ref0[1 + i][0] + off, ref0[1 + i][1] + offd
+    X[12:16] = pl.m * pl.g / 4.0
+
+    # Sensor schedule (4 groups: gyro, acc, mag, sonar) and noise sigmas.
+    kk = np.arange(n_ticks)[:, None]
+    due = []
+    for rate in (sp.gyro_rate, sp.acc_rate, sp.mag_rate, sp.sonar_rate):
+        count = np.floor(kk * (rate * T) + 1e-4) * np.ones(B)
+        d = np.ones((n_ticks, B), bool)
+        d[1:] = count[1:] > count[:-1]
+        due.append(d)
+    due = np.stack(due, axis=1)[:, [0, 0, 0, 1, 1, 1, 2, 3]]  # (n_ticks, 8, B)
+    any_due = due.any(axis=(1, 2))
+    sc = sp.noise_scale
+    sigma = _rows([sc * sp.gyro_sigma] * 3 + [sc * sp.acc_sigma * P.plant.g] * 3
+                  + [sc * sp.mag_sigma, sc * sp.sonar_sigma], B)  # fmt: skip
+    bias = _rows((sp.gyro_bias_phi, sp.gyro_bias_theta, sp.gyro_bias_psi), B)
+    bias = bias * getattr(sp, "gyro_bias_scale", 1.0)
+    held = np.zeros((8, B))
+
+    # Estimator, converged on the true initial state.
+    a_alt = ep.alt_tau / (ep.alt_tau + T)
+    a_cf = ep.cf_tau / (ep.cf_tau + T)
+    a_acc = ep.angacc_tau / (ep.angacc_tau + T)
+    alt = X[2].copy()
+    ang = X[3:6].copy()  # complementary filter outputs phi, theta, psi
+    angacc = np.zeros((3, B))
+    gyro_prev = X[9:12].copy()
+    n = config.smd_order
+    smd = np.zeros((n + 1, B))
+    smd[0], smd[1] = X[2], X[8]
+
+    # PID (channels z, phi, theta, psi as rows).
+    gains = [P.pid.z, P.pid.phi, P.pid.theta, P.pid.psi]
+    kp, ki, kd = (_rows([getattr(g, f) for g in gains], B) for f in ("kp", "ki", "kd"))
+    tau_d = _rows([g.tau_d for g in gains], B)
+    a_d = tau_d / (tau_d + T)
+    integ = np.zeros((4, B))
+    integ[0] = P.model.mass * P.model.g
+    deriv = np.zeros((4, B))
+    y_prev = np.stack((X[2], X[3], X[4], X[5]))
+
+    # Delay: d = (m + f) T; history of rotor commands by tick, pre-filled with the trim.
+    ratio = np.broadcast_to(P.delay.input / T, (B,))
+    m_del = np.floor(ratio + 1e-6).astype(np.int64)
+    switch = np.clip(ratio - m_del, 0.0, 1.0) * T
+    n_hist = int(m_del.max()) + 2
+    hist = np.repeat(X[12:16][None], n_hist, axis=0)  # (n_hist, 4, B)
+    cols = np.arange(B)
+    h1, h2 = switch / config.substeps, (T - switch) / config.substeps
+
+    # Metrics.
+    hover = pl.m * pl.g
+    n_eval = np.zeros(B)
+    sq_true, sq_est, sq_eff = np.zeros((4, B)), np.zeros((4, B)), np.zeros((4, B))
+    max_true, last_true = np.zeros((4, B)), np.zeros((4, B))
+    n_sat = np.zeros(B)
+    u_prev = pl.mix(X[12:16])  # the trim input before the first tick
+    tv = np.zeros((4, B))
+    final_from = config.duration - mp.final_window
+    fin_started = np.zeros(B, bool)
+    fin_first, fin_tv = np.zeros((4, B)), np.zeros((4, B))
+    diverged = np.zeros(B, bool)
+    t_fail = np.full(B, np.inf)
+
+    rec = {}
+    if trace:
+        names = ["t", *STATE_NAMES, *(f"{e}_est" for e in EST_NAMES),
+                 *(f"{d}_ref" for d in DOFS), "U1", "U2", "U3", "U4"]  # fmt: skip
+        rec = {name: np.empty((n_ticks, B)) for name in names}
+
+    with np.errstate(all="ignore"):  # diverged flights may go non-finite; they are masked
+        for k in range(n_ticks):
+            t = k * T
+            r = np.stack([refs[0][k], refs[1][k], refs[2][k], refs[3][k]])
+
+            # Sensors (zero-order holds).
+            if any_due[k]:
+                lin, _ = pl.accelerations(X)
+                spec = lin.copy()
+                spec[2] += pl.g
+                R = _rotation_matrices(X[3], X[4], X[5])
+                body = np.einsum("bji,jb->ib", R, spec)  # R^T (a + g e_z)
+                clean = np.concatenate(
+                    (X[9:12] + bias, body, X[5][None], (X[2] / (np.cos(X[3]) * np.cos(X[4])))[None])
+                )
+                held = np.where(due[k], clean + sigma * noise_at(k), held)
+            gyro, acc = held[0:3], held[3:6]
+
+            # Estimator.
+            phi_acc = np.arctan2(acc[1], acc[2])
+            theta_acc = np.arctan2(-acc[0], np.hypot(acc[1], acc[2]))
+            alt = a_alt * alt + (1.0 - a_alt) * held[7]
+            meas = np.stack((phi_acc, theta_acc, held[6]))
+            ang = a_cf * (ang + T * gyro) + (1.0 - a_cf) * meas
+            angacc = a_acc * angacc + (gyro - gyro_prev) / (ep.angacc_tau + T)
+            gyro_prev = gyro
+            zdd_est = smd[2] if n >= 2 else np.zeros(B)
+            # What the controller sees, rows in EST_NAMES order (z, zd, zdd, phi, phid, ...);
+            # the differentiator's outputs are its states before this tick's update.
+            est = np.stack((alt, smd[1], zdd_est, ang[0], gyro[0], angacc[0],
+                            ang[1], gyro[1], angacc[1], ang[2], gyro[2], angacc[2]))  # fmt: skip
+            smd = _levant(smd, alt, ep.smd_L, T)
+            if feedback == "true":  # perfect state knowledge replaces the estimate
+                lin, angd = pl.accelerations(X)
+                est = np.stack((X[2], X[8], lin[2], X[3], X[9], angd[0],
+                                X[4], X[10], angd[1], X[5], X[11], angd[2]))  # fmt: skip
+
+            # PID.
+            y = est[0::3]  # z, phi, theta, psi
+            e = r - y
+            deriv = a_d * deriv + (y - y_prev) / (tau_d + T)
+            y_prev = y
+            u = kp * e + integ - kd * deriv
+            hold = ((u >= pl.hi) & (e > 0.0)) | ((u <= pl.lo) & (e < 0.0))
+            integ = np.where(hold, integ, integ + ki * T * e)
+            U = np.clip(u, pl.lo, pl.hi)
+
+            # Rotor commands and the delayed pair.
+            raw = pl.unmix(U)
+            sat = ((raw < 0.0) | (raw > pl.t_max)).any(axis=0)
+            hist[k % n_hist] = np.clip(raw, 0.0, pl.t_max)
+            cmd_after = hist[(k - m_del) % n_hist, :, cols].T
+            cmd_before = hist[(k - m_del - 1) % n_hist, :, cols].T
+
+            # Metrics and divergence at t_k.
+            err = X[2:6] - r
+            est_err = y - r
+            bad = (~np.isfinite(X[:12])).any(axis=0)
+            bad |= (np.abs(X[3]) > mp.tilt_limit) | (np.abs(X[4]) > mp.tilt_limit)
+            bad |= np.abs(err[0]) > mp.z_error_limit
+            alive = ~(diverged | bad)
+            w = (alive & (t >= mp.eval_start) & (t <= mp.eval_end)).astype(np.float64)
+            err0, est0 = np.where(alive, err, 0.0), np.where(alive, est_err, 0.0)
+            effort = np.stack((U[0] - hover, U[1], U[2], U[3]))
+            n_eval += w
+            sq_true += w * err0**2
+            sq_est += w * est0**2
+            sq_eff += w * np.where(alive, effort, 0.0) ** 2
+            in_final = alive & (t >= final_from)
+            fin_tv += (in_final & fin_started) * np.where(alive, np.abs(err - last_true), 0.0)
+            fin_first = np.where(in_final & ~fin_started, err, fin_first)
+            fin_started |= in_final
+            max_true = np.where(alive, np.maximum(max_true, np.abs(err)), max_true)
+            last_true = np.where(alive, err, last_true)
+            n_sat += w * sat
+            tv += w * np.where(alive, np.abs(U - u_prev), 0.0)
+            u_prev = np.where(alive, U, u_prev)
+            t_fail = np.where(~diverged & bad, t, t_fail)
+            diverged = diverged | bad
+
+            if trace:
+                rec["t"][k] = t
+                for i, name in enumerate(STATE_NAMES):
+                    rec[name][k] = X[i]
+                for i, name in enumerate(EST_NAMES):
+                    rec[f"{name}_est"][k] = est[i]
+                for i, d in enumerate(DOFS):
+                    rec[f"{d}_ref"][k] = r[i]
+                for i in range(4):
+                    rec[f"U{i + 1}"][k] = U[i]
+
+            # Plant over [t_k, t_k+1): two RK4 pieces split at the delayed switch.
+            X_new = pl.rk4(X, cmd_before, h1, config.substeps)
+            X_new = pl.rk4(X_new, cmd_after, h2, config.substeps)
+            X = np.where(diverged, X, X_new)
+
+    cnt = np.maximum(n_eval, 1.0)
+    out = {}
+    for prefix, sums in (("rms_", sq_true), ("rms_est_", sq_est)):
+        for i, d in enumerate(DOFS):
+            out[prefix + d] = np.sqrt(sums[i] / cnt)
+    for i, d in enumerate(DOFS):
+        out["max_" + d] = max_true[i]
+    for i, d in enumerate(DOFS):
+        out["final_" + d] = last_true[i]
+    for i in range(4):
+        out[f"effort_U{i + 1}"] = np.sqrt(sq_eff[i] / cnt)
+    out["sat_frac"] = n_sat / cnt
+    for i in range(4):
+        out[f"chatter_U{i + 1}"] = tv[i] / (cnt * T)
+    for prefix in ("bl_width_", "in_layer_"):  # no boundary layer in a PID
+        for d in DOFS:
+            out[prefix + d] = np.full(B, np.nan)
+    window = np.minimum(mp.final_window, config.duration)
+    for i, d in enumerate(DOFS):
+        out["osc_" + d] = np.maximum(fin_tv[i] - np.abs(last_true[i] - fin_first[i]), 0.0) / window
+    out["diverged"] = diverged
+    out["t_fail"] = t_fail
+    if trace:
+        out["trace"] = rec
+    return out

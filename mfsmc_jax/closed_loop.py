@@ -161,7 +161,7 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     n = config.n_ticks
     if trace_every <= 0:
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, jnp.arange(n))
-        return FlightResult(metrics.finalize(carry.acc, config.dt), None)
+        return FlightResult(metrics.finalize(carry.acc, config.dt, jnp.minimum(params.metrics.final_window, config.duration)), None)
 
     n_rows, rest = divmod(n, trace_every)
 
@@ -175,7 +175,7 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     if rest:
         ks = n_rows * trace_every + jnp.arange(rest)
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, ks)
-    return FlightResult(metrics.finalize(carry.acc, config.dt), rows)
+    return FlightResult(metrics.finalize(carry.acc, config.dt, jnp.minimum(params.metrics.final_window, config.duration)), rows)
 
 
 simulate_jit = jax.jit(simulate, static_argnames=("config", "trace_every"))

@@ -12,9 +12,11 @@ total variation of the controller output per second, ``sum_k |U_k - U_{k-1}| / T
 [N/s, N m/s]; the mean boundary-layer width per DOF and the fraction of ticks with the sliding
 variable inside it, ``|S| <= phi`` (NaN for laws without a boundary layer).
 
-For the stability classification: an oscillation index per DOF, the standard deviation of the
-true tracking error over the last ``final_window`` seconds of the flight (m, rad): a flight that
-settles has a small one, a sustained oscillation or chattering a large one.
+For the stability classification: an oscillation index per DOF over the last ``final_window``
+seconds of the flight, the excess total variation of the true tracking error per second,
+``(sum_k |e_k - e_{k-1}| - |e_end - e_start|) / final_window`` [m/s, rad/s]. A monotone settle
+(however slow) scores 0; an oscillation of amplitude A and frequency f scores about ``4 A f``;
+chattering and noise-driven jitter score what they add to the path length.
 """
 
 from __future__ import annotations
@@ -40,9 +42,9 @@ class Accumulators(NamedTuple):
     tv: tuple  # total variation of U1..U4 in the window
     bl_sum: tuple  # sums of boundary-layer widths, per DOF
     n_in_layer: tuple  # ticks with |S| <= phi, per DOF
-    n_final: jnp.ndarray  # ticks in the final window
-    fin_sum: tuple  # sums of true errors in the final window, per DOF
-    fin_sq: tuple  # sums of squared true errors in the final window, per DOF
+    fin_started: jnp.ndarray  # bool: the final window has begun
+    fin_first: tuple  # true error at the first tick of the final window, per DOF
+    fin_tv: tuple  # total variation of the true error inside the final window, per DOF
     diverged: jnp.ndarray  # bool
     t_fail: jnp.ndarray  # time of divergence [s], inf if none
 
@@ -97,7 +99,7 @@ def init(u0: tuple) -> Accumulators:
     four = (z, z, z, z)
     return Accumulators(
         z, four, four, four, four, four, z, tuple(u0), four, four, four,
-        z, four, four, jnp.zeros((), bool), z + jnp.inf,
+        jnp.zeros((), bool), four, four, jnp.zeros((), bool), z + jnp.inf,
     )  # fmt: skip
 
 
@@ -129,7 +131,8 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
     alive = ~(acc.diverged | diverged_now)
     inside = alive & (t >= mp.eval_start) & (t <= mp.eval_end)
     w = inside.astype(acc.n_eval.dtype)
-    wf = (alive & (t >= t_end - mp.final_window)).astype(w.dtype)
+    in_final = alive & (t >= t_end - mp.final_window)
+    step_in_final = (in_final & acc.fin_started).astype(w.dtype)
     safe = lambda v: jnp.where(alive, v, 0.0)  # noqa: E731 - keeps NaNs out of the sums
     in_layer = tuple((jnp.abs(s) <= p).astype(w.dtype) for s, p in zip(sig.S, sig.layer))
     return Accumulators(
@@ -146,22 +149,27 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
         tv=tuple(a + w * safe(jnp.abs(u - p)) for a, u, p in zip(acc.tv, sig.U, acc.u_prev)),
         bl_sum=tuple(a + w * safe(p) for a, p in zip(acc.bl_sum, sig.layer)),
         n_in_layer=tuple(a + w * f for a, f in zip(acc.n_in_layer, in_layer)),
-        n_final=acc.n_final + wf,
-        fin_sum=tuple(a + wf * safe(e) for a, e in zip(acc.fin_sum, true_err)),
-        fin_sq=tuple(a + wf * safe(e) ** 2 for a, e in zip(acc.fin_sq, true_err)),
+        fin_started=acc.fin_started | in_final,
+        fin_first=tuple(
+            jnp.where(in_final & ~acc.fin_started, e, a) for a, e in zip(acc.fin_first, true_err)
+        ),
+        fin_tv=tuple(
+            a + step_in_final * safe(jnp.abs(e - p))
+            for a, e, p in zip(acc.fin_tv, true_err, acc.last_true)
+        ),
         diverged=acc.diverged | diverged_now,
         t_fail=jnp.where(~acc.diverged & diverged_now, t, acc.t_fail),
     )
 
 
-def finalize(acc: Accumulators, dt: float) -> FlightMetrics:
+def finalize(acc: Accumulators, dt: float, final_window) -> FlightMetrics:
     n = jnp.maximum(acc.n_eval, 1.0)
-    nf = jnp.maximum(acc.n_final, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
     layer = tuple(b / n for b in acc.bl_sum)
     frac_in = tuple(jnp.where(jnp.isnan(b), jnp.nan, c / n) for b, c in zip(layer, acc.n_in_layer))
-    std = tuple(
-        jnp.sqrt(jnp.maximum(q / nf - (s / nf) ** 2, 0.0)) for s, q in zip(acc.fin_sum, acc.fin_sq)
+    osc = tuple(
+        jnp.maximum(tv - jnp.abs(last - first), 0.0) / final_window
+        for tv, first, last in zip(acc.fin_tv, acc.fin_first, acc.last_true)
     )
     return FlightMetrics(
         *rms(acc.sq_true),
@@ -173,7 +181,7 @@ def finalize(acc: Accumulators, dt: float) -> FlightMetrics:
         *(v / (n * dt) for v in acc.tv),
         *layer,
         *frac_in,
-        *std,
+        *osc,
         acc.diverged,
         acc.t_fail,
     )

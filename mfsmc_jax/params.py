@@ -76,6 +76,7 @@ class SensorParams(NamedTuple):
     gyro_bias_phi: float = 0.01  # rad/s
     gyro_bias_theta: float = 0.01  # rad/s
     gyro_bias_psi: float = 0.01  # rad/s
+    gyro_bias_scale: float = 1.0  # multiplies the three biases (one axis to sweep them together)
     noise_scale: float = 1.0  # multiplies every sigma
 
 
@@ -475,6 +476,7 @@ LIMITS: dict[str, Interval] = {
     "sensors.*_rate": POSITIVE,
     "sensors.*_sigma": NONNEG,
     "sensors.noise_scale": NONNEG,
+    "sensors.gyro_bias_scale": FINITE,
     "sensors.gyro_bias_*": FINITE,
     "estimator.*": POSITIVE,
     "model.uncertainty": Interval(0.0, 0.99),

@@ -3,7 +3,7 @@
 =============  ==========================================================  ====================
 sensor         signal                                                      noise sigma
 =============  ==========================================================  ====================
-gyroscope      Euler rates (phid, thetad, psid) + bias                     gyro_sigma [rad/s]
+gyroscope      Euler rates (phid, thetad, psid) + bias x gyro_bias_scale   gyro_sigma [rad/s]
 accelerometer  specific force in the body frame, ``R^T (a + g e_z)``        acc_sigma [g]
 magnetometer   yaw angle psi                                               mag_sigma [rad]
 ultrasonic     slant range to a flat floor, ``z / (cos phi cos theta)``     sonar_sigma [m]
@@ -70,9 +70,9 @@ def ideal(s: PlantState, p: QuadParams, sp: SensorParams) -> Measurement:
     r23 = cphi * sth * spsi - sphi * cpsi
     r33 = cphi * cth
     return Measurement(
-        gyro_phi=s.phid + sp.gyro_bias_phi,
-        gyro_theta=s.thetad + sp.gyro_bias_theta,
-        gyro_psi=s.psid + sp.gyro_bias_psi,
+        gyro_phi=s.phid + sp.gyro_bias_scale * sp.gyro_bias_phi,
+        gyro_theta=s.thetad + sp.gyro_bias_scale * sp.gyro_bias_theta,
+        gyro_psi=s.psid + sp.gyro_bias_scale * sp.gyro_bias_psi,
         acc_x=r11 * ax + r21 * ay + r31 * az,
         acc_y=r12 * ax + r22 * ay + r32 * az,
         acc_z=r13 * ax + r23 * ay + r33 * az,

@@ -1,0 +1,81 @@
+"""Closed-loop throughput: JAX (lax.scan + vmap, sharded over CPU cores) against a NumPy loop.
+
+    python benchmarks/throughput.py [--controller pid] [--duration 2] [--batches 1 256 4096 16384]
+                                    [--numpy-batch 4096] [--numpy-duration 0.5] [--devices N]
+
+Measures closed-loop ticks per second (flights x ticks / wall time) of the default flight for
+each batch size, compile time apart, with the batch split over all CPU cores as JAX devices; then
+the same flights with the vectorised NumPy implementation of the same loop
+(:mod:`mfsmc_jax.reference_numpy`: batch over flights, Python loop over ticks), and prints the
+ratio from the same run. The NumPy loop is fed precomputed noise (its generation is not timed);
+the JAX flights draw theirs inside the loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--controller", default="pid")
+    ap.add_argument("--duration", type=float, default=2.0)
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 256, 4096, 16384])
+    ap.add_argument("--numpy-batch", type=int, default=4096)
+    ap.add_argument("--numpy-duration", type=float, default=0.5)
+    ap.add_argument("--devices", type=int, default=os.cpu_count())
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+
+    from mfsmc_jax.parallel import use_cpu_devices
+
+    use_cpu_devices(args.devices)
+    import jax
+    import numpy as np
+
+    import mfsmc_jax as mj
+    from mfsmc_jax.parallel import run_batch
+    from mfsmc_jax.reference_numpy import noise_for, simulate_numpy
+
+    base = mj.default_params()
+    cfg = mj.SimConfig(controller=args.controller, duration=args.duration)
+    n_dev = len(jax.local_devices())
+    print(f"JAX {jax.__version__}, {n_dev} x {jax.local_devices()[0].device_kind}, "
+          f"controller {args.controller}, {cfg.n_ticks} ticks per flight")  # fmt: skip
+    print(f"{'batch':>7} {'devices':>7} {'compile [s]':>11} {'run [s]':>9} {'ticks/s':>12}")
+    best = {}
+    for b in args.batches:
+        devices = n_dev if b % n_dev == 0 else 1
+        params = jax.tree.map(lambda x: np.full((b,), x, np.float32), base)
+        ids = np.arange(b)
+        t0 = time.perf_counter()
+        run_batch(params, ids, 0, cfg, devices)
+        first = time.perf_counter() - t0
+        runs = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            run_batch(params, ids, 0, cfg, devices)
+            runs.append(time.perf_counter() - t0)
+        run = min(runs)
+        best[b] = b * cfg.n_ticks / run
+        print(f"{b:>7} {devices:>7} {first - run:>11.2f} {run:>9.3f} {best[b]:>12,.0f}")
+
+    nb = args.numpy_batch
+    ncfg = mj.SimConfig(controller="pid", duration=args.numpy_duration)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(0), i))(np.arange(nb))
+    noise = noise_for(keys, ncfg.n_ticks)
+    t0 = time.perf_counter()
+    simulate_numpy(base, noise, ncfg)
+    t_np = time.perf_counter() - t0
+    np_rate = nb * ncfg.n_ticks / t_np
+    print(f"NumPy loop: batch {nb}, {ncfg.n_ticks} ticks: {t_np:.2f} s, {np_rate:,.0f} ticks/s")
+    largest = max(args.batches)
+    same = nb if nb in best else largest
+    print(f"ratio JAX/NumPy at batch {same}: {best[same] / np_rate:.1f}x; "
+          f"JAX at the largest batch ({largest}): {best[largest]:,.0f} ticks/s")
+
+
+if __name__ == "__main__":
+    main()

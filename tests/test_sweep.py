@@ -1,0 +1,205 @@
+"""Sweep engine: reproducibility across chunking, devices and interruption; validation; classes."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mfsmc_jax import sweep
+from mfsmc_jax.config import ConfigError
+from mfsmc_jax.results import load_manifest, load_results
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL = """
+[scenario]
+duration = 0.5
+[sweep]
+controllers = ["pid", "mfsmc_state"]
+seeds = 3
+seed = 11
+[sweep.grid]
+"delay.input" = [0.0, 0.0071]
+[sweep.random]
+"plant.mass_scale" = { uniform = [0.9, 1.1] }
+"""
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory) -> tuple[sweep.Sweep, Path]:
+    d = tmp_path_factory.mktemp("sweep")
+    path = d / "small.toml"
+    path.write_text(SMALL)
+    return sweep.load_sweep(path), path
+
+
+@pytest.fixture(scope="module")
+def reference_run(small, tmp_path_factory) -> pd.DataFrame:
+    sw, _ = small
+    return sweep.run_sweep(sw, tmp_path_factory.mktemp("ref"), chunk_size=4, progress=False)
+
+
+def test_table_shape_and_columns(small, reference_run):
+    sw, _ = small
+    t = reference_run
+    assert len(t) == sw.n_flights == 2 * 2 * 3
+    for col in ["controller", "seed", "delay.input", "plant.mass_scale", "status", "t_fail",
+                "rms_z", "rms_phi", "rms_theta", "rms_psi", "chatter_U2", "osc_phi"]:  # fmt: skip
+        assert col in t.columns
+    assert set(t["status"]) <= set(sweep.STATUSES)
+    # Flight i is grid point i // seeds and seed i % seeds, for every law alike.
+    pid = t[t.controller == "pid"].reset_index(drop=True)
+    smc = t[t.controller == "mfsmc_state"].reset_index(drop=True)
+    assert list(pid["seed"]) == [0, 1, 2] * 2
+    assert list(pid["delay.input"]) == [0.0] * 3 + [0.0071] * 3
+    np.testing.assert_array_equal(pid["plant.mass_scale"], smc["plant.mass_scale"])
+    assert pid["plant.mass_scale"].between(0.9, 1.1).all()
+    assert pid["plant.mass_scale"].nunique() == 6  # a fresh draw per flight
+
+
+def test_same_table_for_other_chunk_size(small, reference_run, tmp_path):
+    sw, _ = small
+    other = sweep.run_sweep(sw, tmp_path / "c5", chunk_size=5, progress=False)
+    pd.testing.assert_frame_equal(reference_run, other)
+
+
+def test_interrupted_then_resumed_equals_uninterrupted(small, reference_run, tmp_path):
+    sw, _ = small
+    out = tmp_path / "resumed"
+    part = sweep.run_sweep(sw, out, chunk_size=4, progress=False, max_chunks=2)
+    assert len(part) == 6 and not (out / "results.parquet").exists()  # pid 0-3 and 4-5
+    assert load_manifest(out)["finished"] is False
+    with pytest.raises(ConfigError, match="not empty"):
+        sweep.run_sweep(sw, out, chunk_size=4, progress=False)
+    with pytest.raises(ConfigError, match="chunk-size"):
+        sweep.run_sweep(sw, out, resume=True, chunk_size=3, progress=False)
+    done = sorted((out / "chunks").glob("*/*.parquet"))
+    stamps = {f: f.stat().st_mtime_ns for f in done}
+    full = sweep.run_sweep(sw, out, resume=True, chunk_size=4, progress=False)
+    assert all(f.stat().st_mtime_ns == s for f, s in stamps.items())  # finished chunks kept
+    pd.testing.assert_frame_equal(reference_run, full)
+    pd.testing.assert_frame_equal(reference_run, load_results(out))
+    m = load_manifest(out)
+    assert m["finished"] is True and sum(m["counts"].values()) == len(full)
+
+
+def test_same_table_on_two_cpu_devices(small, reference_run, tmp_path):
+    """A fresh process split into 2 CPU devices gives the same table as 1 device here."""
+    _, path = small
+    out = tmp_path / "two"
+    cmd = [sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(path), "--out", str(out),
+           "--devices", "2", "--chunk-size", "4"]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "2 x" in load_manifest(out)["device"]
+    pd.testing.assert_frame_equal(reference_run, load_results(out))
+
+
+# --------------------------------------------------------------------------------------------
+# Classification
+
+
+def _table(**cols):
+    base = dict(diverged=False, osc_z=0.0, osc_phi=0.0, osc_theta=0.0, osc_psi=0.0)
+    n = max(len(v) for v in cols.values())
+    return pd.DataFrame({k: cols.get(k, [v] * n) for k, v in base.items()})
+
+
+def test_classify_constructed_flights():
+    c = sweep.Classify(osc_att=0.04, osc_z=0.05)
+    t = _table(
+        diverged=[False, False, False, True, False, True],
+        osc_phi=[0.01, 0.05, 0.0, 0.0, 0.039, 0.9],
+        osc_z=[0.0, 0.0, 0.06, 0.0, 0.049, 0.0],
+    )
+    got = list(sweep.classify(t, c))
+    assert got == ["stable", "marginal", "marginal", "unstable", "stable", "unstable"]
+
+
+def test_classify_real_flights_of_each_class():
+    """A healthy PID hover, HOSM ringing under the paper's conditions, a flight that flips."""
+    import jax
+
+    import mfsmc_jax as mj
+    from mfsmc_jax.metrics import FlightMetrics
+
+    base = mj.default_params()
+    flights = {
+        "stable": (base._replace(trajectory=mj.hover_trajectory()), "pid"),
+        "marginal": (base, "hosm"),
+        "unstable": (base._replace(initial=base.initial._replace(phi=1.5)), "pid"),
+    }
+    for expected, (p, law) in flights.items():
+        cfg = mj.SimConfig(controller=law, duration=4.0)
+        m = mj.simulate_jit(p, jax.random.key(0), cfg).metrics
+        row = pd.DataFrame({f: [float(getattr(m, f))] for f in FlightMetrics._fields})
+        assert sweep.classify(row, sweep.Classify()).iloc[0] == expected, (law, row.T)
+        if expected == "unstable":
+            assert math.isfinite(row["t_fail"].iloc[0])
+
+
+# --------------------------------------------------------------------------------------------
+# Validation
+
+
+def _error(text: str) -> str:
+    import tomllib
+
+    with pytest.raises(ConfigError) as e:
+        sweep.sweep_from_table(tomllib.loads(text))
+    return str(e.value)
+
+
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"plant.mas" = [1.0]', ["plant.mas", "mass"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = ["a"]', ["delay.input", '"a"']),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = []', ["delay.input", "non-empty"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = [-0.001]', ["delay.input", "-0.001"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = [0.5]', ["max_delay", "0.5"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"actuator.tau" = [nan]', ["actuator.tau", "nan"]),
+        ('[sweep]\ncontrollers=["pdi"]', ["pdi", "mfsmc_state"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"mfsmc.lam" = [1.0, 2.0]', ["mfsmc.lam", "pid"]),
+        ('[sweep]\ncontrollers=["pid"]\nseeds = 0', ["sweep.seeds", "integer >= 1"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = { linspace = [0, 1] }',
+         ["linspace", "count"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.random]\n"plant.kt" = { uniform = [1, 0] }',
+         ["plant.kt", "lo < hi"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.random]\n"actuator.tau" = { normal = [0.25, 0.1] }',
+         ["actuator.tau", "min/max"]),
+        ('[scenario]\ndelay.inptu = 0.1\n[sweep]\ncontrollers=["pid"]', ["inptu", "input"]),
+        ('[sweep]\ncontrollers=["pid"]\nbogus = 1', ["bogus", "seeds"]),
+        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"duration" = [1.0]', ["duration", "static"]),
+    ],
+)
+def test_bad_sweep_configs_name_key_value_and_allowed(body, words):
+    message = _error(body)
+    for w in words:
+        assert w in message, message
+
+
+def test_bad_sweep_config_cli_exit_code_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = [-1.0]\n')
+    r = subprocess.run([sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(bad), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert r.returncode == 2
+    assert "delay.input" in r.stderr and "Traceback" not in r.stderr
+
+
+SHIPPED = [p for p in sorted((ROOT / "sweeps").glob("*.toml")) if p.name != "default.toml"]
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_shipped_sweeps_dry_run(path):
+    r = subprocess.run([sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(path), "--dry-run"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "flights" in r.stdout and "compiled kernels" in r.stdout

@@ -297,7 +297,26 @@ def _add_simulate(subparsers, scenario: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=_seed, default=0, help="seed of the sensor noise (default 0)")
     p.add_argument("--trace-every", type=_positive_int, default=DEFAULT_TRACE_EVERY, metavar="N",
                    help="record every N-th control tick (default 4: 100 Hz at 400 Hz)")  # fmt: skip
+    p.add_argument("--compare", metavar="LAW,LAW,...",
+                   help="fly several control laws on the same noise and overlay them, e.g. "
+                   "--compare pid,mfsmc_input,mfsmc_state (as the paper's Fig. 1)")  # fmt: skip
     p.set_defaults(run=cmd_simulate)
+
+
+def _compare_laws(text: str | None) -> list[str]:
+    if text is None:
+        return []
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ConfigError(f"--compare {text!r}: expected a comma-separated list of control laws")
+    for n in names:
+        try:
+            validate_value("controller", n)
+        except ConfigError as e:
+            raise ConfigError(f"--compare: {e}") from None
+    if len(set(names)) != len(names):
+        raise ConfigError(f"--compare {text}: each control law once")
+    return names
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -307,8 +326,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"--trace-every {args.trace_every}: more than the flight's {config.n_ticks} ticks; "
             f"allowed: 1..{config.n_ticks}"
         )
+    laws = _compare_laws(args.compare)
     out = _output_dir(args.out)
     cache = enable_compilation_cache()
+    if laws:
+        return _simulate_compare(args, params, config, laws, out, cache)
 
     start = time.perf_counter()
     flight = run_flight(params, config, args.seed, args.trace_every)
@@ -345,6 +367,43 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         out / "flight.png", dpi=120
     )
     print(f"\nwrote {out / 'metrics.json'}, {out / 'trace.parquet'}, {out / 'flight.png'}")
+    return 0
+
+
+def _simulate_compare(args, params, config, laws, out: Path, cache) -> int:
+    """``simulate --compare``: every law on the same scenario and noise, one table and figure."""
+    import pandas as pd
+
+    from mfsmc_jax.figures import flight_figure
+
+    flights = {}
+    start = time.perf_counter()
+    for law in laws:
+        flights[law] = run_flight(params, dataclasses.replace(config, controller=law), args.seed,
+                                  args.trace_every)  # fmt: skip
+    wall = time.perf_counter() - start
+    source = args.config or "package defaults"
+    print(f"{', '.join(laws)} | {config.duration:g} s at {config.control_rate:g} Hz | "
+          f"seed {args.seed} (same noise for every law) | {source}")  # fmt: skip
+    note = f"compile cache {cache}" if cache else "compile cache off"
+    print(f"simulated in {wall:.2f} s wall, compile included ({note})\n")
+    table = pd.DataFrame({law: f.metrics for law, f in flights.items()})
+    print(table.to_string(float_format=lambda v: f"{v:.5g}"))
+    record = {
+        "flights": {law: f.metrics for law, f in flights.items()},
+        "run": {"scenario_file": args.config, "overrides": list(args.overrides),
+                "compare": laws, "seed": args.seed, "trace_every": args.trace_every},
+        "scenario": scenario_dict(params, config),
+        "versions": versions(),
+    }  # fmt: skip
+    (out / "metrics.json").write_text(json.dumps(_json_safe(record), indent=2, allow_nan=False))
+    traces = [f.trace.assign(controller=law) for law, f in flights.items()]
+    pd.concat(traces, ignore_index=True).to_parquet(out / "trace.parquet", index=False)
+    title = f"{', '.join(laws)}; {source}, seed {args.seed}"
+    fig = flight_figure({law: f.trace for law, f in flights.items()}, title=title)
+    fig.savefig(out / "flight.png", dpi=120)
+    print(f"\nwrote {out / 'metrics.json'}, {out / 'trace.parquet'} (column controller), "
+          f"{out / 'flight.png'}")  # fmt: skip
     return 0
 
 
@@ -408,6 +467,122 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# plot
+
+PLOT_FORMATS = ("png", "pdf", "svg")
+DEFAULT_PLOT_METRICS = ("rms_z", "rms_phi", "rms_theta", "rms_psi")
+
+
+def _add_plot(subparsers) -> None:
+    p = subparsers.add_parser(
+        "plot", help="draw stability maps, RMS maps and error distributions of a sweep",
+        description="Draw the figures of a sweep results folder into DIR/figures: the fraction "
+        "of seeds stable over two axes (one panel per controller, 50% contour), the median and "
+        "95th percentile of each metric over the stable flights, the metric's distribution per "
+        "controller (violin and ECDF) and the flights' status by controller. Without --x/--y the "
+        "first two grid axes of the sweep are used (one grid axis: controller on the other axis). "
+        "--flights re-simulates flights with a trace (sweeps store none).",
+    )  # fmt: skip
+    p.add_argument("dir", metavar="DIR", help="results folder written by `mfsmc-jax sweep --out DIR`")
+    p.add_argument("--x", metavar="AXIS", help="column for the x axis: a sweep axis by its dotted "
+                   "path (delay.input), seed or controller")  # fmt: skip
+    p.add_argument("--y", metavar="AXIS", help="column for the y axis (as --x)")
+    p.add_argument("--controller", dest="controllers", action="extend", nargs="+", metavar="NAME",
+                   help="only these control laws, in this order (default: all)")  # fmt: skip
+    p.add_argument("--metric", dest="metrics", action="extend", nargs="+", metavar="METRIC",
+                   help="metrics to map and plot (default: rms_z rms_phi rms_theta rms_psi)")  # fmt: skip
+    p.add_argument("--flights", action="extend", nargs="+", metavar="LAW:ID",
+                   help="re-simulate these flights (e.g. pid:0 mfsmc_state:12) and draw their "
+                   "true, estimated and desired z, phi, theta, psi")  # fmt: skip
+    p.add_argument("--format", dest="formats", action="extend", nargs="+", metavar="FMT",
+                   help="file formats, any of png pdf svg (default: png pdf)")  # fmt: skip
+    p.add_argument("--out", metavar="FOLDER", help="where to write (default: DIR/figures)")
+    p.set_defaults(run=cmd_plot)
+
+
+def _plot_choice(option: str, value: str, allowed: Sequence[str], what: str) -> None:
+    if value not in allowed:
+        raise ConfigError(f"{option} {value!r}: not {what}; allowed: {', '.join(allowed) or '(none)'}")
+
+
+def _plot_flights(items: Sequence[str], table: pd.DataFrame) -> list[tuple[str, int]]:
+    out = []
+    for item in items:
+        law, sep, fid = item.partition(":")
+        if not sep or not fid.isdigit() or not law:
+            raise ConfigError(f"--flights {item!r}: allowed: LAW:ID, e.g. pid:3")
+        ids = table.loc[table["controller"] == law, "flight"]
+        laws = list(dict.fromkeys(table["controller"]))
+        _plot_choice("--flights", law, laws, "a controller of this sweep")
+        if int(fid) not in set(ids):
+            raise ConfigError(f"--flights {item!r}: no flight {fid} of {law}; allowed: "
+                              f"{ids.min()}..{ids.max()}")  # fmt: skip
+        out.append((law, int(fid)))
+    return out
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from mfsmc_jax import plots, results
+
+    folder = Path(args.dir)
+    if not (folder / "results.parquet").is_file():
+        raise ConfigError(f"DIR {args.dir!r}: no results.parquet there; allowed: a folder written by "
+                          "`mfsmc-jax sweep --out DIR` (after the sweep has finished)")  # fmt: skip
+    table = results.load_results(folder)
+    manifest = results.load_manifest(folder) if (folder / "manifest.json").is_file() else {}
+    laws = list(dict.fromkeys(table["controller"]))
+    for name in args.controllers or []:
+        _plot_choice("--controller", name, laws, "a controller of this sweep")
+    controllers = list(dict.fromkeys(args.controllers)) if args.controllers else laws
+    shown = table[table["controller"].isin(controllers)]
+    metrics = list(dict.fromkeys(args.metrics or DEFAULT_PLOT_METRICS))
+    for m in metrics:
+        _plot_choice("--metric", m, plots.metric_columns(table), "a metric column of the results")
+    formats = list(dict.fromkeys(args.formats or ("png", "pdf")))
+    for f in formats:
+        _plot_choice("--format", f, PLOT_FORMATS, "a figure format")
+    axes = plots.axis_columns(table)
+    for option, value in (("--x", args.x), ("--y", args.y)):
+        if value is not None:
+            _plot_choice(option, value, axes, "an axis column of the results")
+    grid = [a for a in manifest.get("config", {}).get("sweep", {}).get("grid", {}) if a in axes]
+    x, y = args.x, args.y
+    if x is None and y is None:
+        x, y = (grid[0], grid[1]) if len(grid) >= 2 else ((grid[0], "controller") if grid else (None, None))
+    elif x is None or y is None:
+        x, y = (x or "controller"), (y or "controller")
+    if x is not None and x == y:
+        raise ConfigError(f"--y {y!r}: must differ from --x; allowed: {', '.join(a for a in axes if a != x)}")
+    flights = _plot_flights(args.flights or [], table)
+    out = Path(args.out) if args.out else folder / "figures"
+    _output_dir(str(out))
+
+    written: list[Path] = []
+
+    def save(fig, name: str) -> None:
+        files = plots.save(fig, out / name.replace(".", "-"), formats)
+        written.extend(files)
+        print(f"wrote {files[0].with_suffix('')}.{{{','.join(formats)}}}")
+
+    save(plots.status_bars(shown, "controller", title=f"{folder.name}: status by controller"), "status")
+    if x is not None:
+        save(plots.stability_map(table, x, y, controllers, title=folder.name), f"stability_{x}_{y}")
+    for m in metrics:
+        if x is not None:
+            for stat in ("median", "p95"):
+                save(plots.rms_map(table, x, y, m, stat, controllers, title=folder.name),
+                     f"{m}_{stat}_{x}_{y}")  # fmt: skip
+        for kind in ("violin", "ecdf"):
+            save(plots.rms_distribution(shown, m, "controller", kind, title=folder.name), f"{m}_{kind}")
+    if flights:
+        enable_compilation_cache()
+        fig = plots.time_series(folder, flights)
+        save(fig, "flights_" + "_".join(f"{law}-{fid}" for law, fid in flights))
+    print(f"{len(written)} files in {out}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # Entry point
 
 
@@ -420,6 +595,7 @@ def build_parser() -> argparse.ArgumentParser:
     scenario = _scenario_arguments()
     _add_simulate(subparsers, scenario)
     _add_sweep(subparsers)
+    _add_plot(subparsers)
     return parser
 
 

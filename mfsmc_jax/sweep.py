@@ -109,6 +109,7 @@ class Sweep:
     chunk_size: int
     classify: Classify
     raw: Mapping[str, Any]  # the config as read, for the manifest
+    overrides: tuple[str, ...] = ()  # --set overrides of [scenario] keys
 
     @property
     def n_grid(self) -> int:
@@ -133,7 +134,8 @@ class Sweep:
         """Hash of everything that determines the results table (not chunking or devices)."""
         raw = {k: v for k, v in self.raw.items()}
         sweep = {k: v for k, v in raw.get("sweep", {}).items() if k != "chunk_size"}
-        text = json.dumps({**raw, "sweep": sweep}, sort_keys=True, default=str)
+        text = json.dumps({**raw, "sweep": sweep, "overrides": list(self.overrides)},
+                          sort_keys=True, default=str)  # fmt: skip
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -293,7 +295,7 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
             raise _fail(f"sweep.classify.{k}", v, "a finite number > 0")
     classify_settings = Classify(**{k: float(v) for k, v in cl.items()})
     return Sweep(params, config, tuple(names), tuple(axes_grid), tuple(axes_random), seeds, seed,
-                 chunk, classify_settings, raw)  # fmt: skip
+                 chunk, classify_settings, raw, tuple(overrides))  # fmt: skip
 
 
 def _leaf_check(params: Params, path: str, spec: Any) -> Any:
@@ -351,6 +353,30 @@ def flight_table(sweep: Sweep, flight_ids: np.ndarray) -> pd.DataFrame:
     for path, v in random_values(sweep, ids).items():
         table[path] = v
     return table
+
+
+def sweep_from_manifest(manifest: Mapping[str, Any]) -> Sweep:
+    """The sweep that wrote a results directory, rebuilt from its manifest."""
+    return sweep_from_table(manifest["config"], tuple(manifest.get("overrides", ())))
+
+
+def flight_setup(sweep: Sweep, controller: str, flight_id: int):
+    """``(params, config, key)`` that reproduce one flight of the table, e.g. to trace it.
+
+    ``closed_loop.simulate(params, key, config, trace_every=n)`` then gives the same metrics as
+    the table's row (to float32 round-off of the batched kernel) plus a trace.
+    """
+    from mfsmc_jax.parallel import flight_key
+
+    if controller not in sweep.controllers:
+        raise ConfigError(f"controller {controller!r}: not in this sweep ({', '.join(sweep.controllers)})")
+    if not 0 <= flight_id < sweep.flights_per_controller:
+        raise ConfigError(f"flight {flight_id}: allowed 0..{sweep.flights_per_controller - 1}")
+    row = flight_table(sweep, np.array([flight_id]))
+    p = sweep.params
+    for ax in sweep.axes:
+        p = replace_path(p, ax.path, float(np.float32(row[ax.path].iloc[0])))
+    return p, sweep.config_for(controller), flight_key(sweep.seed, flight_id)
 
 
 def batched_params(sweep: Sweep, table: pd.DataFrame) -> Params:
@@ -486,6 +512,7 @@ def run_sweep(
         results.write_atomic(out / "sweep.toml", lambda tmp: tmp.write_text(text, encoding="utf-8"))
     manifest = {
         "config": sweep.raw,
+        "overrides": list(sweep.overrides),
         "config_hash": sweep.digest(),
         "chunk_size": chunk_size,
         "controllers": list(sweep.controllers),

@@ -7,8 +7,9 @@ Measures closed-loop ticks per second (flights x ticks / wall time) of the defau
 each batch size, compile time apart, with the batch split over all CPU cores as JAX devices; then
 the same flights with the vectorised NumPy implementation of the same loop
 (:mod:`mfsmc_jax.reference_numpy`: batch over flights, Python loop over ticks), and prints the
-ratio from the same run. The NumPy loop is fed precomputed noise (its generation is not timed);
-the JAX flights draw theirs inside the loop.
+ratio from the same run. The JAX flights draw their noise inside the loop, and so does the NumPy
+baseline of the ratio (``numpy.random.Generator.standard_normal`` each tick, as a hand-written
+loop would); the NumPy loop fed precomputed noise is timed too, for reference.
 """
 
 from __future__ import annotations
@@ -68,9 +69,14 @@ def main() -> None:
     noise = noise_for(keys, ncfg.n_ticks)
     t0 = time.perf_counter()
     simulate_numpy(base, noise, ncfg)
+    t_pre = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    simulate_numpy(base, lambda k: rng.standard_normal((8, nb)), ncfg)
     t_np = time.perf_counter() - t0
     np_rate = nb * ncfg.n_ticks / t_np
-    print(f"NumPy loop: batch {nb}, {ncfg.n_ticks} ticks: {t_np:.2f} s, {np_rate:,.0f} ticks/s")
+    print(f"NumPy loop: batch {nb}, {ncfg.n_ticks} ticks: {t_np:.2f} s with its own noise, "
+          f"{np_rate:,.0f} ticks/s ({nb * ncfg.n_ticks / t_pre:,.0f} ticks/s fed precomputed noise)")
     largest = max(args.batches)
     same = nb if nb in best else largest
     print(f"ratio JAX/NumPy at batch {same}: {best[same] / np_rate:.1f}x; "

@@ -15,8 +15,9 @@ and ``key`` (see :func:`simulate_batch`). The control law, rate, duration, subst
 and differentiator order are static (:class:`~mfsmc_jax.params.SimConfig`); every float in
 :class:`~mfsmc_jax.params.Params` is traced, so new values never recompile.
 
-A flight that diverges (:func:`mfsmc_jax.metrics.is_diverged`) is frozen at its last finite state:
-its metrics cover the ticks before divergence and carry ``diverged`` and ``t_fail``.
+A flight that diverges (:func:`mfsmc_jax.metrics.is_diverged`) is frozen at the state in which the
+divergence was detected (which may be non-finite): its metrics cover the ticks before divergence
+and carry ``diverged`` and ``t_fail``.
 """
 
 from __future__ import annotations
@@ -82,9 +83,9 @@ def _initial_estimate(s: PlantState) -> estimator.Estimate:
     )
 
 
-def true_estimate(s: PlantState, params: Params) -> estimator.Estimate:
-    """Perfect state knowledge: the true z, angles, their rates and accelerations."""
-    _, _, zdd, phidd, thetadd, psidd = plant.rigid_body_accelerations(s, params.plant)
+def true_estimate(s: PlantState, acc) -> estimator.Estimate:
+    """Perfect state knowledge: the true z, angles, their rates and accelerations ``acc``."""
+    _, _, zdd, phidd, thetadd, psidd = acc
     return estimator.Estimate(
         s.z, s.zd, zdd, s.phi, s.phid, phidd, s.theta, s.thetad, thetadd, s.psi, s.psid, psidd
     )
@@ -94,11 +95,12 @@ def initial_carry(params: Params, config: SimConfig) -> Carry:
     law = controllers.get(config.controller)
     s0 = initial_plant_state(params)
     trim = Rotors(s0.T1, s0.T2, s0.T3, s0.T4)
+    held = sensors.init(s0, params.plant, params.sensors)
     return Carry(
         plant=s0,
         delay=plant.delay_init(trim, config.buffer_len),
-        held=sensors.init(s0, params.plant, params.sensors),
-        est=estimator.init(s0, config.smd_order),
+        held=held,
+        est=estimator.init(s0, config.smd_order, held),
         ctrl=law.init(params, _initial_estimate(s0), config),
         acc=metrics.init(plant.mix(trim, params.plant)),
     )
@@ -115,10 +117,13 @@ def make_tick(params: Params, key, config: SimConfig):
         ref = reference(params.trajectory, t)
         s = c.plant
         noise = sensors.tick_noise(key, k)
-        held = sensors.step(c.held, s, noise, k, params.plant, params.sensors, config.control_rate)
+        accel = plant.rigid_body_accelerations(s, params.plant)  # accelerometer, RK4 stage 1
+        held = sensors.step(
+            c.held, s, noise, k, params.plant, params.sensors, config.control_rate, accel
+        )
         est, est_state = estimator.step(c.est, held, params.estimator, dt)
         if config.feedback == "true":
-            est = true_estimate(s, params)
+            est = true_estimate(s, accel)
         U, ctrl = law.step(c.ctrl, est, ref, params, config)
         cmd, saturated = plant.saturate(plant.unmix(U, params.plant), params.plant)
         cmd_before, cmd_after, line = plant.delay_push_read(c.delay, cmd, m_delay)
@@ -127,13 +132,14 @@ def make_tick(params: Params, key, config: SimConfig):
         true_err = tuple(x - r for x, r in zip((s.z, s.phi, s.theta, s.psi), refs))
         est_err = tuple(x - r for x, r in zip((est.z, est.phi, est.theta, est.psi), refs))
         effort = (U.U1 - plant.hover_thrust(params.plant), U.U2, U.U3, U.U4)
-        bad = metrics.is_diverged(true_err, s[:12], s.phi, s.theta, params.metrics)
+        bad = metrics.is_diverged(true_err, s[:12], params.metrics)
         diag = law.diagnostics(ctrl)
         signals = metrics.TickSignals(t, true_err, est_err, effort, U, saturated, diag.S, diag.phi)
         acc = metrics.update(c.acc, signals, bad, params.metrics, config.duration)
 
         nxt = plant.advance_control_period(
-            s, cmd_before, cmd_after, switch, dt, config.substeps, params.plant, params.actuator
+            s, cmd_before, cmd_after, switch, dt, config.substeps, params.plant, params.actuator,
+            accel,
         )
         frozen = acc.diverged
         nxt = PlantState(*(jnp.where(frozen, a, b) for a, b in zip(s, nxt)))

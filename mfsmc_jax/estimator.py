@@ -124,8 +124,12 @@ def smd_step(z: tuple, f, L, dt: float) -> tuple:
     return tuple(out)
 
 
-def init(s: PlantState, order: int) -> EstimatorState:
-    """Estimator converged on the true initial state (module docstring)."""
+def init(s: PlantState, order: int, m0: Measurement) -> EstimatorState:
+    """Estimator converged on the true initial state (module docstring).
+
+    ``m0``: the noise-free sensor readings of that state, whose gyro values (bias included)
+    serve as the previous reading of the angular-acceleration filters.
+    """
     zero = jnp.zeros_like(s.z)
     return EstimatorState(
         alt=s.z,
@@ -135,7 +139,7 @@ def init(s: PlantState, order: int) -> EstimatorState:
         acc_phi=zero,
         acc_theta=zero,
         acc_psi=zero,
-        gyro_prev=(s.phid, s.thetad, s.psid),
+        gyro_prev=(m0.gyro_phi, m0.gyro_theta, m0.gyro_psi),
         smd=(s.z, s.zd) + tuple(zero for _ in range(order - 1)),
     )
 

@@ -103,12 +103,16 @@ def init(u0: tuple) -> Accumulators:
     )  # fmt: skip
 
 
-def is_diverged(true_err: tuple, states: tuple, phi, theta, mp: MetricParams):
-    """Non-finite state, tilt beyond ``tilt_limit`` or altitude error beyond ``z_error_limit``."""
+def is_diverged(true_err: tuple, states: tuple, mp: MetricParams):
+    """Non-finite state, tilt beyond ``tilt_limit``, an Euler rate beyond ``rate_limit`` or the
+    altitude error beyond ``z_error_limit``. ``states``: the 12 rigid-body states of plant.py."""
     bad = jnp.zeros((), bool)
     for s in states:
         bad = bad | ~jnp.isfinite(s)
+    phi, theta = states[3], states[4]
     bad = bad | (jnp.abs(phi) > mp.tilt_limit) | (jnp.abs(theta) > mp.tilt_limit)
+    for rate in states[9:12]:
+        bad = bad | (jnp.abs(rate) > mp.rate_limit)
     return bad | (jnp.abs(true_err[0]) > mp.z_error_limit)
 
 

@@ -254,14 +254,16 @@ class MetricParams(NamedTuple):
     """Evaluation window of the RMS metrics and the divergence thresholds.
 
     A flight diverges at the first tick where the true state is non-finite, |phi| or |theta|
-    exceeds ``tilt_limit``, or |z - z_ref| exceeds ``z_error_limit``; from then on its plant is
-    frozen and nothing more is accumulated.
+    exceeds ``tilt_limit``, an Euler rate exceeds ``rate_limit`` (a spin the plant model, which
+    takes Euler rates for body rates, no longer describes), or |z - z_ref| exceeds
+    ``z_error_limit``; from then on its plant is frozen and nothing more is accumulated.
     """
 
     eval_start: float = 0.0  # s
     eval_end: float = math.inf  # s
     tilt_limit: float = 1.2  # rad
     z_error_limit: float = 5.0  # m
+    rate_limit: float = 50.0  # rad/s
     final_window: float = 2.0  # s, for the oscillation index (metrics.py)
 
 

@@ -1,5 +1,5 @@
 """Quadrotor plant: rigid body (paper Eqs. 15-16), drag, X mixing, rotor saturation and lag,
-exact input transport delay, fixed-step RK4.
+exact input transport delay, fixed-step RK4 with exact rotor lag.
 
 Frames and signs. Earth frame: x forward, y left, z up; Euler angles ZYX (yaw psi, pitch theta,
 roll phi), ``R = Rz(psi) Ry(theta) Rx(phi)`` maps body to earth. With these, Eq. 15 says that a
@@ -114,14 +114,59 @@ def saturate(T: Rotors, p: QuadParams) -> tuple[Rotors, jnp.ndarray]:
     return clipped, hit
 
 
-def rigid_body_accelerations(s: PlantState, p: QuadParams):
-    """(xdd, ydd, zdd, phidd, thetadd, psidd) of Eqs. 15-16 with drag, from the rotor thrusts."""
-    U = mix(Rotors(s.T1, s.T2, s.T3, s.T4), p)
+def rotors(s: PlantState) -> Rotors:
+    """The actual rotor thrusts of a plant state."""
+    return Rotors(s.T1, s.T2, s.T3, s.T4)
+
+
+class Trig(NamedTuple):
+    """Sines and cosines of the Euler angles."""
+
+    sphi: jnp.ndarray
+    cphi: jnp.ndarray
+    sth: jnp.ndarray
+    cth: jnp.ndarray
+    spsi: jnp.ndarray
+    cpsi: jnp.ndarray
+
+
+def trig(s: PlantState) -> Trig:
+    return Trig(
+        jnp.sin(s.phi), jnp.cos(s.phi), jnp.sin(s.theta), jnp.cos(s.theta),
+        jnp.sin(s.psi), jnp.cos(s.psi),
+    )  # fmt: skip
+
+
+def rotate_trig(tr: Trig, dphi, dtheta, dpsi) -> Trig:
+    """Sines and cosines of the angles shifted by small increments, by the addition theorems.
+
+    The increments inside one RK4 step are ``|d| <= h |rate|``; with the rate bound of the
+    divergence check (``metrics.rate_limit``) and h = 2.5 ms, ``|d| < 0.13`` and the truncated
+    series (errors ``d^6/720`` and ``d^7/5040``) are exact to float32 round-off. It saves three
+    of the four sine/cosine evaluations of every RK4 step.
+    """
+
+    def shift(s0, c0, d):
+        d2 = d * d
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+        return s0 * cd + c0 * sd, c0 * cd - s0 * sd
+
+    sphi, cphi = shift(tr.sphi, tr.cphi, dphi)
+    sth, cth = shift(tr.sth, tr.cth, dtheta)
+    spsi, cpsi = shift(tr.spsi, tr.cpsi, dpsi)
+    return Trig(sphi, cphi, sth, cth, spsi, cpsi)
+
+
+def accelerations(s: PlantState, T: Rotors, p: QuadParams, tr: Trig | None = None):
+    """(xdd, ydd, zdd, phidd, thetadd, psidd) of Eqs. 15-16 with drag, for rotor thrusts ``T``.
+
+    ``tr``: the sines and cosines of ``s``'s angles, when the caller has them.
+    """
+    U = mix(T, p)
     m = true_mass(p)
     Ix, Iy, Iz = true_inertia(p)
-    sphi, cphi = jnp.sin(s.phi), jnp.cos(s.phi)
-    sth, cth = jnp.sin(s.theta), jnp.cos(s.theta)
-    spsi, cpsi = jnp.sin(s.psi), jnp.cos(s.psi)
+    sphi, cphi, sth, cth, spsi, cpsi = trig(s) if tr is None else tr
     f = U.U1 / m
     drag = p.kt / m
     xdd = f * (sphi * spsi + cphi * sth * cpsi) - drag * s.xd
@@ -133,55 +178,77 @@ def rigid_body_accelerations(s: PlantState, p: QuadParams):
     return xdd, ydd, zdd, phidd, thetadd, psidd
 
 
-def derivative(s: PlantState, cmd: Rotors, p: QuadParams, act: ActuatorParams) -> PlantState:
-    """Time derivative of the full plant state for a constant rotor command ``cmd``."""
-    xdd, ydd, zdd, phidd, thetadd, psidd = rigid_body_accelerations(s, p)
-    inv = 1.0 / act.tau
-    return PlantState(
-        s.xd, s.yd, s.zd, s.phid, s.thetad, s.psid,
-        xdd, ydd, zdd, phidd, thetadd, psidd,
-        (cmd.T1 - s.T1) * inv, (cmd.T2 - s.T2) * inv,
-        (cmd.T3 - s.T3) * inv, (cmd.T4 - s.T4) * inv,
-    )  # fmt: skip
+def rigid_body_accelerations(s: PlantState, p: QuadParams):
+    """Accelerations of :func:`accelerations` with the state's own rotor thrusts."""
+    return accelerations(s, rotors(s), p)
 
 
-def _axpy(a, x: PlantState, y: PlantState) -> PlantState:
-    return PlantState(*(yi + a * xi for xi, yi in zip(x, y)))
+def rotor_response(T0: Rotors, before: Rotors, after: Rotors, switch, t, tau) -> Rotors:
+    """Exact rotor thrusts ``t`` seconds into a control period (first-order lag, Sec. 4.2).
 
-
-def rk4_step(s: PlantState, cmd: Rotors, h, p: QuadParams, act: ActuatorParams) -> PlantState:
-    """One classical RK4 step of length ``h`` [s] with the rotor command held constant."""
-    k1 = derivative(s, cmd, p, act)
-    k2 = derivative(_axpy(0.5 * h, k1, s), cmd, p, act)
-    k3 = derivative(_axpy(0.5 * h, k2, s), cmd, p, act)
-    k4 = derivative(_axpy(h, k3, s), cmd, p, act)
-    return PlantState(
-        *(
-            si + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d)
-            for si, a, b, c, d in zip(s, k1, k2, k3, k4)
-        )
+    The command is ``before`` until ``switch`` and ``after`` from then on, so
+    ``T(t) = b + (T0 - b) e^{-t/tau}`` up to the switch and
+    ``T(t) = a + (T(switch) - a) e^{-(t - switch)/tau}`` after it.
+    """
+    e_before = jnp.exp(-jnp.minimum(t, switch) / tau)
+    e_after = jnp.exp(-jnp.maximum(t - switch, 0.0) / tau)
+    return Rotors(
+        *(a + (b + (x - b) * e_before - a) * e_after for x, b, a in zip(T0, before, after))
     )
 
 
-def integrate(s: PlantState, cmd: Rotors, duration, substeps: int, p, act) -> PlantState:
-    """``substeps`` RK4 steps over ``duration`` [s] (a traced float; zero is the identity)."""
-    h = duration / substeps
-    for _ in range(substeps):
-        s = rk4_step(s, cmd, h, p, act)
-    return s
+def _rigid_derivative(s: PlantState, T: Rotors, p: QuadParams, tr: Trig, acc=None) -> tuple:
+    xdd, ydd, zdd, phidd, thetadd, psidd = accelerations(s, T, p, tr) if acc is None else acc
+    return (s.xd, s.yd, s.zd, s.phid, s.thetad, s.psid, xdd, ydd, zdd, phidd, thetadd, psidd)
+
+
+def _with_rigid(s: PlantState, rigid) -> PlantState:
+    return PlantState(*rigid, s.T1, s.T2, s.T3, s.T4)
 
 
 def advance_control_period(
-    s: PlantState, cmd_before: Rotors, cmd_after: Rotors, switch, dt: float, substeps: int, p, act
-) -> PlantState:
-    """Advance one control period ``[t_k, t_k + dt)`` with the delayed command switching inside it.
+    s: PlantState, cmd_before: Rotors, cmd_after: Rotors, switch, dt: float, substeps: int, p,
+    act, acc0=None,
+) -> PlantState:  # fmt: skip
+    """Advance the plant over one control period ``[t_k, t_k + dt)``.
 
-    The actuator sees ``cmd_before`` on ``[t_k, t_k + switch)`` and ``cmd_after`` on
-    ``[t_k + switch, t_k + dt)``; integrating the two pieces separately keeps the input constant
-    within every RK4 step, so the scheme stays fourth order for any fractional delay.
+    The actuator sees ``cmd_before`` on ``[t_k, t_k + switch)`` and ``cmd_after`` after it (the
+    delayed command switching inside the period). Rotor thrusts follow their first-order lag
+    exactly (:func:`rotor_response`); the 12 rigid-body states take ``substeps`` classical RK4
+    steps, each stage seeing the exact thrusts of its time (stage angles' sines and cosines by
+    :func:`rotate_trig`). ``acc0``: the accelerations at ``t_k``, when the caller has them
+    already (the accelerometer needs them too).
+
+    Accuracy: fourth order where the thrust is smooth; the step that contains the switch sees a
+    kink in the thrust (its slope jumps by ``(a - b)/tau``) and makes a local error of order
+    ``h^3 |a - b| / tau``, so the global error is second order with a small constant.
+    ``tests/test_plant.py`` measures both and the error at 400 Hz.
     """
-    s = integrate(s, cmd_before, switch, substeps, p, act)
-    return integrate(s, cmd_after, dt - switch, substeps, p, act)
+    h = dt / substeps
+    T0 = rotors(s)
+    rigid = tuple(s[:12])
+
+    def stage(base: Trig, y0, k, c, T):
+        y = [x + c * h * d for x, d in zip(y0, k)]
+        tr = rotate_trig(base, y[3] - y0[3], y[4] - y0[4], y[5] - y0[5])
+        return _rigid_derivative(_with_rigid(s, y), T, p, tr)
+
+    for j in range(substeps):
+        t0 = j * h
+        state = _with_rigid(s, rigid)
+        base = trig(state)
+        T_mid = rotor_response(T0, cmd_before, cmd_after, switch, t0 + 0.5 * h, act.tau)
+        T_end = rotor_response(T0, cmd_before, cmd_after, switch, t0 + h, act.tau)
+        T_start = T0 if j == 0 else rotor_response(T0, cmd_before, cmd_after, switch, t0, act.tau)
+        k1 = _rigid_derivative(state, T_start, p, base, acc0 if j == 0 else None)
+        k2 = stage(base, rigid, k1, 0.5, T_mid)
+        k3 = stage(base, rigid, k2, 0.5, T_mid)
+        k4 = stage(base, rigid, k3, 1.0, T_end)
+        rigid = tuple(
+            x + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d) for x, a, b, c, d in zip(rigid, k1, k2, k3, k4)
+        )
+    T1 = rotor_response(T0, cmd_before, cmd_after, switch, dt, act.tau)
+    return PlantState(*rigid, *T1)
 
 
 # --------------------------------------------------------------------------------------------

@@ -18,20 +18,23 @@ One tick k, ``t_k = k T`` with ``T = 1 / control_rate``:
    ``y = alpha y + (u - u_prev) / (tau + T)``; Levant differentiator on the altitude estimate,
    Livne-Levant update, its output read before the update. All start converged on the true
    initial state: filters on the initial altitude and angles, the differentiator on (z, zd, 0..),
-   the derivative filters at 0 with the true initial rates (no bias) as previous reading.
+   the derivative filters at 0 with the initial gyro reading (true rates + bias) as previous one.
 3. PID per channel (z, phi, theta, psi): ``e = r - y``, ``D = alpha D + (y - y_prev)/(tau_d + T)``,
    ``u = kp e + I - kd D``; ``I += ki T e`` unless u is at a channel limit and e pushes it further
    out; output clipped to the channel limits.
 4. rotor commands ``T_cmd = clip(M^-1 U, 0, t_max)`` (M the X mixing matrix of plant.py).
-5. plant: RK4 over ``[t_k, t_k + f T)`` with ``T_cmd[k-m-1]`` and over ``[t_k + f T, t_{k+1})``
-   with ``T_cmd[k-m]``, where ``d = (m + f) T`` is the input delay.
+5. plant: the actuator sees ``T_cmd[k-m-1]`` on ``[t_k, t_k + f T)`` and ``T_cmd[k-m]`` after,
+   where ``d = (m + f) T`` is the input delay; rotor thrusts follow their first-order lag in
+   closed form, and the 12 rigid-body states take ``substeps`` RK4 steps over the period with
+   each stage seeing the exact thrust of its time.
 6. metrics (metrics.py) at ``t_k``, over the ticks in ``[eval_start, eval_end]``: RMS of the
    true and estimated errors, RMS effort (U1 about the true ``m g``), fraction of ticks with a
    clipped rotor, chattering ``sum |U_k - U_{k-1}| / (n T)`` (U_{-1} the trim); over the whole
    flight: max and last true error; over ``t >= duration - final_window``: the oscillation index
    ``(sum |e_k - e_{k-1}| - |e_last - e_first|) / min(final_window, duration)``. The PID has no
    boundary layer, so ``bl_width_*`` and ``in_layer_*`` are NaN. A flight whose state is
-   non-finite, tilted beyond ``tilt_limit`` or with ``|z - z_ref| > z_error_limit`` is frozen
+   non-finite, tilted beyond ``tilt_limit``, spinning faster than ``rate_limit`` about an axis or
+   with ``|z - z_ref| > z_error_limit`` is frozen
    from that tick on and adds nothing more to its metrics.
 """
 
@@ -221,22 +224,37 @@ class _Plant:
         ang = (U[1:4] + coupling - self.kr * w * np.abs(w)) / self.inertia
         return lin, ang
 
-    def rates(self, X, cmd):
-        dX = np.empty_like(X)
-        dX[0:6] = X[6:12]
-        dX[6:9], dX[9:12] = self.accelerations(X)
-        dX[12:16] = (cmd - X[12:16]) / self.tau
-        return dX
+    def thrust_at(self, T0, before, after, t_switch, t):
+        """Rotor thrusts t seconds into the period: exact first-order lag, command switching."""
+        t = np.asarray(t, dtype=float)
+        early = T0 * np.exp(-t / self.tau) + before * (1.0 - np.exp(-t / self.tau))
+        at_switch = T0 * np.exp(-t_switch / self.tau) + before * (1.0 - np.exp(-t_switch / self.tau))
+        late_decay = np.exp(-(t - t_switch) / self.tau)
+        late = at_switch * late_decay + after * (1.0 - late_decay)
+        return np.where(t <= t_switch, early, late)
 
-    def rk4(self, X, cmd, h, n):
-        """n classical RK4 steps of length h (scalar or (B,)) with the rotor command held."""
-        for _ in range(n):
-            k1 = self.rates(X, cmd)
-            k2 = self.rates(X + 0.5 * h * k1, cmd)
-            k3 = self.rates(X + 0.5 * h * k2, cmd)
-            k4 = self.rates(X + h * k3, cmd)
-            X = X + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return X
+    def advance(self, X, before, after, t_switch, dt, n):
+        """One control period: exact rotor lag, n RK4 steps of the 12 rigid-body states.
+
+        Each RK4 stage evaluates the accelerations with the exact thrust of its own time.
+        """
+        T0 = X[12:16].copy()
+        h = dt / n
+
+        def rigid_rates(Y, t):
+            Z = np.concatenate([Y, self.thrust_at(T0, before, after, t_switch, t)])
+            lin, ang = self.accelerations(Z)
+            return np.concatenate([Y[6:12], lin, ang])
+
+        Y = X[:12]
+        for j in range(n):
+            t = j * h
+            k1 = rigid_rates(Y, t)
+            k2 = rigid_rates(Y + 0.5 * h * k1, t + 0.5 * h)
+            k3 = rigid_rates(Y + 0.5 * h * k2, t + 0.5 * h)
+            k4 = rigid_rates(Y + h * k3, t + h)
+            Y = Y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return np.concatenate([Y, self.thrust_at(T0, before, after, t_switch, dt)])
 
 
 # --------------------------------------------------------------------------------------------
@@ -373,7 +391,7 @@ def simulate_numpy(
     sigma = _rows([sc * sp.gyro_sigma] * 3 + [sc * sp.acc_sigma * P.plant.g] * 3
                   + [sc * sp.mag_sigma, sc * sp.sonar_sigma], B)  # fmt: skip
     bias = _rows((sp.gyro_bias_phi, sp.gyro_bias_theta, sp.gyro_bias_psi), B)
-    bias = bias * getattr(sp, "gyro_bias_scale", 1.0)
+    bias = bias * sp.gyro_bias_scale
     held = np.zeros((8, B))
 
     # Estimator, converged on the true initial state.
@@ -383,7 +401,7 @@ def simulate_numpy(
     alt = X[2].copy()
     ang = X[3:6].copy()  # complementary filter outputs phi, theta, psi
     angacc = np.zeros((3, B))
-    gyro_prev = X[9:12].copy()
+    gyro_prev = X[9:12] + bias  # the noise-free reading before the first tick
     n = config.smd_order
     smd = np.zeros((n + 1, B))
     smd[0], smd[1] = X[2], X[8]
@@ -405,7 +423,6 @@ def simulate_numpy(
     n_hist = int(m_del.max()) + 2
     hist = np.repeat(X[12:16][None], n_hist, axis=0)  # (n_hist, 4, B)
     cols = np.arange(B)
-    h1, h2 = switch / config.substeps, (T - switch) / config.substeps
 
     # Metrics.
     hover = pl.m * pl.g
@@ -487,6 +504,7 @@ def simulate_numpy(
             bad = (~np.isfinite(X[:12])).any(axis=0)
             bad |= (np.abs(X[3]) > mp.tilt_limit) | (np.abs(X[4]) > mp.tilt_limit)
             bad |= np.abs(err[0]) > mp.z_error_limit
+            bad |= (np.abs(X[9:12]) > mp.rate_limit).any(axis=0)
             alive = ~(diverged | bad)
             w = (alive & (t >= mp.eval_start) & (t <= mp.eval_end)).astype(np.float64)
             err0, est0 = np.where(alive, err, 0.0), np.where(alive, est_err, 0.0)
@@ -518,9 +536,8 @@ def simulate_numpy(
                 for i in range(4):
                     rec[f"U{i + 1}"][k] = U[i]
 
-            # Plant over [t_k, t_k+1): two RK4 pieces split at the delayed switch.
-            X_new = pl.rk4(X, cmd_before, h1, config.substeps)
-            X_new = pl.rk4(X_new, cmd_after, h2, config.substeps)
+            # Plant over [t_k, t_k+1): the delayed command switches `switch` into the period.
+            X_new = pl.advance(X, cmd_before, cmd_after, switch, T, config.substeps)
             X = np.where(diverged, X, X_new)
 
     cnt = np.maximum(n_eval, 1.0)

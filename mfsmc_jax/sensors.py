@@ -54,9 +54,13 @@ def samples_at(k, rate, control_rate: float):
     return (k == 0) | (now > before)
 
 
-def ideal(s: PlantState, p: QuadParams, sp: SensorParams) -> Measurement:
-    """Noise-free sensor signals of the current true state (gyro bias included)."""
-    xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p)
+def ideal(s: PlantState, p: QuadParams, sp: SensorParams, acc=None) -> Measurement:
+    """Noise-free sensor signals of the current true state (gyro bias included).
+
+    ``acc``: the true accelerations of ``s`` (:func:`~mfsmc_jax.plant.accelerations`), when the
+    caller has computed them already.
+    """
+    xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p) if acc is None else acc
     sphi, cphi = jnp.sin(s.phi), jnp.cos(s.phi)
     sth, cth = jnp.sin(s.theta), jnp.cos(s.theta)
     spsi, cpsi = jnp.sin(s.psi), jnp.cos(s.psi)
@@ -87,10 +91,11 @@ def init(s: PlantState, p: QuadParams, sp: SensorParams) -> Measurement:
 
 
 def step(
-    held: Measurement, s: PlantState, noise, k, p: QuadParams, sp: SensorParams, control_rate: float
-) -> Measurement:
+    held: Measurement, s: PlantState, noise, k, p: QuadParams, sp: SensorParams,
+    control_rate: float, acc=None,
+) -> Measurement:  # fmt: skip
     """Sensor outputs at tick ``k``: a fresh noisy sample where a sensor is due, else the hold."""
-    clean = ideal(s, p, sp)
+    clean = ideal(s, p, sp, acc)
     sc = sp.noise_scale
     sig_g, sig_a = sc * sp.gyro_sigma, sc * sp.acc_sigma * p.g
     noisy = Measurement(

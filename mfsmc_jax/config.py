@@ -40,6 +40,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from mfsmc_jax.params import (
+    BOUNDARY_LAYERS,
+    FEEDBACK_MODES,
+    HOSM_ORDERS,
     NONNEG,
     POSITIVE,
     Interval,
@@ -176,9 +179,9 @@ _SETTING_RULES: dict[str, Callable[[str, Any], Any]] = {
     "substeps": lambda k, v: _check_integer(k, v, 1, None),
     "max_delay": lambda k, v: _check_number(k, v, NONNEG),
     "smd_order": lambda k, v: _check_integer(k, v, 1, MAX_SMD_ORDER),
-    "feedback": lambda k, v: _check_choice(k, v, ("estimated", "true"), "feedback"),
-    "boundary_layer": lambda k, v: _check_choice(k, v, ("paper", "slotine"), "boundary layer"),
-    "hosm_order": lambda k, v: _check_integer(k, v, 2, 3),
+    "feedback": lambda k, v: _check_choice(k, v, FEEDBACK_MODES, "feedback"),
+    "boundary_layer": lambda k, v: _check_choice(k, v, BOUNDARY_LAYERS, "boundary layer"),
+    "hosm_order": lambda k, v: _check_integer(k, v, min(HOSM_ORDERS), max(HOSM_ORDERS)),
 }
 
 

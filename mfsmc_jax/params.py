@@ -289,6 +289,11 @@ class Params(NamedTuple):
     metrics: MetricParams
 
 
+FEEDBACK_MODES = ("estimated", "true")
+BOUNDARY_LAYERS = ("paper", "slotine")
+HOSM_ORDERS = (2, 3)
+
+
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Static settings: a change here means a new compile.
@@ -459,8 +464,9 @@ class Interval(NamedTuple):
         lo = "-inf" if self.lo == -math.inf else f"{self.lo:g}"
         hi = "inf" if self.hi == math.inf else f"{self.hi:g}"
         left = "(" if self.open_lo else "["
+        right = "]" if self.allow_inf or self.hi != math.inf else ")"
         kind = "a number" if self.allow_inf else "a finite number"
-        return f"{kind} in {left}{lo}, {hi}]"
+        return f"{kind} in {left}{lo}, {hi}{right}"
 
 
 POSITIVE = Interval(0.0, open_lo=True)

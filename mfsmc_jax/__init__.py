@@ -1,38 +1,47 @@
 """mfsmc_jax: Monte Carlo robustness analysis of quadrotor flight controllers in JAX.
 
 The public names a user needs; the modules hold the details (plant, sensors, estimator,
-controllers, closed_loop, metrics).
+controllers, closed_loop, metrics, sweep, results). Names are imported on first use, so that
+``import mfsmc_jax`` (and the CLI's ``--help``) does not start JAX.
 """
 
-from mfsmc_jax.closed_loop import FlightResult, simulate, simulate_batch, simulate_jit, trace_columns
-from mfsmc_jax.metrics import FlightMetrics
-from mfsmc_jax.params import (
-    Params,
-    SimConfig,
-    default_params,
-    get_path,
-    hover_trajectory,
-    ideal_conditions,
-    pid_design,
-    replace_path,
-)
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "FlightMetrics",
-    "FlightResult",
-    "Params",
-    "SimConfig",
-    "default_params",
-    "get_path",
-    "hover_trajectory",
-    "ideal_conditions",
-    "pid_design",
-    "replace_path",
-    "simulate",
-    "simulate_batch",
-    "simulate_jit",
-    "trace_columns",
-    "__version__",
-]
+_EXPORTS = {
+    "FlightResult": "mfsmc_jax.closed_loop",
+    "simulate": "mfsmc_jax.closed_loop",
+    "simulate_batch": "mfsmc_jax.closed_loop",
+    "simulate_jit": "mfsmc_jax.closed_loop",
+    "trace_columns": "mfsmc_jax.closed_loop",
+    "FlightMetrics": "mfsmc_jax.metrics",
+    "Params": "mfsmc_jax.params",
+    "SimConfig": "mfsmc_jax.params",
+    "default_params": "mfsmc_jax.params",
+    "get_path": "mfsmc_jax.params",
+    "hover_trajectory": "mfsmc_jax.params",
+    "ideal_conditions": "mfsmc_jax.params",
+    "pid_design": "mfsmc_jax.params",
+    "replace_path": "mfsmc_jax.params",
+    "load_scenario": "mfsmc_jax.config",
+    "load_sweep": "mfsmc_jax.sweep",
+    "run_sweep": "mfsmc_jax.sweep",
+    "load_results": "mfsmc_jax.results",
+    "load_manifest": "mfsmc_jax.results",
+}
+
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'mfsmc_jax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -169,7 +169,8 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
 def finalize(acc: Accumulators, dt: float, final_window) -> FlightMetrics:
     n = jnp.maximum(acc.n_eval, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
-    layer = tuple(b / n for b in acc.bl_sum)
+    counted = acc.n_eval > 0  # a flight that diverged at once has no window to average over
+    layer = tuple(jnp.where(counted, b / n, jnp.nan) for b in acc.bl_sum)
     frac_in = tuple(jnp.where(jnp.isnan(b), jnp.nan, c / n) for b, c in zip(layer, acc.n_in_layer))
     osc = tuple(
         jnp.maximum(tv - jnp.abs(last - first), 0.0) / final_window

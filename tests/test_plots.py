@@ -1,0 +1,366 @@
+"""Figures of sweep results: what is drawn (arrays, contours, labels, counts), not pixels.
+
+Synthetic tables with a known answer (stability a known function of the axes) check the maps,
+the 50 % contour and the distributions; one tiny real sweep (one law, 0.5 s flights, 12 flights,
+run once per module) checks the maps against the table and the ``plot`` command end to end.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.collections import QuadMesh
+from matplotlib.contour import ContourSet
+
+from mfsmc_jax import cli, plots, sweep
+from mfsmc_jax.config import ConfigError
+from mfsmc_jax.results import load_results
+
+SEED = 20180112
+
+TINY = """
+[scenario]
+duration = 0.5
+[sweep]
+controllers = ["pid"]
+seeds = 2
+seed = 7
+chunk_size = 12
+[sweep.grid]
+"delay.input" = [0.0, 0.005]
+"sensors.noise_scale" = [0.5, 1.0, 2.0]
+"""
+
+
+def synthetic(fraction, xs, ys, n: int = 10, controllers=("pid", "mfsmc_state"), metric=None,
+              bad: str = "unstable") -> pd.DataFrame:  # fmt: skip
+    """A results table with ``round(n * fraction(x, y))`` of the ``n`` seeds of each cell stable.
+
+    The others are ``bad``; ``metric(x, y, seed)`` fills ``rms_phi`` (default: a seeded draw).
+    """
+    rng = np.random.default_rng(SEED)
+    rows = []
+    for c in controllers:
+        flight = 0
+        for y in ys:
+            for x in xs:
+                k = int(round(n * fraction(x, y)))
+                for s in range(n):
+                    value = metric(x, y, s) if metric else rng.lognormal(-3.0, 0.5)
+                    rows.append({"controller": c, "flight": flight, "seed": s, "delay.input": x,
+                                 "sensors.noise_scale": y, "status": "stable" if s < k else bad,
+                                 "rms_phi": value, "rms_z": 2 * value, "t_fail": np.inf})  # fmt: skip
+                    flight += 1
+    return pd.DataFrame(rows)
+
+
+def figure_texts(fig) -> list[str]:
+    out = [t.get_text() for t in fig.texts]
+    for ax in fig.axes:
+        out += [ax.get_xlabel(), ax.get_ylabel(), ax.get_title()]
+        out += [t.get_text() for t in ax.get_xticklabels() + ax.get_yticklabels() + ax.texts]
+        if ax.get_legend():
+            out += [t.get_text() for t in ax.get_legend().get_texts()]
+    for leg in fig.legends:
+        out += [t.get_text() for t in leg.get_texts()]
+    return out
+
+
+def meshes(fig) -> list[np.ndarray]:
+    return [np.ma.filled(c.get_array().astype(float), np.nan)
+            for ax in fig.axes for c in ax.collections if isinstance(c, QuadMesh)]  # fmt: skip
+
+
+def contour_vertices(fig) -> list[np.ndarray]:
+    sets = [c for ax in fig.axes for c in ax.collections if isinstance(c, ContourSet)]
+    return [np.concatenate([p.vertices for p in cs.get_paths() if len(p.vertices)]) for cs in sets]
+
+
+# --------------------------------------------------------------------------------------------
+# Synthetic tables: known answers
+
+
+XS = np.round(np.linspace(0.0, 1.0, 11), 10)
+YS = np.round(np.linspace(0.0, 1.0, 11), 10)
+
+
+def test_contour_lies_on_the_analytic_50_percent_boundary():
+    # Linear in x + y inside the ramp: the stable fraction is 0.5 exactly on x + y = 1, and the
+    # contour's linear interpolation between cell centres is then exact.
+    table = synthetic(lambda x, y: np.clip(0.5 + (1.0 - x - y), 0.0, 1.0), XS, YS)
+    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    verts = contour_vertices(fig)
+    assert len(verts) == 2  # one per controller panel
+    for v in verts:
+        assert len(v) >= 10
+        np.testing.assert_allclose(v[:, 0] + v[:, 1], 1.0, atol=1e-9)
+        assert v[:, 0].min() < 0.05 and v[:, 0].max() > 0.95  # it crosses the whole map
+
+
+def test_contour_of_a_sharp_boundary_is_within_half_a_cell():
+    c = 0.83  # stable iff x + y < c: 0 or 1 per cell, the contour runs between the cells
+    table = synthetic(lambda x, y: float(x + y < c), XS, YS, n=4)
+    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale", controllers=["pid"])
+    (v,) = contour_vertices(fig)
+    assert np.all(np.abs(v[:, 0] + v[:, 1] - c) <= 0.1 + 1e-9)
+    grid = fig.grids["pid"]
+    expect = np.array([[float(x + y < c) for x in XS] for y in YS])
+    np.testing.assert_array_equal(grid.to_numpy(), expect)
+    # Unstable cells dominate above the boundary: they are hatched, and the legend says so.
+    assert (fig.dominant["pid"].to_numpy() == np.where(expect == 1, "stable", "unstable")).all()
+    hatched = [p for p in fig.axes[0].patches if p.get_hatch()]
+    assert len(hatched) == int((expect == 0).sum())
+    assert "mostly unstable" in figure_texts(fig)
+
+
+def test_no_contour_when_nothing_crosses_one_half():
+    table = synthetic(lambda x, y: 1.0, XS[:3], YS[:3], n=2)
+    assert contour_vertices(plots.stability_map(table, "delay.input", "sensors.noise_scale")) == []
+
+
+def test_marginal_cells_are_hatched_as_marginal():
+    table = synthetic(lambda x, y: 0.2, XS[:2], YS[:2], n=5, controllers=("pid",), bad="marginal")
+    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    assert (fig.dominant["pid"].to_numpy() == "marginal").all()
+    assert {p.get_hatch() for p in fig.axes[0].patches} == {plots.HATCHES["marginal"]}
+    np.testing.assert_allclose(fig.grids["pid"].to_numpy(), 0.2)
+
+
+def test_labels_units_and_shared_colour_scale():
+    table = synthetic(lambda x, y: np.clip(1.2 - x - y, 0, 1), XS[:4], YS[:4], n=5)
+    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert len(panels) == 2
+    for ax in panels:
+        assert ax.get_xlabel() == "input delay [s]"
+    assert panels[0].get_ylabel() == "sensor noise [x datasheet sigma]"
+    (cb,) = fig.colorbars
+    assert cb.ax.get_ylabel() == "fraction of seeds stable"
+    assert (cb.vmin, cb.vmax) == (0.0, 1.0)
+    for m in fig.axes[0].collections:
+        if isinstance(m, QuadMesh):
+            assert m.norm.vmin == 0.0 and m.norm.vmax == 1.0
+    assert plots.label("rms_phi") == "RMS roll error [rad]"
+    assert plots.label("no.such.path") == "no.such.path"
+
+
+def test_log_spaced_axis_is_drawn_in_log_coordinates():
+    ys = [0.1, 1.0, 10.0]
+    table = synthetic(lambda x, y: float(y < 5), XS[:3], ys, n=2, controllers=("pid",))
+    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    ax = fig.axes[0]
+    np.testing.assert_allclose(ax.get_yticks(), [-1.0, 0.0, 1.0])
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["0.1", "1", "10"]
+
+
+def test_controller_as_a_categorical_axis():
+    table = synthetic(lambda x, y: 1.0, XS[:3], [1.0], n=2, controllers=("pid", "mfsmc_state"))
+    table.loc[(table.controller == "mfsmc_state") & (table["delay.input"] > 0.15), "status"] = "unstable"
+    for x, y in (("delay.input", "controller"), ("controller", "delay.input")):
+        fig = plots.stability_map(table, x, y)
+        (grid,) = fig.grids.values()
+        g = grid if y == "controller" else grid.T
+        assert list(g.index) == ["pid", "mfsmc_state"]
+        np.testing.assert_array_equal(g.to_numpy(), [[1, 1, 1], [1, 1, 0]])
+        axis = fig.axes[0].yaxis if y == "controller" else fig.axes[0].xaxis
+        labels = [t.get_text() for t in axis.get_ticklabels()]
+        assert labels == ["pid", "mfsmc_state"]
+    only = plots.stability_map(table, "delay.input", "controller", controllers=["mfsmc_state"])
+    assert list(only.grids["all"].index) == ["mfsmc_state"]
+
+
+def test_random_axis_is_binned():
+    rng = np.random.default_rng(SEED)
+    n = 400
+    mass = rng.uniform(0.8, 1.2, n)
+    table = pd.DataFrame({"controller": "pid", "flight": np.arange(n), "seed": 0,
+                          "plant.mass_scale": mass, "delay.input": np.repeat([0.0, 0.01], n // 2),
+                          "status": np.where(mass < 1.0, "stable", "unstable"), "rms_phi": 0.1})  # fmt: skip
+    grid = plots.stability_fraction(table, "plant.mass_scale", "delay.input", bins=4)
+    np.testing.assert_allclose(grid.columns, [0.85, 0.95, 1.05, 1.15], atol=0.01)
+    np.testing.assert_array_equal(grid.to_numpy(), [[1, 1, 0, 0], [1, 1, 0, 0]])
+    fig = plots.stability_map(table, "plant.mass_scale", "delay.input", bins=4)
+    assert fig.axes[0].get_xlabel() == "true / nominal mass [-] (binned)"
+
+
+def test_rms_map_statistics_over_the_stable_seeds():
+    table = synthetic(lambda x, y: 0.6, XS[:3], YS[:2], n=10,
+                      metric=lambda x, y, s: (1 + x + 10 * y) * (s + 1) * 1e-3)  # fmt: skip
+    stable = table[table.status == "stable"]
+    for stat, fn in (("median", np.median), ("p95", lambda v: np.percentile(v, 95))):
+        fig = plots.rms_map(table, "delay.input", "sensors.noise_scale", "rms_phi", stat)
+        for law in ("pid", "mfsmc_state"):
+            rows = stable[stable.controller == law]
+            cell = lambda x, y: rows[(rows["delay.input"] == x) & (rows["sensors.noise_scale"] == y)]  # noqa: E731
+            expect = np.array([[fn(cell(x, y).rms_phi) for x in XS[:3]] for y in YS[:2]])
+            np.testing.assert_allclose(fig.grids[law].to_numpy(), expect, rtol=1e-12)
+        assert fig.colorbars[0].ax.get_ylabel() == f"{stat} of RMS roll error [rad]"
+        np.testing.assert_allclose(meshes(fig)[0], fig.grids["pid"].to_numpy())
+
+
+def test_rms_map_leaves_cells_without_stable_flights_empty():
+    table = synthetic(lambda x, y: float(x < 0.05), XS[:3], YS[:1], n=2, controllers=("pid",))
+    grid = plots.rms_map(table, "delay.input", "sensors.noise_scale").grids["pid"]
+    assert np.isfinite(grid.iloc[0, 0]) and grid.iloc[0, 1:].isna().all()
+
+
+@pytest.mark.parametrize("kind", ["violin", "ecdf"])
+def test_distribution_counts_the_excluded_flights(kind):
+    table = synthetic(lambda x, y: 0.7, XS[:2], YS[:2], n=10, bad="marginal")
+    table.loc[table.controller == "pid", "status"] = "stable"  # pid: 0 excluded; mfsmc: 3 per cell
+    fig = plots.rms_distribution(table, "rms_phi", kind=kind)
+    assert fig.included == {"pid": 40, "mfsmc_state": 28}
+    assert fig.excluded == {"pid": 0, "mfsmc_state": 12}
+    text = "\n".join(figure_texts(fig))
+    assert "12 of 80 flights excluded" in text
+    assert ("(12 excluded)" if kind == "violin" else "mfsmc_state: n = 28, 12 excluded") in text
+    assert "RMS roll error [rad]" in text
+    if kind == "ecdf":  # each ECDF reaches 1 over exactly the included flights
+        lines = [ln for ln in fig.axes[0].lines if len(ln.get_xdata())]
+        assert len(lines) == 2
+
+
+def test_distribution_by_a_numeric_axis():
+    table = synthetic(lambda x, y: 1.0, XS[:3], YS[:1], n=4, controllers=("pid",))
+    fig = plots.rms_distribution(table, "rms_z", by="delay.input")
+    assert list(fig.included) == [0.0, 0.1, 0.2]
+    assert fig.axes[0].get_xlabel() == "input delay [s]"
+
+
+def test_status_bars_fractions():
+    table = synthetic(lambda x, y: 0.25, XS[:2], YS[:1], n=4, controllers=("pid",))
+    fig = plots.status_bars(table)
+    np.testing.assert_allclose(fig.fractions.loc["pid"].to_numpy(), [0.25, 0.0, 0.75])
+
+
+@pytest.mark.parametrize("call, key", [
+    (lambda t: plots.stability_map(t, "delay.inpt", "sensors.noise_scale"), "x 'delay.inpt'"),
+    (lambda t: plots.stability_map(t, "delay.input", "nope"), "y 'nope'"),
+    (lambda t: plots.rms_map(t, "delay.input", "sensors.noise_scale", "rms_roll"), "metric 'rms_roll'"),
+    (lambda t: plots.rms_map(t, "delay.input", "sensors.noise_scale", "rms_phi", "p99"), "stat 'p99'"),
+    (lambda t: plots.rms_distribution(t, "rms_foo"), "metric 'rms_foo'"),
+    (lambda t: plots.rms_distribution(t, "rms_phi", by="lam"), "by 'lam'"),
+    (lambda t: plots.rms_distribution(t, "rms_phi", kind="box"), "kind 'box'"),
+    (lambda t: plots.stability_map(t, "delay.input", "sensors.noise_scale", ["smc"]), "controller 'smc'"),
+])  # fmt: skip
+def test_missing_axis_or_metric_is_a_clear_error(call, key):
+    table = synthetic(lambda x, y: 1.0, XS[:2], YS[:2], n=2)
+    with pytest.raises(ConfigError) as e:
+        call(table)
+    msg = str(e.value)
+    assert msg.startswith(key) and "allowed:" in msg and "\n" not in msg
+    if "'delay.inpt'" in key or "'nope'" in key:
+        assert "delay.input" in msg and "sensors.noise_scale" in msg and "controller" in msg
+    if "metric" in key:
+        assert "rms_phi" in msg and "rms_z" in msg
+
+
+# --------------------------------------------------------------------------------------------
+# A tiny real sweep and the plot command
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tiny")
+    (d / "tiny.toml").write_text(TINY)
+    sw = sweep.load_sweep(d / "tiny.toml")
+    out = d / "results"
+    sweep.run_sweep(sw, out, progress=False, source=d / "tiny.toml")
+    return out
+
+
+def test_heat_map_equals_the_stable_fraction_of_the_table(tiny):
+    table = load_results(tiny)
+    assert len(table) == 12
+    # Independently: count stable seeds per grid point by a plain loop over the rows.
+    xs, ys = [0.0, 0.005], [0.5, 1.0, 2.0]
+    count = np.zeros((3, 2))
+    total = np.zeros((3, 2))
+    for x, y, status in zip(table["delay.input"], table["sensors.noise_scale"], table["status"]):
+        i, j = ys.index(y), xs.index(x)
+        total[i, j] += 1
+        count[i, j] += status == "stable"
+    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    np.testing.assert_allclose(fig.grids["pid"].to_numpy(), count / total)
+    np.testing.assert_allclose(meshes(fig)[0], count / total)
+    np.testing.assert_allclose(plots.stability_fraction(table, "delay.input", "sensors.noise_scale"),
+                               count / total)  # fmt: skip
+
+
+def test_plot_command_writes_the_figures(tiny, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("MFSMC_JAX_CACHE", "off")
+    rc = cli.main(["plot", str(tiny), "--metric", "rms_phi", "--format", "png", "svg",
+                   "--flights", "pid:0", "pid:11"])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    figs = tiny / "figures"
+    stem = "stability_delay-input_sensors-noise_scale"
+    for name in (stem, "status", "rms_phi_median_delay-input_sensors-noise_scale",
+                 "rms_phi_p95_delay-input_sensors-noise_scale", "rms_phi_violin", "rms_phi_ecdf",
+                 "flights_pid-0_pid-11"):  # fmt: skip
+        png, svg = figs / f"{name}.png", figs / f"{name}.svg"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert b"<svg" in svg.read_bytes()[:2000], name
+    svg = (figs / f"{stem}.svg").read_text()
+    assert "input delay [s]" in svg and "fraction of seeds stable" in svg
+    assert not list(figs.glob("*.pdf"))
+
+
+def test_time_series_traces_the_chosen_flights(tiny):
+    fig = plots.time_series(tiny, [("pid", 3), "pid:4"], trace_every=4)  # the CLI test's kernel
+    labels = list(fig.traces)
+    assert labels[0].startswith("pid #3 (") and labels[1].startswith("pid #4 (")
+    table = load_results(tiny)
+    assert f"delay.input={table.loc[3, 'delay.input']:.3g}" in labels[0]
+    trace = fig.traces[labels[0]]
+    assert len(trace) == 50 and {"t", "z", "z_est", "z_ref", "phi", "phi_est"} <= set(trace.columns)
+    with pytest.raises(ConfigError, match="flight 12"):
+        plots.time_series(tiny, [("pid", 12)])
+
+
+@pytest.mark.parametrize("argv, part", [
+    (["--x", "delay.inpt"], "--x 'delay.inpt': not an axis column of the results; "
+                            "allowed: controller, seed, delay.input, sensors.noise_scale"),
+    (["--x", "delay.input", "--y", "delay.input"], "--y 'delay.input': must differ from --x"),
+    (["--metric", "rms_roll"], "--metric 'rms_roll': not a metric column"),
+    (["--controller", "smc"], "--controller 'smc': not a controller of this sweep; allowed: pid"),
+    (["--flights", "pid-3"], "--flights 'pid-3': allowed: LAW:ID"),
+    (["--flights", "pid:99"], "--flights 'pid:99': no flight 99 of pid; allowed: 0..11"),
+    (["--format", "jpg"], "--format 'jpg': not a figure format; allowed: png, pdf, svg"),
+])  # fmt: skip
+def test_plot_command_mistakes_exit_2(tiny, argv, part, capsys):
+    assert cli.main(["plot", str(tiny), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and part in err and err.count("\n") == 1
+
+
+def test_plot_command_on_a_folder_without_results(tmp_path, capsys):
+    assert cli.main(["plot", str(tmp_path)]) == 2
+    assert "no results.parquet" in capsys.readouterr().err
+
+
+def _synthetic_dir(path, grid: list[str]) -> None:
+    table = synthetic(lambda x, y: np.clip(1.2 - x - y, 0, 1), XS[:3], YS[:2], n=3)
+    path.mkdir()
+    table.to_parquet(path / "results.parquet", index=False)
+    manifest = {"config": {"sweep": {"grid": {a: [] for a in grid}}}}
+    (path / "manifest.json").write_text(json.dumps(manifest))
+
+
+@pytest.mark.parametrize("grid, x, stem", [
+    (["delay.input", "sensors.noise_scale"], [], "stability_delay-input_sensors-noise_scale"),
+    (["sensors.noise_scale", "delay.input"], [], "stability_sensors-noise_scale_delay-input"),
+    (["delay.input"], [], "stability_delay-input_controller"),
+    ([], ["--x", "sensors.noise_scale"], "stability_sensors-noise_scale_controller"),
+    ([], [], None),
+])  # fmt: skip
+def test_plot_command_picks_the_grid_axes(tmp_path, grid, x, stem, capsys):
+    _synthetic_dir(tmp_path / "r", grid)
+    assert cli.main(["plot", str(tmp_path / "r"), "--metric", "rms_z", "--format", "png", *x]) == 0
+    names = sorted(p.name for p in (tmp_path / "r" / "figures").iterdir())
+    assert "status.png" in names and "rms_z_violin.png" in names and "rms_z_ecdf.png" in names
+    stability = [n for n in names if n.startswith("stability_")]
+    assert stability == ([f"{stem}.png"] if stem else [])
+    capsys.readouterr()

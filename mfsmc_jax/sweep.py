@@ -18,8 +18,8 @@ Config layout::
     "actuator.tau" = { normal = [0.25, 0.02], min = 0.15, max = 0.35 }
     "plant.kt" = { lognormal = [-1.4, 0.3] }                 # exp(N(mu, sigma))
     [sweep.classify]                 # thresholds of the stability classes (see classify())
-    osc_att = 0.04
-    osc_z = 0.04
+    osc_att = 0.1
+    osc_z = 0.1
 
 Flights: the grid points times ``seeds``, for each controller; flight ``i`` of a controller is
 grid point ``i // seeds``, seed ``i % seeds``. The flight id does not depend on the controller, so
@@ -64,13 +64,19 @@ class Classify:
     * ``marginal``: bounded, but the oscillation index of some DOF over the last
       ``metrics.final_window`` seconds exceeds its threshold: ``osc_att`` [rad/s] for the angles,
       ``osc_z`` [m/s] for altitude. The index is the excess total variation of the true error per
-      second (metrics.py): 0 for a monotone settle, about ``4 A f`` for an oscillation of
-      amplitude A and frequency f, so 0.04 means e.g. 0.01 rad at 1 Hz.
+      second (metrics.py): 0 for a monotone settle, about ``4 A f`` for a sustained oscillation
+      of amplitude A and frequency f, and ``2 A / final_window`` for a single overshoot of size
+      A that settles again. The default 0.1 marks as marginal a sustained oscillation of
+      0.025 rad (1.4 deg) or 2.5 cm at 1 Hz, but not a 5 cm or 0.05 rad overshoot left over
+      from the last manoeuvre (0.05 with the 2 s window).
     * ``stable`` otherwise.
+
+    The index is only meaningful when the reference is constant over the final window (the
+    default scenario's is from 8.5 s on): :func:`final_window_warning` says when it is not.
     """
 
-    osc_att: float = 0.04
-    osc_z: float = 0.04
+    osc_att: float = 0.1
+    osc_z: float = 0.1
 
 
 STATUSES = ("stable", "marginal", "unstable")
@@ -392,6 +398,30 @@ def batched_params(sweep: Sweep, table: pd.DataFrame) -> Params:
 # Engine
 
 
+def final_window_warning(sweep: Sweep) -> str | None:
+    """A warning when the reference still moves during the oscillation index's final window."""
+    from mfsmc_jax.trajectory import reference
+
+    t_end = sweep.config.duration
+    t0 = max(0.0, t_end - float(sweep.params.metrics.final_window))
+    times = np.linspace(t0, t_end, 41)
+    moving = []
+    for name in ("z", "phi", "theta", "psi"):
+        values = np.array([float(getattr(reference(sweep.params.trajectory, t), name).x) for t in times])
+        if np.ptp(values) > 1e-6:
+            moving.append(name)
+    if not moving:
+        return None
+    return (f"warning: the reference of {', '.join(moving)} still changes in the final window "
+            f"[{t0:g}, {t_end:g}] s, so oscillation-based 'marginal' classes mix in tracking; "
+            f"lengthen duration or shorten metrics.final_window")  # fmt: skip
+
+
+def effective_chunk_size(sweep: Sweep, chunk_size: int) -> int:
+    """The chunk size actually used: never more flights than one law has (no wasted padding)."""
+    return max(1, min(chunk_size, sweep.flights_per_controller))
+
+
 def chunks(sweep: Sweep, chunk_size: int) -> list[tuple[str, int, int]]:
     """(controller, first flight, end) of every chunk, controller by controller."""
     f = sweep.flights_per_controller
@@ -446,12 +476,13 @@ class Progress:
             self.out.write("\n")
 
 
-def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int, ticks_per_s: float = 1.2e6) -> str:
+def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int, ticks_per_s: float = 2.0e6) -> str:
     """What a sweep would do: flights, kernels, chunks, and rough time and memory estimates.
 
     The time estimate assumes ``ticks_per_s`` closed-loop ticks per second per CPU core (the PID
     figure of benchmarks/throughput.py on a laptop-class core), plus about 10 s of compile per law.
     """
+    chunk_size = effective_chunk_size(sweep, chunk_size)
     n_chunks = len(chunks(sweep, chunk_size))
     ticks = sweep.n_flights * sweep.config.n_ticks
     seconds = ticks / (ticks_per_s * max(n_devices, 1) ** 0.6) + 10.0 * len(sweep.controllers)
@@ -494,7 +525,7 @@ def run_sweep(
     from mfsmc_jax import results
 
     out = Path(out)
-    chunk_size = chunk_size or sweep.chunk_size
+    chunk_size = effective_chunk_size(sweep, chunk_size or sweep.chunk_size)
     manifest_path = out / "manifest.json"
     if out.exists() and any(out.iterdir()):
         if not resume:

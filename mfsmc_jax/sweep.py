@@ -264,8 +264,7 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
             if path in cfgmod.setting_names():
                 raise _fail(f"sweep.{kind}.{path!r}", spec,
                             "a float parameter path; static settings cannot be swept")  # fmt: skip
-            leaf = _leaf_check(params, path, spec)
-            del leaf
+            _require_leaf(params, path, spec)
             if kind == "grid":
                 values = _grid_values(path, spec)
                 values = tuple(cfgmod.validate_value(path, v, params) for v in values)
@@ -304,14 +303,15 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
                  chunk, classify_settings, raw, tuple(overrides))  # fmt: skip
 
 
-def _leaf_check(params: Params, path: str, spec: Any) -> Any:
+def _require_leaf(params: Params, path: str, spec: Any) -> None:
+    """ConfigError unless ``path`` names one float parameter of ``params``."""
     try:
         leaf = get_path(params, path)
+        if not (hasattr(leaf, "_fields") or isinstance(leaf, tuple)):
+            return
     except KeyError:
-        return cfgmod.validate_value(path, 0.0, params)  # raises the ConfigError that names it
-    if hasattr(leaf, "_fields") or isinstance(leaf, tuple):
-        return cfgmod.validate_value(path, 0.0, params)
-    return leaf
+        pass
+    cfgmod.validate_value(path, spec, params)  # raises the error that names the path
 
 
 def load_sweep(path: str | Path, overrides: tuple[str, ...] = ()) -> Sweep:

@@ -11,6 +11,12 @@ no drag, no actuator dynamics), ``x'' = f_nom(x_hat) + b u``::
 
 where ``sigma |f_nom|`` is the assumed bound on the model error ``|f - f_nom|``. This is the
 state-based law of :mod:`.mfsmc` with ``f_hat`` replaced by the model.
+
+Two consequences of the paper's boundary layer, measured in ``tests/test_controllers.py``:
+inside the layer the correction is only ``lam S``, so even with an exact model the altitude
+settles ``(1 - sqrt(1 - unc^2)) g / lam^2`` (0.2 m at the defaults) off its reference, because
+``b_hat < b``; and outside the layer ``|S| - phi`` shrinks at about ``beta eta`` only, since the
+switching gain ``lam phi`` grows with the layer while S shrinks.
 """
 
 from __future__ import annotations

@@ -440,14 +440,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from mfsmc_jax import sweep
     from mfsmc_jax.parallel import use_cpu_devices
 
+    use_cpu_devices(args.devices)  # before anything starts JAX's backend
     sw = sweep.load_sweep(args.config, tuple(args.overrides))
     chunk = args.chunk_size or sw.chunk_size
+    warning = sweep.final_window_warning(sw)
+    if warning:
+        print(warning, file=sys.stderr)
     if args.dry_run:
         print(sweep.dry_run_summary(sw, chunk, args.devices or os.cpu_count() or 1))
         return 0
     if not args.out:
         raise UsageError("sweep: --out DIR is required (or use --dry-run)")
-    use_cpu_devices(args.devices)  # before JAX starts its backend
     import jax
 
     available = len(jax.local_devices())
@@ -562,7 +565,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     def save(fig, name: str) -> None:
         files = plots.save(fig, out / name.replace(".", "-"), formats)
         written.extend(files)
-        print(f"wrote {files[0].with_suffix('')}.{{{','.join(formats)}}}")
+        what = files[0] if len(files) == 1 else f"{files[0].with_suffix('')}.{{{','.join(formats)}}}"
+        print(f"wrote {what}")
 
     save(plots.status_bars(shown, "controller", title=f"{folder.name}: status by controller"), "status")
     if x is not None:
@@ -583,6 +587,41 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# report
+
+
+def _add_report(subparsers) -> None:
+    p = subparsers.add_parser(
+        "report", help="the paper's simulation claims, one by one, from sweep results",
+        description="Read sweep results folders (e.g. those of sweeps/paper/*.toml), recognise "
+        "which claim of the paper each tests (the '# paper-claim: ROLE' line of DIR/sweep.toml, "
+        "else the folder name), and write a Markdown report: per claim the paper's words, the "
+        "measurements with 95%% confidence intervals, checks and a verdict by a fixed rule "
+        "(see mfsmc_jax/report.py), and small PNG figures.",
+    )  # fmt: skip
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="results folders written by `mfsmc-jax sweep --out DIR`")
+    p.add_argument("--out", default="report.md", metavar="FILE.md", help="report file (default: report.md)")
+    p.add_argument("--figures", metavar="FOLDER",
+                   help="where to write the figures (default: img/report next to the report)")  # fmt: skip
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.set_defaults(run=cmd_report)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from mfsmc_jax import report
+
+    if args.no_figures and args.figures:
+        raise UsageError("report: --figures and --no-figures exclude each other")
+    figures = False if args.no_figures else (args.figures or True)
+    rep = report.write_report(args.dirs, args.out, figures)
+    for c in rep.claims:
+        print(f"({c.claim.letter}) {c.claim.title}: {c.verdict}")
+    extra = f" and {len(rep.figures)} figure(s)" if rep.figures else ""
+    print(f"wrote {args.out}{extra}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # Entry point
 
 
@@ -596,6 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(subparsers, scenario)
     _add_sweep(subparsers)
     _add_plot(subparsers)
+    _add_report(subparsers)
     return parser
 
 

@@ -1,0 +1,511 @@
+"""The paper-reproduction report: its tables match the data, its verdicts follow the data.
+
+One module-scoped set of tiny sweeps with the shapes of sweeps/paper/*.toml (same roles,
+controllers and axes; 1 s flights, few seeds) is run once. Every sweep uses the same flight length
+and a batch of 8 flights, so each (law, feedback) compiles once for the whole module: pid,
+mfsmc_input, mfsmc_state and hosm. The perfect-feedback and r = 3 explanation sweeps, which would
+each need their own compile, are left out: the report must cope with missing roles.
+
+The numbers in the report's Markdown tables are parsed back and compared with values computed
+here, independently of mfsmc_jax.report, from each folder's results.parquet. Edited copies of a
+results table check that a contradiction of the paper flips the verdict.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from mfsmc_jax import report, sweep
+from mfsmc_jax.cli import main
+from mfsmc_jax.config import ConfigError
+
+DURATION = 1.0
+CHUNK = 8
+HOVER = """
+[scenario.trajectory.z]
+steps = []
+[scenario.trajectory.phi]
+steps = []
+[scenario.trajectory.theta]
+sines = []
+[scenario.trajectory.psi]
+ramps = []
+"""
+MFSMC = '["mfsmc_input", "mfsmc_state"]'
+
+# role -> (folder name, sweep config); folder names differ from the roles, so the
+# '# paper-claim:' line is what identifies them.
+SWEEPS = {
+    "pid_offset": f"""
+[scenario]
+duration = {DURATION}
+{HOVER}
+[scenario.metrics]
+eval_start = 0.5
+final_window = 0.5
+[sweep]
+controllers = ["pid"]
+seeds = 2
+chunk_size = {CHUNK}
+[sweep.grid]
+"sensors.gyro_bias_scale" = [0.0, 1.0]
+"estimator.cf_tau" = [0.5, 1.0]
+""",
+    "pid_offset:trajectory": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = ["pid"]
+seeds = 4
+seed = 1
+chunk_size = {CHUNK}
+[sweep.grid]
+"sensors.gyro_bias_scale" = [0.0, 1.0]
+""",
+    "pid_offset:drag": f"""
+[scenario]
+duration = {DURATION}
+{HOVER}
+[sweep]
+controllers = ["pid"]
+seeds = 2
+seed = 2
+chunk_size = {CHUNK}
+[sweep.grid]
+"estimator.cf_tau" = [0.5, 1.0]
+"plant.kt" = [0.25, 1.0]
+""",
+    "mfsmc_pair": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = {MFSMC}
+seeds = 8
+seed = 3
+chunk_size = {CHUNK}
+""",
+    "mfsmc_offset": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = {MFSMC}
+seeds = 4
+seed = 4
+chunk_size = {CHUNK}
+[sweep.grid]
+"sensors.gyro_bias_scale" = [0.0, 1.0]
+""",
+    "mfsmc_offset:hover": f"""
+[scenario]
+duration = {DURATION}
+{HOVER}
+[sweep]
+controllers = {MFSMC}
+seeds = 4
+seed = 5
+chunk_size = {CHUNK}
+[sweep.grid]
+"sensors.gyro_bias_scale" = [0.0, 1.0]
+""",
+    "lambda:delay": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = {MFSMC}
+seeds = 2
+seed = 6
+chunk_size = {CHUNK}
+[sweep.grid]
+"mfsmc.lam" = [1.0, 2.0, 3.0]
+"delay.input" = [0.0, 0.003]
+""",
+    "lambda:noise": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = {MFSMC}
+seeds = 2
+seed = 7
+chunk_size = {CHUNK}
+[sweep.grid]
+"mfsmc.lam" = [1.0, 2.0, 3.0]
+"sensors.noise_scale" = [0.0, 1.0]
+""",
+    "lambda:ideal": f"""
+[scenario]
+duration = {DURATION}
+[scenario.sensors]
+noise_scale = 0.0
+gyro_bias_scale = 0.0
+[sweep]
+controllers = {MFSMC}
+seeds = 2
+seed = 8
+chunk_size = {CHUNK}
+[sweep.grid]
+"mfsmc.lam" = [1.0, 2.0, 3.0]
+"delay.input" = [0.0, 0.003]
+""",
+    "hosm": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = ["hosm"]
+seeds = 2
+seed = 9
+chunk_size = {CHUNK}
+[sweep.grid]
+"delay.input" = [0.0, 0.003]
+"sensors.noise_scale" = [0.0, 1.0]
+""",
+    "pid_vs_mfsmc": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = ["pid", "mfsmc_input", "mfsmc_state"]
+seeds = 8
+seed = 10
+chunk_size = {CHUNK}
+""",
+}
+
+
+@pytest.fixture(scope="module")
+def dirs(tmp_path_factory) -> dict[str, Path]:
+    """role -> results folder of its tiny sweep (run once per module)."""
+    root = tmp_path_factory.mktemp("paper")
+    out = {}
+    for i, (role, body) in enumerate(SWEEPS.items()):
+        cfg = root / f"cfg{i}.toml"
+        cfg.write_text(f"# paper-claim: {role}\n# tiny test version of sweeps/paper\n{body}")
+        folder = root / f"run{i:02d}"
+        sweep.run_sweep(sweep.load_sweep(cfg), folder, progress=False, source=cfg)
+        out[role] = folder
+    return out
+
+
+@pytest.fixture(scope="module")
+def rep(dirs, tmp_path_factory) -> report.Report:
+    out = tmp_path_factory.mktemp("doc") / "report.md"
+    return report.write_report(list(dirs.values()), out, figure_dir=False)
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+
+
+def md_table(markdown: str, tid: str) -> list[dict[str, str]]:
+    """The rows of the Markdown table captioned ``Table <tid>:`` as dicts (header -> cell)."""
+    lines = markdown.splitlines()
+    start = next(i for i, l in enumerate(lines) if l.startswith(f"Table {tid}:"))
+    rows = []
+    for line in lines[start + 1:]:
+        if not line.strip() and not rows:
+            continue
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip().strip("|").split("|")])
+    header, body = rows[0], rows[2:]
+    assert set(rows[1]) == {"---"}
+    # duplicate headers ("±") get the previous column's name as a suffix
+    names, last = [], ""
+    for h in header:
+        names.append(f"{last} ±" if h == "±" else h)
+        last = h if h != "±" else last
+    return [dict(zip(names, r)) for r in body]
+
+
+def close(cell: str, value: float, digits: int = 4) -> bool:
+    """A printed number (``digits`` significant digits) equals ``value`` to its precision."""
+    if cell == "n/a":
+        return not np.isfinite(value)
+    x = float(cell)
+    return math.isclose(x, value, rel_tol=0.6 * 10 ** (1 - digits), abs_tol=1e-12)
+
+
+def t_half(x) -> float:
+    x = np.asarray(x, float)
+    return stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)
+
+
+def results(folder: Path) -> pd.DataFrame:
+    return pd.read_parquet(folder / "results.parquet")
+
+
+def verdict_of(r: report.Report, key: str) -> str:
+    return next(c.verdict for c in r.claims if c.claim.key == key)
+
+
+# --------------------------------------------------------------------------------------------
+# identification and layout
+
+
+def test_every_folder_is_found_by_its_marker(rep, dirs):
+    assert set(rep.runs) == set(dirs)
+    assert all(run.found_by == "marker" for run in rep.runs.values())
+    assert [c.claim.letter for c in rep.claims] == list("abcdef")
+    for c in rep.claims:
+        assert c.verdict in (report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED)
+        assert f"## ({c.claim.letter}) " in rep.markdown
+        assert f"**Verdict: {c.verdict}.**" in rep.markdown
+
+
+def test_report_starts_with_the_commands_that_regenerate_it(rep, dirs):
+    head = rep.markdown.split("## Summary")[0]
+    block = head.split("```sh\n")[1].split("```")[0].splitlines()
+    sweeps_, last = block[:-1], block[-1]
+    assert len(sweeps_) == len(dirs)
+    for folder in dirs.values():
+        assert any(f"--out {folder}" in line and line.startswith("mfsmc-jax sweep ") for line in sweeps_)
+    assert last.startswith("mfsmc-jax report ") and "--out" in last and "--no-figures" in last
+    for folder in dirs.values():
+        assert str(folder) in last
+
+
+def test_missing_roles_are_reported_not_guessed(rep):
+    hosm = next(c for c in rep.claims if c.claim.key == "hosm")
+    # no perfect-feedback sweep: the check that needs it is left out, not failed
+    assert any(k.passed is None for k in hosm.checks)
+    assert "not run (roles `hosm:r3`, `hosm:r3-true`)" in rep.markdown
+
+
+def test_folder_name_identifies_a_folder_without_marker(dirs, tmp_path):
+    copy = tmp_path / "mfsmc_pair"
+    shutil.copytree(dirs["mfsmc_pair"], copy)
+    (copy / "sweep.toml").unlink()
+    run = report.load_run(copy)
+    assert run.role.name == "mfsmc_pair" and run.found_by == "folder name"
+
+
+def test_unknown_or_inconsistent_folders_are_errors(dirs, tmp_path):
+    nameless = tmp_path / "something"
+    shutil.copytree(dirs["mfsmc_pair"], nameless)
+    (nameless / "sweep.toml").unlink()
+    with pytest.raises(ConfigError, match="cannot tell which claim"):
+        report.load_run(nameless)
+    wrong = tmp_path / "wrong"
+    shutil.copytree(dirs["mfsmc_pair"], wrong)
+    (wrong / "sweep.toml").write_text("# paper-claim: pid_offset\n")
+    with pytest.raises(ConfigError, match="controllers pid missing.*grid axes"):
+        report.load_run(wrong)
+    with pytest.raises(ConfigError, match="given twice"):
+        report.load_runs([dirs["hosm"], dirs["hosm"]])
+
+
+def test_cli_writes_report_and_small_figures(dirs, tmp_path, capsys):
+    out = tmp_path / "docs" / "paper.md"
+    assert main(["report", *map(str, dirs.values()), "--out", str(out)]) == 0
+    text = out.read_text()
+    printed = capsys.readouterr().out
+    assert "wrote" in printed and "(a) PID attitude offset" in printed
+    pngs = sorted((tmp_path / "docs" / "img" / "report").glob("*.png"))
+    assert {p.name for p in pngs} == {"pid_offset.png", "lambda.png", "pid_vs_mfsmc.png"}
+    assert all(p.stat().st_size < 150_000 for p in pngs)
+    for p in pngs:
+        assert f"](img/report/{p.name})" in text
+
+
+def test_cli_refuses_a_folder_without_results(tmp_path, capsys):
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r.md")]) == 2
+    assert "no results.parquet" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
+# the tables match the data
+
+
+def test_table_a1_pid_offsets_match_results(rep, dirs):
+    t = results(dirs["pid_offset"])
+    t = t[~t["diverged"]]
+    rows = md_table(rep.markdown, "a1")
+    assert len(rows) == 4
+    for row in rows:
+        scale, tau = float(row["bias scale"]), float(row["cf_tau [s]"])
+        g = t[(t["sensors.gyro_bias_scale"] == scale) & (t["estimator.cf_tau"] == tau)]
+        assert close(row["predicted [rad]"], -tau * 0.01 * scale)
+        for a, sym in (("phi", "φ"), ("theta", "θ"), ("psi", "ψ")):
+            assert close(row[f"final {sym}"], g[f"final_{a}"].mean()), (row, a)
+            assert close(row[f"final {sym} ±"], t_half(g[f"final_{a}"]), digits=2)
+        est = max(g[f"rms_est_{a}"].mean() for a in ("phi", "theta", "psi"))
+        assert close(row["est. RMS max(φ,θ,ψ) [rad]"], est)
+        assert row["stable"] == f"{(g['status'] == 'stable').sum()}/{len(g)}"
+
+
+def test_table_b1_paired_differences_match_results(rep, dirs):
+    t = results(dirs["mfsmc_pair"])
+    a = t[t.controller == "mfsmc_input"].set_index("flight")
+    b = t[t.controller == "mfsmc_state"].set_index("flight")
+    keep = ~a["diverged"] & ~b["diverged"]
+    a, b = a[keep], b[keep]
+    rows = {r["metric"]: r for r in md_table(rep.markdown, "b1")}
+    for m in ("rms_z", "rms_phi", "rms_theta", "rms_psi"):
+        d = (a[m] - b[m]).to_numpy()
+        scale = (a[m].abs() + b[m].abs()).mean() / 2
+        assert close(rows[m]["input mean"], a[m].mean())
+        assert close(rows[m]["state mean"], b[m].mean())
+        assert close(rows[m]["difference"], d.mean())
+        assert close(rows[m]["difference ±"], t_half(d), digits=2)
+        assert close(rows[m]["relative [%]"], 100 * d.mean() / scale, digits=3)
+        rel_ok = abs(d.mean() / scale) + t_half(d) / scale <= report.SIMILAR_REL
+        assert rows[m]["similar"] == ("yes" if rel_ok else "no")
+
+
+def test_table_c1_offsets_match_results(rep, dirs):
+    t = results(dirs["mfsmc_offset"])
+    t = t[~t["diverged"]]
+    rows = md_table(rep.markdown, "c1")
+    assert len(rows) == 6
+    sym = {"φ": "phi", "θ": "theta", "ψ": "psi"}
+    for row in rows:
+        g = t[t.controller == row["law"]]
+        a = sym[row["angle"]]
+        on, off = g[g["sensors.gyro_bias_scale"] == 1.0], g[g["sensors.gyro_bias_scale"] == 0.0]
+        assert close(row["with bias [rad]"], on[f"final_{a}"].mean())
+        assert close(row["without bias [rad]"], off[f"final_{a}"].mean())
+        present = abs(on[f"final_{a}"].mean()) >= 1e-3 and abs(on[f"final_{a}"].mean()) > t_half(on[f"final_{a}"])
+        assert row["present with"] == ("yes" if present else "no")
+
+
+def test_table_d1_counts_at_paper_conditions_match_results(rep, dirs):
+    pooled = []
+    for role, col in (("lambda:delay", "delay.input"), ("lambda:noise", "sensors.noise_scale")):
+        t = results(dirs[role])
+        want = 0.003 if col == "delay.input" else 1.0
+        pooled.append(t[np.isclose(t[col], want)])
+    pooled = pd.concat(pooled)
+    rows = md_table(rep.markdown, "d1")
+    assert len(rows) == 2 * 3
+    for row in rows:
+        g = pooled[(pooled.controller == row["law"]) & (pooled["mfsmc.lam"] == float(row["λ"]))]
+        n = len(g)
+        assert int(row["flights"]) == n == 4
+        for cls in ("stable", "marginal", "unstable"):
+            assert row[cls].startswith(f"{(g['status'] == cls).sum()}/{n} ")
+        counts = g["status"].value_counts()
+        top = counts[counts == counts.max()].index
+        worst = max(top, key=lambda s: ("stable", "marginal", "unstable").index(s))
+        assert row["majority"] == worst
+
+
+def test_table_f2_ratios_match_results(rep, dirs):
+    t = results(dirs["pid_vs_mfsmc"])
+    pid = t[t.controller == "pid"].set_index("flight")
+    rows = md_table(rep.markdown, "f2")
+    assert len(rows) == 2 * 4
+    sym = {"z": "z", "φ": "phi", "θ": "theta", "ψ": "psi"}
+    for row in rows:
+        m = t[t.controller == row["law"]].set_index("flight")
+        keep = ~pid["diverged"] & ~m["diverged"]
+        d = sym[row["DOF"]]
+        ratio = m.loc[keep, f"rms_{d}"].mean() / pid.loc[keep, f"rms_{d}"].mean()
+        assert int(row["pairs"]) == keep.sum()
+        assert close(row["ratio"], ratio)
+        assert float(row["CI low"]) <= float(row["ratio"]) <= float(row["CI high"])
+        ok = float(row["CI high"]) <= report.APPROACH_RATIO
+        assert row["approaches or exceeds"] == ("yes" if ok else "no")
+
+
+def test_summary_counts_match_the_checks(rep):
+    rows = md_table("Table s: x\n\n" + rep.markdown.split("## Summary\n\n")[1], "s")
+    for row, c in zip(rows, rep.claims):
+        assert row["verdict"] == f"**{c.verdict}**"
+        done = [k for k in c.checks if k.passed is not None]
+        assert row["checks passed"] == f"{sum(k.passed for k in done)}/{len(done)}"
+
+
+# --------------------------------------------------------------------------------------------
+# the verdicts follow the data
+
+
+def edited_copy(src: Path, dst: Path, edit) -> Path:
+    shutil.copytree(src, dst)
+    t = pd.read_parquet(dst / "results.parquet")
+    edit(t)
+    t.to_parquet(dst / "results.parquet", index=False)
+    return dst
+
+
+def settle_pid(t: pd.DataFrame, sign: float, est: float, axes=("phi", "theta", "psi")) -> None:
+    """Make every PID flight settle at sign * tau * b on ``axes`` (and exactly on the others)."""
+    pred = -t["estimator.cf_tau"] * 0.01 * t["sensors.gyro_bias_scale"]
+    rng = np.random.default_rng(0)
+    for a in ("phi", "theta", "psi"):
+        s = sign if a in axes else 1.0
+        t[f"final_{a}"] = s * pred + 1e-5 * rng.standard_normal(len(t))
+        t[f"rms_est_{a}"] = est
+        t[f"osc_{a}"] = 0.0
+    t["osc_z"] = 0.0
+    t["diverged"] = False
+
+
+def test_pid_offset_verdict_follows_the_data(dirs, tmp_path):
+    agree = edited_copy(dirs["pid_offset"], tmp_path / "agree", lambda t: settle_pid(t, 1.0, 0.0))
+    assert verdict_of(report.build_report([agree]), "pid_offset") == report.REPRODUCED
+    # the offset has the wrong sign and the estimates are not driven to zero: every check fails
+    contra = edited_copy(dirs["pid_offset"], tmp_path / "contra", lambda t: settle_pid(t, -1.0, 0.05))
+    r = report.build_report([contra])
+    assert verdict_of(r, "pid_offset") == report.NOT_REPRODUCED
+    assert "**not reproduced**" in r.markdown.split("## How to read")[0]
+    # only yaw wrong: partly
+    part = edited_copy(dirs["pid_offset"], tmp_path / "part", lambda t: settle_pid(t, -1.0, 0.0, ("psi",)))
+    assert verdict_of(report.build_report([part]), "pid_offset") == report.PARTLY
+
+
+def test_mfsmc_pair_verdict_flips_when_the_laws_differ(dirs, tmp_path):
+    def split(t: pd.DataFrame) -> None:
+        inp = t["controller"] == "mfsmc_input"
+        for m in ("rms_z", "rms_phi", "rms_theta", "rms_psi"):
+            t.loc[inp, m] *= 2.0
+        t.loc[inp, "osc_phi"] = 1.0  # the input-based law oscillates: marginal, the other not
+        t.loc[~inp, ["osc_z", "osc_phi", "osc_theta", "osc_psi"]] = 0.0
+        t["diverged"] = False
+
+    r = report.build_report([edited_copy(dirs["mfsmc_pair"], tmp_path / "mfsmc_pair", split)])
+    assert verdict_of(r, "mfsmc_pair") == report.NOT_REPRODUCED
+    rows = {x["metric"]: x for x in md_table(r.markdown, "b1")}
+    assert all(rows[m]["similar"] == "no" for m in ("rms_z", "rms_phi", "rms_theta", "rms_psi"))
+
+
+def test_lambda_verdict_follows_the_classes(dirs, tmp_path):
+    def classes(mapping):
+        def edit(t: pd.DataFrame) -> None:
+            for lam, cls in mapping.items():
+                sel = t["mfsmc.lam"] == lam
+                t.loc[sel, "diverged"] = cls == "unstable"
+                t.loc[sel, ["osc_z", "osc_phi", "osc_theta", "osc_psi"]] = 1.0 if cls == "marginal" else 0.0
+        return edit
+
+    paper = classes({1.0: "stable", 2.0: "marginal", 3.0: "unstable"})
+    agree = edited_copy(dirs["lambda:delay"], tmp_path / "lambda-delay", paper)
+    assert verdict_of(report.build_report([agree]), "lambda") == report.REPRODUCED
+    flipped = classes({1.0: "unstable", 2.0: "stable", 3.0: "stable"})
+    contra = edited_copy(dirs["lambda:delay"], tmp_path / "c" / "lambda-delay", flipped)
+    assert verdict_of(report.build_report([contra]), "lambda") == report.NOT_REPRODUCED
+
+
+# --------------------------------------------------------------------------------------------
+# statistics
+
+
+def test_statistics_helpers():
+    x = np.array([1.0, 2.0, 4.0, 7.0])
+    e = report.mean_ci(x)
+    assert e.mean == pytest.approx(3.5) and e.half == pytest.approx(t_half(x))
+    assert math.isnan(report.mean_ci([1.0]).half)
+    lo, hi = report.wilson(8, 8)
+    assert hi == 1.0 and lo == pytest.approx(0.6756, abs=1e-3)
+    assert report.majority(["stable", "marginal", "marginal", "stable"]) == "marginal"
+    assert report.majority(["stable", "stable", "unstable"]) == "stable"
+    r, lo, hi = report.ratio_ci(np.array([1.0, 2.0, 3.0]), np.array([2.0, 4.0, 6.0]))
+    assert r == pytest.approx(0.5) and lo == pytest.approx(0.5) and hi == pytest.approx(0.5)
+    assert report.verdict([report.Check("a", True), report.Check("b", None)]) == report.REPRODUCED
+    assert report.verdict([report.Check("a", True), report.Check("b", False)]) == report.PARTLY
+    assert report.verdict([report.Check("a", False)]) == report.NOT_REPRODUCED
+    assert report.verdict([report.Check("a", None)]) == report.NOT_EVALUATED

@@ -264,7 +264,7 @@ class MetricParams(NamedTuple):
     tilt_limit: float = 1.2  # rad
     z_error_limit: float = 5.0  # m
     rate_limit: float = 50.0  # rad/s
-    final_window: float = 2.0  # s, for the oscillation index (metrics.py)
+    final_window: float = 1.5  # s, for the oscillation index; the default scenario is still from 8.5 s
 
 
 # --------------------------------------------------------------------------------------------

@@ -68,7 +68,7 @@ class Classify:
       of amplitude A and frequency f, and ``2 A / final_window`` for a single overshoot of size
       A that settles again. The default 0.1 marks as marginal a sustained oscillation of
       0.025 rad (1.4 deg) or 2.5 cm at 1 Hz, but not a 5 cm or 0.05 rad overshoot left over
-      from the last manoeuvre (0.05 with the 2 s window).
+      from the last manoeuvre (0.067 with the default 1.5 s window).
     * ``stable`` otherwise.
 
     The index is only meaningful when the reference is constant over the final window (the
@@ -549,6 +549,7 @@ def run_sweep(
         "controllers": list(sweep.controllers),
         "n_flights": sweep.n_flights,
         "axes": [a.path for a in sweep.axes],
+        "classify": dataclasses.asdict(sweep.classify),  # the thresholds behind `status`
         "package_version": mfsmc_jax.__version__,
         "jax_version": jax.__version__,
         "device": f"{n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})",

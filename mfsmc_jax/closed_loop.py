@@ -165,9 +165,10 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     tick = make_tick(params, key, config)
     carry = initial_carry(params, config)
     n = config.n_ticks
+    window = jnp.minimum(params.metrics.final_window, config.duration)
     if trace_every <= 0:
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, jnp.arange(n))
-        return FlightResult(metrics.finalize(carry.acc, config.dt, jnp.minimum(params.metrics.final_window, config.duration)), None)
+        return FlightResult(metrics.finalize(carry.acc, config.dt, window), None)
 
     n_rows, rest = divmod(n, trace_every)
 
@@ -181,7 +182,7 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     if rest:
         ks = n_rows * trace_every + jnp.arange(rest)
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, ks)
-    return FlightResult(metrics.finalize(carry.acc, config.dt, jnp.minimum(params.metrics.final_window, config.duration)), rows)
+    return FlightResult(metrics.finalize(carry.acc, config.dt, window), rows)
 
 
 simulate_jit = jax.jit(simulate, static_argnames=("config", "trace_every"))

@@ -642,12 +642,19 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = build_parser()
+    args = None
     try:
         args = parser.parse_args(argv)
         return args.run(args)
     except (UsageError, ConfigError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        hint = ""
+        if getattr(args, "command", None) == "sweep" and getattr(args, "out", None):
+            hint = f"; finished chunks are kept: continue with --resume --out {args.out}"
+        print(f"\ninterrupted{hint}", file=sys.stderr)
+        return 130
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0
 

@@ -17,7 +17,8 @@ sliding-mode differentiator of order n on the altitude estimate (:func:`smd_step
 Yaw is not wrapped: flights stay far from +-pi.
 
 The estimator starts converged on the initial true state (its filters hold the initial altitude
-and attitude, zero velocities): the gyro-bias offset then builds up over ``cf_tau``.
+and attitude, the differentiator (z, zd, 0, ...), the angular-acceleration filters zero): the
+gyro-bias offset then builds up over ``cf_tau``.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.params import ActuatorParams, QuadParams
+from mfsmc_jax.params import QuadParams
 
 
 class PlantState(NamedTuple):
@@ -221,7 +221,8 @@ def advance_control_period(
 
     Accuracy: fourth order where the thrust is smooth; the step that contains the switch sees a
     kink in the thrust (its slope jumps by ``(a - b)/tau``) and makes a local error of order
-    ``h^3 |a - b| / tau``, so the global error is second order with a small constant.
+    ``h^2 |a - b| / tau`` in the velocities (``h^3`` in the positions), so the global error is
+    second order with a small constant.
     ``tests/test_plant.py`` measures both and the error at 400 Hz.
     """
     h = dt / substeps

@@ -668,7 +668,7 @@ def claim_pid_offset(runs: dict[str, Run]) -> ClaimResult:
                 + f" rad (largest {num(lag)} rad, {num(lag / abs(pred), 2)} times the predicted "
                 f"offset)" + (": tracking error of the slow PID left from the manoeuvres" if lag > abs(pred) else "")
                 + ". The part due "
-                f"to the bias (bias scale 1 minus 0, Welch 95% CI) is "
+                "to the bias (bias scale 1 minus 0, Welch 95% CI) is "
                 + ", ".join(f"{SYMBOL[a]} {num(effect[a].mean)} ± {half(effect[a])}" for a in ANGLES)
                 + f" rad against the predicted {num(pred)} rad: "
                 + ", ".join(f"{SYMBOL[a]} {'matches' if _offset_ok(effect[a].mean, pred) else 'does not match'}"
@@ -712,7 +712,7 @@ def claim_pid_offset(runs: dict[str, Run]) -> ClaimResult:
     elif bad:
         x.text("Explanation test not run (role `pid_offset:drag`).")
     paper_g = paper[0] if paper else None
-    key = (f"hover, b = 0.01, τ = 1: final φ/θ/ψ = "
+    key = ("hover, b = 0.01, τ = 1: final φ/θ/ψ = "
            + "/".join(num(paper_g[f'fin_{a}'].mean, 3) for a in ANGLES) + " rad vs -0.01") if paper_g else ""
     return ClaimResult(claim, checks, s.blocks, x.blocks, [r for r in (run, tr) if r], key)
 
@@ -1335,7 +1335,7 @@ def _sweep_command(run: Run, sweep_dirs: Sequence[Path]) -> str:
                     break
             if source:
                 break
-    cmd = ["mfsmc-jax", "sweep", source or f"CONFIG.toml", "--out", run.label, "--quiet"]
+    cmd = ["mfsmc-jax", "sweep", source or "CONFIG.toml", "--out", run.label, "--quiet"]
     sets = list(run.manifest.get("overrides", []))
     if sets:
         cmd += ["--set", *sets]

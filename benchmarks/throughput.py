@@ -2,6 +2,7 @@
 
     python benchmarks/throughput.py [--controller pid] [--duration 2] [--batches 1 256 4096 16384]
                                     [--numpy-batch 4096] [--numpy-duration 0.5] [--devices N]
+                                    [--max-delays 0.02 0.5] [--delay-controller mfsmc_state]
 
 Measures closed-loop ticks per second (flights x ticks / wall time) of the default flight for
 each batch size, compile time apart, with the batch split over all CPU cores as JAX devices; then
@@ -10,6 +11,12 @@ the same flights with the vectorised NumPy implementation of the same loop
 ratio from the same run. The JAX flights draw their noise inside the loop, and so does the NumPy
 baseline of the ratio (``numpy.random.Generator.standard_normal`` each tick, as a hand-written
 loop would); the NumPy loop fed precomputed noise is timed too, for reference.
+
+Delay-line cost: the same flight of ``--delay-controller`` (a law with a delay line of its own
+in the actuator model) at batch ``--numpy-batch`` is compiled and run with each ``--max-delays``
+buffer size, and the compile time and throughput are printed relative to the first. The delay
+line is a ring buffer (one row written, two gathered per tick), so both ratios should stay near
+1 (the issue's goal: within 20% from ``max_delay = 0.02`` to ``0.5``).
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ def main() -> None:
     ap.add_argument("--numpy-duration", type=float, default=0.5)
     ap.add_argument("--devices", type=int, default=os.cpu_count())
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--max-delays", type=float, nargs="*", default=[0.02, 0.5])
+    ap.add_argument("--delay-controller", default="mfsmc_state")
     args = ap.parse_args()
 
     from mfsmc_jax.parallel import use_cpu_devices
@@ -81,6 +90,31 @@ def main() -> None:
     same = nb if nb in best else largest
     print(f"ratio JAX/NumPy at batch {same}: {best[same] / np_rate:.1f}x; "
           f"JAX at the largest batch ({largest}): {best[largest]:,.0f} ticks/s")
+
+    if args.max_delays:
+        b = nb
+        devices = n_dev if b % n_dev == 0 else 1
+        params = jax.tree.map(lambda x: np.full((b,), x, np.float32), base)
+        ids = np.arange(b)
+        print(f"delay line: {args.delay_controller}, batch {b}, delay.input = 3 ms")
+        print(f"{'max_delay':>9} {'buffer':>6} {'compile [s]':>11} {'ticks/s':>12} "
+              f"{'compile ratio':>13} {'ticks/s ratio':>13}")  # fmt: skip
+        ref = None
+        for md in args.max_delays:
+            dcfg = mj.SimConfig(controller=args.delay_controller, duration=args.duration, max_delay=md)
+            t0 = time.perf_counter()
+            run_batch(params, ids, 0, dcfg, devices)
+            first = time.perf_counter() - t0
+            runs = []
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                run_batch(params, ids, 0, dcfg, devices)
+                runs.append(time.perf_counter() - t0)
+            run = min(runs)
+            rate, comp = b * dcfg.n_ticks / run, first - run
+            ref = ref or (comp, rate)
+            print(f"{md:>9g} {dcfg.buffer_len:>6} {comp:>11.2f} {rate:>12,.0f} "
+                  f"{comp / ref[0]:>13.2f} {rate / ref[1]:>13.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":

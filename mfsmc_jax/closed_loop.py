@@ -106,8 +106,12 @@ def initial_carry(params: Params, config: SimConfig) -> Carry:
     )
 
 
-def make_tick(params: Params, key, config: SimConfig):
-    """The body of the scan for one flight: ``tick(carry, k) -> (carry, TraceRow)``."""
+def make_tick(params: Params, key, config: SimConfig, differentiator=None):
+    """The body of the scan for one flight: ``tick(carry, k) -> (carry, TraceRow)``.
+
+    ``differentiator``: replaces the estimator's altitude differentiator (see
+    :func:`mfsmc_jax.estimator.step`); ``None`` for the flight's own.
+    """
     law = controllers.get(config.controller)
     dt = config.dt
     m_delay, switch = plant.delay_split(params.delay.input, dt)
@@ -121,7 +125,7 @@ def make_tick(params: Params, key, config: SimConfig):
         held = sensors.step(
             c.held, s, noise, k, params.plant, params.sensors, config.control_rate, accel
         )
-        est, est_state = estimator.step(c.est, held, params.estimator, dt)
+        est, est_state = estimator.step(c.est, held, params.estimator, dt, differentiator)
         if config.feedback == "true":
             est = true_estimate(s, accel)
         U, ctrl = law.step(c.ctrl, est, ref, params, config)

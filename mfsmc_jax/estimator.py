@@ -153,9 +153,13 @@ def accelerometer_attitude(m: Measurement):
 
 
 def step(
-    st: EstimatorState, m: Measurement, p: EstimatorParams, dt: float
+    st: EstimatorState, m: Measurement, p: EstimatorParams, dt: float, differentiator=None
 ) -> tuple[Estimate, EstimatorState]:
-    """Update every filter with the held measurements of this tick; return the new estimate."""
+    """Update every filter with the held measurements of this tick; return the new estimate.
+
+    ``differentiator(z, f, L, dt) -> z``: the altitude differentiator's update, :func:`smd_step`
+    unless given (the linear analysis, :mod:`mfsmc_jax.linear`, passes a linear stand-in).
+    """
     phi_acc, theta_acc = accelerometer_attitude(m)
     alt = lowpass(st.alt, m.sonar, p.alt_tau, dt)
     phi = complementary(st.phi, m.gyro_phi, phi_acc, p.cf_tau, dt)
@@ -167,7 +171,7 @@ def step(
     acc_psi = filtered_derivative(st.acc_psi, m.gyro_psi, gs, p.angacc_tau, dt)
     # z_i[k] estimates the i-th derivative at t_k; the update with alt_k gives z_i[k+1].
     zdd = st.smd[2] if len(st.smd) > 2 else jnp.zeros_like(alt)
-    smd = smd_step(st.smd, alt, p.smd_L, dt)
+    smd = (differentiator or smd_step)(st.smd, alt, p.smd_L, dt)
     est = Estimate(
         z=alt, zd=st.smd[1], zdd=zdd,
         phi=phi, phid=m.gyro_phi, phidd=acc_phi,

@@ -257,18 +257,22 @@ def advance_control_period(
 
 
 class DelayLine(NamedTuple):
-    """Last ``n`` commands, newest first: ``cmds[j]`` was issued j periods ago.
+    """The last ``n`` commands in a ring buffer: row ``head`` holds the newest command.
 
-    A command is any NamedTuple of scalars: rotor thrusts here, (U1..U4) in the controllers'
-    actuator models.
+    ``buf[(head - j) mod n]`` was issued j periods ago. A command is any NamedTuple of scalars:
+    rotor thrusts here, (U1..U4) in the controllers' actuator models. Pushing writes one row at
+    an index that is the same for every flight of a batch (``head`` advances with the tick), and
+    reading gathers two rows, so a tick costs the same whatever ``n`` (``SimConfig.max_delay``).
     """
 
-    cmds: tuple
+    buf: jnp.ndarray  # (n, width)
+    head: jnp.ndarray  # int32 scalar: row of the newest command
 
 
 def delay_init(cmd0, n: int) -> DelayLine:
     """A delay line that has held ``cmd0`` forever (the trim command before the flight)."""
-    return DelayLine(tuple(cmd0 for _ in range(n)))
+    row = jnp.stack([jnp.asarray(c) for c in cmd0])
+    return DelayLine(jnp.broadcast_to(row, (n,) + row.shape), jnp.zeros((), jnp.int32))
 
 
 def delay_split(delay, dt: float):
@@ -285,18 +289,19 @@ def delay_push_read(line: DelayLine, cmd, m):
     With the command ``u_k`` issued at ``t_k`` and held for one period, the actuator input at
     ``t`` is ``u(t - d)``. For ``d = (m + f) dt`` that is ``u_{k-m-1}`` on ``[t_k, t_k + f dt)``
     and ``u_{k-m}`` on ``[t_k + f dt, t_{k+1})``. Returns ``(u_{k-m-1}, u_{k-m}, new line)``.
-    ``m`` is a traced per-flight float, so the read is a one-hot weighted sum (no gather).
+    ``m`` is a traced per-flight float (whole periods, ``0 <= m <= n - 2``).
     """
-    cmds = (cmd,) + line.cmds[:-1]
-    width = len(cmd)
-    dtype = jnp.result_type(cmd[0])
-    after = [jnp.zeros_like(cmd[0]) for _ in range(width)]
-    before = [jnp.zeros_like(cmd[0]) for _ in range(width)]
-    for j in range(len(cmds)):
-        w_after = (m == j).astype(dtype)
-        w_before = (m == j - 1).astype(dtype)
-        for i in range(width):
-            after[i] = after[i] + w_after * cmds[j][i]
-            before[i] = before[i] + w_before * cmds[j][i]
+    n = line.buf.shape[0]
+    head = (line.head + 1) % n
+    buf = line.buf.at[head].set(jnp.stack([jnp.asarray(c, line.buf.dtype) for c in cmd]))
+    j = jnp.clip(m, 0, n - 2).astype(jnp.int32)
+    after = buf[(head - j) % n]
+    before = buf[(head - j - 1) % n]
     kind = type(cmd)
-    return kind(*before), kind(*after), DelayLine(cmds)
+    return kind(*before), kind(*after), DelayLine(buf, head)
+
+
+def delay_ordered(line: DelayLine) -> jnp.ndarray:
+    """The buffer newest first, ``(n, width)``: row j was issued j periods ago."""
+    n = line.buf.shape[0]
+    return line.buf[(line.head - jnp.arange(n)) % n]

@@ -1,0 +1,139 @@
+"""Stability classes of flights and grid points: the one place that says "stable" (no JAX here).
+
+A flight's class comes from its metrics columns (:mod:`mfsmc_jax.metrics`), by the first rule that
+applies, with the thresholds of :class:`Classify` (a sweep's ``[sweep.classify]`` table):
+
+1. ``unstable``, cause ``diverged``: the flight hit a divergence limit (non-finite state,
+   ``|phi|`` or ``|theta|`` beyond ``metrics.tilt_limit``, an Euler rate beyond
+   ``metrics.rate_limit``, ``|z - z_ref|`` beyond ``metrics.z_error_limit``); ``t_fail`` says when.
+2. ``unstable``, cause ``growing <dof>``: the envelope of a DOF's true error grows. The growth
+   rate ``growth_<dof>`` [1/s] is the slope of ``log RMS`` over successive windows of
+   ``metrics.growth_window`` seconds in the last ``metrics.growth_span`` (a fraction) of the
+   flight; a flight counts as growing when that rate exceeds ``growth_rate`` and the error in the
+   last window, ``tail_rms_<dof>``, is above the noise floor (``floor_z`` [m], ``floor_att``
+   [rad]), so that noise-level wander and round-off never count.
+3. ``unstable``, cause ``drifting <dof>``: the error is heading for its divergence limit: at the
+   trend of its last two windows it would reach the limit within ``limit_horizon`` seconds
+   (``t_limit_<dof>``, inf when not approaching; yaw has no limit).
+4. ``marginal``, cause ``oscillating <dof>``: bounded and not growing, but the oscillation index
+   of a DOF over the last ``metrics.final_window`` seconds exceeds ``osc_att`` [rad/s] (angles)
+   or ``osc_z`` [m/s]. The index is the excess total variation of the true error per second:
+   0 for a monotone settle, about ``4 A f`` for a sustained oscillation of amplitude A and
+   frequency f, ``2 A / final_window`` for one overshoot of size A. The default 0.1 marks a
+   sustained 0.025 rad (1.4 deg) or 2.5 cm oscillation at 1 Hz, not a 5 cm or 0.05 rad overshoot
+   left from the last manoeuvre.
+5. ``stable`` otherwise.
+
+The class of a grid point (several seeds) is :func:`majority`: the most frequent class, a tie
+going to the worse class (a robustness map should not call a coin toss stable).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+
+STATUSES = ("stable", "marginal", "unstable")  # from best to worst
+SEVERITY = {s: i for i, s in enumerate(STATUSES)}
+DOFS = ("z", "phi", "theta", "psi")
+ANGLES = DOFS[1:]
+
+
+@dataclasses.dataclass(frozen=True)
+class Classify:
+    """Thresholds of the stability classes (module docstring); units in brackets.
+
+    Attributes:
+        osc_att: oscillation index above which an angle oscillates [rad/s].
+        osc_z: the same for altitude [m/s].
+        growth_rate: envelope growth rate above which an error grows [1/s]; 0.05/s doubles the
+            envelope in 14 s.
+        floor_z: noise floor of the altitude error in the last growth window [m].
+        floor_att: noise floor of the angle errors [rad].
+        limit_horizon: an error that would reach its divergence limit within this time at its
+            final trend is drifting [s].
+    """
+
+    osc_att: float = 0.1
+    osc_z: float = 0.1
+    growth_rate: float = 0.05
+    floor_z: float = 0.02
+    floor_att: float = 0.01
+    limit_horizon: float = 10.0
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def as_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+
+def classify_causes(table: pd.DataFrame, c: Classify = Classify()) -> tuple[pd.Series, pd.Series]:
+    """``(status, cause)`` of each flight from its metrics columns (module docstring).
+
+    Tables from before the growth metrics existed (no ``growth_*`` columns) are classed by rules
+    1 and 4 only.
+    """
+    n = len(table)
+    status = np.full(n, "stable", dtype=object)
+    cause = np.full(n, "", dtype=object)
+
+    def mark(mask: np.ndarray, st: str, why: str) -> None:
+        free = mask & (cause == "")
+        status[free] = st
+        cause[free] = why
+
+    mark(table["diverged"].to_numpy(bool), "unstable", "diverged")
+    if "growth_z" in table:
+        for dof in DOFS:
+            floor = c.floor_z if dof == "z" else c.floor_att
+            g = table[f"growth_{dof}"].to_numpy(float)
+            tail = table[f"tail_rms_{dof}"].to_numpy(float)
+            mark(np.nan_to_num(g, nan=-np.inf) > c.growth_rate) & (np.nan_to_num(tail) > floor),
+                 "unstable", f"growing {dof}")  # fmt: skip
+        for dof in DOFS:
+            t_lim = table[f"t_limit_{dof}"].to_numpy(float)
+            mark(np.nan_to_num(t_lim, nan=np.inf) < c.limit_horizon, "unstable", f"drifting {dof}")
+    for dof in DOFS:
+        limit = c.osc_z if dof == "z" else c.osc_att
+        mark(table[f"osc_{dof}"].to_numpy(float) > limit, "marginal", f"oscillating {dof}")
+    return (pd.Series(status, index=table.index, name="status"),
+            pd.Series(cause, index=table.index, name="cause"))  # fmt: skip
+
+
+def classify(table: pd.DataFrame, c: Classify = Classify()) -> pd.Series:
+    """Status of each flight (see :func:`classify_causes`)."""
+    return classify_causes(table, c)[0]
+
+
+def majority(statuses: Iterable[str]) -> str:
+    """The most frequent class of a group of flights; a tie goes to the worse class; ``"n/a"``
+    for no flights."""
+    counts = pd.Series(list(statuses), dtype=object).value_counts()
+    if counts.empty:
+        return "n/a"
+    top = counts[counts == counts.max()].index
+    return max(top, key=lambda s: SEVERITY.get(s, -1))
+
+
+def status_counts(statuses: Iterable[str]) -> dict[str, int]:
+    counts = pd.Series(list(statuses), dtype=object).value_counts()
+    return {s: int(counts.get(s, 0)) for s in STATUSES}
+
+
+def stable_fraction(statuses: Iterable[str]) -> float:
+    """Fraction of flights classed ``stable`` (NaN for none)."""
+    s = list(statuses)
+    return sum(x == "stable" for x in s) / len(s) if s else math.nan
+
+
+def classify_from_mapping(values: Mapping[str, float], c: Classify = Classify()) -> tuple[str, str]:
+    """``(status, cause)`` of one flight given as a mapping of metric names to values."""
+    table = pd.DataFrame([dict(values)])
+    status, cause = classify_causes(table, c)
+    return str(status.iloc[0]), str(cause.iloc[0])

@@ -138,8 +138,13 @@ def make_tick(params: Params, key, config: SimConfig, differentiator=None):
         effort = (U.U1 - plant.hover_thrust(params.plant), U.U2, U.U3, U.U4)
         bad = metrics.is_diverged(true_err, s[:12], params.metrics)
         diag = law.diagnostics(ctrl)
-        signals = metrics.TickSignals(t, true_err, est_err, effort, U, saturated, diag.S, diag.phi)
-        acc = metrics.update(c.acc, signals, bad, params.metrics, config.duration)
+        moving = tuple(
+            (jnp.abs(d.xd) + jnp.abs(d.xdd)) > 1e-9 for d in (ref.z, ref.phi, ref.theta, ref.psi)
+        )
+        signals = metrics.TickSignals(
+            t, true_err, est_err, effort, U, saturated, diag.S, diag.phi, moving
+        )
+        acc = metrics.update(c.acc, signals, bad, params.metrics, config.duration, dt)
 
         nxt = plant.advance_control_period(
             s, cmd_before, cmd_after, switch, dt, config.substeps, params.plant, params.actuator,
@@ -172,7 +177,7 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     window = jnp.minimum(params.metrics.final_window, config.duration)
     if trace_every <= 0:
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, jnp.arange(n))
-        return FlightResult(metrics.finalize(carry.acc, config.dt, window), None)
+        return FlightResult(metrics.finalize(carry.acc, config.dt, window, params.metrics, config.duration), None)
 
     n_rows, rest = divmod(n, trace_every)
 
@@ -186,7 +191,7 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     if rest:
         ks = n_rows * trace_every + jnp.arange(rest)
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, ks)
-    return FlightResult(metrics.finalize(carry.acc, config.dt, window), rows)
+    return FlightResult(metrics.finalize(carry.acc, config.dt, window, params.metrics, config.duration), rows)
 
 
 simulate_jit = jax.jit(simulate, static_argnames=("config", "trace_every"))

@@ -17,6 +17,31 @@ seconds of the flight, the excess total variation of the true tracking error per
 ``(sum_k |e_k - e_{k-1}| - |e_end - e_start|) / final_window`` [m/s, rad/s]. A monotone settle
 (however slow) scores 0; an oscillation of amplitude A and frequency f scores about ``4 A f``;
 chattering and noise-driven jitter score what they add to the path length.
+
+For growth (:mod:`mfsmc_jax.stability` turns these into classes): the flight is cut into windows
+of ``growth_window`` seconds (``W``); at the end of each window the log of the standard deviation
+of each DOF's true error over it, ``y_j = log std_j``, is taken, and the windows that start in
+the last ``growth_span`` (a fraction) of the flight enter a least-squares line
+``y = a + sigma t`` through the window centres. Its slope ``growth_<dof> = sigma`` [1/s] is the
+exponential growth rate of the error's envelope: for ``e = c + A e^{sigma t} cos(omega t + p)``
+the window's standard deviation is ``A e^{sigma t}`` times a factor that depends only weakly on
+the window's phase when the fit spans several periods, and for a real mode ``e = c + A e^{sigma t}``
+it is ``A sigma W e^{sigma t} / sqrt 12``: either way the slope is sigma
+(``tests/test_growth.py`` checks known rates). The standard deviation, not the RMS, so that an
+error that settles onto a constant offset (the attitude offsets of a gyro bias) does not count as
+growth: its within-window spread decays. Only windows in which the DOF's reference stays constant
+enter its fit, so that a manoeuvre's tracking transient is not taken for growth; and a fit needs
+at least ``growth_min_windows`` of them (default 8, i.e. 8 s), because a mode whose period is long
+against the fit cannot be told from growth (a decaying 0.09 Hz ringing fitted over 4 s reads as
++0.65/s). With fewer the DOF has no growth estimate (NaN): the default 10 s scenario, whose
+references move until 8.5 s, has none; stability maps fly hovers of 20-30 s. The final,
+possibly partial, window counts when it holds at least half a window of ticks. ``tail_std_<dof>`` is that
+standard deviation in the last window (compared with the noise floor), and ``t_limit_<dof>`` [s]
+the time the error's level would take to reach its divergence limit at the trend of the RMS of
+the last two windows, ``(limit - rms_last) / ((rms_last - rms_prev) / W)``, inf when it is not
+rising: the limit is ``z_error_limit`` for z, ``tilt_limit`` for roll and pitch (the error stands
+for the angle, as the references are small) and none for yaw. Sums inside a window are taken
+about the window's first error, so a large offset costs no float32 precision in the spread.
 """
 
 from __future__ import annotations
@@ -47,6 +72,26 @@ class Accumulators(NamedTuple):
     fin_tv: tuple  # total variation of the true error inside the final window, per DOF
     diverged: jnp.ndarray  # bool
     t_fail: jnp.ndarray  # time of divergence [s], inf if none
+    growth: "GrowthAccumulators"
+
+
+class GrowthAccumulators(NamedTuple):
+    """Windowed log-spread line fit of the true errors (module docstring)."""
+
+    win: jnp.ndarray  # index of the current window
+    win_e0: tuple  # first true error of the current window, per DOF
+    win_s: tuple  # sums of (e - e0) in the current window, per DOF
+    win_sq: tuple  # sums of (e - e0)^2, per DOF
+    win_n: jnp.ndarray  # ticks in the current window
+    win_busy: tuple  # 1.0 where the DOF's reference moved in the current window, per DOF
+    fit_n: tuple  # windows in the fit, per DOF
+    fit_t: tuple  # sums of window centre times (from the fit start), per DOF
+    fit_tt: tuple  # sums of their squares, per DOF
+    fit_y: tuple  # sums of log std, per DOF
+    fit_ty: tuple  # sums of t log std, per DOF
+    last_std: tuple  # standard deviation in the last closed window, per DOF
+    last_rms: tuple  # RMS of the last closed window, per DOF
+    prev_rms: tuple  # RMS of the window before it, per DOF
 
 
 class FlightMetrics(NamedTuple):
@@ -89,6 +134,18 @@ class FlightMetrics(NamedTuple):
     osc_phi: jnp.ndarray
     osc_theta: jnp.ndarray
     osc_psi: jnp.ndarray
+    growth_z: jnp.ndarray
+    growth_phi: jnp.ndarray
+    growth_theta: jnp.ndarray
+    growth_psi: jnp.ndarray
+    tail_std_z: jnp.ndarray
+    tail_std_phi: jnp.ndarray
+    tail_std_theta: jnp.ndarray
+    tail_std_psi: jnp.ndarray
+    t_limit_z: jnp.ndarray
+    t_limit_phi: jnp.ndarray
+    t_limit_theta: jnp.ndarray
+    t_limit_psi: jnp.ndarray
     diverged: jnp.ndarray
     t_fail: jnp.ndarray
 
@@ -97,10 +154,57 @@ def init(u0: tuple) -> Accumulators:
     """Empty accumulators; ``u0`` is the trim input (U1..U4) before the first tick."""
     z = jnp.zeros_like(u0[0])
     four = (z, z, z, z)
+    growth = GrowthAccumulators(z, four, four, four, z, four, four, four, four, four, four, four, four, four)
     return Accumulators(
         z, four, four, four, four, four, z, tuple(u0), four, four, four,
-        jnp.zeros((), bool), four, four, jnp.zeros((), bool), z + jnp.inf,
+        jnp.zeros((), bool), four, four, jnp.zeros((), bool), z + jnp.inf, growth,
     )  # fmt: skip
+
+
+def _close_window(g: GrowthAccumulators, close, mp: MetricParams, t_end: float):
+    """``g`` with its current window closed where ``close`` (a bool) holds: the window's log
+    spread enters the fit if the window starts in the fit span; the level trend moves on."""
+    W = mp.growth_window
+    fit_start = t_end * (1.0 - mp.growth_span)
+    n = jnp.maximum(g.win_n, 1.0)
+    mean = tuple(s / n for s in g.win_s)  # of e - e0
+    std = tuple(jnp.sqrt(jnp.maximum(sq / n - m * m, 0.0)) for sq, m in zip(g.win_sq, mean))
+    rms = tuple(jnp.sqrt((e0 + m) ** 2 + d * d) for e0, m, d in zip(g.win_e0, mean, std))
+    use = close & (g.win * W >= fit_start - 1e-6)
+    w = tuple(use.astype(n.dtype) * (1.0 - b) for b in g.win_busy)  # quiet windows only
+    tc = (g.win + 0.5) * W - fit_start
+    y = tuple(jnp.log(d + 1e-30) for d in std)
+    pick = lambda new, old: jnp.where(close, new, old)  # noqa: E731
+    return g._replace(
+        fit_n=tuple(a + v for a, v in zip(g.fit_n, w)),
+        fit_t=tuple(a + v * tc for a, v in zip(g.fit_t, w)),
+        fit_tt=tuple(a + v * tc * tc for a, v in zip(g.fit_tt, w)),
+        fit_y=tuple(a + v * u for a, v, u in zip(g.fit_y, w, y)),
+        fit_ty=tuple(a + v * tc * u for a, v, u in zip(g.fit_ty, w, y)),
+        last_std=tuple(pick(d, a) for d, a in zip(std, g.last_std)),
+        last_rms=tuple(pick(r, a) for r, a in zip(rms, g.last_rms)),
+        prev_rms=tuple(pick(a, b) for a, b in zip(g.last_rms, g.prev_rms)),
+    )
+
+
+def _growth_update(g: GrowthAccumulators, t, true_err, moving, alive, mp: MetricParams,
+                   t_end: float, dt: float) -> GrowthAccumulators:  # fmt: skip
+    win = jnp.floor((t + 0.5 * dt) / mp.growth_window)
+    close = alive & (win > g.win) & (g.win_n > 0)
+    g = _close_window(g, close, mp, t_end)
+    fresh = (win > g.win) | (g.win_n == 0)
+    w = alive.astype(g.win_n.dtype)
+    keep = jnp.where(fresh, 0.0, 1.0)
+    e = tuple(jnp.where(alive, v, 0.0) for v in true_err)
+    e0 = tuple(jnp.where(fresh & alive, v, a) for v, a in zip(e, g.win_e0))
+    return g._replace(
+        win=jnp.where(alive, jnp.maximum(win, g.win), g.win),
+        win_e0=e0,
+        win_s=tuple(keep * a + w * (v - b) for a, v, b in zip(g.win_s, e, e0)),
+        win_sq=tuple(keep * a + w * (v - b) ** 2 for a, v, b in zip(g.win_sq, e, e0)),
+        win_n=keep * g.win_n + w,
+        win_busy=tuple(jnp.maximum(keep * b, m.astype(w.dtype)) for b, m in zip(g.win_busy, moving)),
+    )
 
 
 def is_diverged(true_err: tuple, states: tuple, mp: MetricParams):
@@ -127,10 +231,15 @@ class TickSignals(NamedTuple):
     saturated: jnp.ndarray  # a rotor command was clipped
     S: tuple  # sliding variables (NaN where n/a)
     layer: tuple  # boundary-layer widths (NaN where n/a)
+    moving: tuple  # bool per DOF: its reference is not constant at this tick
 
 
-def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, t_end: float):
-    """Add one tick. ``diverged_now`` is this tick's check; ticks after divergence add nothing."""
+def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, t_end: float,
+           dt: float):  # fmt: skip
+    """Add one tick. ``diverged_now`` is this tick's check; ticks after divergence add nothing.
+
+    ``t_end``: the flight's duration [s]; ``dt``: the control period [s].
+    """
     t, true_err, est_err, effort = sig.t, sig.true_err, sig.est_err, sig.effort
     alive = ~(acc.diverged | diverged_now)
     inside = alive & (t >= mp.eval_start) & (t <= mp.eval_end)
@@ -163,10 +272,32 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
         ),
         diverged=acc.diverged | diverged_now,
         t_fail=jnp.where(~acc.diverged & diverged_now, t, acc.t_fail),
+        growth=_growth_update(acc.growth, t, true_err, sig.moving, alive, mp, t_end, dt),
     )
 
 
-def finalize(acc: Accumulators, dt: float, final_window) -> FlightMetrics:
+def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: float):
+    """``(growth, tail_std, t_limit)``, each a tuple over z, phi, theta, psi (module docstring)."""
+    half = g.win_n * dt >= 0.5 * mp.growth_window
+    g = _close_window(g, half, mp, t_end)
+    growth = []
+    for n, st, stt, y, ty in zip(g.fit_n, g.fit_t, g.fit_tt, g.fit_y, g.fit_ty):
+        den = n * stt - st**2
+        ok = (n >= jnp.maximum(mp.growth_min_windows, 3.0)) & (den > 0)
+        growth.append(jnp.where(ok, (n * ty - st * y) / jnp.where(ok, den, 1.0), jnp.nan))
+    limits = (mp.z_error_limit, mp.tilt_limit, mp.tilt_limit, jnp.inf)
+    t_limit = []
+    for last, prev, lim in zip(g.last_rms, g.prev_rms, limits):
+        trend = (last - prev) / mp.growth_window
+        t_lim = jnp.where(trend > 0, jnp.maximum(lim - last, 0.0) / jnp.where(trend > 0, trend, 1.0), jnp.inf)
+        t_limit.append(t_lim)
+    return tuple(growth), tuple(g.last_std), tuple(t_limit)
+
+
+def finalize(
+    acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end: float
+) -> FlightMetrics:
+    growth, tail, t_limit = growth_results(acc.growth, mp, dt, t_end)
     n = jnp.maximum(acc.n_eval, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
     counted = acc.n_eval > 0  # a flight that diverged at once has no window to average over
@@ -187,6 +318,9 @@ def finalize(acc: Accumulators, dt: float, final_window) -> FlightMetrics:
         *layer,
         *frac_in,
         *osc,
+        *growth,
+        *tail,
+        *t_limit,
         acc.diverged,
         acc.t_fail,
     )

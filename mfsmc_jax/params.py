@@ -265,6 +265,9 @@ class MetricParams(NamedTuple):
     z_error_limit: float = 5.0  # m
     rate_limit: float = 50.0  # rad/s
     final_window: float = 1.5  # s, for the oscillation index; the default scenario is still from 8.5 s
+    growth_window: float = 1.0  # s, windows of the envelope growth fit (metrics.py)
+    growth_span: float = 0.5  # fraction: the growth fit uses the windows of the flight's last half
+    growth_min_windows: float = 8.0  # quiet windows a growth fit needs (fewer: growth is NaN)
 
 
 # --------------------------------------------------------------------------------------------
@@ -505,6 +508,7 @@ LIMITS: dict[str, Interval] = {
     "trajectory.*.*.*.freq": NONNEG,
     "metrics.eval_end": Interval(0.0, allow_inf=True),
     "metrics.eval_start": NONNEG,
+    "metrics.growth_span": Interval(0.0, 1.0, open_lo=True),
     "metrics.*": POSITIVE,
 }
 

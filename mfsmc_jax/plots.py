@@ -49,11 +49,12 @@ from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import FuncFormatter
 
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.stability import STATUSES, majority
 
-STATUSES = ("stable", "marginal", "unstable")  # as mfsmc_jax.sweep.STATUSES (no JAX import here)
 MAX_LEVELS = 25  # a numeric axis with more distinct values than this is binned
 STATUS_COLOURS = {"stable": "#1a9850", "marginal": "#fdae61", "unstable": "#d73027"}
 HATCHES = {"marginal": "..", "unstable": "///"}
+LINEAR_COLOUR = "#2b83ba"  # the linearised loop's boundary, dashed over the Monte Carlo map
 HATCH_COLOUR = "0.55"  # mid grey: visible on both ends of the colour map
 ANNOTATE_MAX_CELLS = 60  # write the percentage in each cell up to this many cells per panel
 MAX_POINTS = 400  # a violin shows its flights as jittered points up to this many
@@ -235,12 +236,7 @@ def _cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis, values: pd.Series, fun
     grid = grouped.unstack("x") if len(grouped) else pd.DataFrame()
     grid = grid.reindex(index=ax_y.levels, columns=ax_x.levels)
     grid.index.name, grid.columns.name = ax_y.name, ax_x.name
-    return grid.astype(float) if func != _mode else grid
-
-
-def _mode(s: pd.Series) -> str:
-    counts = s.value_counts()
-    return max(STATUSES, key=lambda st: (counts.get(st, 0), -STATUSES.index(st)))
+    return grid.astype(float) if func != majority else grid
 
 
 def stability_fraction(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
@@ -256,10 +252,11 @@ def stability_fraction(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) ->
 
 
 def dominant_status(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
-    """The most frequent status of each (x, y) cell (ties go to the better status)."""
+    """The majority status of each (x, y) cell (:func:`mfsmc_jax.stability.majority`: ties go to
+    the worse status)."""
     ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
     require_column(table, "status", "status")
-    return _cells(table, ax_x, ax_y, table["status"].astype(object), _mode)
+    return _cells(table, ax_x, ax_y, table["status"].astype(object), majority)
 
 
 def _check_statuses(statuses: Sequence[str]) -> None:
@@ -337,7 +334,8 @@ def stability_map(table: pd.DataFrame, x: str, y: str, controllers: Iterable[str
     All panels share the colour scale [0, 1] and one labelled colour bar. The 50 % boundary is
     drawn as a white contour of the cell fractions (linear interpolation between cell centres,
     in the plot coordinates: log10 of a log-scaled axis); there is none along a categorical
-    axis. Cells whose most frequent status is ``marginal`` or ``unstable`` are hatched (``..``
+    axis. Where the table has the linear analysis (``lin_growth``, a sweep with ``linear =
+    true``), the linearised loop's boundary ``lin_growth = 0`` is drawn over it, dashed blue. Cells whose most frequent status is ``marginal`` or ``unstable`` are hatched (``..``
     and ``//``); cells without flights are grey. Up to :data:`ANNOTATE_MAX_CELLS` cells per
     panel, each cell shows its percentage.
 
@@ -361,10 +359,10 @@ def stability_map(table: pd.DataFrame, x: str, y: str, controllers: Iterable[str
     fig, axes = _new_figure(len(panels))
     norm = mcolors.Normalize(0.0, 1.0)
     fig.grids, fig.dominant = {}, {}
-    mesh, contoured, hatched = None, False, set()
+    mesh, contoured, hatched, linear_drawn = None, False, set(), False
     for ax, (name, rows) in zip(axes, panels):
         frac = _cells(rows, ax_x, ax_y, (rows["status"] == "stable").astype(float), "mean")
-        dom = _cells(rows, ax_x, ax_y, rows["status"].astype(object), _mode)
+        dom = _cells(rows, ax_x, ax_y, rows["status"].astype(object), majority)
         fig.grids[name or "all"], fig.dominant[name or "all"] = frac, dom
         mesh = _draw_cells(ax, ax_x, ax_y, frac, cmap, norm, first=ax is axes[0])
         xe, ye = ax_x.edges(), ax_y.edges()
@@ -383,6 +381,15 @@ def stability_map(table: pd.DataFrame, x: str, y: str, controllers: Iterable[str
             ax.contour(ax_x.coords, ax_y.coords, np.ma.masked_invalid(values), levels=[0.5],
                        colors="white", linewidths=2.0, path_effects=_OUTLINE)  # fmt: skip
             contoured = True
+        if "lin_growth" in rows and not ax_x.categorical and not ax_y.categorical:
+            lin = _cells(rows, ax_x, ax_y, rows["lin_growth"].astype(float), "mean")
+            lv = lin.to_numpy(dtype=float)
+            fig.linear = getattr(fig, "linear", {})
+            fig.linear[name or "all"] = lin
+            if min(lv.shape) >= 2 and np.nanmin(lv) < 0.0 < np.nanmax(lv):
+                ax.contour(ax_x.coords, ax_y.coords, np.ma.masked_invalid(lv), levels=[0.0],
+                           colors=LINEAR_COLOUR, linewidths=1.8, linestyles="--")  # fmt: skip
+                linear_drawn = True
         n = rows.groupby([ax_y.values.loc[rows.index], ax_x.values.loc[rows.index]]).size()
         per = f"{n.min()}" if len(n) and n.min() == n.max() else (f"{n.min()}-{n.max()}" if len(n) else "0")
         ax.set_title(f"{name + ': ' if name else ''}{per} flights per cell", fontsize=10)
@@ -391,6 +398,9 @@ def stability_map(table: pd.DataFrame, x: str, y: str, controllers: Iterable[str
     handles = []
     if contoured:
         handles.append(Line2D([], [], color="white", lw=2, path_effects=_OUTLINE, label="50 % stable"))
+    if linear_drawn:
+        handles.append(Line2D([], [], color=LINEAR_COLOUR, lw=1.8, ls="--",
+                              label="linear boundary (lin_growth = 0)"))  # fmt: skip
     handles += [Patch(facecolor="white", edgecolor=HATCH_COLOUR, hatch=HATCHES[s], label=f"mostly {s}")
                 for s in HATCHES if s in hatched]  # fmt: skip
     if handles:

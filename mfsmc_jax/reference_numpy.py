@@ -59,6 +59,9 @@ METRIC_NAMES = (
     "bl_width_z", "bl_width_phi", "bl_width_theta", "bl_width_psi",
     "in_layer_z", "in_layer_phi", "in_layer_theta", "in_layer_psi",
     "osc_z", "osc_phi", "osc_theta", "osc_psi",
+    "growth_z", "growth_phi", "growth_theta", "growth_psi",
+    "tail_std_z", "tail_std_phi", "tail_std_theta", "tail_std_psi",
+    "t_limit_z", "t_limit_phi", "t_limit_theta", "t_limit_psi",
     "diverged", "t_fail",
 )  # fmt: skip
 
@@ -366,6 +369,7 @@ def simulate_numpy(
     t_all = np.arange(n_ticks)[:, None] * T
     traj = P.trajectory
     refs = [np.broadcast_to(_dof(getattr(traj, d), t_all)[0], (n_ticks, B)) for d in DOFS]
+    moving = np.stack([np.abs(_dof(getattr(traj, d), t_all)[1]) > 1e-9 for d in DOFS], axis=1)
     ref0 = [_dof(getattr(traj, d), np.zeros(1)) for d in DOFS]
 
     # Initial state: hover trim on the reference at t = 0 plus offsets; rotors at m g / 4.
@@ -437,6 +441,7 @@ def simulate_numpy(
     fin_first, fin_tv = np.zeros((4, B)), np.zeros((4, B))
     diverged = np.zeros(B, bool)
     t_fail = np.full(B, np.inf)
+    errors, alive_at = np.zeros((n_ticks, 4, B)), np.zeros((n_ticks, B), bool)  # growth, after
 
     rec = {}
     if trace:
@@ -524,6 +529,7 @@ def simulate_numpy(
             u_prev = np.where(alive, U, u_prev)
             t_fail = np.where(~diverged & bad, t, t_fail)
             diverged = diverged | bad
+            errors[k], alive_at[k] = err, alive
 
             if trace:
                 rec["t"][k] = t
@@ -560,8 +566,56 @@ def simulate_numpy(
     window = np.minimum(mp.final_window, config.duration)
     for i, d in enumerate(DOFS):
         out["osc_" + d] = np.maximum(fin_tv[i] - np.abs(last_true[i] - fin_first[i]), 0.0) / window
+    out.update(_growth(errors, alive_at, np.broadcast_to(moving, (n_ticks, 4, B)), T, mp,
+                       config.duration))  # fmt: skip
     out["diverged"] = diverged
     out["t_fail"] = t_fail
     if trace:
         out["trace"] = rec
+    return out
+
+
+def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, np.ndarray]:
+    """growth_*, tail_std_* and t_limit_* from the whole error history, after the flight.
+
+    The same definitions as mfsmc_jax/metrics.py, computed the direct way: windows of
+    ``growth_window`` seconds by tick time, each window's standard deviation (two-pass) and RMS of
+    the error over its ticks before divergence, a least-squares line (``numpy.polyfit``) through
+    the log standard deviations of the windows that start in the fit span and whose reference is
+    constant, the last window counted when it holds half a window of ticks. ``errors``:
+    (ticks, 4, B); ``alive``: (ticks, B); ``moving``: (ticks, 4, B).
+    """
+    n_ticks, _, B = errors.shape
+    per = lambda v: np.broadcast_to(np.asarray(v, np.float64), (B,))  # noqa: E731 - per flight
+    Ws, spans, needs = per(mp.growth_window), per(mp.growth_span), per(mp.growth_min_windows)
+    lims = (per(mp.z_error_limit), per(mp.tilt_limit), per(mp.tilt_limit), per(math.inf))
+    t = np.arange(n_ticks) * T
+    out = {f"{m}_{d}": np.full(B, np.nan) for m in ("growth", "tail_std", "t_limit") for d in DOFS}
+    for b in range(B):
+        W, fit_start = float(Ws[b]), duration * (1.0 - float(spans[b]))
+        need = max(float(needs[b]), 3.0)
+        win = np.floor((t + 0.5 * T) / W).astype(int)
+        for i, d in enumerate(DOFS):
+            stats = []  # (window, std, rms, busy)
+            for j in range(win[-1] + 1):
+                sel = (win == j) & alive[:, b]
+                n = int(sel.sum())
+                last = j == win[-1]
+                if n == 0 or (last and n * T < 0.5 * W):
+                    continue
+                e = errors[sel, i, b]
+                busy = bool(moving[win == j, i, b].any())
+                stats.append((j, e.std(), math.sqrt(float(np.mean(e * e))), busy))
+            fit = [(j, sd) for j, sd, _, busy in stats if j * W >= fit_start - 1e-6 and not busy]
+            if len(fit) >= need:
+                tc = np.array([(j + 0.5) * W - fit_start for j, _ in fit])
+                y = np.log(np.array([sd for _, sd in fit]) + 1e-30)
+                out[f"growth_{d}"][b] = np.polyfit(tc, y, 1)[0]
+            last_std = stats[-1][1] if stats else 0.0
+            rms = [0.0, 0.0] + [r for _, _, r, _ in stats]  # as the accumulators start at 0
+            r_last, r_prev = rms[-1], rms[-2]
+            trend = (r_last - r_prev) / W
+            out[f"tail_std_{d}"][b] = last_std
+            lim = float(lims[i][b])
+            out[f"t_limit_{d}"][b] = max(lim - r_last, 0.0) / trend if trend > 0 else math.inf
     return out

@@ -65,6 +65,7 @@ import numpy as np
 import pandas as pd
 
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.stability import SEVERITY, majority, status_counts
 
 # --------------------------------------------------------------------------------------------
 # Tolerances of the checks (fixed before looking at the results; see the module docstring)
@@ -88,7 +89,6 @@ ANGLES = ("phi", "theta", "psi")
 DOFS = ("z", "phi", "theta", "psi")
 SYMBOL = {"z": "z", "phi": "φ", "theta": "θ", "psi": "ψ"}
 UNIT = {"z": "m", "phi": "rad", "theta": "rad", "psi": "rad"}
-SEVERITY = {"stable": 0, "marginal": 1, "unstable": 2}
 LETTER = {"stable": "S", "marginal": "M", "unstable": "U"}
 MFSMC_LAWS = ("mfsmc_input", "mfsmc_state")
 
@@ -243,6 +243,7 @@ class Run:
     sweep: Any  # mfsmc_jax.sweep.Sweep
     found_by: str  # "marker" or "folder name"
     reclassified: int = 0  # flights whose stored status differs from the classification used
+    growth_changes: pd.DataFrame | None = None  # flights whose class the growth rules changed
 
     def value(self, path: str) -> np.ndarray:
         """Per-row value of a parameter: its column if it is a sweep axis, else the base value."""
@@ -289,7 +290,8 @@ def identify(path: Path) -> tuple[Role, str]:
 def load_run(text: str | Path) -> Run:
     """Read, identify and check one results folder."""
     from mfsmc_jax import results
-    from mfsmc_jax.sweep import classify, sweep_from_manifest
+    from mfsmc_jax.stability import classify_causes
+    from mfsmc_jax.sweep import sweep_from_manifest
 
     path = Path(text)
     if not (path / "results.parquet").is_file() or not (path / "manifest.json").is_file():
@@ -325,9 +327,30 @@ def load_run(text: str | Path) -> Run:
     # the sweep ran cannot leave the report on stale classes.
     stored = table["status"].astype(str).to_numpy()
     table = table.copy()
-    table["status"] = classify(table, sweep.classify).astype(str).to_numpy()
+    status, cause = classify_causes(table, sweep.classify)
+    table["status"] = status.astype(str).to_numpy()
+    table["cause"] = cause.astype(str).to_numpy()
     changed = int((stored != table["status"].to_numpy()).sum())
-    return Run(role, path, str(text), table, manifest, sweep, found_by, changed)
+    return Run(role, path, str(text), table, manifest, sweep, found_by, changed,
+               growth_changes(table, sweep.classify))  # fmt: skip
+
+
+GROWTH_COLUMNS = ("growth_", "tail_std_", "t_limit_")
+
+
+def growth_changes(table: pd.DataFrame, classify) -> pd.DataFrame:
+    """Flights whose class differs between the oscillation-only rules (divergence, oscillation
+    index: the classes before growth and drift were measured) and the current ones, counted by
+    (controller, old class, new class, cause)."""
+    from mfsmc_jax.stability import classify_causes
+
+    legacy = table[[c for c in table.columns if not c.startswith(GROWTH_COLUMNS)]]
+    old, _ = classify_causes(legacy, classify)
+    diff = table[old.to_numpy() != table["status"].to_numpy()].assign(old=old)
+    cols = ["controller", "old", "status", "cause"]
+    if diff.empty:
+        return pd.DataFrame(columns=cols + ["flights"])
+    return diff.groupby(cols, sort=False).size().rename("flights").reset_index()
 
 
 def load_runs(dirs: Iterable[str | Path]) -> dict[str, Run]:
@@ -420,20 +443,6 @@ def ratio_ci(num, den) -> tuple[float, float, float]:
     r = num[idx].mean(axis=1) / den[idx].mean(axis=1)
     lo, hi = np.percentile(r, [2.5, 97.5])
     return (ratio, float(lo), float(hi))
-
-
-def majority(statuses: Iterable[str]) -> str:
-    """The most frequent stability class; a tie goes to the worse class."""
-    counts = pd.Series(list(statuses)).value_counts()
-    if counts.empty:
-        return "n/a"
-    top = counts[counts == counts.max()].index
-    return max(top, key=lambda s: SEVERITY.get(s, -1))
-
-
-def status_counts(statuses: Iterable[str]) -> dict[str, int]:
-    counts = pd.Series(list(statuses)).value_counts()
-    return {s: int(counts.get(s, 0)) for s in SEVERITY}
 
 
 # --------------------------------------------------------------------------------------------
@@ -1399,9 +1408,10 @@ def build_report(
         "ratios with a 95% paired bootstrap. RMS and final errors use the flights that did not "
         "diverge. All errors are TRUE errors (the paper's simulation metric), final_* the true "
         "error at the last tick.\n"
-        "- **Stability classes** (unstable = diverged; marginal = bounded but the oscillation "
-        "index over the last `metrics.final_window` s above its threshold; see "
-        "`mfsmc_jax.sweep.classify`) are recomputed from each flight's metrics with the sweep's "
+        "- **Stability classes** (unstable = diverged, or an error envelope growing faster than "
+        "`growth_rate` above the noise floor, or an error heading for its divergence limit; "
+        "marginal = bounded and not growing but the oscillation index over the last "
+        "`metrics.final_window` s above its threshold; see `mfsmc_jax.stability`) are recomputed from each flight's metrics with the sweep's "
         "`[sweep.classify]` thresholds, else the package defaults (listed per sweep at the end). A "
         "grid point's class is its majority over the seeds, ties to the worse class.\n"
         "- **Which claim a folder tests** is read from the `# paper-claim: ROLE` line of its "
@@ -1434,6 +1444,17 @@ def build_report(
     L.append("'status changed': flights whose class stored in results.parquet differs from the "
              "class recomputed with the thresholds listed (the package defaults changed after the "
              "sweep ran); the report uses the recomputed classes.\n")  # fmt: skip
+    L.append("## What the growth-aware classes changed\n")
+    L.append("Before the envelope growth and drift of each error were measured, a flight was "
+             "unstable only when it hit a divergence limit and marginal when its final-window "
+             "oscillation index was high. The rows below count, per sweep, the flights that the "
+             "growth rule (envelope growing faster than `growth_rate` above the noise floor) or "
+             "the drift rule (heading for a divergence limit within `limit_horizon`) moved to "
+             "another class; sweeps without such flights are left out.\n")  # fmt: skip
+    rows = [[f"`{r.label}`", *g] for r in runs.values() if r.growth_changes is not None
+            for g in r.growth_changes.itertuples(index=False)]  # fmt: skip
+    L.append(md_table(["folder", "controller", "was", "now", "cause", "flights"], rows) + "\n"
+             if rows else "No flight changed class.\n")  # fmt: skip
     total = sum(float(r.manifest.get("seconds_this_run") or 0.0) for r in runs.values())
     L.append(f"Total sweep run time {num(total, 3)} s (as recorded in the manifests; compile "
              f"included, compilation cache as it was). Package {_versions(runs)}.\n")  # fmt: skip

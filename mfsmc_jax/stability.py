@@ -7,11 +7,13 @@ applies, with the thresholds of :class:`Classify` (a sweep's ``[sweep.classify]`
    ``|phi|`` or ``|theta|`` beyond ``metrics.tilt_limit``, an Euler rate beyond
    ``metrics.rate_limit``, ``|z - z_ref|`` beyond ``metrics.z_error_limit``); ``t_fail`` says when.
 2. ``unstable``, cause ``growing <dof>``: the envelope of a DOF's true error grows. The growth
-   rate ``growth_<dof>`` [1/s] is the slope of ``log RMS`` over successive windows of
-   ``metrics.growth_window`` seconds in the last ``metrics.growth_span`` (a fraction) of the
-   flight; a flight counts as growing when that rate exceeds ``growth_rate`` and the error in the
-   last window, ``tail_rms_<dof>``, is above the noise floor (``floor_z`` [m], ``floor_att``
-   [rad]), so that noise-level wander and round-off never count.
+   rate ``growth_<dof>`` [1/s] is the slope of the log of the error's standard deviation over
+   successive windows of ``metrics.growth_window`` seconds in the last ``metrics.growth_span``
+   (a fraction) of the flight, counting only windows in which that DOF's reference is constant
+   and needing ``metrics.growth_min_windows`` of them (else NaN, and this rule does not apply):
+   see :mod:`mfsmc_jax.metrics`. A flight counts as growing when that rate exceeds
+   ``growth_rate`` and the spread in the last window, ``tail_std_<dof>``, is above the noise
+   floor (``floor_z`` [m], ``floor_att`` [rad]), so that noise-level wander never counts.
 3. ``unstable``, cause ``drifting <dof>``: the error is heading for its divergence limit: at the
    trend of its last two windows it would reach the limit within ``limit_horizon`` seconds
    (``t_limit_<dof>``, inf when not approaching; yaw has no limit).
@@ -93,9 +95,9 @@ def classify_causes(table: pd.DataFrame, c: Classify = Classify()) -> tuple[pd.S
         for dof in DOFS:
             floor = c.floor_z if dof == "z" else c.floor_att
             g = table[f"growth_{dof}"].to_numpy(float)
-            tail = table[f"tail_rms_{dof}"].to_numpy(float)
-            mark(np.nan_to_num(g, nan=-np.inf) > c.growth_rate) & (np.nan_to_num(tail) > floor),
-                 "unstable", f"growing {dof}")  # fmt: skip
+            tail = table[f"tail_std_{dof}"].to_numpy(float)
+            growing = (np.nan_to_num(g, nan=-np.inf) > c.growth_rate) & (np.nan_to_num(tail) > floor)
+            mark(growing, "unstable", f"growing {dof}")
         for dof in DOFS:
             t_lim = table[f"t_limit_{dof}"].to_numpy(float)
             mark(np.nan_to_num(t_lim, nan=np.inf) < c.limit_horizon, "unstable", f"drifting {dof}")

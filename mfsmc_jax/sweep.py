@@ -17,9 +17,9 @@ Config layout::
     "plant.mass_scale" = { uniform = [0.9, 1.1] }
     "actuator.tau" = { normal = [0.25, 0.02], min = 0.15, max = 0.35 }
     "plant.kt" = { lognormal = [-1.4, 0.3] }                 # exp(N(mu, sigma))
-    [sweep.classify]                 # thresholds of the stability classes (see classify())
+    [sweep.classify]                 # thresholds of the stability classes (mfsmc_jax.stability)
     osc_att = 0.1
-    osc_z = 0.1
+    growth_rate = 0.05
 
 Flights: the grid points times ``seeds``, for each controller; flight ``i`` of a controller is
 grid point ``i // seeds``, seed ``i % seeds``. The flight id does not depend on the controller, so
@@ -47,47 +47,15 @@ from mfsmc_jax import config as cfgmod
 from mfsmc_jax import controllers
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.params import Params, SimConfig, get_path, replace_path
+from mfsmc_jax.stability import STATUSES, Classify, classify_causes
 
 CONTROLLER_GROUPS = ("pid", "mfsmc", "smc", "hosm")
 # Nominal-model keys that only the laws reading the "model" group use (PID uses mass and g).
 MODEL_ONLY = ("model.tau", "model.delay", "model.uncertainty", "model.Ix", "model.Iy", "model.Iz")
-SWEEP_KEYS = ("controllers", "seeds", "seed", "chunk_size", "grid", "random", "classify")
-
-
-@dataclasses.dataclass(frozen=True)
-class Classify:
-    """Stability classes, in order of precedence.
-
-    * ``unstable``: the flight diverged (non-finite state, |phi| or |theta| beyond
-      ``metrics.tilt_limit``, or |z - z_ref| beyond ``metrics.z_error_limit``); ``t_fail`` says
-      when.
-    * ``marginal``: bounded, but the oscillation index of some DOF over the last
-      ``metrics.final_window`` seconds exceeds its threshold: ``osc_att`` [rad/s] for the angles,
-      ``osc_z`` [m/s] for altitude. The index is the excess total variation of the true error per
-      second (metrics.py): 0 for a monotone settle, about ``4 A f`` for a sustained oscillation
-      of amplitude A and frequency f, and ``2 A / final_window`` for a single overshoot of size
-      A that settles again. The default 0.1 marks as marginal a sustained oscillation of
-      0.025 rad (1.4 deg) or 2.5 cm at 1 Hz, but not a 5 cm or 0.05 rad overshoot left over
-      from the last manoeuvre (0.067 with the default 1.5 s window).
-    * ``stable`` otherwise.
-
-    The index is only meaningful when the reference is constant over the final window (the
-    default scenario's is from 8.5 s on): :func:`final_window_warning` says when it is not.
-    """
-
-    osc_att: float = 0.1
-    osc_z: float = 0.1
-
-
-STATUSES = ("stable", "marginal", "unstable")
-
-
-def classify(table: pd.DataFrame, c: Classify) -> pd.Series:
-    """Status of each flight from its metrics columns (see :class:`Classify`)."""
-    osc_att = table[["osc_phi", "osc_theta", "osc_psi"]].max(axis=1)
-    marginal = (osc_att > c.osc_att) | (table["osc_z"] > c.osc_z)
-    status = np.where(table["diverged"].astype(bool), "unstable", np.where(marginal, "marginal", "stable"))
-    return pd.Series(status, index=table.index, name="status")
+SWEEP_KEYS = ("controllers", "seeds", "seed", "chunk_size", "grid", "random", "classify", "linear")
+# Laws that the linear analysis (mfsmc_jax.linear) serves; kept here so that validating a sweep
+# does not import JAX. tests/test_linear.py checks it equals linear.SUPPORTED.
+LINEARISABLE = ("pid", "mfsmc_input", "mfsmc_state", "smc")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +84,7 @@ class Sweep:
     classify: Classify
     raw: Mapping[str, Any]  # the config as read, for the manifest
     overrides: tuple[str, ...] = ()  # --set overrides of [scenario] keys
+    linear: bool = False  # add the linear analysis' lin_* columns (mfsmc_jax.linear)
 
     @property
     def n_grid(self) -> int:
@@ -292,15 +261,25 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
     cl = sw.get("classify", {})
     if not isinstance(cl, Mapping):
         raise _fail("sweep.classify", cl, "a table with " + ", ".join(f.name for f in dataclasses.fields(Classify)))
-    fields = {f.name for f in dataclasses.fields(Classify)}
+    fields = set(Classify.field_names())
     for k, v in cl.items():
         if k not in fields:
             raise cfgmod.unknown_key_error(f"sweep.classify.{k}", v, "sweep.classify", sorted(fields))
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0) or math.isinf(v):
             raise _fail(f"sweep.classify.{k}", v, "a finite number > 0")
     classify_settings = Classify(**{k: float(v) for k, v in cl.items()})
+    linear = sw.get("linear", False)
+    if not isinstance(linear, bool):
+        raise _fail("sweep.linear", linear, "true or false")
+    if linear:
+        refused = [n for n in names if n not in LINEARISABLE]
+        if refused:
+            raise _fail("sweep.linear", linear,
+                        f"the linear analysis cannot serve controller {refused[0]!r} (Levant's "
+                        f"quasi-continuous law has no derivative at its operating point); "
+                        f"allowed with: {', '.join(LINEARISABLE)}")  # fmt: skip
     return Sweep(params, config, tuple(names), tuple(axes_grid), tuple(axes_random), seeds, seed,
-                 chunk, classify_settings, raw, tuple(overrides))  # fmt: skip
+                 chunk, classify_settings, raw, tuple(overrides), linear)  # fmt: skip
 
 
 def _require_leaf(params: Params, path: str, spec: Any) -> None:
@@ -442,8 +421,16 @@ def run_chunk(sweep: Sweep, controller: str, start: int, stop: int, chunk_size: 
     rows.insert(0, "controller", controller)
     for name in FlightMetrics._fields:
         rows[name] = np.asarray(getattr(m, name))[: len(ids)].astype(np.float64)
+    if sweep.linear:
+        from mfsmc_jax import linear
+
+        lin = linear.analyse(batched_params(sweep, ptable), sweep.config_for(controller))
+        for name, values in lin.items():
+            rows[name] = np.asarray(values)[: len(ids)].astype(np.float64)
     rows["diverged"] = rows["diverged"].astype(bool)
-    rows.insert(rows.columns.get_loc("diverged"), "status", classify(rows, sweep.classify))
+    status, cause = classify_causes(rows, sweep.classify)
+    rows.insert(rows.columns.get_loc("diverged"), "status", status)
+    rows.insert(rows.columns.get_loc("diverged"), "cause", cause)
     return rows
 
 
@@ -550,6 +537,11 @@ def run_sweep(
         "n_flights": sweep.n_flights,
         "axes": [a.path for a in sweep.axes],
         "classify": dataclasses.asdict(sweep.classify),  # the thresholds behind `status`
+        "growth_fit": {  # how the growth_* columns were measured (metrics.py)
+            k: float(getattr(sweep.params.metrics, k))
+            for k in ("growth_window", "growth_span", "growth_min_windows", "final_window")
+        },
+        "linear": sweep.linear,
         "package_version": mfsmc_jax.__version__,
         "jax_version": jax.__version__,
         "device": f"{n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})",

@@ -64,3 +64,11 @@ def fly(flight_config):
         return cache[key]
 
     return run
+
+
+@pytest.fixture(scope="session")
+def roll_reference():
+    """The independent python-control model of the roll loop (``tests/roll_loop_reference.py``)."""
+    import roll_loop_reference
+
+    return roll_loop_reference

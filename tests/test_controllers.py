@@ -168,8 +168,8 @@ def test_law_contract(contract_run):
     n = len(FACTORS)
     assert compiles <= 1, f"{law}: {compiles} compiles for one batch"
     for field in m._fields:
-        if field.startswith(("bl_width", "in_layer")) or field == "t_fail":
-            continue  # NaN for laws without a boundary layer; t_fail is inf when nothing fails
+        if field.startswith(("bl_width", "in_layer", "growth_", "t_limit_")) or field == "t_fail":
+            continue  # NaN: no boundary layer, or too short to fit growth; inf: nothing fails
         assert np.all(np.isfinite(getattr(m, field))), f"{law}: {field} = {getattr(m, field)}"
     assert not m.diverged.any(), f"{law}: diverged at {m.t_fail}"
 

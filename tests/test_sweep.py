@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mfsmc_jax import sweep
+from mfsmc_jax import stability, sweep
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.results import load_manifest, load_results
 
@@ -112,13 +112,13 @@ def _table(**cols):
 
 
 def test_classify_constructed_flights():
-    c = sweep.Classify(osc_att=0.04, osc_z=0.05)
+    c = stability.Classify(osc_att=0.04, osc_z=0.05)
     t = _table(
         diverged=[False, False, False, True, False, True],
         osc_phi=[0.01, 0.05, 0.0, 0.0, 0.039, 0.9],
         osc_z=[0.0, 0.0, 0.06, 0.0, 0.049, 0.0],
     )
-    got = list(sweep.classify(t, c))
+    got = list(stability.classify(t, c))
     assert got == ["stable", "marginal", "marginal", "unstable", "stable", "unstable"]
 
 
@@ -139,7 +139,7 @@ def test_classify_real_flights_of_each_class():
         cfg = mj.SimConfig(controller=law, duration=4.0)
         m = mj.simulate_jit(p, jax.random.key(0), cfg).metrics
         row = pd.DataFrame({f: [float(getattr(m, f))] for f in FlightMetrics._fields})
-        assert sweep.classify(row, sweep.Classify()).iloc[0] == expected, (law, row.T)
+        assert stability.classify(row, stability.Classify()).iloc[0] == expected, (law, row.T)
         if expected == "unstable":
             assert math.isfinite(row["t_fail"].iloc[0])
 

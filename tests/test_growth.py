@@ -1,0 +1,231 @@
+"""The envelope growth estimate of mfsmc_jax.metrics and the growth-aware classes of
+mfsmc_jax.stability, on signals whose growth rate is known analytically, and on closed-loop
+flights against the independent python-control model of the roll loop."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from mfsmc_jax import metrics, stability
+from mfsmc_jax.params import MetricParams
+
+DT = 1.0 / 400.0
+
+
+@functools.lru_cache(maxsize=None)
+def _estimator(duration: float):
+    """A jitted ``(sigma, freq, offset, amp, phase, moving_until) -> (growth, tail_std, t_limit)``
+    of the metrics' growth accumulators fed ``e = offset + amp e^{sigma t} cos(2 pi f t + phase)``
+    (``freq = 0``: the real mode ``offset + amp e^{sigma t}``) on all four DOFs."""
+    mp = MetricParams()
+    n = int(round(duration / DT))
+
+    def run(sigma, freq, offset, amp, phase, moving_until):
+        def body(acc, k):
+            t = k * DT
+            e = offset + amp * jnp.exp(sigma * t) * jnp.cos(2 * jnp.pi * freq * t + phase)
+            z = jnp.zeros(())
+            errs = (e,) * 4
+            moving = (t < moving_until,) * 4
+            sig = metrics.TickSignals(t, errs, errs, (z,) * 4, (z,) * 4, jnp.zeros((), bool),
+                                      (z,) * 4, (z,) * 4, moving)  # fmt: skip
+            return metrics.update(acc, sig, jnp.zeros((), bool), mp, duration, DT), None
+
+        acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
+        g, tail, t_lim = metrics.growth_results(acc.growth, mp, DT, duration)
+        return g[0], tail[0], t_lim[0]
+
+    return jax.jit(run)
+
+
+def growth_of(sigma, freq=0.68, offset=0.0, amp=0.01, phase=0.3, moving_until=-1.0, duration=30.0):
+    out = _estimator(duration)(sigma, freq, offset, amp, phase, moving_until)
+    return tuple(float(v) for v in out)
+
+
+@pytest.mark.parametrize("sigma", [-0.3, -0.05, 0.07, 0.2, 0.5])
+@pytest.mark.parametrize("phase", [0.0, 1.3])
+def test_growth_of_a_known_oscillating_mode_within_20_percent(sigma, phase):
+    """e = A e^{sigma t} cos(2 pi 0.68 t + p), the roll mode's frequency at its delay margin."""
+    g, _, _ = growth_of(sigma, phase=phase)
+    assert g == pytest.approx(sigma, rel=0.2)
+
+
+@pytest.mark.parametrize("sigma", [-0.3, 0.07, 0.3])
+def test_growth_of_a_known_real_mode_on_an_offset(sigma):
+    g, _, _ = growth_of(sigma, freq=0.0, offset=0.3)
+    assert g == pytest.approx(sigma, rel=0.05)
+
+
+def test_sustained_oscillation_and_settling_onto_an_offset_do_not_grow():
+    g0, tail, _ = growth_of(0.0, amp=0.05)
+    assert abs(g0) < 0.02 and tail > 0.01  # above the floor, yet not growing
+    # c (1 - e^{-t/2}): the level rises toward an offset, the spread inside a window decays
+    g, _, _ = growth_of(-0.5, freq=0.0, offset=0.06, amp=-0.06)
+    assert g < -0.4
+
+
+def test_windows_with_a_moving_reference_are_left_out():
+    """Only quiet windows count; with fewer than growth_min_windows the estimate is NaN."""
+    all_quiet, _, _ = growth_of(0.1)
+    late, _, _ = growth_of(0.1, moving_until=20.0)  # 10 quiet windows of the 15 in the span
+    assert late == pytest.approx(all_quiet, rel=0.1)
+    short, _, _ = growth_of(0.1, moving_until=25.0)  # 5 quiet windows
+    assert math.isnan(short)
+
+
+def test_t_limit_of_a_drift():
+    """A drift of 0.2 m/s in z sitting at 4 m: about (5 - 4.x) / 0.2 s to the 5 m limit."""
+    _, _, t_lim = growth_of(0.0, freq=0.0, offset=0.0, amp=0.0)
+    assert math.isinf(t_lim)
+    mp = MetricParams()
+    n = int(round(20.0 / DT))
+
+    @jax.jit
+    def run():
+        def body(acc, k):
+            t = k * DT
+            e = 0.2 * t  # 4 m at 20 s
+            z = jnp.zeros(())
+            sig = metrics.TickSignals(t, (e, z, z, z), (e, z, z, z), (z,) * 4, (z,) * 4,
+                                      jnp.zeros((), bool), (z,) * 4, (z,) * 4,
+                                      (jnp.zeros((), bool),) * 4)  # fmt: skip
+            return metrics.update(acc, sig, jnp.zeros((), bool), mp, 20.0, DT), None
+
+        acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
+        return metrics.growth_results(acc.growth, mp, DT, 20.0)
+
+    _, _, t_limit = run()
+    rms_last = 0.2 * 19.5  # RMS of the last window is about its midpoint value
+    assert float(t_limit[0]) == pytest.approx((5.0 - rms_last) / 0.2, rel=0.05)
+    assert math.isinf(float(t_limit[3]))  # yaw has no limit
+
+
+# --------------------------------------------------------------------------------------------
+# Classes
+
+
+def _row(**kw):
+    base = {"diverged": False, **{f"osc_{d}": 0.0 for d in stability.DOFS},
+            **{f"growth_{d}": 0.0 for d in stability.DOFS},
+            **{f"tail_std_{d}": 0.0 for d in stability.DOFS},
+            **{f"t_limit_{d}": math.inf for d in stability.DOFS}}  # fmt: skip
+    base.update(kw)
+    return base
+
+
+def test_classes_and_causes_in_order_of_precedence():
+    c = stability.Classify()
+    rows = pd.DataFrame([
+        _row(),
+        _row(diverged=True, growth_phi=1.0, tail_std_phi=1.0),
+        _row(growth_phi=0.2, tail_std_phi=0.05, osc_phi=1.0),
+        _row(growth_phi=0.2, tail_std_phi=0.001),  # below the noise floor
+        _row(growth_z=0.04, tail_std_z=1.0),  # below the rate threshold
+        _row(t_limit_z=2.0),
+        _row(osc_theta=0.2),
+        _row(growth_psi=math.nan, tail_std_psi=0.5),
+    ])  # fmt: skip
+    status, cause = stability.classify_causes(rows, c)
+    assert list(status) == ["stable", "unstable", "unstable", "stable", "stable", "unstable",
+                            "marginal", "stable"]  # fmt: skip
+    assert list(cause) == ["", "diverged", "growing phi", "", "", "drifting z",
+                           "oscillating theta", ""]  # fmt: skip
+
+
+def test_old_tables_without_growth_columns_still_classify():
+    t = pd.DataFrame([{"diverged": False, "osc_z": 0.0, "osc_phi": 0.5, "osc_theta": 0.0,
+                       "osc_psi": 0.0}])  # fmt: skip
+    assert stability.classify(t).iloc[0] == "marginal"
+
+
+def test_majority_ties_go_to_the_worse_class():
+    assert stability.majority(["stable", "unstable"]) == "unstable"
+    assert stability.majority(["stable", "marginal", "stable"]) == "stable"
+    assert stability.majority(["marginal", "stable"]) == "marginal"
+    assert stability.majority([]) == "n/a"
+
+
+def test_plots_and_report_use_the_one_tie_rule():
+    from mfsmc_jax import plots, report
+
+    t = pd.DataFrame({"a": [1.0, 1.0], "b": [0.0, 0.0], "status": ["stable", "unstable"]})
+    assert plots.dominant_status(t, "a", "b").iloc[0, 0] == "unstable"
+    assert report.majority is stability.majority
+
+
+# --------------------------------------------------------------------------------------------
+# Closed loop
+
+
+def test_growing_roll_mode_past_the_delay_margin_is_unstable(roll_reference):
+    """mfsmc_state (lam = 1), noise-free hover, a 0.005 rad roll offset, 30 s: past the margin of
+    the independent python-control model the roll envelope grows at about its dominant rate and
+    the flight is classed unstable (growing phi) before it reaches any limit; inside the margin
+    it is stable."""
+    import mfsmc_jax as mj
+
+    base = mj.default_params()
+    p = base._replace(
+        trajectory=mj.hover_trajectory(1.0),
+        initial=base.initial._replace(phi=0.005),
+        sensors=base.sensors._replace(noise_scale=0.0, gyro_bias_scale=0.0),
+    )
+    cfg = mj.SimConfig(controller="mfsmc_state", duration=30.0, max_delay=0.25)
+    delays = np.array([0.17, 0.215], np.float32)
+    batch = jax.tree.map(lambda x: np.full((len(delays),), x, np.float32), p)
+    batch = batch._replace(delay=batch.delay._replace(input=delays))
+    keys = jax.vmap(jax.random.key)(jnp.arange(len(delays)))
+    m = mj.simulate_batch(batch, keys, cfg)
+    table = pd.DataFrame({f: np.asarray(getattr(m, f), float) for f in m._fields})
+    status, cause = stability.classify_causes(table)
+    assert list(status) == ["stable", "unstable"], table.T
+    assert cause.iloc[1] == "growing phi" and not table["diverged"].iloc[1]
+    expected, _ = roll_reference.dominant_mode("mfsmc_state", 0.215)
+    assert expected > 0.1
+    assert table["growth_phi"].iloc[1] == pytest.approx(expected, rel=0.2)
+
+
+@pytest.mark.parametrize("law", ["pid", "mfsmc_state"])
+def test_no_false_alarm_on_noisy_hovers(law):
+    """16 seeds of a 20 s hover at the paper's conditions (3 ms, datasheet noise, 0.01 rad/s
+    bias): none is classed unstable (benchmarks/false_alarms.py runs the full check: 256 flights
+    of the default scenario and 128 hovers of 30 s, four laws)."""
+    import mfsmc_jax as mj
+
+    base = mj.default_params()
+    p = base._replace(trajectory=mj.hover_trajectory(1.0))
+    cfg = mj.SimConfig(controller=law, duration=20.0)
+    n = 16
+    batch = jax.tree.map(lambda x: np.full((n,), x, np.float32), p)
+    keys = jax.vmap(jax.random.key)(jnp.arange(n) + 100)
+    m = mj.simulate_batch(batch, keys, cfg)
+    table = pd.DataFrame({f: np.asarray(getattr(m, f), float) for f in m._fields})
+    assert np.isfinite(table["growth_phi"]).all()  # 10 quiet windows: the fit is made
+    status, cause = stability.classify_causes(table)
+    assert (status == "stable").all(), cause.value_counts()
+
+
+def test_streaming_growth_equals_the_direct_numpy_computation():
+    """The scan-carry accumulators against reference_numpy's two-pass, polyfit version, on a
+    growing oscillation about an offset with a reference that moves for the first 12 s."""
+    from mfsmc_jax.reference_numpy import _growth
+
+    sigma, f, c, amp, ph, until, T = 0.12, 0.4, 0.2, 0.01, 0.7, 12.0, 30.0
+    g, tail, t_lim = growth_of(sigma, freq=f, offset=c, amp=amp, phase=ph, moving_until=until,
+                               duration=T)  # fmt: skip
+    t = np.arange(int(round(T / DT))) * DT
+    e = c + amp * np.exp(sigma * t) * np.cos(2 * np.pi * f * t + ph)
+    errors = np.repeat(e[:, None, None], 4, axis=1)
+    moving = np.repeat((t < until)[:, None, None], 4, axis=1)
+    ref = _growth(errors, np.ones((len(t), 1), bool), moving, DT, MetricParams(), T)
+    assert g == pytest.approx(ref["growth_z"][0], rel=1e-3)
+    assert tail == pytest.approx(ref["tail_std_z"][0], rel=1e-3)
+    assert t_lim == pytest.approx(ref["t_limit_z"][0], rel=1e-3)

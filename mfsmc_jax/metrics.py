@@ -39,7 +39,8 @@ possibly partial, window counts when it holds at least half a window of ticks. `
 standard deviation in the last window (compared with the noise floor), and ``t_limit_<dof>`` [s]
 the time the error's level would take to reach its divergence limit at the trend of the RMS of
 the last two windows, ``(limit - rms_last) / ((rms_last - rms_prev) / W)``, inf when it is not
-rising: the limit is ``z_error_limit`` for z, ``tilt_limit`` for roll and pitch (the error stands
+rising, and ``tail_frac_<dof>`` that last window's RMS error as a fraction of the limit (0 for
+yaw): the limit is ``z_error_limit`` for z, ``tilt_limit`` for roll and pitch (the error stands
 for the angle, as the references are small) and none for yaw. Sums inside a window are taken
 about the window's first error, so a large offset costs no float32 precision in the spread.
 """
@@ -146,6 +147,10 @@ class FlightMetrics(NamedTuple):
     t_limit_phi: jnp.ndarray
     t_limit_theta: jnp.ndarray
     t_limit_psi: jnp.ndarray
+    tail_frac_z: jnp.ndarray
+    tail_frac_phi: jnp.ndarray
+    tail_frac_theta: jnp.ndarray
+    tail_frac_psi: jnp.ndarray
     diverged: jnp.ndarray
     t_fail: jnp.ndarray
 
@@ -277,7 +282,8 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
 
 
 def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: float):
-    """``(growth, tail_std, t_limit)``, each a tuple over z, phi, theta, psi (module docstring)."""
+    """``(growth, tail_std, t_limit, tail_frac)``, each a tuple over z, phi, theta, psi (module
+    docstring)."""
     half = g.win_n * dt >= 0.5 * mp.growth_window
     g = _close_window(g, half, mp, t_end)
     growth = []
@@ -286,18 +292,19 @@ def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: fl
         ok = (n >= jnp.maximum(mp.growth_min_windows, 3.0)) & (den > 0)
         growth.append(jnp.where(ok, (n * ty - st * y) / jnp.where(ok, den, 1.0), jnp.nan))
     limits = (mp.z_error_limit, mp.tilt_limit, mp.tilt_limit, jnp.inf)
-    t_limit = []
+    t_limit, frac = [], []
     for last, prev, lim in zip(g.last_rms, g.prev_rms, limits):
+        frac.append(last / lim)
         trend = (last - prev) / mp.growth_window
         t_lim = jnp.where(trend > 0, jnp.maximum(lim - last, 0.0) / jnp.where(trend > 0, trend, 1.0), jnp.inf)
         t_limit.append(t_lim)
-    return tuple(growth), tuple(g.last_std), tuple(t_limit)
+    return tuple(growth), tuple(g.last_std), tuple(t_limit), tuple(frac)
 
 
 def finalize(
     acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end: float
 ) -> FlightMetrics:
-    growth, tail, t_limit = growth_results(acc.growth, mp, dt, t_end)
+    growth, tail, t_limit, tail_frac = growth_results(acc.growth, mp, dt, t_end)
     n = jnp.maximum(acc.n_eval, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
     counted = acc.n_eval > 0  # a flight that diverged at once has no window to average over
@@ -321,6 +328,7 @@ def finalize(
         *growth,
         *tail,
         *t_limit,
+        *tail_frac,
         acc.diverged,
         acc.t_fail,
     )

@@ -62,6 +62,7 @@ METRIC_NAMES = (
     "growth_z", "growth_phi", "growth_theta", "growth_psi",
     "tail_std_z", "tail_std_phi", "tail_std_theta", "tail_std_psi",
     "t_limit_z", "t_limit_phi", "t_limit_theta", "t_limit_psi",
+    "tail_frac_z", "tail_frac_phi", "tail_frac_theta", "tail_frac_psi",
     "diverged", "t_fail",
 )  # fmt: skip
 
@@ -576,7 +577,7 @@ def simulate_numpy(
 
 
 def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, np.ndarray]:
-    """growth_*, tail_std_* and t_limit_* from the whole error history, after the flight.
+    """growth_*, tail_std_*, t_limit_* and tail_frac_* from the whole error history, after the flight.
 
     The same definitions as mfsmc_jax/metrics.py, computed the direct way: windows of
     ``growth_window`` seconds by tick time, each window's standard deviation (two-pass) and RMS of
@@ -590,7 +591,8 @@ def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, n
     Ws, spans, needs = per(mp.growth_window), per(mp.growth_span), per(mp.growth_min_windows)
     lims = (per(mp.z_error_limit), per(mp.tilt_limit), per(mp.tilt_limit), per(math.inf))
     t = np.arange(n_ticks) * T
-    out = {f"{m}_{d}": np.full(B, np.nan) for m in ("growth", "tail_std", "t_limit") for d in DOFS}
+    names = ("growth", "tail_std", "t_limit", "tail_frac")
+    out = {f"{m}_{d}": np.full(B, np.nan) for m in names for d in DOFS}
     for b in range(B):
         W, fit_start = float(Ws[b]), duration * (1.0 - float(spans[b]))
         need = max(float(needs[b]), 3.0)
@@ -618,4 +620,5 @@ def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, n
             out[f"tail_std_{d}"][b] = last_std
             lim = float(lims[i][b])
             out[f"t_limit_{d}"][b] = max(lim - r_last, 0.0) / trend if trend > 0 else math.inf
+            out[f"tail_frac_{d}"][b] = r_last / lim
     return out

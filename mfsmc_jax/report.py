@@ -153,7 +153,7 @@ CLAIMS: dict[str, Claim] = {c.key: c for c in (
         "completely unstable for larger values.",
         "Under the paper's conditions (3 ms delay, datasheet noise, 0.01 rad/s bias): λ = 1 "
         "mostly stable, λ = 2 mostly marginal (bounded, oscillating), every λ > 2 mostly "
-        "unstable (diverged), for each MFSMC law.",
+        "unstable (diverged, growing or drifting), for each MFSMC law.",
     ),
     Claim(
         "hosm", "e", "Levant's HOSM loses stability with minor delays or estimation errors",
@@ -335,7 +335,7 @@ def load_run(text: str | Path) -> Run:
                growth_changes(table, sweep.classify))  # fmt: skip
 
 
-GROWTH_COLUMNS = ("growth_", "tail_std_", "t_limit_")
+GROWTH_COLUMNS = ("growth_", "tail_std_", "t_limit_", "tail_frac_")
 
 
 def growth_changes(table: pd.DataFrame, classify) -> pd.DataFrame:

@@ -16,7 +16,9 @@ applies, with the thresholds of :class:`Classify` (a sweep's ``[sweep.classify]`
    floor (``floor_z`` [m], ``floor_att`` [rad]), so that noise-level wander never counts.
 3. ``unstable``, cause ``drifting <dof>``: the error is heading for its divergence limit: at the
    trend of its last two windows it would reach the limit within ``limit_horizon`` seconds
-   (``t_limit_<dof>``, inf when not approaching; yaw has no limit).
+   (``t_limit_<dof>``, inf when not approaching; yaw has no limit), or the RMS error of the last
+   window is already ``near_limit`` of the limit or more (``tail_frac_<dof>``): a flight that
+   ends 4.7 m off in altitude, with a 5 m limit, is not stable, whatever its last trend.
 4. ``marginal``, cause ``oscillating <dof>``: bounded and not growing, but the oscillation index
    of a DOF over the last ``metrics.final_window`` seconds exceeds ``osc_att`` [rad/s] (angles)
    or ``osc_z`` [m/s]. The index is the excess total variation of the true error per second:
@@ -58,6 +60,8 @@ class Classify:
         floor_att: noise floor of the angle errors [rad].
         limit_horizon: an error that would reach its divergence limit within this time at its
             final trend is drifting [s].
+        near_limit: an error whose last-window RMS is this fraction of its divergence limit or
+            more is drifting too.
     """
 
     osc_att: float = 0.1
@@ -66,6 +70,7 @@ class Classify:
     floor_z: float = 0.02
     floor_att: float = 0.01
     limit_horizon: float = 10.0
+    near_limit: float = 0.5
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -99,8 +104,9 @@ def classify_causes(table: pd.DataFrame, c: Classify = Classify()) -> tuple[pd.S
             growing = (np.nan_to_num(g, nan=-np.inf) > c.growth_rate) & (np.nan_to_num(tail) > floor)
             mark(growing, "unstable", f"growing {dof}")
         for dof in DOFS:
-            t_lim = table[f"t_limit_{dof}"].to_numpy(float)
-            mark(np.nan_to_num(t_lim, nan=np.inf) < c.limit_horizon, "unstable", f"drifting {dof}")
+            t_lim = np.nan_to_num(table[f"t_limit_{dof}"].to_numpy(float), nan=np.inf)
+            near = np.nan_to_num(table[f"tail_frac_{dof}"].to_numpy(float)) >= c.near_limit
+            mark((t_lim < c.limit_horizon) | near, "unstable", f"drifting {dof}")
     for dof in DOFS:
         limit = c.osc_z if dof == "z" else c.osc_att
         mark(table[f"osc_{dof}"].to_numpy(float) > limit, "marginal", f"oscillating {dof}")

@@ -39,7 +39,7 @@ def _estimator(duration: float):
             return metrics.update(acc, sig, jnp.zeros((), bool), mp, duration, DT), None
 
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
-        g, tail, t_lim = metrics.growth_results(acc.growth, mp, DT, duration)
+        g, tail, t_lim, _ = metrics.growth_results(acc.growth, mp, DT, duration)
         return g[0], tail[0], t_lim[0]
 
     return jax.jit(run)
@@ -102,10 +102,11 @@ def test_t_limit_of_a_drift():
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
         return metrics.growth_results(acc.growth, mp, DT, 20.0)
 
-    _, _, t_limit = run()
+    _, _, t_limit, tail_frac = run()
     rms_last = 0.2 * 19.5  # RMS of the last window is about its midpoint value
     assert float(t_limit[0]) == pytest.approx((5.0 - rms_last) / 0.2, rel=0.05)
-    assert math.isinf(float(t_limit[3]))  # yaw has no limit
+    assert float(tail_frac[0]) == pytest.approx(rms_last / 5.0, rel=0.01)
+    assert math.isinf(float(t_limit[3])) and float(tail_frac[3]) == 0.0  # yaw has no limit
 
 
 # --------------------------------------------------------------------------------------------
@@ -116,7 +117,8 @@ def _row(**kw):
     base = {"diverged": False, **{f"osc_{d}": 0.0 for d in stability.DOFS},
             **{f"growth_{d}": 0.0 for d in stability.DOFS},
             **{f"tail_std_{d}": 0.0 for d in stability.DOFS},
-            **{f"t_limit_{d}": math.inf for d in stability.DOFS}}  # fmt: skip
+            **{f"t_limit_{d}": math.inf for d in stability.DOFS},
+            **{f"tail_frac_{d}": 0.0 for d in stability.DOFS}}  # fmt: skip
     base.update(kw)
     return base
 
@@ -132,12 +134,13 @@ def test_classes_and_causes_in_order_of_precedence():
         _row(t_limit_z=2.0),
         _row(osc_theta=0.2),
         _row(growth_psi=math.nan, tail_std_psi=0.5),
+        _row(tail_frac_z=0.9, osc_z=5.0),  # ends near the 5 m limit, wildly: not merely marginal
     ])  # fmt: skip
     status, cause = stability.classify_causes(rows, c)
     assert list(status) == ["stable", "unstable", "unstable", "stable", "stable", "unstable",
-                            "marginal", "stable"]  # fmt: skip
+                            "marginal", "stable", "unstable"]  # fmt: skip
     assert list(cause) == ["", "diverged", "growing phi", "", "", "drifting z",
-                           "oscillating theta", ""]  # fmt: skip
+                           "oscillating theta", "", "drifting z"]  # fmt: skip
 
 
 def test_old_tables_without_growth_columns_still_classify():
@@ -229,3 +232,4 @@ def test_streaming_growth_equals_the_direct_numpy_computation():
     assert g == pytest.approx(ref["growth_z"][0], rel=1e-3)
     assert tail == pytest.approx(ref["tail_std_z"][0], rel=1e-3)
     assert t_lim == pytest.approx(ref["t_limit_z"][0], rel=1e-3)
+    assert math.isfinite(g) and math.isfinite(t_lim)  # the comparison has something to compare

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from mfsmc_jax import controllers, estimator, metrics, plant, sensors
+from mfsmc_jax.names import STATE_NAMES
 from mfsmc_jax.params import Params, SimConfig
 from mfsmc_jax.plant import PlantState, Rotors
 from mfsmc_jax.trajectory import reference
@@ -58,7 +59,6 @@ class FlightResult(NamedTuple):
     trace: TraceRow | None  # leaves of shape (n_rows,) when requested
 
 
-STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "xd", "yd", "zd", "phid", "thetad", "psid")
 
 
 def initial_plant_state(params: Params) -> PlantState:

@@ -43,6 +43,7 @@ from mfsmc_jax.params import (
     BOUNDARY_LAYERS,
     FEEDBACK_MODES,
     HOSM_ORDERS,
+    MAX_SMD_ORDER,
     NONNEG,
     POSITIVE,
     Interval,
@@ -65,8 +66,6 @@ class ConfigError(Exception):
 # Trajectory component tuples: the field name in DofTrajectory -> the component type.
 COMPONENTS: dict[str, type] = {"steps": Step, "ramps": Ramp, "sines": Sine}
 
-# Highest sliding-mode differentiator order: len(estimator.LEVANT_GAINS) - 1.
-MAX_SMD_ORDER = 5
 
 
 # --------------------------------------------------------------------------------------------
@@ -338,10 +337,24 @@ class _Scenario:
 # Rules between keys
 
 
+# Delays held in a delay line of SimConfig.buffer_len rows: the plant's input delay and the
+# delay the controllers' actuator model assumes.
+DELAY_PATHS = ("delay.input", "model.delay")
+
+
+def check_delay(key: str, value: float, config: SimConfig, hint: str = "raise max_delay") -> None:
+    """The one rule between a delay and the buffer: ``value <= max_delay`` (``key`` names where
+    the value came from: a scenario key or a sweep axis)."""
+    if value > config.max_delay:
+        raise _fail(key, value, f"longer than max_delay = {config.max_delay:g} s",
+                    f"{key} <= max_delay ({hint} for longer delays)")  # fmt: skip
+
+
 def check_consistency(params: Params, config: SimConfig) -> None:
     """Raise ConfigError where keys contradict each other (scalar ``params``, one flight).
 
-    Rules: at least one control tick; ``delay.input <= max_delay``; every sensor rate at most
+    Rules: at least one control tick; ``delay.input`` and ``model.delay`` at most ``max_delay``
+    (:func:`check_delay`); every sensor rate at most
     ``control_rate`` (sensors sample at control ticks); ``metrics.eval_start`` before both
     ``metrics.eval_end`` and ``duration``; ``t1 > t0`` for every ramp and sine.
     """
@@ -349,10 +362,9 @@ def check_consistency(params: Params, config: SimConfig) -> None:
         shortest = 0.5 / config.control_rate
         allowed = f"duration >= {shortest:g} s at control_rate = {config.control_rate:g} Hz"
         raise _fail("duration", config.duration, "shorter than one control tick", allowed)
-    delay = float(params.delay.input)
-    if delay > config.max_delay:
-        raise _fail("delay.input", delay, f"longer than max_delay = {config.max_delay:g} s",
-                    "delay.input <= max_delay (raise max_delay for longer delays)")  # fmt: skip
+    for path in DELAY_PATHS:
+        group, name = path.split(".")
+        check_delay(path, float(getattr(getattr(params, group), name)), config)
     for name in params.sensors._fields:
         if name.endswith("_rate"):
             rate = float(getattr(params.sensors, name))

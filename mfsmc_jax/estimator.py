@@ -28,12 +28,10 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.params import EstimatorParams
+from mfsmc_jax.params import LEVANT_GAINS, EstimatorParams
 from mfsmc_jax.plant import PlantState
 from mfsmc_jax.sensors import Measurement
 
-# Levant's recursive-form gains lambda_0, lambda_1, ... (Levant 2003), REFERENCE section 4.
-LEVANT_GAINS = (1.1, 1.5, 2.0, 3.0, 5.0, 8.0)
 
 
 class Estimate(NamedTuple):

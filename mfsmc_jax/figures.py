@@ -13,13 +13,10 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from mfsmc_jax.names import DOF_TEX, DOF_UNIT, DOFS
+
 # Trace column of each controlled DOF and its axis label.
-DOF_LABELS = (
-    ("z", "z [m]"),
-    ("phi", r"$\phi$ [rad]"),
-    ("theta", r"$\theta$ [rad]"),
-    ("psi", r"$\psi$ [rad]"),
-)
+DOF_LABELS = tuple((d, f"{DOF_TEX[d]} [{DOF_UNIT[d]}]") for d in DOFS)
 
 
 def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) -> Figure:

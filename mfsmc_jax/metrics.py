@@ -51,9 +51,9 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from mfsmc_jax.names import DOFS  # noqa: F401 - closed_loop reads metrics.DOFS
 from mfsmc_jax.params import MetricParams
 
-DOFS = ("z", "phi", "theta", "psi")
 
 
 class Accumulators(NamedTuple):

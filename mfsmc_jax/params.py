@@ -292,6 +292,11 @@ class Params(NamedTuple):
     metrics: MetricParams
 
 
+# Levant's recursive-form differentiator gains lambda_0, lambda_1, ... (Levant 2003): they bound
+# the differentiator's order, so SimConfig.smd_order <= MAX_SMD_ORDER (estimator.smd_step).
+LEVANT_GAINS = (1.1, 1.5, 2.0, 3.0, 5.0, 8.0)
+MAX_SMD_ORDER = len(LEVANT_GAINS) - 1
+
 FEEDBACK_MODES = ("estimated", "true")
 BOUNDARY_LAYERS = ("paper", "slotine")
 HOSM_ORDERS = (2, 3)

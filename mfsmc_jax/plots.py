@@ -49,6 +49,7 @@ from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import FuncFormatter
 
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.names import CHANNEL_NAME, CHANNEL_UNIT, CHANNELS, DOF_NAME, DOF_UNIT
 from mfsmc_jax.stability import STATUSES, majority
 
 MAX_LEVELS = 25  # a numeric axis with more distinct values than this is binned
@@ -62,10 +63,8 @@ MAX_POINTS = 400  # a violin shows its flights as jittered points up to this man
 _OUTLINE = [patheffects.withStroke(linewidth=3.5, foreground="black")]
 
 
-_DOF_NAMES = {"z": "altitude", "phi": "roll", "theta": "pitch", "psi": "yaw"}
-_DOF_UNITS = {"z": "m", "phi": "rad", "theta": "rad", "psi": "rad"}
-_CHANNELS = {"U1": ("thrust U1", "N"), "U2": ("roll torque U2", "N m"),
-             "U3": ("pitch torque U3", "N m"), "U4": ("yaw torque U4", "N m")}  # fmt: skip
+_DOF_NAMES, _DOF_UNITS = DOF_NAME, DOF_UNIT
+_CHANNELS = {c: (CHANNEL_NAME[c], CHANNEL_UNIT[c]) for c in CHANNELS}
 
 
 def _metric_labels() -> dict[str, str]:

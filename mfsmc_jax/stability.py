@@ -41,10 +41,10 @@ from typing import Iterable, Mapping
 import numpy as np
 import pandas as pd
 
+from mfsmc_jax.names import ANGLES, DOFS  # noqa: F401 - ANGLES re-exported for callers
+
 STATUSES = ("stable", "marginal", "unstable")  # from best to worst
 SEVERITY = {s: i for i, s in enumerate(STATUSES)}
-DOFS = ("z", "phi", "theta", "psi")
-ANGLES = DOFS[1:]
 
 
 @dataclasses.dataclass(frozen=True)

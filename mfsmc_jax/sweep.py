@@ -49,7 +49,10 @@ from mfsmc_jax.config import ConfigError
 from mfsmc_jax.params import Params, SimConfig, get_path, replace_path
 from mfsmc_jax.stability import STATUSES, Classify, classify_causes
 
-CONTROLLER_GROUPS = ("pid", "mfsmc", "smc", "hosm")
+# Parameter groups that hold a law's gains: every group a law reads except the shared model.
+CONTROLLER_GROUPS = tuple(
+    dict.fromkeys(g for law in controllers.LAWS.values() for g in law.groups if g != "model")
+)
 # Nominal-model keys that only the laws reading the "model" group use (PID uses mass and g).
 MODEL_ONLY = ("model.tau", "model.delay", "model.uncertainty", "model.Ix", "model.Iy", "model.Iz")
 SWEEP_KEYS = ("controllers", "seeds", "seed", "chunk_size", "grid", "random", "classify", "linear")
@@ -250,13 +253,13 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
     if dup:
         raise ConfigError(f"sweep axis {sorted(dup)[0]!r}: given both as a grid and a random axis")
     for ax in axes_grid:
-        if ax.path == "delay.input" and max(ax.values) > config.max_delay:
-            raise _fail("sweep.grid.'delay.input'", max(ax.values),
-                        f"delays up to max_delay = {config.max_delay:g} s (raise [scenario] max_delay)")  # fmt: skip
+        if ax.path in cfgmod.DELAY_PATHS:
+            cfgmod.check_delay(f"sweep.grid.{ax.path!r}", max(ax.values), config,
+                               "raise [scenario] max_delay")  # fmt: skip
     for ax in axes_random:
-        if ax.path == "delay.input" and ax.hi > config.max_delay:
-            raise _fail("sweep.random.'delay.input'", ax.hi,
-                        f"draws up to max_delay = {config.max_delay:g} s: set max below it")  # fmt: skip
+        if ax.path in cfgmod.DELAY_PATHS:
+            cfgmod.check_delay(f"sweep.random.{ax.path!r}", ax.hi, config,
+                               "set the axis' max below it or raise [scenario] max_delay")  # fmt: skip
 
     cl = sw.get("classify", {})
     if not isinstance(cl, Mapping):

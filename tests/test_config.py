@@ -132,6 +132,10 @@ def test_check_consistency_on_built_params():
     with pytest.raises(ConfigError, match="max_delay"):
         check_consistency(params, SimConfig())
     check_consistency(params, SimConfig(max_delay=0.05))
+    # The controllers' assumed delay lives in a delay line of the same length: same rule.
+    assumed = replace_path(default_params(), "model.delay", 0.03)
+    with pytest.raises(ConfigError, match="model.delay = 0.03.*max_delay"):
+        check_consistency(assumed, SimConfig())
 
 
 def test_max_smd_order_matches_the_differentiator_gains():

@@ -31,11 +31,11 @@ import jax.numpy as jnp
 from mfsmc_jax import plant
 from mfsmc_jax.controllers.common import channel_bounds
 from mfsmc_jax.estimator import Estimate
+from mfsmc_jax.names import DOFS
 from mfsmc_jax.params import ModelParams, Params
 from mfsmc_jax.plant import Inputs
 from mfsmc_jax.trajectory import Reference
 
-DOFS = ("z", "phi", "theta", "psi")
 
 
 class Channel(NamedTuple):

@@ -83,8 +83,8 @@ class Classify:
 def classify_causes(table: pd.DataFrame, c: Classify = Classify()) -> tuple[pd.Series, pd.Series]:
     """``(status, cause)`` of each flight from its metrics columns (module docstring).
 
-    Tables from before the growth metrics existed (no ``growth_*`` columns) are classed by rules
-    1 and 4 only.
+    Tables written before a metric existed (no ``growth_*``, ``t_limit_*`` or ``tail_frac_*``
+    columns) are classed without the rules that need it.
     """
     n = len(table)
     status = np.full(n, "stable", dtype=object)
@@ -95,18 +95,20 @@ def classify_causes(table: pd.DataFrame, c: Classify = Classify()) -> tuple[pd.S
         status[free] = st
         cause[free] = why
 
+    def col(name: str, missing: float) -> np.ndarray:
+        """A metric column; ``missing`` where the table predates it (the rule then never fires)."""
+        return table[name].to_numpy(float) if name in table else np.full(n, missing)
+
     mark(table["diverged"].to_numpy(bool), "unstable", "diverged")
-    if "growth_z" in table:
-        for dof in DOFS:
-            floor = c.floor_z if dof == "z" else c.floor_att
-            g = table[f"growth_{dof}"].to_numpy(float)
-            tail = table[f"tail_std_{dof}"].to_numpy(float)
-            growing = (np.nan_to_num(g, nan=-np.inf) > c.growth_rate) & (np.nan_to_num(tail) > floor)
-            mark(growing, "unstable", f"growing {dof}")
-        for dof in DOFS:
-            t_lim = np.nan_to_num(table[f"t_limit_{dof}"].to_numpy(float), nan=np.inf)
-            near = np.nan_to_num(table[f"tail_frac_{dof}"].to_numpy(float)) >= c.near_limit
-            mark((t_lim < c.limit_horizon) | near, "unstable", f"drifting {dof}")
+    for dof in DOFS:
+        floor = c.floor_z if dof == "z" else c.floor_att
+        g = np.nan_to_num(col(f"growth_{dof}", np.nan), nan=-np.inf)
+        tail = np.nan_to_num(col(f"tail_std_{dof}", 0.0))
+        mark((g > c.growth_rate) & (tail > floor), "unstable", f"growing {dof}")
+    for dof in DOFS:
+        t_lim = np.nan_to_num(col(f"t_limit_{dof}", np.inf), nan=np.inf)
+        near = np.nan_to_num(col(f"tail_frac_{dof}", 0.0)) >= c.near_limit
+        mark((t_lim < c.limit_horizon) | near, "unstable", f"drifting {dof}")
     for dof in DOFS:
         limit = c.osc_z if dof == "z" else c.osc_att
         mark(table[f"osc_{dof}"].to_numpy(float) > limit, "marginal", f"oscillating {dof}")

@@ -25,6 +25,8 @@ from scipy import stats
 from mfsmc_jax import report, sweep
 from mfsmc_jax.cli import main
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.report.claims.mfsmc_pair import SIMILAR_REL
+from mfsmc_jax.report.claims.pid_vs_mfsmc import APPROACH_RATIO
 
 DURATION = 1.0
 CHUNK = 8
@@ -353,7 +355,7 @@ def test_table_b1_paired_differences_match_results(rep, dirs):
         assert close(rows[m]["difference"], d.mean())
         assert close(rows[m]["difference ±"], t_half(d), digits=2)
         assert close(rows[m]["relative [%]"], 100 * d.mean() / scale, digits=3)
-        rel_ok = abs(d.mean() / scale) + t_half(d) / scale <= report.SIMILAR_REL
+        rel_ok = abs(d.mean() / scale) + t_half(d) / scale <= SIMILAR_REL
         assert rows[m]["similar"] == ("yes" if rel_ok else "no")
 
 
@@ -408,7 +410,7 @@ def test_table_f2_ratios_match_results(rep, dirs):
         assert int(row["pairs"]) == keep.sum()
         assert close(row["ratio"], ratio)
         assert float(row["CI low"]) <= float(row["ratio"]) <= float(row["CI high"])
-        ok = float(row["CI high"]) <= report.APPROACH_RATIO
+        ok = float(row["CI high"]) <= APPROACH_RATIO
         assert row["approaches or exceeds"] == ("yes" if ok else "no")
 
 

@@ -1,0 +1,232 @@
+"""Results folders: which claim each one tests (its role), reading it and checking it.
+
+Which claim a folder tests
+--------------------------
+Every results folder plays one *role* (:class:`Role`; each claim module lists its own, and the
+registry :data:`mfsmc_jax.report.claims.ROLES` collects them): a claim, and optionally a variant
+after a colon (``pid_offset`` is the main test of claim (a), ``pid_offset:trajectory`` an
+explanation test of it). The role is read, in this order, from
+
+1. a comment line ``# paper-claim: ROLE`` in ``DIR/sweep.toml``, the copy of the sweep config
+   that ``mfsmc-jax sweep`` stores with its results (comments are not part of the sweep schema,
+   so the line does not change the config or its hash, and it travels with the folder);
+2. the folder's name, with the colon written as a dash (``out/paper/pid_offset-trajectory``).
+
+The role then states what the folder must contain (controllers, grid axes, static settings such
+as ``feedback = "true"``, a hover or a manoeuvring trajectory); a folder that does not is an
+error, so a renamed or edited sweep cannot silently feed the wrong claim. Folders whose role is
+missing are reported as "not run"; a claim without its main data is "not evaluated".
+
+The stability classes of the flights are recomputed on reading (:func:`load_run`), with
+:func:`mfsmc_jax.stability.classify_causes` and the sweep's own thresholds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import shlex
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from mfsmc_jax.config import ConfigError
+
+MARKER = re.compile(r"^[ \t]*#[ \t]*paper-claim:[ \t]*(\S+)[ \t]*$", re.MULTILINE)
+GROWTH_COLUMNS = ("growth_", "tail_std_", "t_limit_", "tail_frac_")
+
+
+@dataclasses.dataclass(frozen=True)
+class Role:
+    """What one results folder is for, and what it must contain."""
+
+    name: str  # claim[:variant]
+    purpose: str
+    controllers: tuple[str, ...] = ()  # every one of these must be in the sweep
+    axes: tuple[str, ...] = ()  # every one of these must be a grid axis
+    settings: tuple[tuple[str, Any], ...] = ()  # SimConfig fields that must have these values
+    hover: bool | None = None  # True: constant-hover trajectory required; False: manoeuvres
+    one_of: tuple[str, tuple[str, ...]] | None = None  # (what, controllers): at least one of them
+
+    @property
+    def claim(self) -> str:
+        return self.name.split(":")[0]
+
+    @property
+    def dirname(self) -> str:
+        return self.name.replace(":", "-")
+
+
+@dataclasses.dataclass
+class Run:
+    """One results folder, with the role it plays."""
+
+    role: Role
+    path: Path
+    label: str  # the folder as given on the command line
+    table: pd.DataFrame
+    manifest: dict
+    sweep: Any  # mfsmc_jax.sweep.Sweep
+    found_by: str  # "marker" or "folder name"
+    reclassified: int = 0  # flights whose stored status differs from the classification used
+    growth_changes: pd.DataFrame | None = None  # flights whose class the growth rules changed
+
+    def value(self, path: str) -> np.ndarray:
+        """Per-row value of a parameter: its column if it is a sweep axis, else the base value."""
+        if path in self.table.columns:
+            return self.table[path].to_numpy(dtype=np.float64)
+        from mfsmc_jax.params import get_path
+
+        return np.full(len(self.table), float(get_path(self.sweep.params, path)))
+
+    def law(self, name: str) -> pd.DataFrame:
+        return self.table[self.table["controller"] == name]
+
+    def laws(self) -> list[str]:
+        return list(dict.fromkeys(self.table["controller"]))
+
+
+def not_diverged(t: pd.DataFrame) -> pd.DataFrame:
+    """The flights of a table that did not diverge (RMS and final errors use only these)."""
+    return t[~t["diverged"].astype(bool)]
+
+
+def close_to(a, v) -> np.ndarray:
+    """Which values of ``a`` equal ``v``, to a relative 1e-6 (grid values read back from a table)."""
+    return np.isclose(np.asarray(a, np.float64), v, rtol=1e-6, atol=1e-12)
+
+
+def is_hover(params) -> bool:
+    tr = params.trajectory
+    return all(not (d.steps or d.ramps or d.sines) for d in tr)
+
+
+def _roles(roles: Mapping[str, Role] | None) -> Mapping[str, Role]:
+    if roles is not None:
+        return roles
+    from mfsmc_jax.report.claims import ROLES
+
+    return ROLES
+
+
+def identify(path: Path, roles: Mapping[str, Role] | None = None) -> tuple[Role, str]:
+    """The role of a results folder: its ``# paper-claim:`` line, else its name. ``roles``: the
+    roles to recognise (default: every claim's, :data:`mfsmc_jax.report.claims.ROLES`)."""
+    roles = _roles(roles)
+    toml = path / "sweep.toml"
+    if toml.is_file():
+        found = MARKER.findall(toml.read_text(encoding="utf-8"))
+        if len(set(found)) > 1:
+            raise ConfigError(f"{toml}: several '# paper-claim:' lines ({', '.join(found)})")
+        if found:
+            name = found[0]
+            if name not in roles:
+                raise ConfigError(f"{toml}: '# paper-claim: {name}': unknown role; allowed: "
+                                  + ", ".join(roles))  # fmt: skip
+            return roles[name], "marker"
+    by_dir = {r.dirname: r for r in roles.values()}
+    if path.name in by_dir:
+        return by_dir[path.name], "folder name"
+    raise ConfigError(
+        f"{path}: cannot tell which claim this folder tests: no '# paper-claim: ROLE' line in "
+        f"its sweep.toml and its name is not a role; allowed names: {', '.join(by_dir)}"
+    )
+
+
+def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
+    """Read, identify and check one results folder."""
+    from mfsmc_jax import results
+    from mfsmc_jax.stability import classify_causes
+    from mfsmc_jax.sweep import sweep_from_manifest
+
+    path = Path(text)
+    if not (path / "results.parquet").is_file() or not (path / "manifest.json").is_file():
+        raise ConfigError(f"{text}: no results.parquet and manifest.json there; allowed: a folder "
+                          "written by `mfsmc-jax sweep --out DIR` (after the sweep has finished)")  # fmt: skip
+    role, found_by = identify(path, roles)
+    manifest = results.load_manifest(path)
+    sweep = sweep_from_manifest(manifest)
+    table = results.load_results(path)
+    problems = []
+    laws = set(table["controller"])
+    missing = [c for c in role.controllers if c not in laws]
+    if missing:
+        problems.append(f"controllers {', '.join(missing)} missing")
+    if role.one_of is not None and not laws & set(role.one_of[1]):
+        problems.append(f"no {role.one_of[0]} controller")
+    grid = {a.path for a in sweep.grid}
+    missing = [a for a in role.axes if a not in grid]
+    if missing:
+        problems.append(f"grid axes {', '.join(missing)} missing")
+    for key, want in role.settings:
+        have = getattr(sweep.config, key)
+        if have != want:
+            problems.append(f"{key} = {have!r} (needs {want!r})")
+    if role.hover is not None and is_hover(sweep.params) != role.hover:
+        problems.append("needs a constant-hover trajectory" if role.hover
+                        else "needs a trajectory with manoeuvres, not a hover")  # fmt: skip
+    if problems:
+        raise ConfigError(f"{text}: found by its {found_by} to be '{role.name}' "
+                          f"({role.purpose}), but: {'; '.join(problems)}")  # fmt: skip
+    # The classes are derived from the metrics; recompute them with the sweep's thresholds (its
+    # [sweep.classify], else the package defaults now), so that a change of the defaults after
+    # the sweep ran cannot leave the report on stale classes.
+    stored = table["status"].astype(str).to_numpy()
+    table = table.copy()
+    status, cause = classify_causes(table, sweep.classify)
+    table["status"] = status.astype(str).to_numpy()
+    table["cause"] = cause.astype(str).to_numpy()
+    changed = int((stored != table["status"].to_numpy()).sum())
+    return Run(role, path, str(text), table, manifest, sweep, found_by, changed,
+               growth_changes(table, sweep.classify))  # fmt: skip
+
+
+def growth_changes(table: pd.DataFrame, classify) -> pd.DataFrame:
+    """Flights whose class differs between the oscillation-only rules (divergence, oscillation
+    index: the classes before growth and drift were measured) and the current ones, counted by
+    (controller, old class, new class, cause)."""
+    from mfsmc_jax.stability import classify_causes
+
+    legacy = table[[c for c in table.columns if not c.startswith(GROWTH_COLUMNS)]]
+    old, _ = classify_causes(legacy, classify)
+    diff = table[old.to_numpy() != table["status"].to_numpy()].assign(old=old)
+    cols = ["controller", "old", "status", "cause"]
+    if diff.empty:
+        return pd.DataFrame(columns=cols + ["flights"])
+    return diff.groupby(cols, sort=False).size().rename("flights").reset_index()
+
+
+def load_runs(dirs: Iterable[str | Path], roles: Mapping[str, Role] | None = None) -> dict[str, Run]:
+    """Read every folder (:func:`load_run`); role name -> run. A role given twice is an error."""
+    runs: dict[str, Run] = {}
+    for d in dirs:
+        run = load_run(d, roles)
+        if run.role.name in runs:
+            raise ConfigError(f"{d}: role '{run.role.name}' given twice (also {runs[run.role.name].label})")
+        runs[run.role.name] = run
+    return runs
+
+
+def sweep_command(run: Run, sweep_dirs: Sequence[Path]) -> str:
+    """The shell command that regenerates a run: its config is looked up, by content, among the
+    ``*.toml`` files of ``sweep_dirs`` (else named CONFIG.toml, with a note where it is stored)."""
+    stored = run.path / "sweep.toml"
+    source = None
+    if stored.is_file():
+        text = stored.read_text(encoding="utf-8")
+        for folder in sweep_dirs:
+            for f in sorted(folder.glob("*.toml")):
+                if f.read_text(encoding="utf-8") == text:
+                    source = str(f)
+                    break
+            if source:
+                break
+    cmd = ["mfsmc-jax", "sweep", source or "CONFIG.toml", "--out", run.label, "--quiet"]
+    sets = list(run.manifest.get("overrides", []))
+    if sets:
+        cmd += ["--set", *sets]
+    line = " ".join(shlex.quote(c) for c in cmd)
+    return line if source else line + f"   # CONFIG.toml: the config stored in {run.label}/sweep.toml"

@@ -4,7 +4,10 @@ A control law is a pair of pure functions on ONE flight (batching happens only a
 
     init(params, est0, config) -> state
     step(state, estimate, reference, params, config) -> (Inputs, state)
-    diagnostics(state) -> sliding.Diagnostics        (S and boundary layer, NaN where n/a)
+    diagnostics(state) -> Diagnostics                (S and boundary layer, NaN where n/a)
+
+typed by the protocols :class:`InitFn`, :class:`StepFn` and :class:`DiagnosticsFn` (as optax
+types a ``GradientTransformation``'s ``init`` and ``update``).
 
 ``params`` is the whole :class:`~mfsmc_jax.params.Params` tree (a law reads its own group and the
 nominal ``model``), ``estimate`` an :class:`~mfsmc_jax.estimator.Estimate`, ``reference`` a
@@ -15,20 +18,54 @@ nominal ``model``), ``estimate`` an :class:`~mfsmc_jax.estimator.Estimate`, ``re
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import jax.numpy as jnp
 
-from mfsmc_jax.params import QuadParams
+from mfsmc_jax.params import Params, QuadParams, SimConfig
+
+if TYPE_CHECKING:
+    from mfsmc_jax.estimator import Estimate
+    from mfsmc_jax.plant import Inputs
+    from mfsmc_jax.trajectory import Reference
+
+State = Any  # a law's own pytree of arrays (PIDState, SlidingState, ...)
+
+
+class Diagnostics(NamedTuple):
+    """Per-DOF sliding variable S and boundary-layer width phi at the latest tick (NaN: n/a)."""
+
+    S: tuple
+    phi: tuple
+
+
+def no_diagnostics(like) -> Diagnostics:
+    """Diagnostics of a law without a sliding variable: NaN everywhere."""
+    nan = jnp.full_like(like, jnp.nan)
+    return Diagnostics((nan,) * 4, (nan,) * 4)
+
+
+class InitFn(Protocol):
+    def __call__(self, params: Params, est0: Estimate, config: SimConfig) -> State: ...
+
+
+class StepFn(Protocol):
+    def __call__(
+        self, state: State, est: Estimate, ref: Reference, params: Params, config: SimConfig
+    ) -> tuple[Inputs, State]: ...
+
+
+class DiagnosticsFn(Protocol):
+    def __call__(self, state: State) -> Diagnostics: ...
 
 
 class ControlLaw(NamedTuple):
     """A controller: its name, its protocol functions, and the parameter groups it reads."""
 
     name: str
-    init: Callable[..., Any]
-    step: Callable[..., Any]
-    diagnostics: Callable[..., Any]
+    init: InitFn
+    step: StepFn
+    diagnostics: DiagnosticsFn
     groups: tuple[str, ...]  # Params fields holding its gains ("pid", "mfsmc", ...)
 
 

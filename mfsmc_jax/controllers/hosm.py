@@ -21,8 +21,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.controllers.common import ControlLaw, channel_bounds
-from mfsmc_jax.controllers.sliding import Diagnostics, channels, no_diagnostics
+from mfsmc_jax.controllers.common import ControlLaw, Diagnostics, channel_bounds, no_diagnostics
+from mfsmc_jax.controllers.sliding import channels
 from mfsmc_jax.params import HOSMParams
 from mfsmc_jax.plant import Inputs
 

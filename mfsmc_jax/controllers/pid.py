@@ -19,8 +19,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.controllers.common import ControlLaw, channel_bounds
-from mfsmc_jax.controllers.sliding import Diagnostics, no_diagnostics
+from mfsmc_jax.controllers.common import ControlLaw, Diagnostics, channel_bounds, no_diagnostics
 from mfsmc_jax.estimator import Estimate
 from mfsmc_jax.params import Params, PIDAxis, SimConfig
 from mfsmc_jax.plant import Inputs

@@ -29,7 +29,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from mfsmc_jax import plant
-from mfsmc_jax.controllers.common import channel_bounds
+from mfsmc_jax.controllers.common import ControlLaw, Diagnostics, channel_bounds, no_diagnostics
 from mfsmc_jax.estimator import Estimate
 from mfsmc_jax.names import DOFS
 from mfsmc_jax.params import ModelParams, Params
@@ -130,18 +130,6 @@ def clip_inputs(u, params: Params) -> Inputs:
     return Inputs(*(jnp.clip(v, lo, hi) for v, (lo, hi) in zip(u, channel_bounds(params.plant))))
 
 
-class Diagnostics(NamedTuple):
-    """Per-DOF sliding variable S and boundary-layer width phi at the latest tick (NaN: n/a)."""
-
-    S: tuple
-    phi: tuple
-
-
-def no_diagnostics(like) -> Diagnostics:
-    nan = jnp.full_like(like, jnp.nan)
-    return Diagnostics((nan,) * 4, (nan,) * 4)
-
-
 def nominal_drift(est: Estimate, model: ModelParams):
     """Drift f of ``x'' = f + b u`` from the nominal rigid-body model, Eqs. 15-16 without drag."""
     return (
@@ -173,8 +161,6 @@ def make_sliding_law(name: str, group: str, channel_terms, uses_actuator_model: 
     ``channel_terms(ch, b_hat, beta, u_now, u_prev, f_nom, gains) -> ChannelTerms`` is the law
     itself, per channel; this wrapper adds the boundary layer, clipping and the actuator model.
     """
-    from mfsmc_jax.controllers.common import ControlLaw
-
     def init(params: Params, est0: Estimate, config) -> SlidingState:
         u0 = hover_inputs(params, est0.z)
         one = jnp.ones_like(est0.z)

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from mfsmc_jax.config import ConfigError, load_scenario, scenario_dict, validate_value
+from mfsmc_jax.names import CHANNELS, DOFS
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -36,9 +37,6 @@ CACHE_ENV = "MFSMC_JAX_CACHE"
 DEFAULT_CACHE_DIR = "~/.cache/mfsmc_jax"
 MAX_SEED = 2**32 - 1  # jax.random.key keeps 32 bits of the seed without x64
 DEFAULT_TRACE_EVERY = 4  # control ticks per trace row: 100 Hz at 400 Hz
-
-DOFS = ("z", "phi", "theta", "psi")
-CHANNELS = ("U1", "U2", "U3", "U4")
 
 # The printed table: blocks of rows under a header of four columns. Each row is a family of
 # FlightMetrics fields, ``<prefix>_<column>``; a family not listed here joins the first block
@@ -597,7 +595,7 @@ def _add_report(subparsers) -> None:
         "which claim of the paper each tests (the '# paper-claim: ROLE' line of DIR/sweep.toml, "
         "else the folder name), and write a Markdown report: per claim the paper's words, the "
         "measurements with 95%% confidence intervals, checks and a verdict by a fixed rule "
-        "(see mfsmc_jax/report.py), and small PNG figures.",
+        "(see mfsmc_jax/report/), and small PNG figures.",
     )  # fmt: skip
     p.add_argument("dirs", nargs="+", metavar="DIR", help="results folders written by `mfsmc-jax sweep --out DIR`")
     p.add_argument("--out", default="report.md", metavar="FILE.md", help="report file (default: report.md)")
@@ -622,6 +620,75 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# margin
+
+
+def _add_margin(subparsers) -> None:
+    p = subparsers.add_parser(
+        "margin", help="find the critical value of one parameter by bisection, per law and point",
+        description="For every grid point of a sweep config's other grid axes and every law, find "
+        "the value of --axis where the fraction of stable seeds crosses 50%%, by bracketing "
+        "[--lo, --hi] and bisecting to --tol, all points batched per step (see "
+        "mfsmc_jax/margin.py; it assumes one crossing in the range). Writes DIR/margins.parquet, "
+        "DIR/flights.parquet, DIR/manifest.json and DIR/margins.png.",
+    )  # fmt: skip
+    p.add_argument("config", metavar="CONFIG.toml", help="sweep config (see sweeps/margins.toml)")
+    p.add_argument("--axis", required=True, metavar="PATH",
+                   help="float parameter to search, by dotted path, e.g. delay.input")  # fmt: skip
+    p.add_argument("--lo", required=True, type=float, metavar="A", help="low end of the range")
+    p.add_argument("--hi", required=True, type=float, metavar="B", help="high end of the range")
+    p.add_argument("--tol", type=float, metavar="T",
+                   help="bracket width to reach (default: (B - A) / 64)")  # fmt: skip
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
+    p.add_argument("--devices", type=_positive_int, metavar="N",
+                   help="JAX devices to shard over (default: one per CPU core, or all GPUs)")  # fmt: skip
+    p.add_argument(
+        "--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+        help="override a [scenario] key, e.g. --set duration=5",
+    )  # fmt: skip
+    p.add_argument("--linear", action="store_true",
+                   help="also the linear prediction: where lin_growth of mfsmc_jax.linear crosses 0")  # fmt: skip
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(run=cmd_margin)
+
+
+def cmd_margin(args: argparse.Namespace) -> int:
+    from mfsmc_jax import margin, sweep
+    from mfsmc_jax.parallel import use_cpu_devices
+
+    # Validation starts no JAX backend: every mistake is reported before the devices are set up.
+    search = margin.load(args.config, args.axis, args.lo, args.hi, args.tol,
+                         overrides=tuple(args.overrides), linear=args.linear)  # fmt: skip
+    margin.check_out_dir(args.out)
+    use_cpu_devices(args.devices)  # before anything starts JAX's backend
+    import jax
+
+    available = len(jax.local_devices())
+    if args.devices and args.devices > available:
+        raise ConfigError(f"--devices {args.devices}: only {available} JAX device(s) here")
+    n_devices = args.devices or available
+    for note in search.notes:
+        print(note, file=sys.stderr)
+    warning = sweep.final_window_warning(search.plans[0].sweep)
+    if warning:
+        print(warning, file=sys.stderr)
+    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    try:
+        enable_compilation_cache()
+        margin.probe_linear(search)  # a law the linear analysis refuses: error before any flight
+        result = margin.run(search, n_devices, log)
+    except KeyboardInterrupt:
+        print(f"interrupted: nothing written to {args.out} (a margin search keeps no partial "
+              f"results)", file=sys.stderr)  # fmt: skip
+        return 130
+    print(margin.summary(result))
+    print(f"{result.seconds:.1f} s on {n_devices} device(s)")
+    files = margin.write_outputs(result, args.out, versions())
+    print("wrote " + ", ".join(str(f) for f in files))
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # Entry point
 
 
@@ -636,6 +703,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep(subparsers)
     _add_plot(subparsers)
     _add_report(subparsers)
+    _add_margin(subparsers)
     return parser
 
 

@@ -194,7 +194,10 @@ def test_bad_sweep_config_cli_exit_code_2(tmp_path):
     assert "delay.input" in r.stderr and "Traceback" not in r.stderr
 
 
-SHIPPED = [p for p in sorted((ROOT / "sweeps").glob("*.toml")) if p.name != "default.toml"]
+# margins.toml is a margin-search config (mfsmc-jax margin treats its mfsmc.lam grid as a no-op
+# for pid, which a sweep refuses); tests/test_margin.py validates it.
+SHIPPED = [p for p in sorted((ROOT / "sweeps").glob("*.toml"))
+           if p.name not in ("default.toml", "margins.toml")]
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)

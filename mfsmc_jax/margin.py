@@ -1,0 +1,749 @@
+"""Margin search: the critical value of one parameter where the stable fraction crosses 50%.
+
+A margin search takes a sweep config (``[scenario]`` + ``[sweep]``, as ``mfsmc-jax sweep`` reads
+it) and one float parameter, the search axis ``PATH`` with a range ``[A, B]``. For every grid
+point of the config's other grid axes and every law of ``sweep.controllers`` it finds the value
+of ``PATH`` at which the fraction of the point's seeds that fly ``stable``
+(:func:`mfsmc_jax.stability.classify`) crosses one half, by bracketing and bisection:
+
+1. Evaluate the stable fraction at ``A`` and at ``B``. A point is on the *stable side* at a
+   value when MORE than half of its seeds are stable there (an even split is not stable, as a
+   tie in :func:`mfsmc_jax.stability.majority` goes to the worse class).
+2. Both ends on the same side: no crossing in ``[A, B]``; the row says ``"stable throughout"``
+   or ``"unstable throughout"`` and its critical value is NaN.
+3. Otherwise halve the bracket, keeping the half whose ends are on opposite sides, until it is
+   no wider than the tolerance ``T`` (default ``(B - A) / 64``): ``ceil(log2((B - A) / T))``
+   steps. The critical value is the midpoint of the final bracket ``[critical_lo,
+   critical_hi]``, which is as fine as a dense grid with spacing ``T`` would resolve it.
+
+The crossing may go either way (stable below and unstable above it, as for a delay, or the
+reverse); ``stable_lo`` and ``stable_hi`` (the stable fractions at the bracket's ends) say which.
+
+**One crossing assumed.** Bisection looks only at the ends of the bracket and at midpoints. If
+the stable side changes more than once in ``[A, B]`` (a stability island, a pocket of marginal
+flights), an even number of changes looks like none ("stable throughout" or "unstable
+throughout" although the point is unstable somewhere inside), and an odd number of changes
+converges to one of them, which one depending on where the midpoints fall. The fraction is a
+step function of ``PATH`` for fixed seeds, so several seeds switching near each other can also
+make it non-monotone. A dense sweep of ``PATH`` (``mfsmc-jax sweep`` with ``PATH`` as a grid
+axis) shows the whole curve when in doubt.
+
+**Common random numbers.** Flight ids and noise keys are those of the sweep engine: the flight of
+grid point ``p`` and seed ``s`` is flight ``p * seeds + s`` at every bisection step, with noise key
+``fold_in(key(seed), id)`` and the same random-axis draws; only ``PATH`` changes. The stable
+fraction of a point is then a deterministic function of ``PATH``, and the bisection does not
+chase noise.
+
+**Batching.** The points of a law that are still bisecting are evaluated together: one
+:func:`mfsmc_jax.parallel.run_batch` per law and step, all points' seeds in one batch (chunks
+of the sweep's ``chunk_size`` when larger). Every call of a law is padded to the same batch size
+(``min(chunk_size, points x seeds)``, padding with copies of the last flight, which are not
+counted or kept) so that each law compiles ONE kernel; the end-point step (``A`` and ``B``) is two
+such calls.
+
+**Grid axes that a law does not read.** A sweep refuses an axis that does not apply to one of
+its laws (``sweep._check_axis_applies``: ``mfsmc.lam`` and PID). A margin search instead treats
+such an axis as a no-op for that law: the law is searched once, on the grid of the axes it
+reads, and its rows hold NaN in the columns of the others (the figure draws it as a horizontal
+line across them). A search axis that some laws do not read skips those laws (with a note); one
+that no law reads is an error. A random axis that a law does not read is still an error, and the
+search axis may not be a random axis.
+
+**Delay axes.** When ``PATH`` is ``delay.input`` and ``B`` exceeds the scenario's ``max_delay``,
+``max_delay`` is raised to ``B`` for the run (the delay line is a ring buffer: a longer buffer
+costs nothing per tick), with a note.
+
+**Linear prediction** (``linear=True``): the same bisection on the sign of ``lin_growth``, the
+dominant growth rate of the linearised loop from :func:`mfsmc_jax.linear.analyse`; a point is on
+the stable side when ``lin_growth < 0`` (for more than half its seeds when random axes make the
+seeds' parameters differ; otherwise it is analysed once per point, noise-free as the linear
+analysis is). Laws the linear analysis cannot serve (``hosm``) are refused before anything runs.
+The linear analysis is taken one parameter set per call (see :class:`LinearRunner`). It
+linearises about the trimmed hover with zero initial offsets, so it sees the search axis only
+where the linear loop does (a delay, a gain), not e.g. ``initial.phi``.
+
+Outputs (:func:`write_outputs`): ``margins.parquet`` (one row per law and grid point),
+``flights.parquet`` (every flight flown, with its value of ``PATH``, the bisection step and its
+class), ``manifest.json`` and ``margins.png`` (:mod:`mfsmc_jax.margin_plot`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from mfsmc_jax import config as cfgmod
+from mfsmc_jax import stability
+from mfsmc_jax.config import ConfigError
+
+# Laws that mfsmc_jax.linear cannot linearise (its analyse() raises ValueError for them).
+NOT_LINEARISABLE = ("hosm",)
+CROSSINGS = ("found", "stable throughout", "unstable throughout")
+THRESHOLD = 0.5  # the stable side: a fraction of stable seeds above this
+DEFAULT_DIVISIONS = 64  # default tolerance: (B - A) / 64
+
+MARGIN_COLUMNS = ("critical", "critical_lo", "critical_hi", "crossing", "stable_lo", "stable_hi",
+                  "flights")  # fmt: skip
+LINEAR_COLUMNS = ("lin_critical", "lin_crossing")
+
+
+# --------------------------------------------------------------------------------------------
+# Bisection (no flights: testable on any function)
+
+
+@dataclasses.dataclass
+class Bisection:
+    """Result of :func:`bisect`, one entry per point.
+
+    Attributes:
+        lo, hi: the final bracket (``[A, B]`` where there is no crossing).
+        f_lo, f_hi: the evaluated fractions at ``lo`` and ``hi``.
+        crossing: ``"found"``, ``"stable throughout"`` or ``"unstable throughout"``.
+        evaluations: how many values of the axis each point was evaluated at.
+        steps: bisection steps taken (after the end-point evaluation).
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    f_lo: np.ndarray
+    f_hi: np.ndarray
+    crossing: np.ndarray
+    evaluations: np.ndarray
+    steps: int
+
+    @property
+    def critical(self) -> np.ndarray:
+        """Midpoint of the final bracket; NaN where there is no crossing."""
+        mid = 0.5 * (self.lo + self.hi)
+        return np.where(self.crossing == "found", mid, np.nan)
+
+
+def n_steps(lo: float, hi: float, tol: float) -> int:
+    """Halvings that take a bracket of width ``hi - lo`` to a width of at most ``tol``."""
+    ratio = (hi - lo) / tol
+    return max(0, math.ceil(math.log2(ratio) - 1e-9))
+
+
+def dense_values(lo: float, hi: float, tol: float) -> int:
+    """Values of a dense grid over ``[lo, hi]`` with spacing at most ``tol``: ceil((B-A)/T) + 1."""
+    return math.ceil((hi - lo) / tol - 1e-9) + 1
+
+
+def on_stable_side(fraction: np.ndarray, threshold: float = THRESHOLD) -> np.ndarray:
+    """True where more than ``threshold`` of the seeds are stable (a tie is not stable)."""
+    return np.nan_to_num(np.asarray(fraction, dtype=np.float64), nan=0.0) > threshold
+
+
+def bisect(
+    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    n_points: int,
+    lo: float,
+    hi: float,
+    tol: float,
+    *,
+    threshold: float = THRESHOLD,
+    on_step: Callable[[int, int], None] | None = None,
+) -> Bisection:
+    """Bracket and bisect the ``threshold`` crossing of ``n_points`` functions at once.
+
+    Args:
+        evaluate: ``evaluate(points, values) -> fractions``: the stable fraction of each given
+            point (int indices into ``range(n_points)``, repeats allowed) at the given axis
+            value; called once for both end points, then once per step with every point still
+            bisecting (the batching of the module docstring).
+        n_points: number of points.
+        lo, hi: the search range ``[A, B]``, ``lo < hi``.
+        tol: the bracket width to reach, ``0 < tol < hi - lo``.
+        threshold: the stable side is ``fraction > threshold``.
+        on_step: called as ``on_step(step, n_active)`` before each evaluation (step 0: the ends).
+
+    Returns:
+        The :class:`Bisection`; see the module docstring for what one crossing assumes.
+    """
+    if not lo < hi:
+        raise ValueError(f"lo = {lo} must be below hi = {hi}")
+    if not 0 < tol < hi - lo:
+        raise ValueError(f"tol = {tol} must be in (0, hi - lo = {hi - lo})")
+    points = np.arange(n_points)
+    if on_step:
+        on_step(0, n_points)
+    f = np.asarray(evaluate(np.concatenate([points, points]),
+                            np.concatenate([np.full(n_points, lo), np.full(n_points, hi)])),
+                   dtype=np.float64)  # fmt: skip
+    f_lo, f_hi = f[:n_points].copy(), f[n_points:].copy()
+    s_lo, s_hi = on_stable_side(f_lo, threshold), on_stable_side(f_hi, threshold)
+    crossing = np.where(s_lo != s_hi, "found",
+                        np.where(s_lo, "stable throughout", "unstable throughout")).astype(object)  # fmt: skip
+    a, b = np.full(n_points, float(lo)), np.full(n_points, float(hi))
+    evaluations = np.full(n_points, 2, dtype=np.int64)
+    active = np.flatnonzero(crossing == "found")
+    steps = n_steps(lo, hi, tol) if len(active) else 0
+    for step in range(1, steps + 1):
+        if on_step:
+            on_step(step, len(active))
+        mid = a[active] + 0.5 * (b[active] - a[active])
+        fm = np.asarray(evaluate(active, mid), dtype=np.float64)
+        evaluations[active] += 1
+        same_as_lo = on_stable_side(fm, threshold) == s_lo[active]
+        lo_idx, hi_idx = active[same_as_lo], active[~same_as_lo]
+        a[lo_idx], f_lo[lo_idx] = mid[same_as_lo], fm[same_as_lo]
+        b[hi_idx], f_hi[hi_idx] = mid[~same_as_lo], fm[~same_as_lo]
+    return Bisection(a, b, f_lo, f_hi, crossing, evaluations, steps)
+
+
+# --------------------------------------------------------------------------------------------
+# The search: validation and plan
+
+
+@dataclasses.dataclass(frozen=True)
+class LawPlan:
+    """One law's part of a search: its own sweep (the grid of the other axes it reads)."""
+
+    law: str
+    sweep: Any  # mfsmc_jax.sweep.Sweep with controllers == (law,)
+    unread: tuple[str, ...]  # other grid axes this law does not read (NaN in its rows)
+
+    @property
+    def n_points(self) -> int:
+        return self.sweep.n_grid
+
+
+@dataclasses.dataclass(frozen=True)
+class MarginSearch:
+    """A validated margin search (see :func:`prepare`)."""
+
+    axis: str
+    lo: float
+    hi: float
+    tol: float
+    plans: tuple[LawPlan, ...]
+    other_axes: tuple[str, ...]  # the config's grid axes other than the search axis, in order
+    seeds: int
+    linear: bool
+    notes: tuple[str, ...]
+    raw: Mapping[str, Any]
+    overrides: tuple[str, ...]
+    source: str | None = None
+
+    @property
+    def controllers(self) -> tuple[str, ...]:
+        return tuple(p.law for p in self.plans)
+
+    @property
+    def steps(self) -> int:
+        return n_steps(self.lo, self.hi, self.tol)
+
+    @property
+    def n_points(self) -> int:
+        """Grid points over all laws (a law that reads none of the other axes counts once)."""
+        return sum(p.n_points for p in self.plans)
+
+    @property
+    def dense_flights(self) -> int:
+        """Flights a dense grid of the same resolution would need: points x seeds x values."""
+        return self.n_points * self.seeds * dense_values(self.lo, self.hi, self.tol)
+
+    @property
+    def max_flights(self) -> int:
+        """Flights if every point has a crossing: points x seeds x (2 + steps)."""
+        return self.n_points * self.seeds * (2 + self.steps)
+
+
+def _applies(path: str, law: str) -> bool:
+    from mfsmc_jax import sweep as sweepmod
+
+    try:
+        sweepmod._check_axis_applies(path, (law,))
+    except ConfigError:
+        return False
+    return True
+
+
+def check_axis(path: str, params=None, value: float = 0.0) -> None:
+    """ConfigError unless ``path`` names one float parameter (not a group or a static setting);
+    ``value`` (``--lo``) only shows in the message."""
+    if path in cfgmod.setting_names():
+        raise ConfigError(f"--axis {path!r}: a static setting, not a float parameter; allowed: the "
+                          "dotted path of one float parameter, e.g. delay.input or mfsmc.lam")  # fmt: skip
+    try:
+        cfgmod.validate_value(path, value, params)
+    except ConfigError as e:
+        text = str(e)
+        if "out of range" in text or "not a number" in text:
+            return  # the path exists; the range is checked on --lo and --hi
+        raise ConfigError(f"--axis {text}") from None
+
+
+def check_range(path: str, lo: float, hi: float, tol: float | None, params=None) -> float:
+    """Validate ``--lo``, ``--hi`` and ``--tol``; returns the tolerance (default (B - A)/64)."""
+    for option, value in (("--lo", lo), ("--hi", hi)):
+        try:
+            cfgmod.validate_value(path, value, params)
+        except ConfigError as e:
+            raise ConfigError(f"{option} {e}") from None
+    if not lo < hi:
+        raise ConfigError(f"--lo {lo:g} --hi {hi:g}: empty range; allowed: --lo below --hi")
+    if tol is None:
+        return (hi - lo) / DEFAULT_DIVISIONS
+    if not (math.isfinite(tol) and 0 < tol < hi - lo):
+        raise ConfigError(f"--tol {tol:g}: allowed: a number in (0, {hi - lo:g}), "
+                          f"i.e. above 0 and below --hi - --lo")  # fmt: skip
+    return float(tol)
+
+
+def check_out_dir(out: str | Path) -> None:
+    """ConfigError when ``out`` exists and is not an empty folder (nothing is created here)."""
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"--out {out}: not an empty folder; allowed: a new or empty folder "
+                          "(a margin search has no --resume)")  # fmt: skip
+
+
+def prepare(
+    raw: Mapping[str, Any],
+    axis: str,
+    lo: float,
+    hi: float,
+    tol: float | None = None,
+    *,
+    overrides: Sequence[str] = (),
+    linear: bool = False,
+    source: str | None = None,
+) -> MarginSearch:
+    """Validate a margin search of ``axis`` over ``[lo, hi]`` on a sweep config (the parsed TOML).
+
+    Every mistake raises :class:`ConfigError` naming the key, the value and what is allowed,
+    before anything compiles (see the module docstring for the rules).
+    """
+    from mfsmc_jax import sweep as sweepmod
+
+    def as_sweep(table: Mapping[str, Any]):
+        try:
+            return sweepmod.sweep_from_table(table, tuple(overrides))
+        except ConfigError as e:
+            raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+
+    sw_table = raw.get("sweep")
+    grid = sw_table.get("grid", {}) if isinstance(sw_table, Mapping) else None
+    random = sw_table.get("random", {}) if isinstance(sw_table, Mapping) else None
+    if not isinstance(grid, Mapping) or not isinstance(random, Mapping):
+        as_sweep(raw)  # raises the sweep's own message
+    # Scenario, controllers, seeds and thresholds, checked as the sweep checks them (no axes).
+    base = as_sweep({**raw, "sweep": {**sw_table, "grid": {}, "random": {}}})
+    check_axis(axis, base.params, lo)
+    if axis in random:
+        raise ConfigError(f"--axis {axis!r}: a random axis of the config ([sweep.random]); allowed: "
+                          "a parameter that is fixed per flight (drop it from [sweep.random])")  # fmt: skip
+    notes = []
+    if axis in grid:
+        notes.append(f"note: {axis} is a grid axis of the config; the search replaces it "
+                     f"(dropped from the grid)")  # fmt: skip
+    others = tuple(k for k in grid if k != axis)
+    laws_all = base.controllers
+    for k in others:  # an axis that no law reads: the sweep's error
+        if not any(_applies(k, law) for law in laws_all):
+            try:
+                sweepmod._check_axis_applies(k, laws_all)
+            except ConfigError as e:
+                raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+    plans, skipped = [], []
+    for law in laws_all:
+        if not _applies(axis, law):
+            skipped.append(law)
+            continue
+        unread = tuple(k for k in others if not _applies(k, law))
+        sub = {**raw, "sweep": {**sw_table, "controllers": [law],
+                                "grid": {k: v for k, v in grid.items() if k in others and k not in unread}}}
+        plans.append(LawPlan(law, as_sweep(sub), unread))
+    if not plans:
+        allowed = [n for n in _controllers() if _applies(axis, n)]
+        raise ConfigError(f"--axis {axis!r}: applies to none of the controllers "
+                          f"{', '.join(laws_all)}; allowed for: {', '.join(allowed)}")  # fmt: skip
+    for law in skipped:
+        notes.append(f"note: {law} does not read {axis}: skipped")
+    for plan in plans:
+        if plan.unread:
+            notes.append(f"note: {plan.law} does not read {', '.join(plan.unread)}: searched once, "
+                         f"NaN in those columns")  # fmt: skip
+    params = plans[0].sweep.params
+    tol = check_range(axis, float(lo), float(hi), tol, params)
+    if linear:
+        bad = [p.law for p in plans if p.law in NOT_LINEARISABLE]
+        if bad:
+            raise ConfigError(f"--linear: controller {bad[0]!r} cannot be linearised (the linear "
+                              f"analysis serves "
+                              f"{', '.join(n for n in _controllers() if n not in NOT_LINEARISABLE)});"
+                              f" drop {bad[0]!r} from sweep.controllers or leave out --linear")  # fmt: skip
+    max_delay = plans[0].sweep.config.max_delay
+    if axis == "delay.input" and hi > max_delay:
+        plans = [dataclasses.replace(p, sweep=dataclasses.replace(
+            p.sweep, config=dataclasses.replace(p.sweep.config, max_delay=float(hi)))) for p in plans]  # fmt: skip
+        notes.append(f"note: max_delay raised from {max_delay:g} s to {hi:g} s for this run "
+                     f"(--hi {hi:g}); the ring-buffer delay line costs nothing extra per tick")  # fmt: skip
+    from mfsmc_jax.params import replace_path
+
+    for plan in plans:
+        for value in (lo, hi):
+            try:
+                cfgmod.check_consistency(replace_path(plan.sweep.params, axis, float(value)),
+                                         plan.sweep.config)  # fmt: skip
+            except ConfigError as e:
+                option = "--lo" if value == lo else "--hi"
+                raise ConfigError(f"{option} {value:g}: {e}") from None
+    seeds = plans[0].sweep.seeds
+    return MarginSearch(axis, float(lo), float(hi), tol, tuple(plans), others, seeds, linear,
+                        tuple(notes), raw, tuple(overrides), source)  # fmt: skip
+
+
+def load(path: str | Path, axis: str, lo: float, hi: float, tol: float | None = None, *,
+         overrides: Sequence[str] = (), linear: bool = False) -> MarginSearch:
+    """:func:`prepare` on a sweep config file."""
+    raw = cfgmod.read_toml(path)
+    return prepare(raw, axis, lo, hi, tol, overrides=overrides, linear=linear, source=str(path))
+
+
+def _controllers() -> tuple[str, ...]:
+    from mfsmc_jax import controllers
+
+    return tuple(controllers.LAWS)
+
+
+# --------------------------------------------------------------------------------------------
+# Flights
+
+
+def classify_settings(c) -> stability.Classify:
+    """The sweep's thresholds as :class:`mfsmc_jax.stability.Classify` (fields it knows)."""
+    if isinstance(c, stability.Classify):
+        return c
+    names = stability.Classify.field_names()
+    return stability.Classify(**{k: v for k, v in dataclasses.asdict(c).items() if k in names})
+
+
+def batch_size(plan: LawPlan, n_devices: int, seeds: int | None = None) -> int:
+    """The one batch size of a law's kernel calls: min(chunk_size, points x seeds), rounded up
+    to a multiple of the device count."""
+    per_point = plan.sweep.seeds if seeds is None else seeds
+    k = max(1, min(plan.sweep.chunk_size, plan.n_points * per_point))
+    return -(-k // n_devices) * n_devices
+
+
+def flight_rows(plan: LawPlan, axis: str, points: np.ndarray, values: np.ndarray,
+                seeds: int | None = None) -> pd.DataFrame:
+    """The flight table of ``points`` (grid-point indices) at ``values`` of the search axis.
+
+    Flight ids are the sweep engine's (``point * seeds + seed``), so a point's seeds are the same
+    flights at every value; ``seeds`` (default all) takes the first few only.
+    """
+    from mfsmc_jax import sweep as sweepmod
+
+    sw = plan.sweep
+    per = sw.seeds if seeds is None else seeds
+    ids = (np.asarray(points, dtype=np.int64)[:, None] * sw.seeds + np.arange(per)[None, :]).ravel()
+    table = sweepmod.flight_table(sw, ids)
+    table[axis] = np.repeat(np.asarray(values, dtype=np.float64), per)
+    return table
+
+
+def _padded_params(plan: LawPlan, axis: str, table: pd.DataFrame, size: int):
+    """Batched params of ``table`` padded to ``size`` rows with copies of its last row."""
+    from mfsmc_jax import sweep as sweepmod
+    from mfsmc_jax.params import replace_path
+
+    if len(table) < size:
+        table = pd.concat([table, table.iloc[[-1] * (size - len(table))]], ignore_index=True)
+    p = sweepmod.batched_params(plan.sweep, table)
+    p = replace_path(p, axis, table[axis].to_numpy(dtype=np.float32))
+    return p, table["flight"].to_numpy()
+
+
+class Runner:
+    """Evaluates stable fractions of one law's points, one padded kernel call per chunk."""
+
+    def __init__(self, search: MarginSearch, plan: LawPlan, n_devices: int = 1,
+                 log: Callable[[str], None] | None = None):  # fmt: skip
+        self.search, self.plan, self.n_devices, self.log = search, plan, n_devices, log
+        self.size = batch_size(plan, n_devices)
+        self.classify = classify_settings(plan.sweep.classify)
+        self.flights = 0  # flights flown (padding not counted)
+        self.padding = 0
+        self.calls = 0
+        self.step = 0
+        self.tables: list[pd.DataFrame] = []
+
+    def metrics(self, table: pd.DataFrame) -> pd.DataFrame:
+        """``table`` with the metric columns and ``status`` of its flights, in chunks."""
+        from mfsmc_jax.metrics import FlightMetrics
+        from mfsmc_jax.parallel import run_batch
+
+        sw = self.plan.sweep
+        cfg = sw.config_for(self.plan.law)
+        parts = []
+        for a in range(0, len(table), self.size):
+            part = table.iloc[a: a + self.size].reset_index(drop=True)
+            params, ids = _padded_params(self.plan, self.search.axis, part, self.size)
+            m = run_batch(params, ids, sw.seed, cfg, self.n_devices)
+            self.calls += 1
+            self.padding += self.size - len(part)
+            rows = part.copy()
+            for name in FlightMetrics._fields:
+                rows[name] = np.asarray(getattr(m, name))[: len(part)].astype(np.float64)
+            rows["diverged"] = rows["diverged"].astype(bool)
+            status, cause = stability.classify_causes(rows, self.classify)
+            rows.insert(rows.columns.get_loc("diverged"), "status", status)
+            rows.insert(rows.columns.get_loc("diverged"), "cause", cause)
+            parts.append(rows)
+        return pd.concat(parts, ignore_index=True)
+
+    def __call__(self, points: np.ndarray, values: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        table = flight_rows(self.plan, self.search.axis, points, values)
+        rows = self.metrics(table)
+        rows.insert(0, "controller", self.plan.law)
+        rows.insert(1, "step", self.step)
+        rows.insert(2, "point", np.repeat(np.asarray(points, dtype=np.int64), self.plan.sweep.seeds))
+        self.tables.append(rows)
+        self.flights += len(rows)
+        stable = (rows["status"] == "stable").to_numpy().reshape(len(points), self.plan.sweep.seeds)
+        if self.log:
+            self.log(f"{self.plan.law}: step {self.step}, {len(rows)} flights at "
+                     f"{len(points)} value(s) in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+        self.step += 1
+        return stable.mean(axis=1)
+
+
+class LinearRunner:
+    """Fraction of a point's (distinct) parameter sets whose linearised loop has lin_growth < 0.
+
+    One parameter set per :func:`mfsmc_jax.linear.analyse` call (``batch`` = 1): on CPU
+    (jaxlib 0.10) a batched call of the linear kernel has been seen to hang for good (every XLA
+    thread idle) with long delay lines (``mfsmc_input``, 2 flights at a 0.2 s delay), while
+    single calls did not. The linear kernel compiles once per 8 kept delay rows, so a delay
+    search compiles a few of them per law.
+    """
+
+    batch = 1
+
+    def __init__(self, search: MarginSearch, plan: LawPlan):
+        from mfsmc_jax import linear  # lazily: only the --linear path needs it
+
+        self.linear = linear
+        self.search, self.plan = search, plan
+        self.per = plan.sweep.seeds if plan.sweep.random else 1  # seeds differ only by random axes
+        self.cfg = plan.sweep.config_for(plan.law)
+        self.calls = 0
+
+    def growth(self, points: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """lin_growth [1/s] of each point's parameter sets, shape (points, sets)."""
+        table = flight_rows(self.plan, self.search.axis, points, values, seeds=self.per)
+        out = []
+        for a in range(0, len(table), self.batch):
+            part = table.iloc[a: a + self.batch].reset_index(drop=True)
+            params, _ = _padded_params(self.plan, self.search.axis, part, self.batch)
+            res = self.linear.analyse(params, self.cfg, batched=True)
+            self.calls += 1
+            out.append(np.asarray(res["lin_growth"], dtype=np.float64).reshape(-1)[: len(part)])
+        return np.concatenate(out).reshape(len(points), self.per)
+
+    def __call__(self, points: np.ndarray, values: np.ndarray) -> np.ndarray:
+        g = self.growth(points, values)
+        return (np.nan_to_num(g, nan=np.inf) < 0).mean(axis=1)
+
+
+def probe_linear(search: MarginSearch) -> None:
+    """Import mfsmc_jax.linear and analyse each law once at ``lo``; ConfigError if it cannot."""
+    if not search.linear:
+        return
+    try:
+        from mfsmc_jax import linear  # noqa: F401
+    except ImportError as e:
+        raise ConfigError(f"--linear: the linear analysis (mfsmc_jax.linear) is not available "
+                          f"here ({e}); run without --linear")  # fmt: skip
+    supported = getattr(linear, "SUPPORTED", None)
+    for plan in search.plans:
+        if supported is not None and plan.law not in supported:
+            raise ConfigError(f"--linear: controller {plan.law!r} cannot be linearised (the linear "
+                              f"analysis serves {', '.join(supported)}); drop it from "
+                              f"sweep.controllers or leave out --linear")  # fmt: skip
+    for plan in search.plans:
+        try:
+            LinearRunner(search, plan).growth(np.array([0]), np.array([search.lo]))
+        except ValueError as e:
+            raise ConfigError(f"--linear: controller {plan.law!r}: the linear analysis refuses it "
+                              f"({e}); drop it from sweep.controllers or leave out --linear") from None  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Running
+
+
+@dataclasses.dataclass
+class MarginResult:
+    """Everything a margin search produced."""
+
+    search: MarginSearch
+    table: pd.DataFrame  # margins.parquet
+    flights: pd.DataFrame  # every flight flown
+    seconds: float
+    flights_by_law: dict[str, int]
+    padding: int
+    kernel_calls: int
+
+    @property
+    def flights_used(self) -> int:
+        return int(sum(self.flights_by_law.values()))
+
+
+def _point_columns(plan: LawPlan, others: Sequence[str]) -> dict[str, np.ndarray]:
+    from mfsmc_jax import sweep as sweepmod
+
+    pts = np.array(sweepmod.grid_points(plan.sweep), dtype=np.float64).reshape(plan.n_points, -1)
+    cols = {}
+    read = [a.path for a in plan.sweep.grid]
+    for name in others:
+        cols[name] = pts[:, read.index(name)] if name in read else np.full(plan.n_points, np.nan)
+    return cols
+
+
+def run(search: MarginSearch, n_devices: int = 1, log: Callable[[str], None] | None = None) -> MarginResult:
+    """Run the search law by law (see the module docstring); nothing is written."""
+    t0 = time.perf_counter()
+    rows, flights, by_law = [], [], {}
+    padding = calls = 0
+    for plan in search.plans:
+        runner = Runner(search, plan, n_devices, log)
+        res = bisect(runner, plan.n_points, search.lo, search.hi, search.tol)
+        by_law[plan.law] = runner.flights
+        padding += runner.padding
+        calls += runner.calls
+        flights.extend(runner.tables)
+        part = pd.DataFrame({"controller": np.full(plan.n_points, plan.law, dtype=object), **_point_columns(plan, search.other_axes)})
+        part["critical"] = res.critical
+        part["critical_lo"], part["critical_hi"] = res.lo, res.hi
+        part["crossing"] = res.crossing.astype(str)
+        part["stable_lo"], part["stable_hi"] = res.f_lo, res.f_hi
+        part["flights"] = res.evaluations * plan.sweep.seeds
+        if search.linear:
+            t_lin = time.perf_counter()
+            step_log = (lambda k, n, law=plan.law: log(f"{law}: linear step {k}, {n} point(s), "
+                                                        f"{time.perf_counter() - t_lin:.1f} s")) if log else None  # fmt: skip
+            lin = bisect(LinearRunner(search, plan), plan.n_points, search.lo, search.hi, search.tol,
+                         on_step=step_log)  # fmt: skip
+            part["lin_critical"] = lin.critical
+            part["lin_crossing"] = lin.crossing.astype(str)
+        rows.append(part)
+    table = pd.concat(rows, ignore_index=True)
+    flown = pd.concat(flights, ignore_index=True) if flights else pd.DataFrame()
+    return MarginResult(search, table, flown, time.perf_counter() - t0, by_law, padding, calls)
+
+
+# --------------------------------------------------------------------------------------------
+# Outputs
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def summary(result: MarginResult) -> str:
+    """Per law the critical values (or "none in [A, B]"), then the flights used."""
+    s = result.search
+    lines = [f"critical {s.axis} (more than half of {s.seeds} seeds stable on one side) in "
+             f"[{_fmt(s.lo)}, {_fmt(s.hi)}], bracket width <= {_fmt(s.tol)} ({s.steps} bisection "
+             f"steps):"]  # fmt: skip
+    width = max(len(p.law) for p in s.plans)
+    for plan in s.plans:
+        part = result.table[result.table["controller"] == plan.law]
+        for i, (_, r) in enumerate(part.iterrows()):
+            where = ", ".join(f"{a} = {_fmt(r[a])}" for a in s.other_axes if a not in plan.unread)
+            head = f"  {plan.law if i == 0 else '':<{width}}  " + (f"{where}: " if where else "")
+            if r["crossing"] == "found":
+                text = (f"{_fmt(r['critical'])} [{_fmt(r['critical_lo'])}, {_fmt(r['critical_hi'])}]"
+                        f"  (stable {r['stable_lo']:.0%} -> {r['stable_hi']:.0%})")  # fmt: skip
+            else:
+                text = f"none in [{_fmt(s.lo)}, {_fmt(s.hi)}] ({r['crossing']})"
+            if s.linear:
+                lin = r["lin_critical"]
+                text += f"; linear: {_fmt(lin)}" if r["lin_crossing"] == "found" else \
+                    f"; linear: none ({r['lin_crossing']})"  # fmt: skip
+            if i == 0 and plan.unread:
+                text += f"  (does not read {', '.join(plan.unread)})"
+            lines.append(head + text)
+    lines.append(f"flights used: {result.flights_used} (a dense grid of the same resolution "
+                 f"would need {s.dense_flights})")  # fmt: skip
+    return "\n".join(lines)
+
+
+def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) -> dict[str, Any]:
+    s = result.search
+    import mfsmc_jax
+
+    return {
+        "config": s.raw,
+        "source": s.source,
+        "overrides": list(s.overrides),
+        "axis": s.axis,
+        "lo": s.lo,
+        "hi": s.hi,
+        "tol": s.tol,
+        "bisection_steps": s.steps,
+        "stable_side": f"more than {THRESHOLD:.0%} of a point's seeds classed stable",
+        "controllers": list(s.controllers),
+        "other_axes": list(s.other_axes),
+        "unread_axes": {p.law: list(p.unread) for p in s.plans if p.unread},
+        "seeds": s.seeds,
+        "points": s.n_points,
+        "max_delay": s.plans[0].sweep.config.max_delay,
+        "classify": classify_settings(s.plans[0].sweep.classify).as_dict(),
+        "linear": s.linear,
+        "flights_used": result.flights_used,
+        "flights_by_controller": dict(result.flights_by_law),
+        "dense_grid_flights": s.dense_flights,
+        "dense_grid_values": dense_values(s.lo, s.hi, s.tol),
+        "padding_flights": result.padding,
+        "kernel_calls": result.kernel_calls,
+        "seconds": round(result.seconds, 3),
+        "crossings": result.table["crossing"].value_counts().to_dict(),
+        "notes": list(s.notes),
+        "package_version": mfsmc_jax.__version__,
+        "versions": dict(versions or {}),
+    }
+
+
+def write_outputs(result: MarginResult, out: str | Path, versions: Mapping[str, str] | None = None) -> list[Path]:
+    """Write margins.parquet, flights.parquet, manifest.json and margins.png into ``out``."""
+    from mfsmc_jax import results
+    from mfsmc_jax.margin_plot import margin_figure
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "margins.parquet", out / "flights.parquet", out / "manifest.json", out / "margins.png"]
+    results.write_table(files[0], result.table)
+    results.write_table(files[1], result.flights)
+    results.write_json(files[2], _json_safe(manifest(result, versions)))
+    s = result.search
+    name = Path(s.source).stem if s.source else "margin"
+    fig = margin_figure(result.table, s.axis, lo=s.lo, hi=s.hi,
+                        title=f"{name}: where {s.seeds} seeds stop flying stable")  # fmt: skip
+    results.write_atomic(files[3], lambda tmp: fig.savefig(tmp, dpi=130, format="png"))
+    return files
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+__all__ = ["Bisection", "MarginResult", "MarginSearch", "bisect", "check_out_dir", "load",
+           "prepare", "run", "summary", "write_outputs"]  # fmt: skip

@@ -521,14 +521,12 @@ class Runner:
 class LinearRunner:
     """Fraction of a point's (distinct) parameter sets whose linearised loop has lin_growth < 0.
 
-    One parameter set per :func:`mfsmc_jax.linear.analyse` call (``batch`` = 1): on CPU
-    (jaxlib 0.10) a batched call of the linear kernel has been seen to hang for good (every XLA
-    thread idle) with long delay lines (``mfsmc_input``, 2 flights at a 0.2 s delay), while
-    single calls did not. The linear kernel compiles once per 8 kept delay rows, so a delay
-    search compiles a few of them per law.
+    ``batch`` parameter sets per :func:`mfsmc_jax.linear.analyse` call, the last call padded, so
+    one kernel serves a whole search. (An early version of the linear analysis hung in batched
+    calls on CPU; the calls were one set each then.)
     """
 
-    batch = 1
+    batch = 16
 
     def __init__(self, search: MarginSearch, plan: LawPlan):
         from mfsmc_jax import linear  # lazily: only the --linear path needs it

@@ -294,3 +294,10 @@ def test_delay_margin_agrees_with_the_python_control_reference(law):
     d_lin = _crossing(_grid(law)["lin_growth_att"])
     print(f"{law}: Jacobian margin {d_lin:.4f} s, python-control {d_ref:.4f} s")
     assert abs(d_lin - d_ref) <= 0.005
+
+
+def test_sweep_validation_knows_the_laws_the_analysis_serves():
+    """sweep.LINEARISABLE (kept JAX-free for config validation) is linear.SUPPORTED."""
+    from mfsmc_jax import sweep
+
+    assert sweep.LINEARISABLE == linear.SUPPORTED

@@ -297,7 +297,7 @@ def test_linear_prediction_with_a_stand_in_module(real_config, monkeypatch):
     runner = margin.LinearRunner(search, search.plans[0])
     res = margin.bisect(runner, 1, LO, HI, TOL)
     assert res.crossing[0] == "found" and res.lo[0] <= 0.3 <= res.hi[0]
-    assert set(seen) == {(1,)}  # one parameter set per call (LinearRunner.batch)
+    assert set(seen) == {(margin.LinearRunner.batch,)}  # whole padded batches per call
 
 
 def test_linear_with_hosm_fails_before_anything_runs(tmp_path, capsys):

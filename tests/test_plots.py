@@ -364,3 +364,17 @@ def test_plot_command_picks_the_grid_axes(tmp_path, grid, x, stem, capsys):
     stability = [n for n in names if n.startswith("stability_")]
     assert stability == ([f"{stem}.png"] if stem else [])
     capsys.readouterr()
+
+
+def test_stability_map_draws_the_linear_boundary():
+    """A table with the linear analysis' lin_growth: its zero contour is drawn (dashed) and the
+    cell means are kept on the figure."""
+    delays, lams = np.linspace(0.1, 0.3, 5), [0.5, 1.0, 2.0]
+    rows = [{"controller": "mfsmc_state", "delay.input": d, "mfsmc.lam": lam, "seed": s,
+             "status": "stable" if d < 0.2 else "unstable", "lin_growth": d - 0.19}
+            for d in delays for lam in lams for s in range(2)]  # fmt: skip
+    fig = plots.stability_map(pd.DataFrame(rows), "delay.input", "mfsmc.lam")
+    lin = fig.linear["mfsmc_state"]
+    assert lin.shape == (3, 5) and (lin.iloc[0] < 0).sum() == 2
+    labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    assert "linear boundary (lin_growth = 0)" in labels

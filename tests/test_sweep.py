@@ -177,6 +177,9 @@ def _error(text: str) -> str:
         ('[scenario]\ndelay.inptu = 0.1\n[sweep]\ncontrollers=["pid"]', ["inptu", "input"]),
         ('[sweep]\ncontrollers=["pid"]\nbogus = 1', ["bogus", "seeds"]),
         ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"duration" = [1.0]', ["duration", "static"]),
+        ('[sweep]\ncontrollers=["pid", "hosm"]\nlinear = true', ["sweep.linear", "hosm", "mfsmc_state"]),
+        ('[sweep]\ncontrollers=["pid"]\nlinear = 1', ["sweep.linear", "true or false"]),
+        ('[scenario]\nmodel.delay = 0.05\n[sweep]\ncontrollers=["mfsmc_state"]', ["model.delay", "max_delay"]),
     ],
 )
 def test_bad_sweep_configs_name_key_value_and_allowed(body, words):

@@ -1,4 +1,4 @@
-"""State estimator (paper 4.1, REFERENCE section 4), run at the control rate T = 1/f_c.
+"""State estimator (paper 4.1, docs/model.md §4), run at the control rate T = 1/f_c.
 
 Discretisation: every first-order filter uses the backward-Euler (implicit) form, which keeps
 the exact steady-state gains of the continuous filters:

@@ -9,7 +9,7 @@ Parameters are addressed by dotted paths, ``group.field`` (``plant.mass``, ``del
 ``pid.phi.kp``, ``trajectory.z.steps.0.amp``); :func:`get_path` and :func:`replace_path` read and
 write them, and :data:`LIMITS` states the allowed range of each, for config validation.
 
-Sources of the defaults are given beside each group; ``shared/REFERENCE.md`` explains the choices
+Sources of the defaults are given beside each group; ``docs/model.md`` explains the choices
 where the paper is silent or wrong.
 """
 
@@ -59,7 +59,7 @@ class DelayParams(NamedTuple):
 
 
 class SensorParams(NamedTuple):
-    """Sensor rates, noise and gyro bias (paper 4.3, REFERENCE section 3).
+    """Sensor rates, noise and gyro bias (paper 4.3, docs/model.md §3).
 
     The paper states noise as a "variance" in the signal's own units; the units say these are
     standard deviations, and they are used as such. ``noise_scale`` multiplies every sigma.
@@ -135,7 +135,7 @@ class PIDParams(NamedTuple):
 
 
 class SlidingParams(NamedTuple):
-    """Gains of the sliding mode laws (paper section 2.2; REFERENCE section 5).
+    """Gains of the sliding mode laws (paper section 2.2; docs/model.md §5).
 
     ``lam`` is the sliding-surface slope of ``S = xt' + lam xt`` [1/s] (Eq. 2, n = 2) and the
     rate of the boundary-layer dynamics ``phi' = K - lam phi`` (Eq. 8); ``sigma`` bounds the
@@ -371,7 +371,7 @@ def pid_design(model: ModelParams = ModelParams(), tau_d: float = 0.01) -> PIDPa
 
 
 def default_params() -> Params:
-    """The paper's simulation conditions (REFERENCE sections 1-5) with the default scenario."""
+    """The paper's simulation conditions (docs/model.md §1-5) with the default scenario."""
     model = ModelParams()
     return Params(
         plant=QuadParams(),

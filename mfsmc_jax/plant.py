@@ -14,10 +14,10 @@ spinning clockwise drives the body counter-clockwise (+z), so::
     U3 = a (-T1 - T2 + T3 + T4)      pitch moment: rear rotors up -> +theta (nose down)
     U4 = k ( T1 - T2 + T3 - T4)      yaw moment, k = Ct / Cf
 
-(REFERENCE.md leaves these signs to be chosen; this is the geometric choice for x forward.)
+(the paper leaves these signs open; docs/model.md §1; this is the geometric choice for x forward.)
 
 The paper's angular equations use Euler rates as body rates (its refs [5, 23]); they are
-implemented literally. The A_z drag term is used where the paper misprints A_y (REFERENCE 1).
+implemented literally. The A_z drag term is used where the paper misprints A_y (docs/model.md §1).
 No ground contact is modelled: a falling vehicle simply leaves the altitude bound and the flight
 is flagged as diverged.
 """

@@ -1,6 +1,6 @@
 """Independent NumPy float64 reference of the closed-loop PID flight (tests and benchmark baseline).
 
-Written from ``shared/REFERENCE.md`` sections 1-5 and the module docstrings, not from the JAX
+Written from ``docs/model.md`` sections 1-5 and the module docstrings, not from the JAX
 functions; it imports nothing from :mod:`mfsmc_jax` except the parameter types. A batch of B
 flights runs together: every signal is a float64 array whose last axis is the flight (shape
 ``(B,)``, or ``(n, B)`` for n stacked signals), and a Python ``for`` loop walks the ticks.
@@ -81,7 +81,7 @@ SIGNS = np.array(
 )
 SIGNS_INV = np.linalg.inv(SIGNS)
 
-LEVANT_LAMBDAS = (1.1, 1.5, 2.0, 3.0, 5.0, 8.0)  # lambda_0, lambda_1, ... (REFERENCE 4)
+LEVANT_LAMBDAS = (1.1, 1.5, 2.0, 3.0, 5.0, 8.0)  # lambda_0, lambda_1, ... (docs/model.md §4)
 
 
 # --------------------------------------------------------------------------------------------

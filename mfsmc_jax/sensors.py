@@ -1,4 +1,4 @@
-"""Sensor models (paper 4.3, REFERENCE section 3), each a zero-order hold at its own rate.
+"""Sensor models (paper 4.3, docs/model.md §3), each a zero-order hold at its own rate.
 
 =============  ==========================================================  ====================
 sensor         signal                                                      noise sigma

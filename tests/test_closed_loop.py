@@ -10,7 +10,7 @@ NOT simply settle at -tau b; they ring around it, lightly damped, with a period 
 The roll (pitch) estimate mixes the gyro with the accelerometer angle, and a tilted vehicle's
 accelerometer angle only follows the true tilt through the translational-drag lag m / k_t =
 1.7 s; with the slow PID (all poles at -1/(4 tau_hat) = -0.83 rad/s, params.pid_design) that
-outer coupling is barely damped. The linearised loop (built below from REFERENCE sections 1-5,
+outer coupling is barely damped. The linearised loop (built below from docs/model.md §1-5,
 not from the code) has its slowest pair at -0.024 +- 0.584j rad/s: period 10.75 s, decay time
 42 s. Yaw has no such coupling (magnetometer) and settles within about 6 s. The offset tests
 therefore average over one ringing period, t in [5, 15] s.
@@ -186,7 +186,7 @@ def test_per_axis_biases_give_per_axis_offsets(fly):
 
 
 def _linearised_roll_loop() -> np.ndarray:
-    """Eigenvalues of the continuous roll loop at hover, from REFERENCE sections 1-5.
+    """Eigenvalues of the continuous roll loop at hover, from docs/model.md §1-5.
 
     States: phi, p, U (moment, lag tau_a), v (lateral velocity), e (complementary-filter
     estimate), I (PID integral), D (filtered derivative of e). Linearised: v' = g phi - (k_t/m) v;

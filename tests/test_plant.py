@@ -53,7 +53,7 @@ def _vec(s) -> np.ndarray:
 
 
 def _ode(s: PlantState, cmd: Rotors, p, act) -> PlantState:
-    """The 16-state ODE of REFERENCE sections 1-2: Eqs. 15-16 plus Tdot = (Tcmd - T) / tau."""
+    """The 16-state ODE of docs/model.md §1-2: Eqs. 15-16 plus Tdot = (Tcmd - T) / tau."""
     acc = plant.rigid_body_accelerations(s, p)
     lag = tuple((c - t) / act.tau for c, t in zip(cmd, (s.T1, s.T2, s.T3, s.T4)))
     return PlantState(s.xd, s.yd, s.zd, s.phid, s.thetad, s.psid, *acc, *lag)

@@ -4,7 +4,7 @@ a rigid body, the slant range, and the noise statistics.
 References: the sample ticks of each rate (200 Hz -> every 2nd 400 Hz tick, 25 Hz -> every 16th),
 the specific force ``(U1 b_z - k_t v) / m`` of Eq. 15 written in the body frame with rotation
 matrices built here from the ZYX convention, ``z / (cos phi cos theta)``, and the standard
-deviations of REFERENCE section 3.
+deviations of docs/model.md §3.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Machinery shared by the sliding mode laws (REFERENCE section 5).
+"""Machinery shared by the sliding mode laws (docs/model.md §5).
 
 Per controlled DOF x in (z, phi, theta, psi), with estimates x_hat and desired x_d::
 

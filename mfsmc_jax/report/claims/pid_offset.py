@@ -1,6 +1,6 @@
 """Claim (a): with PID, the true angles settle to -τ·b (the gyro bias through the filter).
 
-Reading (REFERENCE §4 and §6): the complementary filter (Eq. 17, τ = 1 s) puts the estimate τ·b
+Reading (docs/model.md §4 and §6): the complementary filter (Eq. 17, τ = 1 s) puts the estimate τ·b
 above the truth, so a controller that drives the estimate to zero leaves the true angle at -τ·b.
 Tested on a constant hover over the gyro bias and the filter τ (role ``pid_offset``). A final
 angle matches the prediction within max(:data:`OFFSET_REL_TOL` of it, :data:`OFFSET_ABS_TOL`);
@@ -41,7 +41,7 @@ CLAIM = Claim(
     "-0.01 rad due to the bias of 0.01 rad that was added to the gyroscope model. State "
     "estimation results (Fig. 1) show that the estimated values for the Euler angles are "
     "driven to zero, which confirms that the controllers are acting as intended",
-    "REFERENCE §4 and §6 read this as the complementary filter (Eq. 17, τ = 1 s) putting the "
+    "docs/model.md §4 and §6 read this as the complementary filter (Eq. 17, τ = 1 s) putting the "
     "estimate τ·b above the truth, so a controller that drives the estimate to zero leaves "
     "the true angle at -τ·b (-0.01 rad for b = 0.01 rad/s). Tested on a constant hover (no "
     "reference motion, so no tracking lag) over the gyro bias and the filter τ.",
@@ -203,7 +203,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
     if unsettled or bad:
         x.text("Modelling choice behind the points that do not settle: the roll and pitch "
                "estimates come from the accelerometer, whose angles lag the true tilt by the "
-               "translational-drag dynamics (plant.kt, time constant m/kt; REFERENCE §1 chose "
+               "translational-drag dynamics (plant.kt, time constant m/kt; docs/model.md §1 chose "
                "kt = 0.25 kg/s, the paper gives no drag); with a short filter τ the complementary "
                "filter trusts that lagging signal more, and the slow PID loop through it rings or "
                "grows. Yaw (magnetometer) has no such loop.")  # fmt: skip

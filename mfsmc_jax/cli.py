@@ -22,7 +22,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from mfsmc_jax.config import ConfigError, load_scenario, scenario_dict, validate_value
 from mfsmc_jax.names import CHANNELS, DOFS
@@ -257,17 +257,6 @@ def versions() -> dict[str, str]:
     }
 
 
-def _json_safe(value: Any) -> Any:
-    """JSON has no inf or NaN: non-finite numbers become null."""
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _output_dir(text: str) -> Path:
     folder = Path(text)
     try:
@@ -358,7 +347,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "scenario": scenario_dict(params, config),
         "versions": versions(),
     }
-    (out / "metrics.json").write_text(json.dumps(_json_safe(record), indent=2, allow_nan=False))
+    from mfsmc_jax.results import json_safe
+
+    (out / "metrics.json").write_text(json.dumps(json_safe(record), indent=2, allow_nan=False))
     flight.trace.to_parquet(out / "trace.parquet", index=False)
     title = f"{config.controller}, {source}, seed {args.seed}"
     flight_figure({config.controller: flight.trace}, title=title).savefig(
@@ -394,7 +385,9 @@ def _simulate_compare(args, params, config, laws, out: Path, cache) -> int:
         "scenario": scenario_dict(params, config),
         "versions": versions(),
     }  # fmt: skip
-    (out / "metrics.json").write_text(json.dumps(_json_safe(record), indent=2, allow_nan=False))
+    from mfsmc_jax.results import json_safe
+
+    (out / "metrics.json").write_text(json.dumps(json_safe(record), indent=2, allow_nan=False))
     traces = [f.trace.assign(controller=law) for law, f in flights.items()]
     pd.concat(traces, ignore_index=True).to_parquet(out / "trace.parquet", index=False)
     title = f"{', '.join(laws)}; {source}, seed {args.seed}"

@@ -86,7 +86,7 @@ def _signed_power(e, p: float):
     return jnp.sign(e) * jnp.abs(e) ** p
 
 
-def smd_step(z: tuple, f, L, dt: float) -> tuple:
+def smd_step(z: tuple, f, L, dt: float, signed_power=None) -> tuple:
     """One Livne-Levant step of Levant's recursive sliding-mode differentiator of order n.
 
     Continuous form, with ``v_{-1} = f`` and ``n = len(z) - 1``::
@@ -100,6 +100,10 @@ def smd_step(z: tuple, f, L, dt: float) -> tuple:
     + sum_{j=1}^{n-i} T^j/j! z_{i+j}[k]``, where ``phi_i = v_i - z_{i+1}`` is the correction.
     For n = 1 this is explicit Euler. Theoretical accuracy without noise:
     ``|z_i - f^(i)| <= mu_i L T^{n+1-i}``.
+
+    ``signed_power(e, p, i)``: replaces level i's ``|e|^p sign e`` (``p = 0`` for the last
+    level's sign); the linear analysis passes a describing-function stand-in
+    (:func:`mfsmc_jax.linear.describing_function_step`).
     """
     n = len(z) - 1
     if n + 1 > len(LEVANT_GAINS):
@@ -111,10 +115,11 @@ def smd_step(z: tuple, f, L, dt: float) -> tuple:
         e = z[i] - v_prev
         if i < n:
             p = (n - i) / (n - i + 1)
-            phi = -lam * L ** (1.0 / (n - i + 1)) * _signed_power(e, p)
+            power = _signed_power(e, p) if signed_power is None else signed_power(e, p, i)
+            phi = -lam * L ** (1.0 / (n - i + 1)) * power
             v_prev = phi + z[i + 1]
         else:
-            phi = -lam * L * jnp.sign(e)
+            phi = -lam * L * (jnp.sign(e) if signed_power is None else signed_power(e, 0.0, i))
         corrections.append(phi)
     out = []
     for i in range(n + 1):

@@ -281,28 +281,9 @@ def df_amplitudes(order: int, L, a0) -> tuple:
 
 
 def recursive_smd_step(z: tuple, f, L, dt: float, signed_power) -> tuple:
-    """:func:`~mfsmc_jax.estimator.smd_step` with ``|e|^p sign e`` of level i replaced by
-    ``signed_power(e, p, i)`` (p = 0 for the last level's sign). With
-    ``signed_power = lambda e, p, i: sign(e) |e|^p`` it IS ``smd_step`` (checked in the tests).
-    """
-    n = len(z) - 1
-    corrections = []
-    v_prev = f
-    for i in range(n + 1):
-        lam = LEVANT_GAINS[n - i]
-        e = z[i] - v_prev
-        if i < n:
-            p = (n - i) / (n - i + 1)
-            phi = -lam * L ** (1.0 / (n - i + 1)) * signed_power(e, p, i)
-            v_prev = phi + z[i + 1]
-        else:
-            phi = -lam * L * signed_power(e, 0.0, i)
-        corrections.append(phi)
-    out = []
-    for i in range(n + 1):
-        taylor = sum(dt**j / math.factorial(j) * z[i + j] for j in range(1, n - i + 1))
-        out.append(z[i] + dt * corrections[i] + taylor)
-    return tuple(out)
+    """:func:`~mfsmc_jax.estimator.smd_step` with level i's ``|e|^p sign e`` replaced by
+    ``signed_power(e, p, i)`` (p = 0 for the last level's sign)."""
+    return estimator.smd_step(z, f, L, dt, signed_power)
 
 
 def describing_function_step(amplitudes: tuple):

@@ -724,23 +724,13 @@ def write_outputs(result: MarginResult, out: str | Path, versions: Mapping[str, 
     files = [out / "margins.parquet", out / "flights.parquet", out / "manifest.json", out / "margins.png"]
     results.write_table(files[0], result.table)
     results.write_table(files[1], result.flights)
-    results.write_json(files[2], _json_safe(manifest(result, versions)))
+    results.write_json(files[2], results.json_safe(manifest(result, versions)))
     s = result.search
     name = Path(s.source).stem if s.source else "margin"
     fig = margin_figure(result.table, s.axis, lo=s.lo, hi=s.hi,
                         title=f"{name}: where {s.seeds} seeds stop flying stable")  # fmt: skip
     results.write_atomic(files[3], lambda tmp: fig.savefig(tmp, dpi=130, format="png"))
     return files
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 __all__ = ["Bisection", "MarginResult", "MarginSearch", "bisect", "check_out_dir", "load",

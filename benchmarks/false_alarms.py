@@ -5,7 +5,7 @@
 Flies (1) the default scenario (10 s, manoeuvres, the paper's conditions: 3 ms delay, datasheet
 noise, 0.01 rad/s gyro bias) and (2) a 30 s hover at the same conditions, for pid, mfsmc_input,
 mfsmc_state and smc, and counts the flights that the growth or drift rule of
-:mod:`mfsmc_jax.stability` classes unstable. The rule of this check was fixed before its data
+:mod:`mfsmc_jax.analysis.stability` classes unstable. The rule of this check was fixed before its data
 were seen: every such flight is a false alarm (these loops are stable: the independent
 python-control model puts their delay margins at 0.19-0.25 s). Prints the counts by law, status
 and cause, and the largest growth rates and tail spreads seen.
@@ -14,7 +14,7 @@ Recorded on the development machine (2 cores): 0 false alarms in 256 default-sce
 and 128 hover flights. The first version of the rule (every window of the last half, no
 minimum count) failed this check: 64/64 PID flights of the default scenario were "growing" (z,
 then phi): the descent at 6.5-8.5 s and the 0.09 Hz ringing fitted over 4 s. Hence quiet windows
-only and at least 8 of them (see mfsmc_jax/metrics.py).
+only and at least 8 of them (see mfsmc_jax/flight/metrics.py).
 """
 
 from __future__ import annotations
@@ -44,14 +44,15 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
 
-    from mfsmc_jax.parallel import use_cpu_devices
+    from mfsmc_jax.engine.parallel import use_cpu_devices
 
     use_cpu_devices()
+    import tomllib
+
     import jax
     import pandas as pd
 
-    from mfsmc_jax.sweep import run_sweep, sweep_from_table
-    import tomllib
+    from mfsmc_jax.engine.sweep import run_sweep, sweep_from_table
 
     out = Path(args.out or tempfile.mkdtemp(prefix="false_alarms_"))
     laws = ", ".join(f'"{law}"' for law in LAWS)

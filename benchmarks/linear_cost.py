@@ -1,4 +1,4 @@
-"""Cost of the linear stability analysis (mfsmc_jax.linear.analyse) against flying the points.
+"""Cost of the linear stability analysis (mfsmc_jax.analysis.linear.analyse) against flying the points.
 
     python benchmarks/linear_cost.py [--points 64] [--laws pid mfsmc_state]
                                      [--max-delays 0.02 0.25] [--repeats 3] [--flight-duration 10]
@@ -26,8 +26,11 @@ def main() -> None:
     ap.add_argument("--max-delays", type=float, nargs="+", default=[0.02, 0.25])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--flight-duration", type=float, default=10.0)
-    ap.add_argument("--xla-default", action="store_true",
-                    help="compile with XLA's default options instead of linear.COMPILER_OPTIONS")
+    ap.add_argument(
+        "--xla-default",
+        action="store_true",
+        help="compile with XLA's default options instead of linear.COMPILER_OPTIONS",
+    )
     args = ap.parse_args()
 
     import jax
@@ -35,15 +38,17 @@ def main() -> None:
     import numpy as np
 
     import mfsmc_jax as mj
-    from mfsmc_jax import linear
+    from mfsmc_jax.analysis import linear
 
     if args.xla_default:
         linear.COMPILER_OPTIONS.clear()
     n = args.points
     print(f"compiler options: {linear.COMPILER_OPTIONS or 'XLA defaults'}")
     print(f"JAX {jax.__version__}, {jax.local_devices()[0].device_kind}, {n} points per batch")
-    head = (f"{'law':>12} {'max_delay':>9} {'N':>5} {'K':>5} {'first [s]':>9} {'device [s]':>10} "
-            f"{'host [s]':>8} {'s/point':>8} {'flight s/point':>14}")  # fmt: skip
+    head = (
+        f"{'law':>12} {'max_delay':>9} {'N':>5} {'K':>5} {'first [s]':>9} {'device [s]':>10} "
+        f"{'host [s]':>8} {'s/point':>8} {'flight s/point':>14}"
+    )
     print(head)
     for law in args.laws:
         for md in args.max_delays:
@@ -74,8 +79,10 @@ def main() -> None:
             t0 = time.perf_counter()
             jax.block_until_ready(mj.simulate_batch(pj, keys, fcfg))
             fly = time.perf_counter() - t0
-            print(f"{law:>12} {md:>9.3f} {lay.size:>5d} {K:>5d} {first:>9.1f} {dev:>10.2f} "
-                  f"{host:>8.2f} {(dev + host) / n:>8.4f} {fly / n:>14.4f}")  # fmt: skip
+            print(
+                f"{law:>12} {md:>9.3f} {lay.size:>5d} {K:>5d} {first:>9.1f} {dev:>10.2f} "
+                f"{host:>8.2f} {(dev + host) / n:>8.4f} {fly / n:>14.4f}"
+            )
 
 
 if __name__ == "__main__":

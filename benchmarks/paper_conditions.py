@@ -16,7 +16,7 @@ uses the same noise key (common random numbers). Prints Markdown tables:
    the bias times the filter tau; the MFSMC offsets do not vanish without bias);
 3. a scan of the sliding-surface slope lam of the state-based MFSMC (paper: lam = 2 marginally
    stable with unacceptable oscillations, larger lam unstable), with the oscillation index of
-   phi over the last ``metrics.final_window`` seconds (:mod:`mfsmc_jax.metrics`).
+   phi over the last ``metrics.final_window`` seconds (:mod:`mfsmc_jax.flight.metrics`).
 
 Statistics are mean ± standard deviation over the flights that did not diverge (a diverged
 flight's metrics cover only the ticks before divergence); "diverged" counts the others. Each law
@@ -71,8 +71,7 @@ def run_law(law: str, keys, duration: float):
     m = simulate_batch(batch, all_keys, SimConfig(controller=law, duration=duration))
     m = jax.tree.map(np.asarray, jax.block_until_ready(m))
     return {
-        label: jax.tree.map(lambda v, i=i: v[i * n : (i + 1) * n], m)
-        for i, (label, _) in enumerate(labelled)
+        label: jax.tree.map(lambda v, i=i: v[i * n : (i + 1) * n], m) for i, (label, _) in enumerate(labelled)
     }
 
 
@@ -126,9 +125,17 @@ def main(argv=None) -> None:
         return rows
 
     header = [
-        "law", "RMS z [m]", "RMS φ [rad]", "RMS θ [rad]", "RMS ψ [rad]",
-        "final φ [rad]", "final θ [rad]", "final ψ [rad]", "diverged", "chatter U2 [N m/s]",
-    ]  # fmt: skip
+        "law",
+        "RMS z [m]",
+        "RMS φ [rad]",
+        "RMS θ [rad]",
+        "RMS ψ [rad]",
+        "final φ [rad]",
+        "final θ [rad]",
+        "final ψ [rad]",
+        "diverged",
+        "chatter U2 [N m/s]",
+    ]
     print("### All laws, paper conditions\n")
     print(fmt_table(header, law_rows("paper", LAWS)))
     print("\n### Zero gyro bias (otherwise paper conditions)\n")
@@ -148,10 +155,18 @@ def main(argv=None) -> None:
             + [f"{int(m.diverged.sum())}/{n}", f"{np.median(t_fail):.2f}" if t_fail.size else "—"]
         )
     lam_header = [
-        "lam [1/s]", "RMS z [m]", "RMS φ [rad]", "RMS θ [rad]", "RMS ψ [rad]",
-        "osc z [m/s]", "osc φ [rad/s]", "max abs z err [m]", "max abs φ err [rad]",
-        "diverged", "median t_fail [s]",
-    ]  # fmt: skip
+        "lam [1/s]",
+        "RMS z [m]",
+        "RMS φ [rad]",
+        "RMS θ [rad]",
+        "RMS ψ [rad]",
+        "osc z [m/s]",
+        "osc φ [rad/s]",
+        "max abs z err [m]",
+        "max abs φ err [rad]",
+        "diverged",
+        "median t_fail [s]",
+    ]
     print(fmt_table(lam_header, rows))
     print(
         "\nosc: excess total variation of the true error over the last "

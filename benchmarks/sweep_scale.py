@@ -22,10 +22,10 @@ from pathlib import Path
 CHILD = textwrap.dedent(
     """
     import json, resource, sys, time
-    from mfsmc_jax.parallel import use_cpu_devices
+    from mfsmc_jax.engine.parallel import use_cpu_devices
     use_cpu_devices()
     import jax
-    from mfsmc_jax import sweep
+    from mfsmc_jax.engine import sweep
     cfg, out, chunk = sys.argv[1], sys.argv[2], int(sys.argv[3])
     sw = sweep.load_sweep(cfg)
     t0 = time.perf_counter()
@@ -58,8 +58,12 @@ def run(flights: int, args, tmp: Path) -> dict:
     cfg = tmp / f"sweep_{flights}.toml"
     cfg.write_text(sweep_toml(flights, args.duration, args.controller))
     out = tmp / f"out_{flights}"
-    r = subprocess.run([sys.executable, "-c", CHILD, str(cfg), str(out), str(args.chunk_size)],
-                       capture_output=True, text=True, check=True)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", CHILD, str(cfg), str(out), str(args.chunk_size)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
@@ -76,8 +80,10 @@ def main() -> None:
         for n in (args.small, args.flights):
             r = run(n, args, Path(d))
             rate = r["flights"] / r["wall"]
-            print(f"{r['flights']:>8} {r['wall']:>9.1f} {rate:>10.0f} {rate * r['ticks']:>12,.0f} "
-                  f"{r['peak_mib']:>10.0f}  {r['counts']}")  # fmt: skip
+            print(
+                f"{r['flights']:>8} {r['wall']:>9.1f} {rate:>10.0f} {rate * r['ticks']:>12,.0f} "
+                f"{r['peak_mib']:>10.0f}  {r['counts']}"
+            )
 
 
 if __name__ == "__main__":

@@ -39,21 +39,23 @@ def main() -> None:
     ap.add_argument("--delay-controller", default="mfsmc_state")
     args = ap.parse_args()
 
-    from mfsmc_jax.parallel import use_cpu_devices
+    from mfsmc_jax.engine.parallel import use_cpu_devices
 
     use_cpu_devices(args.devices)
     import jax
     import numpy as np
 
     import mfsmc_jax as mj
-    from mfsmc_jax.parallel import run_batch
+    from mfsmc_jax.engine.parallel import run_batch
     from mfsmc_jax.reference_numpy import noise_for, simulate_numpy
 
     base = mj.default_params()
     cfg = mj.SimConfig(controller=args.controller, duration=args.duration)
     n_dev = len(jax.local_devices())
-    print(f"JAX {jax.__version__}, {n_dev} x {jax.local_devices()[0].device_kind}, "
-          f"controller {args.controller}, {cfg.n_ticks} ticks per flight")  # fmt: skip
+    print(
+        f"JAX {jax.__version__}, {n_dev} x {jax.local_devices()[0].device_kind}, "
+        f"controller {args.controller}, {cfg.n_ticks} ticks per flight"
+    )
     print(f"{'batch':>7} {'devices':>7} {'compile [s]':>11} {'run [s]':>9} {'ticks/s':>12}")
     best = {}
     for b in args.batches:
@@ -84,12 +86,16 @@ def main() -> None:
     simulate_numpy(base, lambda k: rng.standard_normal((8, nb)), ncfg)
     t_np = time.perf_counter() - t0
     np_rate = nb * ncfg.n_ticks / t_np
-    print(f"NumPy loop: batch {nb}, {ncfg.n_ticks} ticks: {t_np:.2f} s with its own noise, "
-          f"{np_rate:,.0f} ticks/s ({nb * ncfg.n_ticks / t_pre:,.0f} ticks/s fed precomputed noise)")
+    print(
+        f"NumPy loop: batch {nb}, {ncfg.n_ticks} ticks: {t_np:.2f} s with its own noise, "
+        f"{np_rate:,.0f} ticks/s ({nb * ncfg.n_ticks / t_pre:,.0f} ticks/s fed precomputed noise)"
+    )
     largest = max(args.batches)
     same = nb if nb in best else largest
-    print(f"ratio JAX/NumPy at batch {same}: {best[same] / np_rate:.1f}x; "
-          f"JAX at the largest batch ({largest}): {best[largest]:,.0f} ticks/s")
+    print(
+        f"ratio JAX/NumPy at batch {same}: {best[same] / np_rate:.1f}x; "
+        f"JAX at the largest batch ({largest}): {best[largest]:,.0f} ticks/s"
+    )
 
     if args.max_delays:
         b = nb
@@ -97,8 +103,10 @@ def main() -> None:
         params = jax.tree.map(lambda x: np.full((b,), x, np.float32), base)
         ids = np.arange(b)
         print(f"delay line: {args.delay_controller}, batch {b}, delay.input = 3 ms")
-        print(f"{'max_delay':>9} {'buffer':>6} {'compile [s]':>11} {'ticks/s':>12} "
-              f"{'compile ratio':>13} {'ticks/s ratio':>13}")  # fmt: skip
+        print(
+            f"{'max_delay':>9} {'buffer':>6} {'compile [s]':>11} {'ticks/s':>12} "
+            f"{'compile ratio':>13} {'ticks/s ratio':>13}"
+        )
         ref = None
         for md in args.max_delays:
             dcfg = mj.SimConfig(controller=args.delay_controller, duration=args.duration, max_delay=md)
@@ -113,8 +121,10 @@ def main() -> None:
             run = min(runs)
             rate, comp = b * dcfg.n_ticks / run, first - run
             ref = ref or (comp, rate)
-            print(f"{md:>9g} {dcfg.buffer_len:>6} {comp:>11.2f} {rate:>12,.0f} "
-                  f"{comp / ref[0]:>13.2f} {rate / ref[1]:>13.2f}")  # fmt: skip
+            print(
+                f"{md:>9g} {dcfg.buffer_len:>6} {comp:>11.2f} {rate:>12,.0f} "
+                f"{comp / ref[0]:>13.2f} {rate / ref[1]:>13.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """mfsmc_jax: Monte Carlo robustness analysis of quadrotor flight controllers in JAX.
 
-The public names a user needs; the modules hold the details (plant, sensors, estimator,
-controllers, closed_loop, metrics, sweep, results). Names are imported on first use, so that
+The public names a user needs; the packages hold the details: ``flight`` (plant, sensors,
+estimator, trajectory, metrics, closed loop), ``controllers``, ``config`` (every check of a config),
+``engine`` (batches, sweeps, margin search, results on disk), ``analysis`` (stability classes,
+linear analysis), ``plotting`` and ``report``. Names are imported on first use, so that
 ``import mfsmc_jax`` (and the CLI's ``--help``) does not start JAX.
 """
 
@@ -10,15 +12,15 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 _EXPORTS = {
-    "FlightResult": "mfsmc_jax.closed_loop",
-    "simulate": "mfsmc_jax.closed_loop",
-    "simulate_batch": "mfsmc_jax.closed_loop",
-    "simulate_jit": "mfsmc_jax.closed_loop",
-    "trace_columns": "mfsmc_jax.closed_loop",
-    "FlightMetrics": "mfsmc_jax.metrics",
+    "FlightResult": "mfsmc_jax.flight.closed_loop",
+    "simulate": "mfsmc_jax.flight.closed_loop",
+    "simulate_batch": "mfsmc_jax.flight.closed_loop",
+    "simulate_jit": "mfsmc_jax.flight.closed_loop",
+    "trace_columns": "mfsmc_jax.flight.closed_loop",
+    "FlightMetrics": "mfsmc_jax.flight.metrics",
     "Params": "mfsmc_jax.params",
     "SimConfig": "mfsmc_jax.params",
     "default_params": "mfsmc_jax.params",
@@ -28,10 +30,10 @@ _EXPORTS = {
     "pid_design": "mfsmc_jax.params",
     "replace_path": "mfsmc_jax.params",
     "load_scenario": "mfsmc_jax.config",
-    "load_sweep": "mfsmc_jax.sweep",
-    "run_sweep": "mfsmc_jax.sweep",
-    "load_results": "mfsmc_jax.results",
-    "load_manifest": "mfsmc_jax.results",
+    "load_sweep": "mfsmc_jax.config.sweep",
+    "run_sweep": "mfsmc_jax.engine.sweep",
+    "load_results": "mfsmc_jax.engine.results",
+    "load_manifest": "mfsmc_jax.engine.results",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

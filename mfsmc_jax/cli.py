@@ -22,10 +22,11 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, cast
 
 from mfsmc_jax.config import ConfigError, load_scenario, scenario_dict, validate_value
-from mfsmc_jax.names import CHANNELS, DOFS
+from mfsmc_jax.engine.flights import DEFAULT_TRACE_EVERY, run_flight
+from mfsmc_jax.names import CHANNELS, DOFS, metric_unit
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -33,32 +34,41 @@ if TYPE_CHECKING:
     from mfsmc_jax.params import Params, SimConfig
 
 EXIT_USAGE = 2
-CACHE_ENV = "MFSMC_JAX_CACHE"
-DEFAULT_CACHE_DIR = "~/.cache/mfsmc_jax"
 MAX_SEED = 2**32 - 1  # jax.random.key keeps 32 bits of the seed without x64
-DEFAULT_TRACE_EVERY = 4  # control ticks per trace row: 100 Hz at 400 Hz
 
 # The printed table: blocks of rows under a header of four columns. Each row is a family of
 # FlightMetrics fields, ``<prefix>_<column>``; a family not listed here joins the first block
 # whose columns it has, labelled by its prefix; rows whose values are all NaN (the boundary
 # layers of PID) are left out. Single values follow, with the labels of SCALAR_LABELS.
 TABLE_BLOCKS: tuple[tuple[tuple[str, ...], tuple[str, ...], dict[str, str]], ...] = (
-    (DOFS, ("z [m]", "phi [rad]", "theta [rad]", "psi [rad]"), {
-        "rms": "RMS error (true)",
-        "rms_est": "RMS error (estimated)",
-        "max": "max |error| (true)",
-        "final": "final error (true)",
-    }),
-    (CHANNELS, ("U1 [N]", "U2 [N m]", "U3 [N m]", "U4 [N m]"), {
-        "effort": "RMS effort",
-        "chatter": "chattering [per s]",
-    }),
-    (DOFS, DOFS, {  # units as defined in mfsmc_jax.metrics
-        "osc": "oscillation index",
-        "bl_width": "boundary layer (mean)",
-        "in_layer": "fraction in layer",
-    }),
-)  # fmt: skip
+    (
+        DOFS,
+        ("z [m]", "phi [rad]", "theta [rad]", "psi [rad]"),
+        {
+            "rms": "RMS error (true)",
+            "rms_est": "RMS error (estimated)",
+            "max": "max |error| (true)",
+            "final": "final error (true)",
+        },
+    ),
+    (
+        CHANNELS,
+        ("U1 [N]", "U2 [N m]", "U3 [N m]", "U4 [N m]"),
+        {
+            "effort": "RMS effort",
+            "chatter": "chattering [per s]",
+        },
+    ),
+    (
+        DOFS,
+        DOFS,
+        {  # units as defined in mfsmc_jax.flight.metrics
+            "osc": "oscillation index",
+            "bl_width": "boundary layer (mean)",
+            "in_layer": "fraction in layer",
+        },
+    ),
+)
 SCALAR_LABELS = {"sat_frac": "saturated fraction", "t_fail": "t_fail [s]"}
 LABEL_WIDTH = 24
 CELL_WIDTH = 12
@@ -96,17 +106,24 @@ def _positive_int(text: str) -> int:
 def _scenario_arguments() -> argparse.ArgumentParser:
     parent = _Parser(add_help=False)
     parent.add_argument(
-        "config", nargs="?", metavar="CONFIG.toml",
+        "config",
+        nargs="?",
+        metavar="CONFIG.toml",
         help="scenario file (default: the package defaults, as in sweeps/default.toml)",
-    )  # fmt: skip
+    )
     parent.add_argument(
         "--controller", metavar="NAME", help="control law; overrides the scenario's controller"
     )
     parent.add_argument(
-        "--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+        "--set",
+        dest="overrides",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
         help="override a setting or parameter by dotted key, e.g. --set delay.input=0.005 "
         "duration=5 (values are TOML; repeatable)",
-    )  # fmt: skip
+    )
     return parent
 
 
@@ -124,44 +141,6 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[Params, SimConfig]:
 
 # --------------------------------------------------------------------------------------------
 # One flight
-
-
-class Flight(NamedTuple):
-    """Result of :func:`run_flight`: metrics as Python values and the trace as a table."""
-
-    metrics: dict[str, float | bool]
-    trace: pd.DataFrame
-
-
-def run_flight(
-    params: Params, config: SimConfig, seed: int = 0, trace_every: int = DEFAULT_TRACE_EVERY
-) -> Flight:
-    """Simulate one flight with the PRNG key ``jax.random.key(seed)``.
-
-    Args:
-        params: validated parameters (scalar leaves).
-        config: static settings; the controller is ``config.controller``.
-        seed: PRNG seed of the sensor noise.
-        trace_every: record every n-th control tick (4 at 400 Hz: a 100 Hz trace).
-
-    Returns:
-        Flight with the :class:`~mfsmc_jax.metrics.FlightMetrics` fields (``diverged`` a bool,
-        ``t_fail`` inf when the flight did not diverge) and a DataFrame with the columns of
-        :func:`~mfsmc_jax.closed_loop.trace_columns`.
-    """
-    import jax
-    import numpy as np
-    import pandas as pd
-
-    from mfsmc_jax.closed_loop import simulate_jit, trace_columns
-
-    result = simulate_jit(params, jax.random.key(seed), config, trace_every)
-    metrics = {
-        name: bool(value) if name == "diverged" else float(value)
-        for name, value in result.metrics._asdict().items()
-    }
-    columns = {name: np.asarray(v) for name, v in trace_columns(result.trace).items()}
-    return Flight(metrics, pd.DataFrame(columns))
 
 
 def metric_rows(names: Sequence[str]) -> list[tuple[tuple[str, ...], list[tuple[str, tuple]]]]:
@@ -211,6 +190,21 @@ def format_metrics(metrics: dict[str, float | bool]) -> str:
     return "\n".join(lines)
 
 
+def format_compare(flights: dict[str, dict[str, float | bool]]) -> str:
+    """Several flights' metrics side by side: one row per metric, labelled with its unit, one
+    column per flight; rows that are NaN for every flight are left out, and a non-finite value
+    (t_fail of a flight that did not diverge) shows as -, as in :func:`format_metrics`."""
+    names = list(next(iter(flights.values())))
+    rows = [n for n in names if not all(_is_nan(m[n]) for m in flights.values())]
+    labels = {n: f"{n} [{u}]" if (u := metric_unit(n)) else n for n in rows}
+    width = max(LABEL_WIDTH, *(len(v) + 2 for v in labels.values()))
+    cell = max(CELL_WIDTH, *(len(law) + 2 for law in flights))
+    lines = [" " * width + "".join(f"{law:>{cell}}" for law in flights)]
+    for n in rows:
+        lines.append(f"{labels[n]:<{width}}" + "".join(_cell(m[n]).rjust(cell) for m in flights.values()))
+    return "\n".join(lines)
+
+
 def _is_nan(value: float | bool) -> bool:
     return isinstance(value, float) and math.isnan(value)
 
@@ -227,10 +221,11 @@ def enable_compilation_cache() -> Path | None:
     """
     import jax
 
-    setting = os.environ.get(CACHE_ENV, "").strip()
-    if setting.lower() == "off":
+    from mfsmc_jax.engine.timing import cache_dir
+
+    folder = cache_dir()
+    if folder is None:
         return None
-    folder = Path(setting or DEFAULT_CACHE_DIR).expanduser()
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
@@ -251,7 +246,7 @@ def versions() -> dict[str, str]:
         "mfsmc_jax": __version__,
         "python": platform.python_version(),
         "jax": jax.__version__,
-        "jaxlib": jaxlib.__version__,
+        "jaxlib": jaxlib.version.__version__,
         "numpy": np.__version__,
         "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
     }
@@ -274,19 +269,30 @@ def _output_dir(text: str) -> Path:
 
 def _add_simulate(subparsers, scenario: argparse.ArgumentParser) -> None:
     p = subparsers.add_parser(
-        "simulate", parents=[scenario], help="run one flight; write metrics, trace and figure",
+        "simulate",
+        parents=[scenario],
+        help="run one flight; write metrics, trace and figure",
         description="Run one closed-loop flight and write DIR/metrics.json, DIR/trace.parquet "
         "and DIR/flight.png. Non-finite numbers in metrics.json are null (t_fail: no "
         "divergence; metrics.eval_end: end of flight).",
-    )  # fmt: skip
-    p.add_argument("--out", default="out/simulate", metavar="DIR",
-                   help="output folder (default: out/simulate)")  # fmt: skip
+    )
+    p.add_argument(
+        "--out", default="out/simulate", metavar="DIR", help="output folder (default: out/simulate)"
+    )
     p.add_argument("--seed", type=_seed, default=0, help="seed of the sensor noise (default 0)")
-    p.add_argument("--trace-every", type=_positive_int, default=DEFAULT_TRACE_EVERY, metavar="N",
-                   help="record every N-th control tick (default 4: 100 Hz at 400 Hz)")  # fmt: skip
-    p.add_argument("--compare", metavar="LAW,LAW,...",
-                   help="fly several control laws on the same noise and overlay them, e.g. "
-                   "--compare pid,mfsmc_input,mfsmc_state (as the paper's Fig. 1)")  # fmt: skip
+    p.add_argument(
+        "--trace-every",
+        type=_positive_int,
+        default=DEFAULT_TRACE_EVERY,
+        metavar="N",
+        help="record every N-th control tick (default 4: 100 Hz at 400 Hz)",
+    )
+    p.add_argument(
+        "--compare",
+        metavar="LAW,LAW,...",
+        help="fly several control laws on the same noise and overlay them, e.g. "
+        "--compare pid,mfsmc_input,mfsmc_state (as the paper's Fig. 1)",
+    )
     p.set_defaults(run=cmd_simulate)
 
 
@@ -319,11 +325,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if laws:
         return _simulate_compare(args, params, config, laws, out, cache)
 
+    _announce_compile([config.controller], cache)
     start = time.perf_counter()
     flight = run_flight(params, config, args.seed, args.trace_every)
     wall = time.perf_counter() - start
 
-    from mfsmc_jax.figures import flight_figure
+    from mfsmc_jax.plotting.flights import flight_figure
 
     source = args.config or "package defaults"
     print(
@@ -347,45 +354,62 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "scenario": scenario_dict(params, config),
         "versions": versions(),
     }
-    from mfsmc_jax.results import json_safe
+    from mfsmc_jax.engine.results import json_safe
 
     (out / "metrics.json").write_text(json.dumps(json_safe(record), indent=2, allow_nan=False))
     flight.trace.to_parquet(out / "trace.parquet", index=False)
     title = f"{config.controller}, {source}, seed {args.seed}"
-    flight_figure({config.controller: flight.trace}, title=title).savefig(
-        out / "flight.png", dpi=120
-    )
+    flight_figure({config.controller: flight.trace}, title=title).savefig(out / "flight.png", dpi=120)
     print(f"\nwrote {out / 'metrics.json'}, {out / 'trace.parquet'}, {out / 'flight.png'}")
     return 0
+
+
+def _announce_compile(laws: Sequence[str], cache: Path | None) -> None:
+    """Say on stderr that the first seconds go into compiling, before any output appears."""
+    where = "or loading it from the compile cache" if cache else "the compile cache is off"
+    print(
+        f"compiling {', '.join(laws)} (one kernel per law, {where}; typically 10-20 s each "
+        f"the first time on a laptop CPU)...",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def _simulate_compare(args, params, config, laws, out: Path, cache) -> int:
     """``simulate --compare``: every law on the same scenario and noise, one table and figure."""
     import pandas as pd
 
-    from mfsmc_jax.figures import flight_figure
+    from mfsmc_jax.plotting.flights import flight_figure
 
     flights = {}
+    _announce_compile(laws, cache)
     start = time.perf_counter()
     for law in laws:
-        flights[law] = run_flight(params, dataclasses.replace(config, controller=law), args.seed,
-                                  args.trace_every)  # fmt: skip
+        flights[law] = run_flight(
+            params, dataclasses.replace(config, controller=law), args.seed, args.trace_every
+        )
     wall = time.perf_counter() - start
     source = args.config or "package defaults"
-    print(f"{', '.join(laws)} | {config.duration:g} s at {config.control_rate:g} Hz | "
-          f"seed {args.seed} (same noise for every law) | {source}")  # fmt: skip
+    print(
+        f"{', '.join(laws)} | {config.duration:g} s at {config.control_rate:g} Hz | "
+        f"seed {args.seed} (same noise for every law) | {source}"
+    )
     note = f"compile cache {cache}" if cache else "compile cache off"
     print(f"simulated in {wall:.2f} s wall, compile included ({note})\n")
-    table = pd.DataFrame({law: f.metrics for law, f in flights.items()})
-    print(table.to_string(float_format=lambda v: f"{v:.5g}"))
+    print(format_compare({law: f.metrics for law, f in flights.items()}))
     record = {
         "flights": {law: f.metrics for law, f in flights.items()},
-        "run": {"scenario_file": args.config, "overrides": list(args.overrides),
-                "compare": laws, "seed": args.seed, "trace_every": args.trace_every},
+        "run": {
+            "scenario_file": args.config,
+            "overrides": list(args.overrides),
+            "compare": laws,
+            "seed": args.seed,
+            "trace_every": args.trace_every,
+        },
         "scenario": scenario_dict(params, config),
         "versions": versions(),
-    }  # fmt: skip
-    from mfsmc_jax.results import json_safe
+    }
+    from mfsmc_jax.engine.results import json_safe
 
     (out / "metrics.json").write_text(json.dumps(json_safe(record), indent=2, allow_nan=False))
     traces = [f.trace.assign(controller=law) for law, f in flights.items()]
@@ -393,8 +417,9 @@ def _simulate_compare(args, params, config, laws, out: Path, cache) -> int:
     title = f"{', '.join(laws)}; {source}, seed {args.seed}"
     fig = flight_figure({law: f.trace for law, f in flights.items()}, title=title)
     fig.savefig(out / "flight.png", dpi=120)
-    print(f"\nwrote {out / 'metrics.json'}, {out / 'trace.parquet'} (column controller), "
-          f"{out / 'flight.png'}")  # fmt: skip
+    print(
+        f"\nwrote {out / 'metrics.json'}, {out / 'trace.parquet'} (column controller), {out / 'flight.png'}"
+    )
     return 0
 
 
@@ -404,41 +429,94 @@ def _simulate_compare(args, params, config, laws, out: Path, cache) -> int:
 
 def _add_sweep(subparsers) -> None:
     p = subparsers.add_parser(
-        "sweep", help="run a Monte Carlo sweep config into a results table",
+        "sweep",
+        help="run a Monte Carlo sweep config into a results table",
         description="Run every flight of a sweep config (controllers x grid x seeds, random "
         "axes drawn per flight) in compiled, chunked, device-sharded batches; write "
         "DIR/results.parquet, DIR/manifest.json and a copy of the config. Each chunk is saved "
         "as it finishes: --resume continues an interrupted sweep.",
-    )  # fmt: skip
-    p.add_argument("config", metavar="CONFIG.toml", help="sweep config (see sweeps/)")
-    p.add_argument("--out", metavar="DIR", help="results folder (required unless --dry-run)")
-    p.add_argument("--resume", action="store_true", help="continue the sweep already in DIR")
-    p.add_argument("--chunk-size", type=_positive_int, metavar="N",
-                   help="flights per compiled call (default: the config's, else 512)")  # fmt: skip
-    p.add_argument("--devices", type=_positive_int, metavar="N",
-                   help="JAX devices to shard over (default: one per CPU core, or all GPUs)")  # fmt: skip
+    )
     p.add_argument(
-        "--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
-        help="override a [scenario] key, e.g. --set duration=5",
-    )  # fmt: skip
-    p.add_argument("--dry-run", action="store_true",
-                   help="print flights, kernels, time and memory estimates; run nothing")  # fmt: skip
+        "config",
+        nargs="?",
+        metavar="CONFIG.toml",
+        help="sweep config (see sweeps/); with --resume it may be left out (DIR's manifest has it)",
+    )
+    p.add_argument("--out", metavar="DIR", help="results folder (required unless --dry-run)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep already in DIR, with its config and chunk size",
+    )
+    p.add_argument(
+        "--chunk-size",
+        type=_positive_int,
+        metavar="N",
+        help="flights per compiled call (default: the config's, else 512; on --resume: the sweep's)",
+    )
+    p.add_argument(
+        "--devices",
+        type=_positive_int,
+        metavar="N",
+        help="JAX devices to shard over (default: one per CPU core, or all GPUs)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a [scenario] or [sweep] key, e.g. --set duration=5 sweep.seeds=2 "
+        "'sweep.grid.delay.input=[0, 0.01]'",
+    )
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print flights, kernels, time and memory estimates; run nothing",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=cmd_sweep)
 
 
+def _resumed_sweep(args: argparse.Namespace):
+    """The sweep a ``--resume`` without CONFIG continues: the one DIR's manifest describes."""
+    from mfsmc_jax.config.sweep import sweep_from_table
+    from mfsmc_jax.engine import results
+
+    if not args.out:
+        raise UsageError("sweep: CONFIG.toml or --resume --out DIR is required")
+    folder = Path(args.out)
+    if not (folder / "manifest.json").is_file():
+        raise ConfigError(
+            f"--resume --out {args.out}: no manifest.json there; allowed: a folder a sweep was "
+            f"started in (or give CONFIG.toml to start one)"
+        )
+    manifest = results.load_manifest(folder)
+    overrides = tuple(manifest.get("overrides", ())) + tuple(args.overrides)
+    try:
+        return sweep_from_table(manifest["config"], overrides), manifest.get("source")
+    except ConfigError as e:
+        raise ConfigError(f"{folder / 'manifest.json'}: {e}") from None
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from mfsmc_jax import sweep
-    from mfsmc_jax.parallel import use_cpu_devices
+    from mfsmc_jax.engine import sweep
+    from mfsmc_jax.engine.parallel import use_cpu_devices
 
     use_cpu_devices(args.devices)  # before anything starts JAX's backend
-    sw = sweep.load_sweep(args.config, tuple(args.overrides))
-    chunk = args.chunk_size or sw.chunk_size
+    if args.config is None:
+        if not args.resume:
+            raise UsageError("sweep: CONFIG.toml is required (or --resume --out DIR to continue a sweep)")
+        sw, source = _resumed_sweep(args)
+    else:
+        sw, source = sweep.load_sweep(args.config, tuple(args.overrides)), args.config
+    chunk = args.chunk_size or (None if args.resume else sw.chunk_size)
     warning = sweep.final_window_warning(sw)
     if warning:
         print(warning, file=sys.stderr)
     if args.dry_run:
-        print(sweep.dry_run_summary(sw, chunk, args.devices or os.cpu_count() or 1))
+        print(sweep.dry_run_summary(sw, chunk or sw.chunk_size, args.devices or os.cpu_count() or 1))
         return 0
     if not args.out:
         raise UsageError("sweep: --out DIR is required (or use --dry-run)")
@@ -450,10 +528,36 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     n_devices = args.devices or available
     enable_compilation_cache()
     start = time.perf_counter()
-    table = sweep.run_sweep(sw, args.out, resume=args.resume, chunk_size=chunk,
-                            n_devices=n_devices, progress=not args.quiet, source=args.config)  # fmt: skip
+    try:
+        table = sweep.run_sweep(
+            sw,
+            args.out,
+            resume=args.resume,
+            chunk_size=chunk,
+            n_devices=n_devices,
+            progress=not args.quiet,
+            source=source if args.config is not None else None,
+        )
+    except sweep.SweepInterrupted as e:
+        lost = "the chunk in flight was given up; " if e.abandoned else ""
+        print(
+            f"interrupted: {lost}{e.flights_done} of {e.n_flights} flights are saved in {e.out}; "
+            f"continue with: mfsmc-jax sweep --resume --out {e.out}",
+            file=sys.stderr,
+            flush=True,
+        )
+        if e.abandoned:  # a worker thread still runs its kernel: leave without waiting for it
+            sys.stdout.flush()
+            os._exit(130)
+        return 130
     wall = time.perf_counter() - start
-    print(f"{len(table)} of {sw.n_flights} flights in {wall:.1f} s on {n_devices} device(s)")
+    from mfsmc_jax.engine.results import load_manifest
+
+    flown = load_manifest(args.out).get("flights_this_run", len(table))
+    before = f", {len(table) - flown} of them from before" if flown < len(table) else ""
+    print(
+        f"{len(table)} of {sw.n_flights} flights ({flown} flown in {wall:.1f} s on {n_devices} device(s){before})"
+    )
     if len(table):
         print(sweep.summary(table).to_string(float_format=lambda v: f"{v:.4g}"))
     print(f"wrote {Path(args.out) / 'results.parquet'} and manifest.json")
@@ -469,27 +573,54 @@ DEFAULT_PLOT_METRICS = ("rms_z", "rms_phi", "rms_theta", "rms_psi")
 
 def _add_plot(subparsers) -> None:
     p = subparsers.add_parser(
-        "plot", help="draw stability maps, RMS maps and error distributions of a sweep",
+        "plot",
+        help="draw stability maps, RMS maps and error distributions of a sweep",
         description="Draw the figures of a sweep results folder into DIR/figures: the fraction "
         "of seeds stable over two axes (one panel per controller, 50% contour), the median and "
         "95th percentile of each metric over the stable flights, the metric's distribution per "
         "controller (violin and ECDF) and the flights' status by controller. Without --x/--y the "
         "first two grid axes of the sweep are used (one grid axis: controller on the other axis). "
         "--flights re-simulates flights with a trace (sweeps store none).",
-    )  # fmt: skip
+    )
     p.add_argument("dir", metavar="DIR", help="results folder written by `mfsmc-jax sweep --out DIR`")
-    p.add_argument("--x", metavar="AXIS", help="column for the x axis: a sweep axis by its dotted "
-                   "path (delay.input), seed or controller")  # fmt: skip
+    p.add_argument(
+        "--x",
+        metavar="AXIS",
+        help="column for the x axis: a sweep axis by its dotted path (delay.input), seed or controller",
+    )
     p.add_argument("--y", metavar="AXIS", help="column for the y axis (as --x)")
-    p.add_argument("--controller", dest="controllers", action="extend", nargs="+", metavar="NAME",
-                   help="only these control laws, in this order (default: all)")  # fmt: skip
-    p.add_argument("--metric", dest="metrics", action="extend", nargs="+", metavar="METRIC",
-                   help="metrics to map and plot (default: rms_z rms_phi rms_theta rms_psi)")  # fmt: skip
-    p.add_argument("--flights", action="extend", nargs="+", metavar="LAW:ID",
-                   help="re-simulate these flights (e.g. pid:0 mfsmc_state:12) and draw their "
-                   "true, estimated and desired z, phi, theta, psi")  # fmt: skip
-    p.add_argument("--format", dest="formats", action="extend", nargs="+", metavar="FMT",
-                   help="file formats, any of png pdf svg (default: png pdf)")  # fmt: skip
+    p.add_argument(
+        "--controller",
+        dest="controllers",
+        action="extend",
+        nargs="+",
+        metavar="NAME",
+        help="only these control laws, in this order (default: all)",
+    )
+    p.add_argument(
+        "--metric",
+        dest="metrics",
+        action="extend",
+        nargs="+",
+        metavar="METRIC",
+        help="metrics to map and plot (default: rms_z rms_phi rms_theta rms_psi)",
+    )
+    p.add_argument(
+        "--flights",
+        action="extend",
+        nargs="+",
+        metavar="LAW:ID",
+        help="re-simulate these flights (e.g. pid:0 mfsmc_state:12) and draw their "
+        "true, estimated and desired z, phi, theta, psi",
+    )
+    p.add_argument(
+        "--format",
+        dest="formats",
+        action="extend",
+        nargs="+",
+        metavar="FMT",
+        help="file formats, any of png pdf svg (default: png pdf)",
+    )
     p.add_argument("--out", metavar="FOLDER", help="where to write (default: DIR/figures)")
     p.set_defaults(run=cmd_plot)
 
@@ -509,26 +640,47 @@ def _plot_flights(items: Sequence[str], table: pd.DataFrame) -> list[tuple[str, 
         laws = list(dict.fromkeys(table["controller"]))
         _plot_choice("--flights", law, laws, "a controller of this sweep")
         if int(fid) not in set(ids):
-            raise ConfigError(f"--flights {item!r}: no flight {fid} of {law}; allowed: "
-                              f"{ids.min()}..{ids.max()}")  # fmt: skip
+            raise ConfigError(
+                f"--flights {item!r}: no flight {fid} of {law}; allowed: {ids.min()}..{ids.max()}"
+            )
         out.append((law, int(fid)))
     return out
 
 
+def _rows(table: pd.DataFrame, mask) -> pd.DataFrame:
+    """``table[mask]``, typed as the DataFrame it is."""
+    return cast("pd.DataFrame", table[mask])
+
+
+def _fewest_per_cell(table: pd.DataFrame, x: str, y: str, controllers: Sequence[str]) -> int:
+    """The fewest flights in a non-empty cell of a map, over the maps of every controller."""
+    from mfsmc_jax import plotting
+
+    tables = (
+        [table] if "controller" in (x, y) else [_rows(table, table["controller"] == c) for c in controllers]
+    )
+    counts = [plotting.cell_counts(t, x, y).to_numpy() for t in tables if len(t)]
+    filled = [c[c > 0] for c in counts if (c > 0).any()]
+    return int(min(c.min() for c in filled)) if filled else 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
-    from mfsmc_jax import plots, results
+    from mfsmc_jax import plotting as plots
+    from mfsmc_jax.engine import results
 
     folder = Path(args.dir)
     if not (folder / "results.parquet").is_file():
-        raise ConfigError(f"DIR {args.dir!r}: no results.parquet there; allowed: a folder written by "
-                          "`mfsmc-jax sweep --out DIR` (after the sweep has finished)")  # fmt: skip
+        raise ConfigError(
+            f"DIR {args.dir!r}: no results.parquet there; allowed: a folder written by "
+            "`mfsmc-jax sweep --out DIR` (after the sweep has finished)"
+        )
     table = results.load_results(folder)
     manifest = results.load_manifest(folder) if (folder / "manifest.json").is_file() else {}
     laws = list(dict.fromkeys(table["controller"]))
     for name in args.controllers or []:
         _plot_choice("--controller", name, laws, "a controller of this sweep")
     controllers = list(dict.fromkeys(args.controllers)) if args.controllers else laws
-    shown = table[table["controller"].isin(controllers)]
+    shown = _rows(table, table["controller"].isin(controllers))
     metrics = list(dict.fromkeys(args.metrics or DEFAULT_PLOT_METRICS))
     for m in metrics:
         _plot_choice("--metric", m, plots.metric_columns(table), "a metric column of the results")
@@ -547,6 +699,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
         x, y = (x or "controller"), (y or "controller")
     if x is not None and x == y:
         raise ConfigError(f"--y {y!r}: must differ from --x; allowed: {', '.join(a for a in axes if a != x)}")
+    pair = (x, y) if x is not None and y is not None else None  # the two axes of the maps, if any
     flights = _plot_flights(args.flights or [], table)
     out = Path(args.out) if args.out else folder / "figures"
     _output_dir(str(out))
@@ -559,21 +712,45 @@ def cmd_plot(args: argparse.Namespace) -> int:
         what = files[0] if len(files) == 1 else f"{files[0].with_suffix('')}.{{{','.join(formats)}}}"
         print(f"wrote {what}")
 
-    save(plots.status_bars(shown, "controller", title=f"{folder.name}: status by controller"), "status")
-    if x is not None:
-        save(plots.stability_map(table, x, y, controllers, title=folder.name), f"stability_{x}_{y}")
+    seeds = manifest.get("config", {}).get("sweep", {}).get("seeds")
+    per_point = f", {seeds} seeds per grid point" if seeds else ""
+    about = f"{len(shown)} flights of {', '.join(controllers)}{per_point}"
+
+    def title(what: str) -> str:
+        return f"{folder.name}: {what}\n{about}"
+
+    save(plots.status_bars(shown, "controller", title=title("status by controller")), "status")
+    if pair:
+        x, y = pair
+        save(plots.stability_map(table, x, y, controllers, title=title("stability")), f"stability_{x}_{y}")
+    fewest = _fewest_per_cell(shown, *pair, controllers) if pair else 0
+    if pair and fewest < plots.P95_MIN_FLIGHTS:
+        print(
+            f"note: no p95 maps: a cell holds as few as {fewest} flights (a 95th percentile needs "
+            f"{plots.P95_MIN_FLIGHTS}; with fewer it is the largest one); more seeds give them"
+        )
     for m in metrics:
-        if x is not None:
-            for stat in ("median", "p95"):
-                save(plots.rms_map(table, x, y, m, stat, controllers, title=folder.name),
-                     f"{m}_{stat}_{x}_{y}")  # fmt: skip
+        if pair:
+            x, y = pair
+            stats = ("median", "p95") if fewest >= plots.P95_MIN_FLIGHTS else ("median",)
+            for stat in stats:
+                save(
+                    plots.rms_map(table, x, y, m, stat, controllers, title=title(f"{stat} per cell")),
+                    f"{m}_{stat}_{x}_{y}",
+                )
         for kind in ("violin", "ecdf"):
-            save(plots.rms_distribution(shown, m, "controller", kind, title=folder.name), f"{m}_{kind}")
+            save(plots.rms_distribution(shown, m, "controller", kind, title=title(kind)), f"{m}_{kind}")
     if flights:
         enable_compilation_cache()
         fig = plots.time_series(folder, flights)
         save(fig, "flights_" + "_".join(f"{law}-{fid}" for law, fid in flights))
-    print(f"{len(written)} files in {out}")
+    from mfsmc_jax.plotting import page
+
+    pngs = [f for f in written if f.suffix == ".png"]
+    index = out.parent / "index.html" if out == folder / "figures" else out / "index.html"
+    page.write_index(folder, shown, manifest, page.figure_entries(folder, manifest, pngs), out=index)
+    print(f"wrote {index} (open it in a browser: every figure with what it shows)")
+    print(f"{len(written)} figure files in {out}")
     return 0
 
 
@@ -583,17 +760,23 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def _add_report(subparsers) -> None:
     p = subparsers.add_parser(
-        "report", help="the paper's simulation claims, one by one, from sweep results",
+        "report",
+        help="the paper's simulation claims, one by one, from sweep results",
         description="Read sweep results folders (e.g. those of sweeps/paper/*.toml), recognise "
         "which claim of the paper each tests (the '# paper-claim: ROLE' line of DIR/sweep.toml, "
         "else the folder name), and write a Markdown report: per claim the paper's words, the "
         "measurements with 95%% confidence intervals, checks and a verdict by a fixed rule "
         "(see mfsmc_jax/report/), and small PNG figures.",
-    )  # fmt: skip
-    p.add_argument("dirs", nargs="+", metavar="DIR", help="results folders written by `mfsmc-jax sweep --out DIR`")
+    )
+    p.add_argument(
+        "dirs", nargs="+", metavar="DIR", help="results folders written by `mfsmc-jax sweep --out DIR`"
+    )
     p.add_argument("--out", default="report.md", metavar="FILE.md", help="report file (default: report.md)")
-    p.add_argument("--figures", metavar="FOLDER",
-                   help="where to write the figures (default: img/report next to the report)")  # fmt: skip
+    p.add_argument(
+        "--figures",
+        metavar="FOLDER",
+        help="where to write the figures (default: img/report next to the report)",
+    )
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     p.set_defaults(run=cmd_report)
 
@@ -606,7 +789,14 @@ def cmd_report(args: argparse.Namespace) -> int:
     figures = False if args.no_figures else (args.figures or True)
     rep = report.write_report(args.dirs, args.out, figures)
     for c in rep.claims:
-        print(f"({c.claim.letter}) {c.claim.title}: {c.verdict}")
+        print(f"({c.claim.letter}) {c.claim.title}: {c.shown_verdict}")
+    if rep.missing:
+        names = ", ".join(r.name for r in rep.missing)
+        print(
+            f"warning: {len(rep.missing)} of the sweeps the claims read were not given ({names}); "
+            f"verdicts resting on part of their inputs are marked. All of them: sweeps/paper/*.toml",
+            file=sys.stderr,
+        )
     extra = f" and {len(rep.figures)} figure(s)" if rep.figures else ""
     print(f"wrote {args.out}{extra}")
     return 0
@@ -618,41 +808,65 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _add_margin(subparsers) -> None:
     p = subparsers.add_parser(
-        "margin", help="find the critical value of one parameter by bisection, per law and point",
+        "margin",
+        help="find the critical value of one parameter by bisection, per law and point",
         description="For every grid point of a sweep config's other grid axes and every law, find "
         "the value of --axis where the fraction of stable seeds crosses 50%%, by bracketing "
         "[--lo, --hi] and bisecting to --tol, all points batched per step (see "
-        "mfsmc_jax/margin.py; it assumes one crossing in the range). Writes DIR/margins.parquet, "
+        "mfsmc_jax/engine/margin.py; it assumes one crossing in the range). Writes DIR/margins.parquet, "
         "DIR/flights.parquet, DIR/manifest.json and DIR/margins.png.",
-    )  # fmt: skip
+    )
     p.add_argument("config", metavar="CONFIG.toml", help="sweep config (see sweeps/margins.toml)")
-    p.add_argument("--axis", required=True, metavar="PATH",
-                   help="float parameter to search, by dotted path, e.g. delay.input")  # fmt: skip
+    p.add_argument(
+        "--axis",
+        required=True,
+        metavar="PATH",
+        help="float parameter to search, by dotted path, e.g. delay.input",
+    )
     p.add_argument("--lo", required=True, type=float, metavar="A", help="low end of the range")
     p.add_argument("--hi", required=True, type=float, metavar="B", help="high end of the range")
-    p.add_argument("--tol", type=float, metavar="T",
-                   help="bracket width to reach (default: (B - A) / 64)")  # fmt: skip
+    p.add_argument("--tol", type=float, metavar="T", help="bracket width to reach (default: (B - A) / 64)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
-    p.add_argument("--devices", type=_positive_int, metavar="N",
-                   help="JAX devices to shard over (default: one per CPU core, or all GPUs)")  # fmt: skip
     p.add_argument(
-        "--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+        "--devices",
+        type=_positive_int,
+        metavar="N",
+        help="JAX devices to shard over (default: one per CPU core, or all GPUs)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
         help="override a [scenario] key, e.g. --set duration=5",
-    )  # fmt: skip
-    p.add_argument("--linear", action="store_true",
-                   help="also the linear prediction: where lin_growth of mfsmc_jax.linear crosses 0")  # fmt: skip
+    )
+    p.add_argument(
+        "--linear",
+        action="store_true",
+        help="also the linear prediction: where lin_growth of mfsmc_jax.analysis.linear crosses 0",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(run=cmd_margin)
 
 
 def cmd_margin(args: argparse.Namespace) -> int:
-    from mfsmc_jax import margin, sweep
-    from mfsmc_jax.parallel import use_cpu_devices
+    from mfsmc_jax.config import margin as margin_config
+    from mfsmc_jax.engine import margin, sweep
+    from mfsmc_jax.engine.parallel import use_cpu_devices
 
     # Validation starts no JAX backend: every mistake is reported before the devices are set up.
-    search = margin.load(args.config, args.axis, args.lo, args.hi, args.tol,
-                         overrides=tuple(args.overrides), linear=args.linear)  # fmt: skip
-    margin.check_out_dir(args.out)
+    search = margin_config.load(
+        args.config,
+        args.axis,
+        args.lo,
+        args.hi,
+        args.tol,
+        overrides=tuple(args.overrides),
+        linear=args.linear,
+    )
+    margin_config.check_out_dir(args.out)
     use_cpu_devices(args.devices)  # before anything starts JAX's backend
     import jax
 
@@ -671,8 +885,10 @@ def cmd_margin(args: argparse.Namespace) -> int:
         margin.probe_linear(search)  # a law the linear analysis refuses: error before any flight
         result = margin.run(search, n_devices, log)
     except KeyboardInterrupt:
-        print(f"interrupted: nothing written to {args.out} (a margin search keeps no partial "
-              f"results)", file=sys.stderr)  # fmt: skip
+        print(
+            f"interrupted: nothing written to {args.out} (a margin search keeps no partial results)",
+            file=sys.stderr,
+        )
         return 130
     print(margin.summary(result))
     print(f"{result.seconds:.1f} s on {n_devices} device(s)")
@@ -712,8 +928,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         hint = ""
-        if getattr(args, "command", None) == "sweep" and getattr(args, "out", None):
-            hint = f"; finished chunks are kept: continue with --resume --out {args.out}"
+        out = getattr(args, "out", None)
+        if getattr(args, "command", None) == "sweep" and out:
+            hint = f"; finished chunks are kept: continue with: mfsmc-jax sweep --resume --out {out}"
         print(f"\ninterrupted{hint}", file=sys.stderr)
         return 130
     except SystemExit as e:  # --help, --version

@@ -395,9 +395,7 @@ def ideal_conditions(params: Params) -> Params:
 
     Used to check that a control law works at all before the paper's imperfections are added.
     """
-    s = params.sensors._replace(
-        noise_scale=0.0, gyro_bias_phi=0.0, gyro_bias_theta=0.0, gyro_bias_psi=0.0
-    )
+    s = params.sensors._replace(noise_scale=0.0, gyro_bias_phi=0.0, gyro_bias_theta=0.0, gyro_bias_psi=0.0)
     return params._replace(
         sensors=s,
         delay=DelayParams(0.0),
@@ -415,8 +413,9 @@ def _child(node: Any, name: str, path: str) -> Any:
         if not name.isdigit() or int(name) >= len(node):
             raise KeyError(f"{path}: index {name!r} out of range (0..{len(node) - 1})")
         return node[int(name)]
-    if not hasattr(node, "_fields") or name not in node._fields:
-        allowed = ", ".join(getattr(node, "_fields", ()))
+    fields: tuple[str, ...] = getattr(node, "_fields", ())
+    if not hasattr(node, "_fields") or name not in fields:
+        allowed = ", ".join(fields)
         raise KeyError(f"{path}: no parameter {name!r} here (allowed: {allowed})")
     return getattr(node, name)
 

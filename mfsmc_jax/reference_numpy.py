@@ -42,37 +42,103 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any, cast
 
 import numpy as np
 
 from mfsmc_jax.params import Params, SimConfig
 
 METRIC_NAMES = (
-    "rms_z", "rms_phi", "rms_theta", "rms_psi",
-    "rms_est_z", "rms_est_phi", "rms_est_theta", "rms_est_psi",
-    "max_z", "max_phi", "max_theta", "max_psi",
-    "final_z", "final_phi", "final_theta", "final_psi",
-    "effort_U1", "effort_U2", "effort_U3", "effort_U4",
+    "rms_z",
+    "rms_phi",
+    "rms_theta",
+    "rms_psi",
+    "rms_est_z",
+    "rms_est_phi",
+    "rms_est_theta",
+    "rms_est_psi",
+    "max_z",
+    "max_phi",
+    "max_theta",
+    "max_psi",
+    "final_z",
+    "final_phi",
+    "final_theta",
+    "final_psi",
+    "effort_U1",
+    "effort_U2",
+    "effort_U3",
+    "effort_U4",
     "sat_frac",
-    "chatter_U1", "chatter_U2", "chatter_U3", "chatter_U4",
-    "bl_width_z", "bl_width_phi", "bl_width_theta", "bl_width_psi",
-    "in_layer_z", "in_layer_phi", "in_layer_theta", "in_layer_psi",
-    "osc_z", "osc_phi", "osc_theta", "osc_psi",
-    "growth_z", "growth_phi", "growth_theta", "growth_psi",
-    "tail_std_z", "tail_std_phi", "tail_std_theta", "tail_std_psi",
-    "t_limit_z", "t_limit_phi", "t_limit_theta", "t_limit_psi",
-    "tail_frac_z", "tail_frac_phi", "tail_frac_theta", "tail_frac_psi",
-    "diverged", "t_fail",
-)  # fmt: skip
+    "chatter_U1",
+    "chatter_U2",
+    "chatter_U3",
+    "chatter_U4",
+    "bl_width_z",
+    "bl_width_phi",
+    "bl_width_theta",
+    "bl_width_psi",
+    "in_layer_z",
+    "in_layer_phi",
+    "in_layer_theta",
+    "in_layer_psi",
+    "osc_z",
+    "osc_phi",
+    "osc_theta",
+    "osc_psi",
+    "growth_z",
+    "growth_phi",
+    "growth_theta",
+    "growth_psi",
+    "tail_std_z",
+    "tail_std_phi",
+    "tail_std_theta",
+    "tail_std_psi",
+    "t_limit_z",
+    "t_limit_phi",
+    "t_limit_theta",
+    "t_limit_psi",
+    "tail_frac_z",
+    "tail_frac_phi",
+    "tail_frac_theta",
+    "tail_frac_psi",
+    "diverged",
+    "t_fail",
+)
 
 STATE_NAMES = (
-    "x", "y", "z", "phi", "theta", "psi", "xd", "yd", "zd", "phid", "thetad", "psid",
-    "T1", "T2", "T3", "T4",
-)  # fmt: skip
+    "x",
+    "y",
+    "z",
+    "phi",
+    "theta",
+    "psi",
+    "xd",
+    "yd",
+    "zd",
+    "phid",
+    "thetad",
+    "psid",
+    "T1",
+    "T2",
+    "T3",
+    "T4",
+)
 EST_NAMES = (
-    "z", "zd", "zdd", "phi", "phid", "phidd", "theta", "thetad", "thetadd", "psi", "psid", "psidd",
-)  # fmt: skip
+    "z",
+    "zd",
+    "zdd",
+    "phi",
+    "phid",
+    "phidd",
+    "theta",
+    "thetad",
+    "thetadd",
+    "psi",
+    "psid",
+    "psidd",
+)
 DOFS = ("z", "phi", "theta", "psi")
 
 # Sign pattern of the X mixing (plant.py): U = diag(1, a, a, k) SIGNS T, a = L/sqrt 2, k = Ct/Cf.
@@ -182,6 +248,7 @@ def _rotate_to_earth(v, phi, theta, psi):
 
 def _rotation_matrices(phi, theta, psi):
     """R = Rz(psi) @ Ry(theta) @ Rx(phi), shape (B, 3, 3)."""
+
     def elementary(angle, i, j):
         r = np.zeros(angle.shape + (3, 3))
         r[:, 0, 0] = r[:, 1, 1] = r[:, 2, 2] = 1.0
@@ -197,8 +264,7 @@ class _Plant:
 
     def __init__(self, p, act, batch):
         self.m = p.mass * p.mass_scale
-        self.inertia = _rows((p.Ix * p.inertia_scale, p.Iy * p.inertia_scale,
-                              p.Iz * p.inertia_scale), batch)  # fmt: skip
+        self.inertia = _rows((p.Ix * p.inertia_scale, p.Iy * p.inertia_scale, p.Iz * p.inertia_scale), batch)
         a = p.arm / math.sqrt(2.0)
         self.scale = _rows((1.0, a, a, p.ct / p.cf), batch)  # U = scale * (SIGNS @ T)
         self.g, self.kt, self.kr, self.t_max = p.g, p.kt, p.kr, p.t_max
@@ -223,8 +289,7 @@ class _Plant:
         lin = np.stack((f * ex - c * X[6], f * ey - c * X[7], f * ez - self.g - c * X[8]))
         w = X[9:12]
         Ix, Iy, Iz = self.inertia
-        coupling = np.stack(((Iy - Iz) * w[1] * w[2], (Iz - Ix) * w[0] * w[2],
-                             (Ix - Iy) * w[0] * w[1]))  # fmt: skip
+        coupling = np.stack(((Iy - Iz) * w[1] * w[2], (Iz - Ix) * w[0] * w[2], (Ix - Iy) * w[0] * w[1]))
         ang = (U[1:4] + coupling - self.kr * w * np.abs(w)) / self.inertia
         return lin, ang
 
@@ -318,7 +383,7 @@ def noise_for(keys, n_ticks: int) -> np.ndarray:
     import jax.numpy as jnp
 
     keys = jnp.asarray(keys)
-    typed = jax.dtypes.issubdtype(keys.dtype, jax.dtypes.prng_key)
+    typed = jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)
     if keys.ndim == (0 if typed else 1):
         keys = keys[None]
     out = np.asarray(_noise_fn(int(n_ticks))(keys))  # (B, n_ticks, 8)
@@ -345,7 +410,7 @@ def simulate_numpy(
             ``<dof>_ref``, U1..U4).
 
     Returns:
-        dict of the :class:`~mfsmc_jax.metrics.FlightMetrics` names, each of shape (B,).
+        dict of the :class:`~mfsmc_jax.flight.metrics.FlightMetrics` names, each of shape (B,).
     """
     if config.controller != "pid":
         raise ValueError(f"the NumPy reference runs the PID only, not {config.controller!r}")
@@ -391,10 +456,14 @@ def simulate_numpy(
         d[1:] = count[1:] > count[:-1]
         due.append(d)
     due = np.stack(due, axis=1)[:, [0, 0, 0, 1, 1, 1, 2, 3]]  # (n_ticks, 8, B)
-    any_due = due.any(axis=(1, 2))
+    any_due = cast(np.ndarray, due.any(axis=(1, 2)))  # (n_ticks,)
     sc = sp.noise_scale
-    sigma = _rows([sc * sp.gyro_sigma] * 3 + [sc * sp.acc_sigma * P.plant.g] * 3
-                  + [sc * sp.mag_sigma, sc * sp.sonar_sigma], B)  # fmt: skip
+    sigma = _rows(
+        [sc * sp.gyro_sigma] * 3
+        + [sc * sp.acc_sigma * P.plant.g] * 3
+        + [sc * sp.mag_sigma, sc * sp.sonar_sigma],
+        B,
+    )
     bias = _rows((sp.gyro_bias_phi, sp.gyro_bias_theta, sp.gyro_bias_psi), B)
     bias = bias * sp.gyro_bias_scale
     held = np.zeros((8, B))
@@ -446,8 +515,16 @@ def simulate_numpy(
 
     rec = {}
     if trace:
-        names = ["t", *STATE_NAMES, *(f"{e}_est" for e in EST_NAMES),
-                 *(f"{d}_ref" for d in DOFS), "U1", "U2", "U3", "U4"]  # fmt: skip
+        names = [
+            "t",
+            *STATE_NAMES,
+            *(f"{e}_est" for e in EST_NAMES),
+            *(f"{d}_ref" for d in DOFS),
+            "U1",
+            "U2",
+            "U3",
+            "U4",
+        ]
         rec = {name: np.empty((n_ticks, B)) for name in names}
 
     with np.errstate(all="ignore"):  # diverged flights may go non-finite; they are masked
@@ -479,13 +556,28 @@ def simulate_numpy(
             zdd_est = smd[2] if n >= 2 else np.zeros(B)
             # What the controller sees, rows in EST_NAMES order (z, zd, zdd, phi, phid, ...);
             # the differentiator's outputs are its states before this tick's update.
-            est = np.stack((alt, smd[1], zdd_est, ang[0], gyro[0], angacc[0],
-                            ang[1], gyro[1], angacc[1], ang[2], gyro[2], angacc[2]))  # fmt: skip
+            est = np.stack(
+                (
+                    alt,
+                    smd[1],
+                    zdd_est,
+                    ang[0],
+                    gyro[0],
+                    angacc[0],
+                    ang[1],
+                    gyro[1],
+                    angacc[1],
+                    ang[2],
+                    gyro[2],
+                    angacc[2],
+                )
+            )
             smd = _levant(smd, alt, ep.smd_L, T)
             if feedback == "true":  # perfect state knowledge replaces the estimate
                 lin, angd = pl.accelerations(X)
-                est = np.stack((X[2], X[8], lin[2], X[3], X[9], angd[0],
-                                X[4], X[10], angd[1], X[5], X[11], angd[2]))  # fmt: skip
+                est = np.stack(
+                    (X[2], X[8], lin[2], X[3], X[9], angd[0], X[4], X[10], angd[1], X[5], X[11], angd[2])
+                )
 
             # PID.
             y = est[0::3]  # z, phi, theta, psi
@@ -567,8 +659,7 @@ def simulate_numpy(
     window = np.minimum(mp.final_window, config.duration)
     for i, d in enumerate(DOFS):
         out["osc_" + d] = np.maximum(fin_tv[i] - np.abs(last_true[i] - fin_first[i]), 0.0) / window
-    out.update(_growth(errors, alive_at, np.broadcast_to(moving, (n_ticks, 4, B)), T, mp,
-                       config.duration))  # fmt: skip
+    out.update(_growth(errors, alive_at, np.broadcast_to(moving, (n_ticks, 4, B)), T, mp, config.duration))
     out["diverged"] = diverged
     out["t_fail"] = t_fail
     if trace:
@@ -579,7 +670,7 @@ def simulate_numpy(
 def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, np.ndarray]:
     """growth_*, tail_std_*, t_limit_* and tail_frac_* from the whole error history, after the flight.
 
-    The same definitions as mfsmc_jax/metrics.py, computed the direct way: windows of
+    The same definitions as mfsmc_jax/flight/metrics.py, computed the direct way: windows of
     ``growth_window`` seconds by tick time, each window's standard deviation (two-pass) and RMS of
     the error over its ticks before divergence, a least-squares line (``numpy.polyfit``) through
     the log standard deviations of the windows that start in the fit span and whose reference is

@@ -17,7 +17,7 @@
 # Reads the results of a sweep, by default `sweeps/quick.toml` (PID and both MFSMC laws over
 # input delay x sensor noise):
 #
-#     mfsmc-jax sweep sweeps/quick.toml --out out/sweeps/quick
+#     mfsmc-jax sweep sweeps/quick.toml --out out/quick      (the README set-up command does this)
 #
 # Set `MFSMC_RESULTS` to another results folder to explore that one. When the folder holds no
 # finished sweep, the notebook runs a small version of `quick.toml` itself (fewer seeds, shorter
@@ -34,8 +34,9 @@ import numpy as np
 import pandas as pd
 
 import mfsmc_jax
-from mfsmc_jax import plots, results, sweep
+from mfsmc_jax import plotting as plots
 from mfsmc_jax.cli import enable_compilation_cache
+from mfsmc_jax.engine import results, sweep
 
 
 def repo_root() -> Path:
@@ -48,7 +49,7 @@ def repo_root() -> Path:
 
 ROOT = repo_root()
 SMALL = os.environ.get("MFSMC_NOTEBOOK_SMALL") == "1"
-RESULTS = Path(os.environ.get("MFSMC_RESULTS", ROOT / "out" / "sweeps" / "quick"))
+RESULTS = Path(os.environ.get("MFSMC_RESULTS", ROOT / "out" / "quick"))
 OUT = Path(os.environ.get("MFSMC_NOTEBOOK_OUT", ROOT / "out" / "notebooks"))
 OUT = OUT / ("exploration-small" if SMALL else "exploration")
 enable_compilation_cache()
@@ -73,8 +74,10 @@ table = results.load_results(RESULTS)
 manifest = results.load_manifest(RESULTS)
 laws = manifest["controllers"]
 grid = list(manifest["config"]["sweep"].get("grid", {}))
-print(f"{len(table)} flights of {', '.join(laws)}; grid axes {grid}; "
-      f"{manifest['config']['scenario'].get('duration')} s flights on {manifest['device']}")
+print(
+    f"{len(table)} flights of {', '.join(laws)}; grid axes {grid}; "
+    f"{manifest['config']['scenario'].get('duration')} s flights on {manifest['device']}"
+)
 
 # %% [markdown]
 # ## Counting by status
@@ -91,8 +94,9 @@ counts
 
 # %%
 x, y = grid[0], grid[1] if len(grid) > 1 else "controller"
-share = (table.assign(stable=table.status == "stable")
-         .pivot_table(index=x, columns="controller", values="stable", aggfunc="mean", sort=False))
+share = table.assign(stable=table.status == "stable").pivot_table(
+    index=x, columns="controller", values="stable", aggfunc="mean", sort=False
+)
 share
 
 # %% [markdown]
@@ -117,13 +121,16 @@ at.pivot_table(index=y, columns="controller", values=["rms_z", "rms_phi"], aggfu
 # %%
 first, second = laws[0], laws[1] if len(laws) > 1 else laws[0]
 keys = ["flight", "seed", *grid]
-pair = table[table.controller == first].merge(table[table.controller == second], on=keys,
-                                              suffixes=(f" {first}", f" {second}"))
+pair = table[table.controller == first].merge(
+    table[table.controller == second], on=keys, suffixes=(f" {first}", f" {second}")
+)
 both = pair[(pair[f"status {first}"] == "stable") & (pair[f"status {second}"] == "stable")]
 diff = both[f"rms_phi {second}"] - both[f"rms_phi {first}"]
-print(f"{len(both)} of {len(pair)} flights stable under both {first} and {second}; "
-      f"{second} has the smaller RMS roll error in {(diff < 0).mean():.0%} of them "
-      f"(median difference {diff.median():+.3g} rad)")
+print(
+    f"{len(both)} of {len(pair)} flights stable under both {first} and {second}; "
+    f"{second} has the smaller RMS roll error in {(diff < 0).mean():.0%} of them "
+    f"(median difference {diff.median():+.3g} rad)"
+)
 pd.crosstab(pair[f"status {first}"], pair[f"status {second}"])
 
 # %% [markdown]
@@ -137,8 +144,13 @@ plots.save(fig, OUT / "figures" / "rms_phi_violin", ["png"])
 fig
 
 # %%
-fig = plots.rms_distribution(table[table.controller == second], "rms_z", by=y if y != "controller" else x,
-                             kind="ecdf", title=f"{second}: altitude error by {plots.label(y)}")
+fig = plots.rms_distribution(
+    table[table.controller == second],
+    "rms_z",
+    by=y if y != "controller" else x,
+    kind="ecdf",
+    title=f"{second}: altitude error by {plots.label(y)}",
+)
 plots.save(fig, OUT / "figures" / "rms_z_ecdf", ["png"])
 fig
 

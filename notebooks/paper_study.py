@@ -40,8 +40,9 @@ import numpy as np
 import pandas as pd
 
 import mfsmc_jax
-from mfsmc_jax import plots, results, sweep
+from mfsmc_jax import plotting as plots
 from mfsmc_jax.cli import enable_compilation_cache
+from mfsmc_jax.engine import results, sweep
 
 
 def repo_root() -> Path:
@@ -62,26 +63,40 @@ enable_compilation_cache()
 
 # What the small version of each sweep changes in its [sweep] table. The tiny versions (SMALL)
 # all fly the same static configuration and chunk size, so each law compiles once.
-SMALLER = {"lambda-delay": {"seeds": 2}, "mfsmc_pair": {"seeds": 16},
-           "pid_vs_mfsmc": {"seeds": 16}, "pid_offset-trajectory": {"seeds": 2}}  # fmt: skip
+SMALLER = {
+    "lambda-delay": {"seeds": 2},
+    "mfsmc_pair": {"seeds": 16},
+    "pid_vs_mfsmc": {"seeds": 16},
+    "pid_offset-trajectory": {"seeds": 2},
+}
 TINY = {
-    "lambda-delay": {"seeds": 2, "controllers": ["mfsmc_state"],
-                     "grid": {"mfsmc.lam": [1.0, 2.0, 4.0], "delay.input": [0.0, 0.003]}},
+    "lambda-delay": {
+        "seeds": 2,
+        "controllers": ["mfsmc_state"],
+        "grid": {"mfsmc.lam": [1.0, 2.0, 4.0], "delay.input": [0.0, 0.003]},
+    },
     "mfsmc_pair": {"seeds": 3},
     "pid_vs_mfsmc": {"seeds": 3, "controllers": ["pid", "mfsmc_state"]},
     "pid_offset-trajectory": {"seeds": 2, "grid": {"sensors.gyro_bias_scale": [0.0, 1.0]}},
-}  # fmt: skip
+}
 # The shipped sweeps are the package defaults (the paper's conditions) plus these [sweep]
 # tables; used only where a sweeps/paper/<name>.toml is not in this checkout.
 SHIPPED = {
-    "lambda-delay": {"controllers": ["mfsmc_input", "mfsmc_state"], "seeds": 8, "seed": 41,
-                     "grid": {"mfsmc.lam": {"linspace": [0.5, 4.0, 8]},
-                              "delay.input": [0.0, 0.003, 0.006, 0.01]}},
+    "lambda-delay": {
+        "controllers": ["mfsmc_input", "mfsmc_state"],
+        "seeds": 8,
+        "seed": 41,
+        "grid": {"mfsmc.lam": {"linspace": [0.5, 4.0, 8]}, "delay.input": [0.0, 0.003, 0.006, 0.01]},
+    },
     "mfsmc_pair": {"controllers": ["mfsmc_input", "mfsmc_state"], "seeds": 256, "seed": 21},
     "pid_vs_mfsmc": {"controllers": ["pid", "mfsmc_input", "mfsmc_state"], "seeds": 256, "seed": 61},
-    "pid_offset-trajectory": {"controllers": ["pid"], "seeds": 16, "seed": 12,
-                              "grid": {"sensors.gyro_bias_scale": [0.0, 1.0, 2.0]}},
-}  # fmt: skip
+    "pid_offset-trajectory": {
+        "controllers": ["pid"],
+        "seeds": 16,
+        "seed": 12,
+        "grid": {"sensors.gyro_bias_scale": [0.0, 1.0, 2.0]},
+    },
+}
 
 
 def shipped_config(name: str) -> dict:
@@ -125,22 +140,33 @@ fig
 # %% [markdown]
 # At 3 ms, per law and lambda: the share of each class next to what the paper reports.
 
+
 # %%
 def paper_says(lam: float) -> str:
     return "works" if lam <= 1.0 else ("marginal" if lam <= 2.0 else "unstable")
 
 
 at3 = lam_table[np.isclose(lam_table["delay.input"], 0.003)]
-shares = (at3.groupby(["controller", "mfsmc.lam"], sort=False)["status"]
-          .value_counts(normalize=True).unstack(fill_value=0.0)
-          .reindex(columns=list(sweep.STATUSES), fill_value=0.0))
+shares = (
+    at3.groupby(["controller", "mfsmc.lam"], sort=False)["status"]
+    .value_counts(normalize=True)
+    .unstack(fill_value=0.0)
+    .reindex(columns=list(sweep.STATUSES), fill_value=0.0)
+)
 shares["most flights"] = shares[list(sweep.STATUSES)].idxmax(axis=1)
 shares["paper (one run)"] = [paper_says(lam) for _, lam in shares.index]
 shares
 
 # %%
-fig = plots.rms_map(lam_table, "mfsmc.lam", "delay.input", "osc_phi", "median",
-                    statuses=("stable", "marginal"), title="roll oscillation of the bounded flights")
+fig = plots.rms_map(
+    lam_table,
+    "mfsmc.lam",
+    "delay.input",
+    "osc_phi",
+    "median",
+    statuses=("stable", "marginal"),
+    title="roll oscillation of the bounded flights",
+)
 plots.save(fig, FIGURES / "lambda_delay_osc_phi", ["png"])
 fig
 
@@ -157,8 +183,10 @@ b = pair[pair.controller == "mfsmc_state"].set_index("flight")
 both = a.index[(a.status == "stable") & (b.loc[a.index].status == "stable")]
 dofs = ["rms_z", "rms_phi", "rms_theta", "rms_psi"]
 rel = (a.loc[both, dofs] - b.loc[both, dofs]) / b.loc[both, dofs]
-print(f"{len(both)} of {len(a)} flights stable under both laws; status agreement: "
-      f"{(a.status == b.loc[a.index].status).mean():.0%}")
+print(
+    f"{len(both)} of {len(a)} flights stable under both laws; status agreement: "
+    f"{(a.status == b.loc[a.index].status).mean():.0%}"
+)
 rel.describe().loc[["mean", "50%", "min", "max"]]
 
 # %%
@@ -181,8 +209,9 @@ stable.groupby("controller", sort=False)[dofs].median()
 
 # %%
 for metric in dofs:
-    fig = plots.rms_distribution(base, metric, by="controller", kind="violin",
-                                 title=f"claim (f): {plots.label(metric)}")  # fmt: skip
+    fig = plots.rms_distribution(
+        base, metric, by="controller", kind="violin", title=f"claim (f): {plots.label(metric)}"
+    )
     plots.save(fig, FIGURES / f"pid_vs_mfsmc_{metric}_violin", ["png"])
 fig
 

@@ -20,8 +20,8 @@
 #
 # The same from the command line:
 #
-#     mfsmc-jax sweep sweeps/quick.toml --out out/sweeps/quick
-#     mfsmc-jax plot out/sweeps/quick
+#     mfsmc-jax sweep sweeps/quick.toml --out out/quick
+#     mfsmc-jax plot out/quick
 #
 # This file is a [jupytext](https://jupytext.readthedocs.io) percent-format notebook: open it in
 # Jupyter with `pip install -e '.[notebooks]'` (it opens as a notebook), or run it as a script.
@@ -34,8 +34,9 @@ import os
 from pathlib import Path
 
 import mfsmc_jax
-from mfsmc_jax import plots, results, sweep
+from mfsmc_jax import plotting as plots
 from mfsmc_jax.cli import enable_compilation_cache
+from mfsmc_jax.engine import results, sweep
 
 
 def repo_root() -> Path:

@@ -130,8 +130,7 @@ def _block(name, A, B, C, D, inputs, outputs, states=None) -> Block:
 def _static(name, gains: dict[str, float], output: str) -> Block:
     """``output = sum(gain * signal)``, no state."""
     ins = tuple(gains)
-    return _block(name, [], np.zeros((0, len(ins))), np.zeros((1, 0)), [list(gains.values())],
-                  ins, (output,))  # fmt: skip
+    return _block(name, [], np.zeros((0, len(ins))), np.zeros((1, 0)), [list(gains.values())], ins, (output,))
 
 
 def _series(first, second):
@@ -233,8 +232,9 @@ def _close(blocks: Sequence[Block], external: Sequence[str], outputs: Sequence[s
     B_cl = B @ (M @ Dy + N)
     rows = [index[o] for o in outputs]
     states = [s for b in blocks for s in b.states]
-    return control.ss(A_cl, B_cl, Cy[rows], Dy[rows], inputs=list(external),
-                      outputs=list(outputs), states=states)  # fmt: skip
+    return control.ss(
+        A_cl, B_cl, Cy[rows], Dy[rows], inputs=list(external), outputs=list(outputs), states=states
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -284,18 +284,34 @@ def _check(law, extrapolation):
         raise ValueError(f"unknown extrapolation {extrapolation!r}")
 
 
-def _blocks(law, lam, params, pade_order, *, estimator=True, drag=True, derivative_filter=True,
-            extrapolation="pade", control_rate=CONTROL_RATE):  # fmt: skip
+def _blocks(
+    law,
+    lam,
+    params,
+    pade_order,
+    *,
+    estimator=True,
+    drag=True,
+    derivative_filter=True,
+    extrapolation="pade",
+    control_rate=CONTROL_RATE,
+):
     """Every block of the loop except the input delay; the rotor lag's input is signal ``v``."""
     _check(law, extrapolation)
     r = roll_values(params)
     bl = [
-        _block("rotor", [[-1 / r.tau]], [[1 / r.tau]], [[1.0]], [[0.0]], ("v",), ("U2",),
-               ("U2",)),
-        _block("body", [[0, 1], [0, 0]], [[0, 0], [1 / r.Ix, 1 / r.Ix]],
-               [[1, 0], [0, 1], [0, 0]], [[0, 0], [0, 0], [1 / r.Ix, 1 / r.Ix]],
-               ("U2", "w"), ("phi", "phid", "phidd"), ("phi", "phid")),
-    ]  # fmt: skip
+        _block("rotor", [[-1 / r.tau]], [[1 / r.tau]], [[1.0]], [[0.0]], ("v",), ("U2",), ("U2",)),
+        _block(
+            "body",
+            [[0, 1], [0, 0]],
+            [[0, 0], [1 / r.Ix, 1 / r.Ix]],
+            [[1, 0], [0, 1], [0, 0]],
+            [[0, 0], [0, 0], [1 / r.Ix, 1 / r.Ix]],
+            ("U2", "w"),
+            ("phi", "phid", "phidd"),
+            ("phi", "phid"),
+        ),
+    ]
     if estimator:
         if not drag:  # ideal inclinometer: the limit kt/m -> infinity of the drag lag
             bl.append(_static("acc", {"phi": 1.0}, "phi_acc"))
@@ -303,8 +319,7 @@ def _blocks(law, lam, params, pade_order, *, estimator=True, drag=True, derivati
             bl.append(_static("acc", {"phi": 0.0}, "phi_acc"))
         else:  # y'' = -g phi - c y',  phi_acc = -(c/g) y'  (g drops out of phi_acc/phi)
             g = 9.81
-            bl.append(_block("acc", [[-r.c]], [[-g]], [[-r.c / g]], [[0.0]], ("phi",),
-                             ("phi_acc",), ("vy",)))  # fmt: skip
+            bl.append(_block("acc", [[-r.c]], [[-g]], [[-r.c / g]], [[0.0]], ("phi",), ("phi_acc",), ("vy",)))
         # e = phi_hat - phi, cf e' = phi_acc - phi - e; outputs phi_hat and its rate
         bl.append(
             _block(
@@ -319,8 +334,18 @@ def _blocks(law, lam, params, pade_order, *, estimator=True, drag=True, derivati
             )
         )
         # filtered derivative of the gyro: ta q' = phid - q, phidd_hat = (phid - q)/ta
-        bl.append(_block("angacc", [[-1 / r.ta]], [[1 / r.ta]], [[-1 / r.ta]], [[1 / r.ta]],
-                         ("phid",), ("phidd_hat",), ("angacc",)))  # fmt: skip
+        bl.append(
+            _block(
+                "angacc",
+                [[-1 / r.ta]],
+                [[1 / r.ta]],
+                [[-1 / r.ta]],
+                [[1 / r.ta]],
+                ("phid",),
+                ("phidd_hat",),
+                ("angacc",),
+            )
+        )
     else:  # perfect feedback (SimConfig.feedback = "true"): true angle, rate, acceleration
         bl.append(_static("est_phi", {"phi": 1.0}, "phi_hat"))
         bl.append(_static("est_rate", {"phid": 1.0}, "phi_hat_dot"))
@@ -384,8 +409,7 @@ def _blocks(law, lam, params, pade_order, *, estimator=True, drag=True, derivati
     return bl
 
 
-def roll_loop(law: str, delay: float, lam: float = 1.0, params=None, pade_order: int = 10,
-              **options):  # fmt: skip
+def roll_loop(law: str, delay: float, lam: float = 1.0, params=None, pade_order: int = 10, **options):
     """Closed-loop state-space model (control.StateSpace) of the roll axis.
 
     Input ``w``: disturbance roll moment [N m] added to ``U2``. Outputs: ``phi`` [rad],
@@ -422,8 +446,7 @@ def open_loop(law: str, lam: float = 1.0, params=None, pade_order: int = 10, **o
     of ``control.stability_margins``). The model delay of the sliding laws stays a Pade.
     """
     H = _close(_blocks(law, lam, params, pade_order, **options), ["v", "w"], ["u"])
-    return control.ss(H.A, H.B[:, :1], -H.C, -H.D[:, :1], inputs=["v"], outputs=["-u"],
-                      states=H.state_labels)  # fmt: skip
+    return control.ss(H.A, H.B[:, :1], -H.C, -H.D[:, :1], inputs=["v"], outputs=["-u"], states=H.state_labels)
 
 
 def loop_response(law: str, w, lam: float = 1.0, params=None, **options):
@@ -454,7 +477,7 @@ def loop_transfer(
         pid:    u = -(kp + ki/s + kd s/(tau_d s + 1)) phi_hat
         mfsmc:  u = -(phidd_hat + 2 lam s phi + lam^2 phi_hat) / (b_hat (1 - E G_m)),
                 G_m = e^{-s d_m}/(tau_m s + 1),  E = 1 | 2 - e^{-sT} | 1 + T s
-    """  # fmt: skip
+    """
     _check(law, extrapolation)
     r = roll_values(params)
     s = np.asarray(s, complex)
@@ -523,8 +546,7 @@ def closed_loop_poles(law, delay, lam=1.0, params=None, pade_order=10, **options
     return np.linalg.eigvals(roll_loop(law, delay, lam, params, pade_order, **options).A)
 
 
-def dominant_mode(law, delay, lam=1.0, params=None, pade_order=10,
-                  **options) -> tuple[float, float]:  # fmt: skip
+def dominant_mode(law, delay, lam=1.0, params=None, pade_order=10, **options) -> tuple[float, float]:
     """(growth rate [1/s] = max real part of the closed-loop poles, frequency [Hz] of that pole)
 
     The Pade poles themselves are stable and fast (``|p| >~ order/d``); the rightmost pole is
@@ -535,8 +557,9 @@ def dominant_mode(law, delay, lam=1.0, params=None, pade_order=10,
     return float(p[k].real), float(abs(p[k].imag) / (2 * math.pi))
 
 
-def delay_margin(law, lam=1.0, params=None, lo=0.0, hi=0.5, tol=1e-4, *, pade_order=10,
-                 n_scan=100, **options) -> float:  # fmt: skip
+def delay_margin(
+    law, lam=1.0, params=None, lo=0.0, hi=0.5, tol=1e-4, *, pade_order=10, n_scan=100, **options
+) -> float:
     """Smallest input delay in [lo, hi] at which the loop becomes unstable (bisection on the
     dominant growth rate, after a coarse scan for the first sign change); nan if none.
 

@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 
 from mfsmc_jax import cli
-from mfsmc_jax.figures import flight_figure
+from mfsmc_jax.plotting.flights import flight_figure
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_TOML = REPO / "sweeps" / "default.toml"
@@ -29,14 +29,15 @@ TRACE_EVERY = 4
 STATES = ("x", "y", "z", "phi", "theta", "psi", "xd", "yd", "zd", "phid", "thetad", "psid")
 DOFS = ("z", "phi", "theta", "psi")
 REQUIRED_COLUMNS = (
-    ("t",) + STATES
+    ("t",)
+    + STATES
     + tuple(f"{d}{s}_est" for d in DOFS for s in ("", "d", "dd"))
     + tuple(f"{d}_ref" for d in DOFS)
     + ("U1", "U2", "U3", "U4")
-)  # fmt: skip
-CORE_METRICS = [n for names in (
-    [f"{p}_{d}" for d in DOFS] for p in ("rms", "rms_est", "max", "final")
-) for n in names] + ["effort_U1", "effort_U2", "effort_U3", "effort_U4", "sat_frac"]  # fmt: skip
+)
+CORE_METRICS = [
+    n for names in ([f"{p}_{d}" for d in DOFS] for p in ("rms", "rms_est", "max", "final")) for n in names
+] + ["effort_U1", "effort_U2", "effort_U3", "effort_U4", "sat_frac"]
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +46,19 @@ def flight(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("cli")
     out, cache = tmp / "out", tmp / "cache"
     env = {**os.environ, "MFSMC_JAX_CACHE": str(cache)}
-    argv = [sys.executable, "-m", "mfsmc_jax.cli", "simulate", str(DEFAULT_TOML),
-            "--set", f"duration={DURATION:g}", "--out", str(out), "--seed", "0"]  # fmt: skip
+    argv = [
+        sys.executable,
+        "-m",
+        "mfsmc_jax.cli",
+        "simulate",
+        str(DEFAULT_TOML),
+        "--set",
+        f"duration={DURATION:g}",
+        "--out",
+        str(out),
+        "--seed",
+        "0",
+    ]
     proc = subprocess.run(argv, cwd=tmp, env=env, capture_output=True, text=True, timeout=600)
     return proc, out, cache
 
@@ -86,7 +98,7 @@ def test_metrics_json_is_finite_and_matches_the_printed_table(flight):
             if line is None:  # rows of NaN only are not printed
                 assert all(metrics[f] is None for f in fields), label
                 continue
-            printed.update(zip(fields, line[cli.LABEL_WIDTH:].split()))
+            printed.update(zip(fields, line[cli.LABEL_WIDTH :].split()))
     for name in CORE_METRICS:
         assert float(printed[name]) == pytest.approx(metrics[name], rel=1e-5, abs=1e-12), name
     assert printed["diverged"] == "no"
@@ -156,8 +168,17 @@ def test_malformed_toml_names_file_and_line(tmp_path, capsys):
 
 
 def test_mistake_in_a_real_process_has_no_traceback(tmp_path):
-    argv = [sys.executable, "-m", "mfsmc_jax.cli", "simulate", str(DEFAULT_TOML),
-            "--set", "delay.input=-1", "--out", str(tmp_path)]  # fmt: skip
+    argv = [
+        sys.executable,
+        "-m",
+        "mfsmc_jax.cli",
+        "simulate",
+        str(DEFAULT_TOML),
+        "--set",
+        "delay.input=-1",
+        "--out",
+        str(tmp_path),
+    ]
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.startswith("error: --set delay.input = -1: out of range")

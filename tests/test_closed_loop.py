@@ -75,10 +75,14 @@ def batch4(flight_config):
     after_first = mj.simulate_batch._cache_size()
     # new values of every kind (seeds, delays, biases, gains): must not compile again
     other = [
-        _set(p, delay__input=0.001 * (i + 1), pid__phi__kp=p.pid.phi.kp * 1.1,
-             sensors__gyro_bias_theta=-0.005 * i)
+        _set(
+            p,
+            delay__input=0.001 * (i + 1),
+            pid__phi__kp=p.pid.phi.kp * 1.1,
+            sensors__gyro_bias_theta=-0.005 * i,
+        )
         for i, (p, _) in enumerate(FLIGHTS)
-    ]  # fmt: skip
+    ]
     mj.simulate_batch(_stack(other), _keys([11, 12, 13, 14]), flight_config)
     after_second = mj.simulate_batch._cache_size()
     return _as_dict(first), (before, after_first, after_second)
@@ -107,8 +111,7 @@ def test_batched_flights_match_single_flights(batch4, fly):
             if a.dtype == bool:
                 assert a == b, name
             else:
-                np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-4, equal_nan=True,
-                                           err_msg=name)  # fmt: skip
+                np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-4, equal_nan=True, err_msg=name)
     # and the flights are distinguishable at that tolerance
     assert abs(batch["rms_phi"][0] - batch["rms_phi"][1]) > 1e-3 * batch["rms_phi"][0]
 
@@ -125,7 +128,8 @@ def test_same_seed_same_numbers_whatever_the_batch_position_or_size(batch4, flig
         for name, v in _as_dict(shuffled, j).items():
             np.testing.assert_array_equal(v, batch[name][i], err_msg=name)
     pair = mj.simulate_batch(
-        _stack([FLIGHTS[i][0] for i in (1, 3)]), _keys([FLIGHTS[i][1] for i in (1, 3)]),
+        _stack([FLIGHTS[i][0] for i in (1, 3)]),
+        _keys([FLIGHTS[i][1] for i in (1, 3)]),
         flight_config,
     )
     for j, i in enumerate((1, 3)):
@@ -136,11 +140,33 @@ def test_same_seed_same_numbers_whatever_the_batch_position_or_size(batch4, flig
 def test_ideal_hover_stays_on_the_reference(fly):
     """No noise, no bias, no delay, started in trim: nothing moves, true or estimated (measured:
     exactly zero in float32; asserted below 1e-6)."""
-    p = _hover(sensors__noise_scale=0.0, sensors__gyro_bias_phi=0.0, sensors__gyro_bias_theta=0.0,
-               sensors__gyro_bias_psi=0.0, delay__input=0.0)  # fmt: skip
+    p = _hover(
+        sensors__noise_scale=0.0,
+        sensors__gyro_bias_phi=0.0,
+        sensors__gyro_bias_theta=0.0,
+        sensors__gyro_bias_psi=0.0,
+        delay__input=0.0,
+    )
     m, c = fly(p, 0)
-    for name in ("x", "y", "phi", "theta", "psi", "xd", "yd", "zd", "phid", "thetad", "psid",
-                 "phi_est", "theta_est", "psi_est", "zd_est", "zdd_est", "phidd_est"):  # fmt: skip
+    for name in (
+        "x",
+        "y",
+        "phi",
+        "theta",
+        "psi",
+        "xd",
+        "yd",
+        "zd",
+        "phid",
+        "thetad",
+        "psid",
+        "phi_est",
+        "theta_est",
+        "psi_est",
+        "zd_est",
+        "zdd_est",
+        "phidd_est",
+    ):
         assert np.max(np.abs(c[name])) < 1e-6, name
     assert np.max(np.abs(c["z"] - 1.0)) < 1e-6
     assert np.max(np.abs(c["z_est"] - 1.0)) < 1e-6
@@ -241,8 +267,7 @@ def test_divergence_is_data_not_an_exception(flight_config, batch4):
     blow_up = _set(BASE, initial__phid=1e19, metrics__rate_limit=1e38)
     flights = [healthy[0], (absurd, 21), healthy[1], (blow_up, 22)]
     got = _as_dict(
-        mj.simulate_batch(_stack([p for p, _ in flights]), _keys([s for _, s in flights]),
-                          flight_config)  # fmt: skip
+        mj.simulate_batch(_stack([p for p, _ in flights]), _keys([s for _, s in flights]), flight_config)
     )
     np.testing.assert_array_equal(got["diverged"], [False, True, False, True])
     assert np.isinf(got["t_fail"][0]) and np.isinf(got["t_fail"][2])

@@ -1,4 +1,4 @@
-"""Scenario loading and validation: good input applies, every mistake is named (config.py)."""
+"""Scenario loading and validation: good input applies, every mistake is named (mfsmc_jax.config)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from pathlib import Path
 import pytest
 
 from mfsmc_jax.config import (
-    MAX_SMD_ORDER,
     ConfigError,
     check_consistency,
     load_scenario,
@@ -18,6 +17,7 @@ from mfsmc_jax.config import (
     validate_value,
 )
 from mfsmc_jax.params import (
+    MAX_SMD_ORDER,
     SimConfig,
     Step,
     default_params,
@@ -86,7 +86,9 @@ def test_component_array_replaces_the_whole_tuple():
 
 
 def test_file_tables_and_later_overrides(tmp_path):
-    path = write(tmp_path, """
+    path = write(
+        tmp_path,
+        """
 duration = 4
 [delay]
 input = 0.005
@@ -95,7 +97,8 @@ kp = 0.03
 [trajectory.theta]
 base = 0.02
 sines = [{ t0 = 1, t1 = 3, amp = 0.1, freq = 0.5 }]
-""")
+""",
+    )
     params, config = load_scenario(path, ["delay.input=0.004"])
     assert config.duration == 4.0
     assert params.delay.input == 0.004  # the override comes after the file
@@ -139,7 +142,7 @@ def test_check_consistency_on_built_params():
 
 
 def test_max_smd_order_matches_the_differentiator_gains():
-    from mfsmc_jax.estimator import LEVANT_GAINS
+    from mfsmc_jax.flight.estimator import LEVANT_GAINS
 
     assert MAX_SMD_ORDER == len(LEVANT_GAINS) - 1
 
@@ -169,22 +172,28 @@ BAD_OVERRIDES = [
     (["sensors.gyro_rate=0"], ["sensors.gyro_rate", "0", "out of range", "(0, inf)"]),
     (["actuator.tau=-0.1"], ["actuator.tau", "-0.1", "out of range", "(0, inf)"]),
     (["delay.input=0.05"], ["delay.input", "0.05", "max_delay = 0.02", "delay.input <= max_delay"]),
-    (["sensors.sonar_rate=500"], ["sensors.sonar_rate", "500", "control_rate = 400",
-                                  "<= control_rate"]),  # fmt: skip
-    (["metrics.eval_start=3", "metrics.eval_end=3"],
-     ["metrics.eval_start", "3", "metrics.eval_end = 3", "eval_start < metrics.eval_end"]),
+    (["sensors.sonar_rate=500"], ["sensors.sonar_rate", "500", "control_rate = 400", "<= control_rate"]),
+    (
+        ["metrics.eval_start=3", "metrics.eval_end=3"],
+        ["metrics.eval_start", "3", "metrics.eval_end = 3", "eval_start < metrics.eval_end"],
+    ),
     (["metrics.eval_start=12"], ["metrics.eval_start", "12", "duration"]),
     (["controller=pidd"], ["controller", '"pidd"', "did you mean 'pid'", "allowed: pid"]),
     (["controller=1"], ["controller", "1", "wrong type", "a string: pid"]),
-    (["trajectory.z.steps=[{t0=1}]"], ["trajectory.z.steps.0", "t0 = 1", "missing duration, amp",
-                                       "t0, duration, amp"]),  # fmt: skip
-    (["trajectory.z.steps=[{t0=1, duration=1, amp=1, width=2}]"],
-     ["trajectory.z.steps.0.width", "2", "unknown key 'width'", "allowed: t0, duration, amp"]),
-    (["trajectory.z.steps=[{t0=1, duration=0, amp=1}]"],
-     ["trajectory.z.steps.0.duration", "0", "out of range", "(0, inf)"]),
+    (
+        ["trajectory.z.steps=[{t0=1}]"],
+        ["trajectory.z.steps.0", "t0 = 1", "missing duration, amp", "t0, duration, amp"],
+    ),
+    (
+        ["trajectory.z.steps=[{t0=1, duration=1, amp=1, width=2}]"],
+        ["trajectory.z.steps.0.width", "2", "unknown key 'width'", "allowed: t0, duration, amp"],
+    ),
+    (
+        ["trajectory.z.steps=[{t0=1, duration=0, amp=1}]"],
+        ["trajectory.z.steps.0.duration", "0", "out of range", "(0, inf)"],
+    ),
     (["trajectory.z.steps.7.amp=1"], ["trajectory.z.steps.7.amp", "no entry '7'", "0..1"]),
-    (["trajectory.psi.ramps=[{t0=3, t1=2, rate=0.1}]"], ["trajectory.psi.ramps.0.t1", "2",
-                                                         "t1 > t0"]),  # fmt: skip
+    (["trajectory.psi.ramps=[{t0=3, t1=2, rate=0.1}]"], ["trajectory.psi.ramps.0.t1", "2", "t1 > t0"]),
     (["plant=3"], ["plant", "3", "wrong type", "a table [plant] with keys mass"]),
     (["plant.mass.x=1"], ["plant.mass.x", "single number"]),
     (["duration=0.001"], ["duration", "0.001", "control tick", "duration >= 0.00125"]),

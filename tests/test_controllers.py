@@ -24,10 +24,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mfsmc_jax import closed_loop, controllers, plant
-from mfsmc_jax.closed_loop import simulate_batch
+from mfsmc_jax import controllers
 from mfsmc_jax.controllers import LAWS, sliding
 from mfsmc_jax.controllers.mfsmc import f_hat
+from mfsmc_jax.flight import closed_loop, plant
+from mfsmc_jax.flight.closed_loop import simulate_batch
+from mfsmc_jax.flight.plant import PlantState, Rotors
+from mfsmc_jax.flight.trajectory import reference
 from mfsmc_jax.params import (
     SimConfig,
     default_params,
@@ -37,8 +40,6 @@ from mfsmc_jax.params import (
     pid_design,
     replace_path,
 )
-from mfsmc_jax.plant import PlantState, Rotors
-from mfsmc_jax.trajectory import reference
 
 SEED = 0  # every PRNG key below derives from it
 DOFS = ("z", "phi", "theta", "psi")
@@ -262,9 +263,7 @@ def test_f_hat_is_true_drift():
         ((Iz - Ix) * s.phid * s.psid - qp.kr * s.thetad * jnp.abs(s.thetad)) / Iy,
         ((Ix - Iy) * s.phid * s.thetad - qp.kr * s.psid * jnp.abs(s.psid)) / Iz,
     )
-    for dof, b_nom, b, a, ui, f in zip(
-        DOFS, sliding.nominal_input_gains(est, model), b_true, xdd, u, f_true
-    ):
+    for dof, b_nom, b, a, ui, f in zip(DOFS, sliding.nominal_input_gains(est, model), b_true, xdd, u, f_true):
         b_hat, beta = sliding.gain_bounds(b_nom, model.uncertainty)
         assert float(beta) == 1.0
         np.testing.assert_allclose(b_hat, b + 0.0 * s.z, rtol=4 * EPS32, err_msg=dof)

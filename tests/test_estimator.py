@@ -16,10 +16,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mfsmc_jax import estimator
-from mfsmc_jax.params import EstimatorParams
-from mfsmc_jax.plant import PlantState
-from mfsmc_jax.sensors import Measurement
+from mfsmc_jax.flight import estimator
+from mfsmc_jax.flight.plant import PlantState
+from mfsmc_jax.flight.sensors import Measurement
+from mfsmc_jax.params import EstimatorParams, SimConfig, default_params
 
 DT = 1.0 / 400.0
 G = 9.81
@@ -28,10 +28,15 @@ EP = EstimatorParams()
 
 def _measurement(gyro=(0.0, 0.0, 0.0), phi=0.0, theta=0.0, psi=0.0, sonar=1.0) -> Measurement:
     """Held sensor outputs of a vehicle at rest at the given attitude (specific force g up)."""
-    f = G * np.array([-math.sin(theta), math.sin(phi) * math.cos(theta),
-                      math.cos(phi) * math.cos(theta)])  # fmt: skip
+    f = G * np.array([-math.sin(theta), math.sin(phi) * math.cos(theta), math.cos(phi) * math.cos(theta)])
     v = (*gyro, *f, psi, sonar)
     return Measurement(*(jnp.asarray(a) for a in v))  # float32, or float64 under x64
+
+
+def _init(state: PlantState, m0: Measurement, order: int = 2) -> estimator.EstimatorState:
+    """The estimator started on ``state`` with the readings ``m0``."""
+    start = estimator.EstimatorStart(state, m0)
+    return estimator.init(start, default_params(), SimConfig(smd_order=order))
 
 
 def _true_state(z=1.0, phi=0.0, theta=0.0, psi=0.0) -> PlantState:
@@ -43,8 +48,10 @@ def _true_state(z=1.0, phi=0.0, theta=0.0, psi=0.0) -> PlantState:
 def _run(st0, meas_of_k, ep, n):
     """estimator.step over n ticks; ``meas_of_k`` is a Measurement of arrays (n,) per field."""
 
+    params, config = default_params()._replace(estimator=ep), SimConfig(control_rate=1.0 / DT)
+
     def tick(st, m):
-        est, st = estimator.step(st, m, ep, DT)
+        est, st = estimator.step(st, m, params, config)
         return st, est
 
     return jax.lax.scan(tick, st0, meas_of_k)[1]
@@ -71,7 +78,7 @@ def test_complementary_filter_settles_tau_b_above_a_constant_angle(dtype, reques
     angles = (0.1, -0.05, 0.3)
     bias = (0.01, -0.02, 0.005)
     m0 = _measurement(gyro=bias, phi=angles[0], theta=angles[1], psi=angles[2])
-    st0 = estimator.init(_true_state(phi=angles[0], theta=angles[1], psi=angles[2]), 2, m0)
+    st0 = _init(_true_state(phi=angles[0], theta=angles[1], psi=angles[2]), m0, order=2)
     n = 4000  # 10 s = 10 tau
     est = _run(st0, _constant(m0, n), EP, n)
     tau = EP.cf_tau
@@ -101,7 +108,7 @@ def test_altitude_low_pass_step_response():
     within T / tau (2.5%) of the continuous 1 - exp(-t / tau), and behind it: the backward-Euler
     pole alpha = 1 / (1 + T/tau) is larger than exp(-T/tau)."""
     z0, dz = 1.0, 0.5
-    st0 = estimator.init(_true_state(z=z0), 2, _measurement(sonar=z0))
+    st0 = _init(_true_state(z=z0), _measurement(sonar=z0), order=2)
     n = 400
     est = _run(st0, _constant(_measurement(sonar=z0 + dz), n), EP, n)
     tau = EP.alt_tau
@@ -126,7 +133,7 @@ def test_angular_acceleration_of_a_gyro_ramp():
     meas = _constant(m0, n)._replace(
         gyro_phi=jnp.asarray(gyro, jnp.float32), gyro_theta=jnp.asarray(2 * b - gyro, jnp.float32)
     )
-    st0 = estimator.init(_true_state(), 2, m0)
+    st0 = _init(_true_state(), m0, order=2)
     est = _run(st0, meas, EP, n)
     alpha = EP.angacc_tau / (EP.angacc_tau + DT)
     expected = c * (1 - alpha**k)
@@ -172,9 +179,7 @@ def test_levant_differentiator_accuracy_and_order(order, x64):
     amp, w = 1.0, 2.0
     L = 2.0 * amp * w ** (order + 1)
     Ts = np.array([4e-3, 2e-3, 1e-3, 5e-4])
-    errs = np.stack(
-        [np.asarray(_smd_errors(T, L, int(round(20.0 / T)), amp, w, order=order)) for T in Ts]
-    )
+    errs = np.stack([np.asarray(_smd_errors(T, L, int(round(20.0 / T)), amp, w, order=order)) for T in Ts])
     for i in range(order + 1):
         expected = order + 1 - i
         mu = errs[:, i] / (L * Ts**expected)

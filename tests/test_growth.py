@@ -1,5 +1,5 @@
-"""The envelope growth estimate of mfsmc_jax.metrics and the growth-aware classes of
-mfsmc_jax.stability, on signals whose growth rate is known analytically, and on closed-loop
+"""The envelope growth estimate of mfsmc_jax.flight.metrics and the growth-aware classes of
+mfsmc_jax.analysis.stability, on signals whose growth rate is known analytically, and on closed-loop
 flights against the independent python-control model of the roll loop."""
 
 from __future__ import annotations
@@ -13,13 +13,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mfsmc_jax import metrics, stability
+from mfsmc_jax.analysis import stability
+from mfsmc_jax.flight import metrics
 from mfsmc_jax.params import MetricParams
 
 DT = 1.0 / 400.0
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _estimator(duration: float):
     """A jitted ``(sigma, freq, offset, amp, phase, moving_until) -> (growth, tail_std, t_limit)``
     of the metrics' growth accumulators fed ``e = offset + amp e^{sigma t} cos(2 pi f t + phase)``
@@ -34,8 +35,9 @@ def _estimator(duration: float):
             z = jnp.zeros(())
             errs = (e,) * 4
             moving = (t < moving_until,) * 4
-            sig = metrics.TickSignals(t, errs, errs, (z,) * 4, (z,) * 4, jnp.zeros((), bool),
-                                      (z,) * 4, (z,) * 4, moving)  # fmt: skip
+            sig = metrics.TickSignals(
+                t, errs, errs, (z,) * 4, (z,) * 4, jnp.zeros((), bool), (z,) * 4, (z,) * 4, moving
+            )
             return metrics.update(acc, sig, jnp.zeros((), bool), mp, duration, DT), None
 
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
@@ -94,9 +96,17 @@ def test_t_limit_of_a_drift():
             t = k * DT
             e = 0.2 * t  # 4 m at 20 s
             z = jnp.zeros(())
-            sig = metrics.TickSignals(t, (e, z, z, z), (e, z, z, z), (z,) * 4, (z,) * 4,
-                                      jnp.zeros((), bool), (z,) * 4, (z,) * 4,
-                                      (jnp.zeros((), bool),) * 4)  # fmt: skip
+            sig = metrics.TickSignals(
+                t,
+                (e, z, z, z),
+                (e, z, z, z),
+                (z,) * 4,
+                (z,) * 4,
+                jnp.zeros((), bool),
+                (z,) * 4,
+                (z,) * 4,
+                (jnp.zeros((), bool),) * 4,
+            )
             return metrics.update(acc, sig, jnp.zeros((), bool), mp, 20.0, DT), None
 
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
@@ -114,38 +124,60 @@ def test_t_limit_of_a_drift():
 
 
 def _row(**kw):
-    base = {"diverged": False, **{f"osc_{d}": 0.0 for d in stability.DOFS},
-            **{f"growth_{d}": 0.0 for d in stability.DOFS},
-            **{f"tail_std_{d}": 0.0 for d in stability.DOFS},
-            **{f"t_limit_{d}": math.inf for d in stability.DOFS},
-            **{f"tail_frac_{d}": 0.0 for d in stability.DOFS}}  # fmt: skip
+    base = {
+        "diverged": False,
+        **{f"osc_{d}": 0.0 for d in stability.DOFS},
+        **{f"growth_{d}": 0.0 for d in stability.DOFS},
+        **{f"tail_std_{d}": 0.0 for d in stability.DOFS},
+        **{f"t_limit_{d}": math.inf for d in stability.DOFS},
+        **{f"tail_frac_{d}": 0.0 for d in stability.DOFS},
+    }
     base.update(kw)
     return base
 
 
 def test_classes_and_causes_in_order_of_precedence():
     c = stability.Classify()
-    rows = pd.DataFrame([
-        _row(),
-        _row(diverged=True, growth_phi=1.0, tail_std_phi=1.0),
-        _row(growth_phi=0.2, tail_std_phi=0.05, osc_phi=1.0),
-        _row(growth_phi=0.2, tail_std_phi=0.001),  # below the noise floor
-        _row(growth_z=0.04, tail_std_z=1.0),  # below the rate threshold
-        _row(t_limit_z=2.0),
-        _row(osc_theta=0.2),
-        _row(growth_psi=math.nan, tail_std_psi=0.5),
-        _row(tail_frac_z=0.9, osc_z=5.0),  # ends near the 5 m limit, wildly: not merely marginal
-    ])  # fmt: skip
+    rows = pd.DataFrame(
+        [
+            _row(),
+            _row(diverged=True, growth_phi=1.0, tail_std_phi=1.0),
+            _row(growth_phi=0.2, tail_std_phi=0.05, osc_phi=1.0),
+            _row(growth_phi=0.2, tail_std_phi=0.001),  # below the noise floor
+            _row(growth_z=0.04, tail_std_z=1.0),  # below the rate threshold
+            _row(t_limit_z=2.0),
+            _row(osc_theta=0.2),
+            _row(growth_psi=math.nan, tail_std_psi=0.5),
+            _row(tail_frac_z=0.9, osc_z=5.0),  # ends near the 5 m limit, wildly: not merely marginal
+        ]
+    )
     status, cause = stability.classify_causes(rows, c)
-    assert list(status) == ["stable", "unstable", "unstable", "stable", "stable", "unstable",
-                            "marginal", "stable", "unstable"]  # fmt: skip
-    assert list(cause) == ["", "diverged", "growing phi", "", "", "drifting z",
-                           "oscillating theta", "", "drifting z"]  # fmt: skip
+    assert list(status) == [
+        "stable",
+        "unstable",
+        "unstable",
+        "stable",
+        "stable",
+        "unstable",
+        "marginal",
+        "stable",
+        "unstable",
+    ]
+    assert list(cause) == [
+        "",
+        "diverged",
+        "growing phi",
+        "",
+        "",
+        "drifting z",
+        "oscillating theta",
+        "",
+        "drifting z",
+    ]
 
 
 def test_old_tables_without_growth_columns_still_classify():
-    t = pd.DataFrame([{"diverged": False, "osc_z": 0.0, "osc_phi": 0.5, "osc_theta": 0.0,
-                       "osc_psi": 0.0}])  # fmt: skip
+    t = pd.DataFrame([{"diverged": False, "osc_z": 0.0, "osc_phi": 0.5, "osc_theta": 0.0, "osc_psi": 0.0}])
     assert stability.classify(t).iloc[0] == "marginal"
 
 
@@ -157,7 +189,8 @@ def test_majority_ties_go_to_the_worse_class():
 
 
 def test_plots_and_report_use_the_one_tie_rule():
-    from mfsmc_jax import plots, report
+    from mfsmc_jax import plotting as plots
+    from mfsmc_jax import report
 
     t = pd.DataFrame({"a": [1.0, 1.0], "b": [0.0, 0.0], "status": ["stable", "unstable"]})
     assert plots.dominant_status(t, "a", "b").iloc[0, 0] == "unstable"
@@ -222,8 +255,7 @@ def test_streaming_growth_equals_the_direct_numpy_computation():
     from mfsmc_jax.reference_numpy import _growth
 
     sigma, f, c, amp, ph, until, T = 0.12, 0.4, 0.2, 0.01, 0.7, 12.0, 30.0
-    g, tail, t_lim = growth_of(sigma, freq=f, offset=c, amp=amp, phase=ph, moving_until=until,
-                               duration=T)  # fmt: skip
+    g, tail, t_lim = growth_of(sigma, freq=f, offset=c, amp=amp, phase=ph, moving_until=until, duration=T)
     t = np.arange(int(round(T / DT))) * DT
     e = c + amp * np.exp(sigma * t) * np.cos(2 * np.pi * f * t + ph)
     errors = np.repeat(e[:, None, None], 4, axis=1)

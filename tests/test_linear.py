@@ -1,4 +1,4 @@
-"""The loop's linear stability (mfsmc_jax/linear.py): the trim, the structure of the Jacobian,
+"""The loop's linear stability (mfsmc_jax/analysis/linear.py): the trim, the structure of the Jacobian,
 the differentiator's stand-in, and known answers.
 
 Known answers: the PID's attitude poles under ideal conditions against a hand-built discrete
@@ -25,7 +25,8 @@ import pytest
 from scipy.linalg import expm
 
 import mfsmc_jax as mj
-from mfsmc_jax import estimator, linear
+from mfsmc_jax.analysis import linear
+from mfsmc_jax.flight import estimator
 from mfsmc_jax.params import DelayParams, pid_design
 
 GRID = np.round(np.arange(0.0, 0.3 + 1e-9, 0.005), 4)  # input delays [s] of the shared grid
@@ -39,8 +40,7 @@ def _batch(p: mj.Params, n: int) -> mj.Params:
 @cache
 def _grid(law: str) -> dict[str, np.ndarray]:
     """analyse() over GRID for one law (default params, lam = 1), one compile per law."""
-    pb = mj.replace_path(_batch(mj.default_params(), len(GRID)), "delay.input",
-                         GRID.astype(np.float32))  # fmt: skip
+    pb = mj.replace_path(_batch(mj.default_params(), len(GRID)), "delay.input", GRID.astype(np.float32))
     return linear.analyse(pb, mj.SimConfig(controller=law, max_delay=GRID_MAX_DELAY))
 
 
@@ -85,7 +85,7 @@ def test_stand_in_recursion_is_smd_step_and_chains_the_amplitudes(x64):
             return seen[-1][2]
 
         linear.recursive_smd_step(z, f, L, dt, record)
-        for (i, e, sp), (_, _, sp_prev) in zip(seen[1:], seen[:-1]):
+        for (i, e, _), (_, _, sp_prev) in zip(seen[1:], seen[:-1]):
             n = order
             lam = estimator.LEVANT_GAINS[n - i + 1]
             correction_prev = -lam * L ** (1.0 / (n - i + 2)) * sp_prev
@@ -116,8 +116,7 @@ def test_hosm_is_refused_with_the_reason():
 @pytest.fixture(scope="module")
 def full_pid():
     """pid, default config: the default trim and one that needs Newton (true mass +10%)."""
-    pb = mj.replace_path(_batch(mj.default_params(), 2), "plant.mass_scale",
-                         np.array([1.0, 1.1], np.float32))  # fmt: skip
+    pb = mj.replace_path(_batch(mj.default_params(), 2), "plant.mass_scale", np.array([1.0, 1.1], np.float32))
     return linear.monodromy(pb, mj.SimConfig(controller="pid"))
 
 
@@ -125,8 +124,7 @@ def full_pid():
 def full_mfsmc():
     """mfsmc_state, max_delay 0.1 s: at 3 ms and at 60 ms (24 whole ticks > P: the delay line's
     unit-column structure is used)."""
-    pb = mj.replace_path(_batch(mj.default_params(), 2), "delay.input",
-                         np.array([0.003, 0.06], np.float32))  # fmt: skip
+    pb = mj.replace_path(_batch(mj.default_params(), 2), "delay.input", np.array([0.003, 0.06], np.float32))
     return linear.monodromy(pb, mj.SimConfig(controller="mfsmc_state", max_delay=0.1))
 
 
@@ -161,8 +159,10 @@ def test_plain_jacobian_is_nonfinite_from_the_differentiator(full_pid, full_mfsm
     lay = full_mfsmc.layout
     bad = {lay.labels[i] for i in np.nonzero(rows)[0]}
     assert {"est.smd[0]", "est.smd[1]", "plant.zd", "ctrl.act.now.U1"} <= bad
-    print(f"mfsmc_state plain Jacobian: {int((~np.isfinite(full_mfsmc.J_plain[0])).sum())} of "
-          f"{full_mfsmc.J_plain[0].size} entries non-finite")
+    print(
+        f"mfsmc_state plain Jacobian: {int((~np.isfinite(full_mfsmc.J_plain[0])).sum())} of "
+        f"{full_mfsmc.J_plain[0].size} entries non-finite"
+    )
 
 
 def test_smc_trim_offset_and_its_frozen_actuator_model():
@@ -212,8 +212,11 @@ def test_pid_attitude_poles_are_the_pole_placement():
     poles (-1/(4 tau) = -0.833/s, fourfold) split under the discretisation's small extra lag,
     as a fourfold root does (eps^(1/4)), but their centroid stays."""
     p = mj.default_params()
-    p = p._replace(actuator=p.actuator._replace(tau=p.model.tau), delay=DelayParams(0.0),
-                   pid=pid_design(p.model, tau_d=1e-3))  # fmt: skip
+    p = p._replace(
+        actuator=p.actuator._replace(tau=p.model.tau),
+        delay=DelayParams(0.0),
+        pid=pid_design(p.model, tau_d=1e-3),
+    )
     cfg = mj.SimConfig(controller="pid", feedback="true", max_delay=0.0)
     modes = linear.modes(p, cfg)
     cols = linear.analyse(p, cfg, batched=False)
@@ -221,8 +224,14 @@ def test_pid_attitude_poles_are_the_pole_placement():
     z = _pid_discrete_poles(p, dt)
     mu_ref = np.sort_complex(z**P)
     roll = modes[1]
-    assert set(roll.loop_labels) == {"plant.phi", "plant.phid", "plant.U2", "ctrl.phi.integral",
-                                     "ctrl.phi.deriv", "ctrl.phi.y_prev"}  # fmt: skip
+    assert set(roll.loop_labels) == {
+        "plant.phi",
+        "plant.phid",
+        "plant.U2",
+        "ctrl.phi.integral",
+        "ctrl.phi.deriv",
+        "ctrl.phi.y_prev",
+    }
     np.testing.assert_allclose(np.sort_complex(roll.loop), mu_ref, rtol=0, atol=1e-9)
     s = np.log(roll.loop.astype(complex)) / (P * dt)
     slow = s[np.argsort(-s.real)][:4]
@@ -267,9 +276,12 @@ def test_linear_growth_matches_a_noise_free_flight():
     transient). At 0.25 s the altitude loop takes the flight down at ~10 s, so not there."""
     d = 0.21
     p = mj.default_params()
-    p = p._replace(trajectory=mj.hover_trajectory(1.0),
-                   sensors=p.sensors._replace(noise_scale=0.0, gyro_bias_scale=0.0),
-                   delay=DelayParams(d), initial=p.initial._replace(phi=0.05))  # fmt: skip
+    p = p._replace(
+        trajectory=mj.hover_trajectory(1.0),
+        sensors=p.sensors._replace(noise_scale=0.0, gyro_bias_scale=0.0),
+        delay=DelayParams(d),
+        initial=p.initial._replace(phi=0.05),
+    )
     cfg = mj.SimConfig(controller="mfsmc_state", max_delay=GRID_MAX_DELAY, duration=16.0)
     res = mj.simulate_jit(p, jax.random.PRNGKey(0), cfg, trace_every=4)
     cols = mj.trace_columns(res.trace)
@@ -297,7 +309,7 @@ def test_delay_margin_agrees_with_the_python_control_reference(law):
 
 
 def test_sweep_validation_knows_the_laws_the_analysis_serves():
-    """sweep.LINEARISABLE (kept JAX-free for config validation) is linear.SUPPORTED."""
-    from mfsmc_jax import sweep
+    """config.sweep.LINEARISABLE (what config validation allows) is linear.SUPPORTED."""
+    from mfsmc_jax.config import sweep as sweep_config
 
-    assert sweep.LINEARISABLE == linear.SUPPORTED
+    assert sweep_config.LINEARISABLE == linear.SUPPORTED

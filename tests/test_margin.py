@@ -20,8 +20,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mfsmc_jax import cli, margin
+from mfsmc_jax import cli
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.engine import margin
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "sweeps" / "margins.toml"
@@ -220,11 +221,26 @@ def test_no_crossing_row_on_the_same_flights(real_config):
 @pytest.fixture(scope="module")
 def cli_run(real_config, tmp_path_factory):
     """``mfsmc-jax margin`` in-process on the real config (same kernel as the fixtures above)."""
-    import mfsmc_jax.parallel as parallel
+    import mfsmc_jax.engine.parallel as parallel
 
     out = tmp_path_factory.mktemp("cli") / "out"
-    argv = ["margin", str(real_config), "--axis", AXIS, "--lo", str(LO), "--hi", str(HI),
-            "--tol", str(TOL), "--out", str(out), "--devices", "1", "--quiet"]  # fmt: skip
+    argv = [
+        "margin",
+        str(real_config),
+        "--axis",
+        AXIS,
+        "--lo",
+        str(LO),
+        "--hi",
+        str(HI),
+        "--tol",
+        str(TOL),
+        "--out",
+        str(out),
+        "--devices",
+        "1",
+        "--quiet",
+    ]
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(parallel, "use_cpu_devices", lambda n=None: None)
         mp.setattr(cli, "enable_compilation_cache", lambda: None)
@@ -251,13 +267,15 @@ def test_cli_writes_margins_manifest_and_figure(cli_run, real):
     assert manifest["dense_grid_flights"] == real[0].dense_flights
     assert {"jax", "numpy", "mfsmc_jax"} <= set(manifest["versions"])
     assert (out / "margins.png").stat().st_size > 0 and (out / "flights.parquet").exists()
-    assert (f"flights used: {real[1].flights_used} (a dense grid of the same resolution would "
-            f"need {real[0].dense_flights})") in stdout  # fmt: skip
+    assert (
+        f"flights used: {real[1].flights_used} (a dense grid of the same resolution would "
+        f"need {real[0].dense_flights})"
+    ) in stdout
     assert "pid" in stdout and "critical initial.phi" in stdout
 
 
 def test_ctrl_c_exits_130_with_one_line(real_config, tmp_path, monkeypatch, capsys):
-    import mfsmc_jax.parallel as parallel
+    import mfsmc_jax.engine.parallel as parallel
 
     def interrupt(*a, **k):
         raise KeyboardInterrupt
@@ -266,8 +284,22 @@ def test_ctrl_c_exits_130_with_one_line(real_config, tmp_path, monkeypatch, caps
     monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
     monkeypatch.setattr(margin, "run", interrupt)
     out = tmp_path / "out"
-    status = cli.main(["margin", str(real_config), "--axis", AXIS, "--lo", "0", "--hi", "1",
-                       "--out", str(out), "--devices", "1"])  # fmt: skip
+    status = cli.main(
+        [
+            "margin",
+            str(real_config),
+            "--axis",
+            AXIS,
+            "--lo",
+            "0",
+            "--hi",
+            "1",
+            "--out",
+            str(out),
+            "--devices",
+            "1",
+        ]
+    )
     err = capsys.readouterr().err
     assert status == 130
     assert err.strip().splitlines()[-1].startswith("interrupted") and "Traceback" not in err
@@ -279,8 +311,8 @@ def test_ctrl_c_exits_130_with_one_line(real_config, tmp_path, monkeypatch, caps
 
 
 def test_linear_prediction_with_a_stand_in_module(real_config, monkeypatch):
-    """The --linear path on a fake mfsmc_jax.linear whose lin_growth crosses 0 at 0.3."""
-    fake = types.ModuleType("mfsmc_jax.linear")
+    """The --linear path on a fake mfsmc_jax.analysis.linear whose lin_growth crosses 0 at 0.3."""
+    fake = types.ModuleType("mfsmc_jax.analysis.linear")
     seen = []
 
     def analyse(params, config, *, batched=True):
@@ -289,10 +321,10 @@ def test_linear_prediction_with_a_stand_in_module(real_config, monkeypatch):
         return {"lin_growth": phi - 0.3}
 
     fake.analyse = analyse
-    monkeypatch.setitem(sys.modules, "mfsmc_jax.linear", fake)
-    import mfsmc_jax
+    monkeypatch.setitem(sys.modules, "mfsmc_jax.analysis.linear", fake)
+    import mfsmc_jax.analysis
 
-    monkeypatch.setattr(mfsmc_jax, "linear", fake, raising=False)
+    monkeypatch.setattr(mfsmc_jax.analysis, "linear", fake, raising=False)
     search = margin.load(real_config, AXIS, LO, HI, TOL, linear=True)
     runner = margin.LinearRunner(search, search.plans[0])
     res = margin.bisect(runner, 1, LO, HI, TOL)
@@ -304,15 +336,30 @@ def test_linear_with_hosm_fails_before_anything_runs(tmp_path, capsys):
     path = tmp_path / "hosm.toml"
     path.write_text('[sweep]\ncontrollers = ["pid", "hosm"]\nseeds = 1\n')
     out = tmp_path / "out"
-    status = cli.main(["margin", str(path), "--axis", "delay.input", "--lo", "0", "--hi", "0.01",
-                       "--out", str(out), "--linear"])  # fmt: skip
+    status = cli.main(
+        [
+            "margin",
+            str(path),
+            "--axis",
+            "delay.input",
+            "--lo",
+            "0",
+            "--hi",
+            "0.01",
+            "--out",
+            str(out),
+            "--linear",
+        ]
+    )
     lines = capsys.readouterr().err.splitlines()
     assert status == 2 and len(lines) == 1 and lines[0].startswith("error: --linear")
     assert "hosm" in lines[0] and not out.exists()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("mfsmc_jax.linear") is None,
-                    reason="mfsmc_jax.linear is not there yet")  # fmt: skip
+@pytest.mark.skipif(
+    importlib.util.find_spec("mfsmc_jax.analysis.linear") is None,
+    reason="mfsmc_jax.analysis.linear is not there yet",
+)
 def test_linear_analysis_serves_the_search(real_config):
     """The real linear analysis: the hover trim has no initial offset, so initial.phi cannot
     move lin_growth and the row has no linear crossing (two analysis calls, one compile)."""
@@ -329,16 +376,32 @@ def test_linear_analysis_serves_the_search(real_config):
 
 
 def test_margin_figure_lines_bars_and_unread_axes(tmp_path):
-    from mfsmc_jax.margin_plot import margin_figure
+    from mfsmc_jax.plotting.margin import margin_figure
 
     lam = [0.5, 1.0, 2.0]
     rows = [
-        dict(controller="pid", **{"mfsmc.lam": np.nan}, critical=0.36, critical_lo=0.35,
-             critical_hi=0.37, crossing="found", lin_critical=0.3),
-        *[dict(controller="mfsmc_state", **{"mfsmc.lam": v}, critical=c, critical_lo=c - 0.01,
-               critical_hi=c + 0.01, crossing=k, lin_critical=c)
-          for v, c, k in zip(lam, [0.2, np.nan, 0.1], ["found", "stable throughout", "found"])],
-    ]  # fmt: skip
+        dict(
+            controller="pid",
+            **{"mfsmc.lam": np.nan},
+            critical=0.36,
+            critical_lo=0.35,
+            critical_hi=0.37,
+            crossing="found",
+            lin_critical=0.3,
+        ),
+        *[
+            dict(
+                controller="mfsmc_state",
+                **{"mfsmc.lam": v},
+                critical=c,
+                critical_lo=c - 0.01,
+                critical_hi=c + 0.01,
+                crossing=k,
+                lin_critical=c,
+            )
+            for v, c, k in zip(lam, [0.2, np.nan, 0.1], ["found", "stable throughout", "found"])
+        ],
+    ]
     table = pd.DataFrame(rows).assign(stable_lo=1.0, stable_hi=0.0, flights=16, lin_crossing="found")
     fig = margin_figure(table, "delay.input", lo=0.0, hi=0.4, title="t")
     assert fig.x == "mfsmc.lam" and fig.margins is table
@@ -370,9 +433,12 @@ BAD = {
     "hi NaN": (dict(hi="nan"), ["--hi", "delay.input = nan", "allowed"]),
     "tol zero": (dict(extra=("--tol", "0")), ["--tol 0", "(0, 0.1)"]),
     "tol too wide": (dict(extra=("--tol", "0.1")), ["--tol 0.1", "(0, 0.1)"]),
-    "axis read by no law": (dict(axis="mfsmc.lam", lo="0.5", hi="2"), ["mfsmc.lam", "none of the controllers", "pid"]),
+    "axis read by no law": (
+        dict(axis="mfsmc.lam", lo="0.5", hi="2"),
+        ["mfsmc.lam", "none of the controllers", "pid"],
+    ),
     "unknown option": (dict(extra=("--resume",)), ["--resume"]),
-}  # fmt: skip
+}
 
 
 @pytest.mark.parametrize("case, words", BAD.values(), ids=BAD.keys())
@@ -402,16 +468,19 @@ def test_non_empty_out_dir_is_refused_and_left_alone(real_config, tmp_path, caps
 
 def test_random_search_axis_is_refused(tmp_path):
     path = tmp_path / "r.toml"
-    path.write_text('[sweep]\ncontrollers = ["pid"]\n[sweep.random]\n'
-                    '"plant.mass_scale" = { uniform = [0.9, 1.1] }\n')  # fmt: skip
+    path.write_text(
+        '[sweep]\ncontrollers = ["pid"]\n[sweep.random]\n"plant.mass_scale" = { uniform = [0.9, 1.1] }\n'
+    )
     with pytest.raises(ConfigError, match="random axis"):
         margin.load(path, "plant.mass_scale", 0.8, 1.2)
 
 
 def test_search_axis_in_the_grid_is_dropped_and_delay_limit_checked(tmp_path):
     path = tmp_path / "g.toml"
-    path.write_text('[sweep]\ncontrollers = ["pid"]\nseeds = 2\n[sweep.grid]\n'
-                    '"delay.input" = [0.0, 0.01]\n"sensors.noise_scale" = [0.0, 1.0]\n')  # fmt: skip
+    path.write_text(
+        '[sweep]\ncontrollers = ["pid"]\nseeds = 2\n[sweep.grid]\n'
+        '"delay.input" = [0.0, 0.01]\n"sensors.noise_scale" = [0.0, 1.0]\n'
+    )
     s = margin.load(path, "delay.input", 0.0, 0.02)
     assert s.other_axes == ("sensors.noise_scale",) and s.n_points == 2
     assert any("dropped from the grid" in n for n in s.notes)

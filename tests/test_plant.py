@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 import mfsmc_jax as mj
-from mfsmc_jax import plant, sensors
+from mfsmc_jax.flight import plant, sensors
+from mfsmc_jax.flight.plant import Inputs, PlantState, Rotors
 from mfsmc_jax.params import ActuatorParams, QuadParams, SensorParams
-from mfsmc_jax.plant import Inputs, PlantState, Rotors
 
 P = QuadParams()
 ACT = ActuatorParams()
@@ -34,8 +34,21 @@ BUF = 10  # delay-line length (SimConfig().buffer_len for max_delay = 20 ms)
 T_HOVER = P.mass * P.g / 4.0
 
 
-def _state(x=0.0, y=0.0, z=1.0, phi=0.0, theta=0.0, psi=0.0, xd=0.0, yd=0.0, zd=0.0,
-           phid=0.0, thetad=0.0, psid=0.0, T=(T_HOVER,) * 4) -> PlantState:  # fmt: skip
+def _state(
+    x=0.0,
+    y=0.0,
+    z=1.0,
+    phi=0.0,
+    theta=0.0,
+    psi=0.0,
+    xd=0.0,
+    yd=0.0,
+    zd=0.0,
+    phid=0.0,
+    thetad=0.0,
+    psid=0.0,
+    T=(T_HOVER,) * 4,
+) -> PlantState:
     v = (x, y, z, phi, theta, psi, xd, yd, zd, phid, thetad, psid, *T)
     return PlantState(*(np.float64(a) for a in v))
 
@@ -61,6 +74,7 @@ def _ode(s: PlantState, cmd: Rotors, p, act) -> PlantState:
 
 def _rk4(s: PlantState, cmd: Rotors, h, p, act) -> PlantState:
     """Textbook RK4 on :func:`_ode`, rotor lag included (not plant.py's exact-lag scheme)."""
+
     def ax(a, k, x):
         return PlantState(*(xi + a * ki for xi, ki in zip(x, k)))
 
@@ -267,8 +281,20 @@ def _fitted_order(hs, errs) -> float:
 T_START = tuple(float(t) for t in plant.unmix(Inputs(3.8, 0.004, -0.004, 0.002), P))
 C_A = tuple(float(t) for t in plant.unmix(Inputs(5.0, 0.03, -0.02, 0.01), P))
 C_B = tuple(float(t) for t in plant.unmix(Inputs(3.0, 0.01, -0.03, 0.004), P))
-MANOEUVRE = dict(x=0.1, y=-0.2, z=1.0, phi=0.3, theta=-0.2, psi=0.1, xd=0.5, yd=-0.3, zd=0.2,
-                 phid=2.0, thetad=-1.5, psid=1.0)  # fmt: skip
+MANOEUVRE = dict(
+    x=0.1,
+    y=-0.2,
+    z=1.0,
+    phi=0.3,
+    theta=-0.2,
+    psi=0.1,
+    xd=0.5,
+    yd=-0.3,
+    zd=0.2,
+    phid=2.0,
+    thetad=-1.5,
+    psid=1.0,
+)
 ORDER_CASES = {
     # name: (rotor start, command, kr, expected order)
     "rates keep their sign": (T_START, C_A, P.kr, 4.0),
@@ -370,8 +396,7 @@ def test_one_substep_is_enough_at_400_hz(default_flight, x64):
     s0 = PlantState(*(np.float64(cols[f][0]) for f in names))
     one = _replay(s0, cmds, params.delay.input, P, ACT, substeps=1)
     ref = _replay_fine(s0, cmds, params.delay.input, 64, P, ACT)
-    err = {f: float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
-           for f, a, b in zip(names, one, ref)}  # fmt: skip
+    err = {f: float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) for f, a, b in zip(names, one, ref)}
 
     # the replay is the flown manoeuvre (closed-loop float32 trace against the float64 replay)
     assert np.max(np.abs(np.asarray(ref.phi[:-1]) - cols["phi"][1:n])) < 1e-3 * np.ptp(cols["phi"])

@@ -15,9 +15,12 @@ import pytest
 from matplotlib.collections import QuadMesh
 from matplotlib.contour import ContourSet
 
-from mfsmc_jax import cli, plots, sweep
+from mfsmc_jax import cli
+from mfsmc_jax import plotting as plots
 from mfsmc_jax.config import ConfigError
-from mfsmc_jax.results import load_results
+from mfsmc_jax.engine import sweep
+from mfsmc_jax.engine.results import load_results
+from mfsmc_jax.plotting.maps import HATCHES
 
 SEED = 20180112
 
@@ -35,8 +38,9 @@ chunk_size = 12
 """
 
 
-def synthetic(fraction, xs, ys, n: int = 10, controllers=("pid", "mfsmc_state"), metric=None,
-              bad: str = "unstable") -> pd.DataFrame:  # fmt: skip
+def synthetic(
+    fraction, xs, ys, n: int = 10, controllers=("pid", "mfsmc_state"), metric=None, bad: str = "unstable"
+) -> pd.DataFrame:
     """A results table with ``round(n * fraction(x, y))`` of the ``n`` seeds of each cell stable.
 
     The others are ``bad``; ``metric(x, y, seed)`` fills ``rms_phi`` (default: a seeded draw).
@@ -50,9 +54,19 @@ def synthetic(fraction, xs, ys, n: int = 10, controllers=("pid", "mfsmc_state"),
                 k = int(round(n * fraction(x, y)))
                 for s in range(n):
                     value = metric(x, y, s) if metric else rng.lognormal(-3.0, 0.5)
-                    rows.append({"controller": c, "flight": flight, "seed": s, "delay.input": x,
-                                 "sensors.noise_scale": y, "status": "stable" if s < k else bad,
-                                 "rms_phi": value, "rms_z": 2 * value, "t_fail": np.inf})  # fmt: skip
+                    rows.append(
+                        {
+                            "controller": c,
+                            "flight": flight,
+                            "seed": s,
+                            "delay.input": x,
+                            "sensors.noise_scale": y,
+                            "status": "stable" if s < k else bad,
+                            "rms_phi": value,
+                            "rms_z": 2 * value,
+                            "t_fail": np.inf,
+                        }
+                    )
                     flight += 1
     return pd.DataFrame(rows)
 
@@ -70,8 +84,12 @@ def figure_texts(fig) -> list[str]:
 
 
 def meshes(fig) -> list[np.ndarray]:
-    return [np.ma.filled(c.get_array().astype(float), np.nan)
-            for ax in fig.axes for c in ax.collections if isinstance(c, QuadMesh)]  # fmt: skip
+    return [
+        np.ma.filled(c.get_array().astype(float), np.nan)
+        for ax in fig.axes
+        for c in ax.collections
+        if isinstance(c, QuadMesh)
+    ]
 
 
 def contour_vertices(fig) -> list[np.ndarray]:
@@ -125,7 +143,7 @@ def test_marginal_cells_are_hatched_as_marginal():
     table = synthetic(lambda x, y: 0.2, XS[:2], YS[:2], n=5, controllers=("pid",), bad="marginal")
     fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
     assert (fig.dominant["pid"].to_numpy() == "marginal").all()
-    assert {p.get_hatch() for p in fig.axes[0].patches} == {plots.HATCHES["marginal"]}
+    assert {p.get_hatch() for p in fig.axes[0].patches} == {HATCHES["marginal"]}
     np.testing.assert_allclose(fig.grids["pid"].to_numpy(), 0.2)
 
 
@@ -176,9 +194,17 @@ def test_random_axis_is_binned():
     rng = np.random.default_rng(SEED)
     n = 400
     mass = rng.uniform(0.8, 1.2, n)
-    table = pd.DataFrame({"controller": "pid", "flight": np.arange(n), "seed": 0,
-                          "plant.mass_scale": mass, "delay.input": np.repeat([0.0, 0.01], n // 2),
-                          "status": np.where(mass < 1.0, "stable", "unstable"), "rms_phi": 0.1})  # fmt: skip
+    table = pd.DataFrame(
+        {
+            "controller": "pid",
+            "flight": np.arange(n),
+            "seed": 0,
+            "plant.mass_scale": mass,
+            "delay.input": np.repeat([0.0, 0.01], n // 2),
+            "status": np.where(mass < 1.0, "stable", "unstable"),
+            "rms_phi": 0.1,
+        }
+    )
     grid = plots.stability_fraction(table, "plant.mass_scale", "delay.input", bins=4)
     np.testing.assert_allclose(grid.columns, [0.85, 0.95, 1.05, 1.15], atol=0.01)
     np.testing.assert_array_equal(grid.to_numpy(), [[1, 1, 0, 0], [1, 1, 0, 0]])
@@ -187,8 +213,9 @@ def test_random_axis_is_binned():
 
 
 def test_rms_map_statistics_over_the_stable_seeds():
-    table = synthetic(lambda x, y: 0.6, XS[:3], YS[:2], n=10,
-                      metric=lambda x, y, s: (1 + x + 10 * y) * (s + 1) * 1e-3)  # fmt: skip
+    table = synthetic(
+        lambda x, y: 0.6, XS[:3], YS[:2], n=10, metric=lambda x, y, s: (1 + x + 10 * y) * (s + 1) * 1e-3
+    )
     stable = table[table.status == "stable"]
     for stat, fn in (("median", np.median), ("p95", lambda v: np.percentile(v, 95))):
         fig = plots.rms_map(table, "delay.input", "sensors.noise_scale", "rms_phi", stat)
@@ -236,16 +263,19 @@ def test_status_bars_fractions():
     np.testing.assert_allclose(fig.fractions.loc["pid"].to_numpy(), [0.25, 0.0, 0.75])
 
 
-@pytest.mark.parametrize("call, key", [
-    (lambda t: plots.stability_map(t, "delay.inpt", "sensors.noise_scale"), "x 'delay.inpt'"),
-    (lambda t: plots.stability_map(t, "delay.input", "nope"), "y 'nope'"),
-    (lambda t: plots.rms_map(t, "delay.input", "sensors.noise_scale", "rms_roll"), "metric 'rms_roll'"),
-    (lambda t: plots.rms_map(t, "delay.input", "sensors.noise_scale", "rms_phi", "p99"), "stat 'p99'"),
-    (lambda t: plots.rms_distribution(t, "rms_foo"), "metric 'rms_foo'"),
-    (lambda t: plots.rms_distribution(t, "rms_phi", by="lam"), "by 'lam'"),
-    (lambda t: plots.rms_distribution(t, "rms_phi", kind="box"), "kind 'box'"),
-    (lambda t: plots.stability_map(t, "delay.input", "sensors.noise_scale", ["smc"]), "controller 'smc'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "call, key",
+    [
+        (lambda t: plots.stability_map(t, "delay.inpt", "sensors.noise_scale"), "x 'delay.inpt'"),
+        (lambda t: plots.stability_map(t, "delay.input", "nope"), "y 'nope'"),
+        (lambda t: plots.rms_map(t, "delay.input", "sensors.noise_scale", "rms_roll"), "metric 'rms_roll'"),
+        (lambda t: plots.rms_map(t, "delay.input", "sensors.noise_scale", "rms_phi", "p99"), "stat 'p99'"),
+        (lambda t: plots.rms_distribution(t, "rms_foo"), "metric 'rms_foo'"),
+        (lambda t: plots.rms_distribution(t, "rms_phi", by="lam"), "by 'lam'"),
+        (lambda t: plots.rms_distribution(t, "rms_phi", kind="box"), "kind 'box'"),
+        (lambda t: plots.stability_map(t, "delay.input", "sensors.noise_scale", ["smc"]), "controller 'smc'"),
+    ],
+)
 def test_missing_axis_or_metric_is_a_clear_error(call, key):
     table = synthetic(lambda x, y: 1.0, XS[:2], YS[:2], n=2)
     with pytest.raises(ConfigError) as e:
@@ -286,26 +316,39 @@ def test_heat_map_equals_the_stable_fraction_of_the_table(tiny):
     fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
     np.testing.assert_allclose(fig.grids["pid"].to_numpy(), count / total)
     np.testing.assert_allclose(meshes(fig)[0], count / total)
-    np.testing.assert_allclose(plots.stability_fraction(table, "delay.input", "sensors.noise_scale"),
-                               count / total)  # fmt: skip
+    np.testing.assert_allclose(
+        plots.stability_fraction(table, "delay.input", "sensors.noise_scale"), count / total
+    )
 
 
 def test_plot_command_writes_the_figures(tiny, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MFSMC_JAX_CACHE", "off")
-    rc = cli.main(["plot", str(tiny), "--metric", "rms_phi", "--format", "png", "svg",
-                   "--flights", "pid:0", "pid:11"])  # fmt: skip
-    assert rc == 0, capsys.readouterr().err
+    rc = cli.main(
+        ["plot", str(tiny), "--metric", "rms_phi", "--format", "png", "svg", "--flights", "pid:0", "pid:11"]
+    )
+    printed = capsys.readouterr()
+    assert rc == 0, printed.err
     figs = tiny / "figures"
     stem = "stability_delay-input_sensors-noise_scale"
-    for name in (stem, "status", "rms_phi_median_delay-input_sensors-noise_scale",
-                 "rms_phi_p95_delay-input_sensors-noise_scale", "rms_phi_violin", "rms_phi_ecdf",
-                 "flights_pid-0_pid-11"):  # fmt: skip
+    # 2 seeds per cell: a 95th percentile of 2 flights is their maximum, so no p95 map, and a note
+    assert not list(figs.glob("rms_phi_p95_*")) and "no p95 maps" in printed.out
+    for name in (
+        stem,
+        "status",
+        "rms_phi_median_delay-input_sensors-noise_scale",
+        "rms_phi_violin",
+        "rms_phi_ecdf",
+        "flights_pid-0_pid-11",
+    ):
         png, svg = figs / f"{name}.png", figs / f"{name}.svg"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
         assert b"<svg" in svg.read_bytes()[:2000], name
     svg = (figs / f"{stem}.svg").read_text()
     assert "input delay [s]" in svg and "fraction of seeds stable" in svg
     assert not list(figs.glob("*.pdf"))
+    page = (tiny / "index.html").read_text()  # one page for the folder, linking every png written
+    for png in figs.glob("*.png"):
+        assert f'src="figures/{png.name}"' in page, png.name
 
 
 def test_time_series_traces_the_chosen_flights(tiny):
@@ -320,16 +363,22 @@ def test_time_series_traces_the_chosen_flights(tiny):
         plots.time_series(tiny, [("pid", 12)])
 
 
-@pytest.mark.parametrize("argv, part", [
-    (["--x", "delay.inpt"], "--x 'delay.inpt': not an axis column of the results; "
-                            "allowed: controller, seed, delay.input, sensors.noise_scale"),
-    (["--x", "delay.input", "--y", "delay.input"], "--y 'delay.input': must differ from --x"),
-    (["--metric", "rms_roll"], "--metric 'rms_roll': not a metric column"),
-    (["--controller", "smc"], "--controller 'smc': not a controller of this sweep; allowed: pid"),
-    (["--flights", "pid-3"], "--flights 'pid-3': allowed: LAW:ID"),
-    (["--flights", "pid:99"], "--flights 'pid:99': no flight 99 of pid; allowed: 0..11"),
-    (["--format", "jpg"], "--format 'jpg': not a figure format; allowed: png, pdf, svg"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, part",
+    [
+        (
+            ["--x", "delay.inpt"],
+            "--x 'delay.inpt': not an axis column of the results; "
+            "allowed: controller, seed, delay.input, sensors.noise_scale",
+        ),
+        (["--x", "delay.input", "--y", "delay.input"], "--y 'delay.input': must differ from --x"),
+        (["--metric", "rms_roll"], "--metric 'rms_roll': not a metric column"),
+        (["--controller", "smc"], "--controller 'smc': not a controller of this sweep; allowed: pid"),
+        (["--flights", "pid-3"], "--flights 'pid-3': allowed: LAW:ID"),
+        (["--flights", "pid:99"], "--flights 'pid:99': no flight 99 of pid; allowed: 0..11"),
+        (["--format", "jpg"], "--format 'jpg': not a figure format; allowed: png, pdf, svg"),
+    ],
+)
 def test_plot_command_mistakes_exit_2(tiny, argv, part, capsys):
     assert cli.main(["plot", str(tiny), *argv]) == 2
     err = capsys.readouterr().err
@@ -349,13 +398,16 @@ def _synthetic_dir(path, grid: list[str]) -> None:
     (path / "manifest.json").write_text(json.dumps(manifest))
 
 
-@pytest.mark.parametrize("grid, x, stem", [
-    (["delay.input", "sensors.noise_scale"], [], "stability_delay-input_sensors-noise_scale"),
-    (["sensors.noise_scale", "delay.input"], [], "stability_sensors-noise_scale_delay-input"),
-    (["delay.input"], [], "stability_delay-input_controller"),
-    ([], ["--x", "sensors.noise_scale"], "stability_sensors-noise_scale_controller"),
-    ([], [], None),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "grid, x, stem",
+    [
+        (["delay.input", "sensors.noise_scale"], [], "stability_delay-input_sensors-noise_scale"),
+        (["sensors.noise_scale", "delay.input"], [], "stability_sensors-noise_scale_delay-input"),
+        (["delay.input"], [], "stability_delay-input_controller"),
+        ([], ["--x", "sensors.noise_scale"], "stability_sensors-noise_scale_controller"),
+        ([], [], None),
+    ],
+)
 def test_plot_command_picks_the_grid_axes(tmp_path, grid, x, stem, capsys):
     _synthetic_dir(tmp_path / "r", grid)
     assert cli.main(["plot", str(tmp_path / "r"), "--metric", "rms_z", "--format", "png", *x]) == 0
@@ -370,9 +422,19 @@ def test_stability_map_draws_the_linear_boundary():
     """A table with the linear analysis' lin_growth: its zero contour is drawn (dashed) and the
     cell means are kept on the figure."""
     delays, lams = np.linspace(0.1, 0.3, 5), [0.5, 1.0, 2.0]
-    rows = [{"controller": "mfsmc_state", "delay.input": d, "mfsmc.lam": lam, "seed": s,
-             "status": "stable" if d < 0.2 else "unstable", "lin_growth": d - 0.19}
-            for d in delays for lam in lams for s in range(2)]  # fmt: skip
+    rows = [
+        {
+            "controller": "mfsmc_state",
+            "delay.input": d,
+            "mfsmc.lam": lam,
+            "seed": s,
+            "status": "stable" if d < 0.2 else "unstable",
+            "lin_growth": d - 0.19,
+        }
+        for d in delays
+        for lam in lams
+        for s in range(2)
+    ]
     fig = plots.stability_map(pd.DataFrame(rows), "delay.input", "mfsmc.lam")
     lin = fig.linear["mfsmc_state"]
     assert lin.shape == (3, 5) and (lin.iloc[0] < 0).sum() == 2

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 import mfsmc_jax as mj
-from mfsmc_jax import sensors
-from mfsmc_jax.metrics import FlightMetrics
+from mfsmc_jax.flight import sensors
+from mfsmc_jax.flight.metrics import FlightMetrics
 from mfsmc_jax.reference_numpy import METRIC_NAMES, noise_for, simulate_numpy
 
 CONFIG = mj.SimConfig(duration=3.0)  # 1200 ticks at 400 Hz
@@ -34,9 +34,15 @@ CASES = ((0, 0.003), (1, 0.0071), (2, 0.0))
 # loop, reproduces the 4e-5 rad attitude error (absolute, after 3 s). Tolerances: 2.5-3x the
 # worst measured value.
 TOL_F32 = {
-    "z": 1e-3, "psi": 1e-3, "U1": 1e-3, "U4": 1e-3,
-    "phi": 1e-2, "theta": 1e-2, "U2": 1e-2, "U3": 1e-2,
-}  # fmt: skip
+    "z": 1e-3,
+    "psi": 1e-3,
+    "U1": 1e-3,
+    "U4": 1e-3,
+    "phi": 1e-2,
+    "theta": 1e-2,
+    "U2": 1e-2,
+    "U3": 1e-2,
+}
 SIGNALS = tuple(TOL_F32)
 # Metrics, relative: measured up to 2.7e-3 (rms_theta, rms_est_theta; max/final theta 2.3e-3;
 # osc_phi 2.4e-3), the z, psi and U metrics below 5e-4.
@@ -84,9 +90,7 @@ def _stressed(p):
     """Roll PID gains x300 (rotors clipped most of the time) and a 0.1 m altitude-error bound
     (crossed during the climb): exercises saturation, divergence and the freeze."""
     phi = p.pid.phi._replace(kp=300 * p.pid.phi.kp, kd=300 * p.pid.phi.kd)
-    return p._replace(
-        pid=p.pid._replace(phi=phi), metrics=p.metrics._replace(z_error_limit=0.1)
-    )
+    return p._replace(pid=p.pid._replace(phi=phi), metrics=p.metrics._replace(z_error_limit=0.1))
 
 
 @pytest.fixture(scope="module")
@@ -139,9 +143,12 @@ def test_metrics_agree_float32(f32, case):
         # in a PID) must match NaN.
         atol = METRIC_ATOL_F32 if name.startswith("osc_") else 0.0
         np.testing.assert_allclose(
-            mets[name], ref[name][case], rtol=METRIC_RTOL_F32, atol=atol,
+            mets[name],
+            ref[name][case],
+            rtol=METRIC_RTOL_F32,
+            atol=atol,
             err_msg=f"{name}, seed {seed}, delay {delay}",
-        )  # fmt: skip
+        )
     assert mets["sat_frac"] == 0.0 and not mets["diverged"] and np.isinf(mets["t_fail"])
 
 
@@ -160,8 +167,11 @@ def test_float32_comparison_has_teeth(f32):
 def test_float64_jax_agrees_to_roundoff(f64, which, b):
     runs, ref = f64
     cols, mets = runs[which]
-    tol = dict.fromkeys(SIGNALS + ("x", "y", "z_est", "zd_est", "zdd_est", "phi_est",
-                                   "phidd_est", "theta_est", "psi_est", "T1"), TOL_F64)  # fmt: skip
+    tol = dict.fromkeys(
+        SIGNALS
+        + ("x", "y", "z_est", "zd_est", "zdd_est", "phi_est", "phidd_est", "theta_est", "psi_est", "T1"),
+        TOL_F64,
+    )
     worst = _worst(cols, ref["trace"], b, tol)
     assert max(worst.values()) <= 1.0, worst
     for name in METRIC_NAMES:  # measured: 1e-13 relative; osc_theta is 1e-18 against 0

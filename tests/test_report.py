@@ -22,9 +22,10 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from mfsmc_jax import report, sweep
+from mfsmc_jax import report
 from mfsmc_jax.cli import main
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.engine import sweep
 from mfsmc_jax.report.claims.mfsmc_pair import SIMILAR_REL
 from mfsmc_jax.report.claims.pid_vs_mfsmc import APPROACH_RATIO
 
@@ -208,7 +209,7 @@ def md_table(markdown: str, tid: str) -> list[dict[str, str]]:
     lines = markdown.splitlines()
     start = next(i for i, l in enumerate(lines) if l.startswith(f"Table {tid}:"))
     rows = []
-    for line in lines[start + 1:]:
+    for line in lines[start + 1 :]:
         if not line.strip() and not rows:
             continue
         if not line.startswith("|"):
@@ -256,7 +257,7 @@ def test_every_folder_is_found_by_its_marker(rep, dirs):
     for c in rep.claims:
         assert c.verdict in (report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED)
         assert f"## ({c.claim.letter}) " in rep.markdown
-        assert f"**Verdict: {c.verdict}.**" in rep.markdown
+        assert f"**Verdict: {c.shown_verdict}.**" in rep.markdown
 
 
 def test_report_starts_with_the_commands_that_regenerate_it(rep, dirs):
@@ -276,6 +277,21 @@ def test_missing_roles_are_reported_not_guessed(rep):
     # no perfect-feedback sweep: the check that needs it is left out, not failed
     assert any(k.passed is None for k in hosm.checks)
     assert "not run (roles `hosm:r3`, `hosm:r3-true`)" in rep.markdown
+
+
+def test_verdicts_from_partial_inputs_are_marked(rep, dirs):
+    """A claim whose sweeps were not all given says so next to its verdict and lists them; a
+    claim with every sweep given is not marked."""
+    for c in rep.claims:
+        names = {r.name for r in c.missing}
+        expected = {r.name for r in report.ROLES.values() if r.claim == c.claim.key} - set(dirs)
+        assert names == expected
+        marked = "partial inputs" in c.shown_verdict
+        assert marked == bool(expected), c.claim.key
+        if expected:
+            assert f"{len(expected)} of its sweeps missing" in c.shown_verdict
+            assert all(f"`{n}`" in rep.markdown for n in expected)
+    assert {c.claim.key for c in rep.claims if not c.missing} >= {"mfsmc_pair", "pid_vs_mfsmc"}
 
 
 def test_folder_name_identifies_a_folder_without_marker(dirs, tmp_path):
@@ -305,8 +321,10 @@ def test_cli_writes_report_and_small_figures(dirs, tmp_path, capsys):
     out = tmp_path / "docs" / "paper.md"
     assert main(["report", *map(str, dirs.values()), "--out", str(out)]) == 0
     text = out.read_text()
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
     assert "wrote" in printed and "(a) PID attitude offset" in printed
+    assert "warning:" in captured.err and "hosm:r3" in captured.err  # the missing inputs named
     pngs = sorted((tmp_path / "docs" / "img" / "report").glob("*.png"))
     assert {p.name for p in pngs} == {"pid_offset.png", "lambda.png", "pid_vs_mfsmc.png"}
     assert all(p.stat().st_size < 150_000 for p in pngs)
@@ -371,7 +389,9 @@ def test_table_c1_offsets_match_results(rep, dirs):
         on, off = g[g["sensors.gyro_bias_scale"] == 1.0], g[g["sensors.gyro_bias_scale"] == 0.0]
         assert close(row["with bias [rad]"], on[f"final_{a}"].mean())
         assert close(row["without bias [rad]"], off[f"final_{a}"].mean())
-        present = abs(on[f"final_{a}"].mean()) >= 1e-3 and abs(on[f"final_{a}"].mean()) > t_half(on[f"final_{a}"])
+        present = abs(on[f"final_{a}"].mean()) >= 1e-3 and abs(on[f"final_{a}"].mean()) > t_half(
+            on[f"final_{a}"]
+        )
         assert row["present with"] == ("yes" if present else "no")
 
 
@@ -417,7 +437,7 @@ def test_table_f2_ratios_match_results(rep, dirs):
 def test_summary_counts_match_the_checks(rep):
     rows = md_table("Table s: x\n\n" + rep.markdown.split("## Summary\n\n")[1], "s")
     for row, c in zip(rows, rep.claims):
-        assert row["verdict"] == f"**{c.verdict}**"
+        assert row["verdict"] == f"**{c.shown_verdict}**"
         done = [k for k in c.checks if k.passed is not None]
         assert row["checks passed"] == f"{sum(k.passed for k in done)}/{len(done)}"
 
@@ -454,7 +474,7 @@ def test_pid_offset_verdict_follows_the_data(dirs, tmp_path):
     contra = edited_copy(dirs["pid_offset"], tmp_path / "contra", lambda t: settle_pid(t, -1.0, 0.05))
     r = report.build_report([contra])
     assert verdict_of(r, "pid_offset") == report.NOT_REPRODUCED
-    assert "**not reproduced**" in r.markdown.split("## How to read")[0]
+    assert "**not reproduced (partial inputs" in r.markdown.split("## How to read")[0]  # one folder of three
     # only yaw wrong: partly
     part = edited_copy(dirs["pid_offset"], tmp_path / "part", lambda t: settle_pid(t, -1.0, 0.0, ("psi",)))
     assert verdict_of(report.build_report([part]), "pid_offset") == report.PARTLY
@@ -482,6 +502,7 @@ def test_lambda_verdict_follows_the_classes(dirs, tmp_path):
                 sel = t["mfsmc.lam"] == lam
                 t.loc[sel, "diverged"] = cls == "unstable"
                 t.loc[sel, ["osc_z", "osc_phi", "osc_theta", "osc_psi"]] = 1.0 if cls == "marginal" else 0.0
+
         return edit
 
     paper = classes({1.0: "stable", 2.0: "marginal", 3.0: "unstable"})

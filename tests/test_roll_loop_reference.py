@@ -25,9 +25,7 @@ T = 1.0 / R.CONTROL_RATE
 
 def _ideal_actuator_model(p=P):
     """The controllers' model equals the plant: same lag and inertia, no delay, no uncertainty."""
-    return p._replace(
-        model=p.model._replace(tau=p.actuator.tau, delay=0.0, uncertainty=0.0, Ix=p.plant.Ix)
-    )
+    return p._replace(model=p.model._replace(tau=p.actuator.tau, delay=0.0, uncertainty=0.0, Ix=p.plant.Ix))
 
 
 def _match_poles(got, want, tol):
@@ -70,9 +68,14 @@ def test_zero_delay_has_no_state():
 @pytest.mark.parametrize("law", R.LAWS)
 @pytest.mark.parametrize(
     "options",
-    [{}, {"estimator": False}, {"drag": False}, {"derivative_filter": False},
-     {"extrapolation": "first_order"}],
-)  # fmt: skip
+    [
+        {},
+        {"estimator": False},
+        {"drag": False},
+        {"derivative_filter": False},
+        {"extrapolation": "first_order"},
+    ],
+)
 def test_state_space_matches_closed_form_transfer_function(law, options):
     """The assembled open loop and the transfer functions written out by hand agree."""
     L = R.open_loop(law, 1.3, None, 10, **options)
@@ -146,9 +149,13 @@ def test_input_law_first_order_extrapolation_shortens_the_lag(lam):
     """The same with u = u_hat + T u_hat' - ...: s^2 ((tau - T) s + 1) + 2 lam s + lam^2 = 0."""
     tau = P.actuator.tau
     ev = R.closed_loop_poles(
-        "mfsmc_input", 0.0, lam, _ideal_actuator_model(), estimator=False,
+        "mfsmc_input",
+        0.0,
+        lam,
+        _ideal_actuator_model(),
+        estimator=False,
         extrapolation="first_order",
-    )  # fmt: skip
+    )
     want = list(np.roots([tau - T, 1.0, 2 * lam, lam**2])) + [-1.0 / tau]
     assert not _match_poles(ev, want, 1e-7)
     # the exact one-period delay: s^2 (tau s + e^{-sT}) + 2 lam s + lam^2 = 0 (Newton from above)
@@ -177,9 +184,16 @@ def test_dominant_pole_solves_the_exact_characteristic_equation(law, delay):
 
 
 @pytest.mark.parametrize(
-    "law, delay", [("mfsmc_state", 0.19), ("mfsmc_state", 0.2), ("mfsmc_state", 0.21),
-                   ("mfsmc_state", 0.25), ("mfsmc_input", 0.2), ("pid", 0.3)],
-)  # fmt: skip
+    "law, delay",
+    [
+        ("mfsmc_state", 0.19),
+        ("mfsmc_state", 0.2),
+        ("mfsmc_state", 0.21),
+        ("mfsmc_state", 0.25),
+        ("mfsmc_input", 0.2),
+        ("pid", 0.3),
+    ],
+)
 def test_dominant_mode_converges_in_pade_order(law, delay):
     modes = np.array([R.dominant_mode(law, delay, pade_order=n) for n in (6, 8, 10, 12)])
     np.testing.assert_allclose(modes, np.broadcast_to(modes[-1], modes.shape), atol=1e-8)

@@ -17,9 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mfsmc_jax import estimator, sensors
-from mfsmc_jax.params import QuadParams, SensorParams
-from mfsmc_jax.plant import PlantState
+from mfsmc_jax.flight import estimator, sensors
+from mfsmc_jax.flight.plant import PlantState
+from mfsmc_jax.params import QuadParams, SensorParams, SimConfig, default_params
 
 P = QuadParams()
 SP = SensorParams()
@@ -28,8 +28,9 @@ SEED = 7
 CHANNELS = sensors.Measurement._fields  # gyro x3, acc x3, mag, sonar
 
 
-def _state(z=1.0, phi=0.0, theta=0.0, psi=0.0, xd=0.0, yd=0.0, zd=0.0, phid=0.0, thetad=0.0,
-           psid=0.0, thrust=None) -> PlantState:  # fmt: skip
+def _state(
+    z=1.0, phi=0.0, theta=0.0, psi=0.0, xd=0.0, yd=0.0, zd=0.0, phid=0.0, thetad=0.0, psid=0.0, thrust=None
+) -> PlantState:
     t = P.mass * P.g / 4.0 if thrust is None else thrust / 4.0
     v = (0.3, -0.1, z, phi, theta, psi, xd, yd, zd, phid, thetad, psid, t, t, t, t)
     return PlantState(*(jnp.asarray(a) for a in v))  # float32, or float64 under x64
@@ -48,12 +49,14 @@ def _rotation(phi, theta, psi) -> np.ndarray:
 def _run(s_of_k, sp, key, n: int):
     """Sensor outputs over ticks 0..n-1 for a state that depends on the tick (held across ticks)."""
 
-    def tick(held, k):
-        s = s_of_k(k)
-        held = sensors.step(held, s, sensors.tick_noise(key, k), k, P, sp, RATE)
-        return held, held
+    params = default_params()._replace(plant=P, sensors=sp)
+    config = SimConfig(control_rate=RATE)
 
-    held0 = sensors.init(s_of_k(0), P, sp)
+    def tick(held, k):
+        inputs = sensors.SensorInputs(s_of_k(k), None, sensors.tick_noise(key, k), k)
+        return sensors.step(held, inputs, params, config)
+
+    held0 = sensors.init(s_of_k(0), params, config)
     return jax.lax.scan(tick, held0, jnp.arange(n))[1]
 
 
@@ -65,9 +68,17 @@ def _still(k):
 def _moving(k):
     """A state in which every sensed signal changes every tick."""
     k = jnp.asarray(k, jnp.float32)
-    return _state(z=1.0 + 0.01 * k, phi=0.1 + 0.001 * k, theta=-0.05 + 0.001 * k,
-                  psi=0.2 + 0.002 * k, phid=0.3 + 0.01 * k, thetad=-0.2 + 0.01 * k,
-                  psid=0.1 + 0.01 * k, xd=0.01 * k, yd=-0.02 * k)  # fmt: skip
+    return _state(
+        z=1.0 + 0.01 * k,
+        phi=0.1 + 0.001 * k,
+        theta=-0.05 + 0.001 * k,
+        psi=0.2 + 0.002 * k,
+        phid=0.3 + 0.01 * k,
+        thetad=-0.2 + 0.01 * k,
+        psid=0.1 + 0.01 * k,
+        xd=0.01 * k,
+        yd=-0.02 * k,
+    )
 
 
 @pytest.mark.parametrize("noise_scale", [1.0, 0.0])
@@ -110,8 +121,7 @@ def test_specific_force_of_a_tilted_vehicle(velocity, x64):
     """
     phi, theta, psi = 0.2, -0.15, 0.7
     u1 = P.mass * P.g
-    s = _state(phi=phi, theta=theta, psi=psi, xd=velocity[0], yd=velocity[1], zd=velocity[2],
-               thrust=u1)  # fmt: skip
+    s = _state(phi=phi, theta=theta, psi=psi, xd=velocity[0], yd=velocity[1], zd=velocity[2], thrust=u1)
     m = sensors.ideal(s, P, SP)
     R = _rotation(phi, theta, psi)
     expected = (np.array([0.0, 0.0, u1]) - P.kt * R.T @ np.asarray(velocity)) / P.mass
@@ -142,8 +152,7 @@ def test_terminal_velocity_shows_the_true_tilt(x64):
 
 def test_zero_noise_gives_the_clean_signals():
     """noise_scale = 0: gyro = rates + bias, mag = psi, sonar = z / (cos phi cos theta)."""
-    sp = SP._replace(noise_scale=0.0, gyro_bias_phi=0.01, gyro_bias_theta=-0.02,
-                     gyro_bias_psi=0.03)  # fmt: skip
+    sp = SP._replace(noise_scale=0.0, gyro_bias_phi=0.01, gyro_bias_theta=-0.02, gyro_bias_psi=0.03)
     out = _run(_moving, sp, jax.random.PRNGKey(SEED), 32)
     k = np.arange(32)
     due = 2 * (k // 2)  # the tick whose state is held
@@ -157,8 +166,9 @@ def test_zero_noise_gives_the_clean_signals():
         "sonar": (1.0 + 0.01 * due16) / (np.cos(phi) * np.cos(theta)),
     }
     for name, expected in checks.items():
-        np.testing.assert_allclose(np.asarray(getattr(out, name)), expected, rtol=2e-6,
-                                   atol=1e-7, err_msg=name)  # fmt: skip
+        np.testing.assert_allclose(
+            np.asarray(getattr(out, name)), expected, rtol=2e-6, atol=1e-7, err_msg=name
+        )
 
 
 def test_noise_statistics():
@@ -172,9 +182,11 @@ def test_noise_statistics():
     out = _run(_still, sp, jax.random.PRNGKey(SEED), n)
     clean = sensors.ideal(_state(), P, sp)
     sigma = {
-        "gyro": sp.gyro_sigma, "acc": sp.acc_sigma * P.g, "mag": sp.mag_sigma,
+        "gyro": sp.gyro_sigma,
+        "acc": sp.acc_sigma * P.g,
+        "mag": sp.mag_sigma,
         "sonar": sp.sonar_sigma,
-    }  # fmt: skip
+    }
     every = {"gyro": 2, "acc": 2, "mag": 2, "sonar": 16}
     residuals = {}
     for name in CHANNELS:

@@ -11,9 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mfsmc_jax import stability, sweep
+from mfsmc_jax.analysis import stability
 from mfsmc_jax.config import ConfigError
-from mfsmc_jax.results import load_manifest, load_results
+from mfsmc_jax.engine import sweep
+from mfsmc_jax.engine.results import load_manifest, load_results
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -49,8 +50,20 @@ def test_table_shape_and_columns(small, reference_run):
     sw, _ = small
     t = reference_run
     assert len(t) == sw.n_flights == 2 * 2 * 3
-    for col in ["controller", "seed", "delay.input", "plant.mass_scale", "status", "t_fail",
-                "rms_z", "rms_phi", "rms_theta", "rms_psi", "chatter_U2", "osc_phi"]:  # fmt: skip
+    for col in [
+        "controller",
+        "seed",
+        "delay.input",
+        "plant.mass_scale",
+        "status",
+        "t_fail",
+        "rms_z",
+        "rms_phi",
+        "rms_theta",
+        "rms_psi",
+        "chatter_U2",
+        "osc_phi",
+    ]:
         assert col in t.columns
     assert set(t["status"]) <= set(sweep.STATUSES)
     # Flight i is grid point i // seeds and seed i % seeds, for every law alike.
@@ -89,16 +102,103 @@ def test_interrupted_then_resumed_equals_uninterrupted(small, reference_run, tmp
     assert m["finished"] is True and sum(m["counts"].values()) == len(full)
 
 
-def test_same_table_on_two_cpu_devices(small, reference_run, tmp_path):
-    """A fresh process split into 2 CPU devices gives the same table as 1 device here."""
+def test_ctrl_c_on_two_devices_then_resume_from_the_manifest_alone(small, reference_run, tmp_path):
+    """A fresh process on 2 CPU devices, Ctrl-C while its first kernel compiles: it says what it
+    waits for, saves that chunk and exits 130 with the resume command; ``sweep --resume --out DIR``
+    (no config, no chunk size) finishes the same table as one device here with other chunks."""
+    import os
+    import signal
+    import time
+
     _, path = small
     out = tmp_path / "two"
-    cmd = [sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(path), "--out", str(out),
-           "--devices", "2", "--chunk-size", "4"]  # fmt: skip
-    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    env = {**os.environ, "MFSMC_JAX_CACHE": str(tmp_path / "cache")}
+    start = [sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(path), "--out", str(out)]
+    proc = subprocess.Popen(
+        start + ["--devices", "2", "--chunk-size", "2"],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
+    try:
+        for line in proc.stderr:  # wait for the first compile to be announced
+            if line.startswith("compiling the pid kernel"):
+                break
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        t0 = time.perf_counter()
+        _, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "stopping: waiting for the chunk in flight (pid flights 0..1" in err
+    assert f"continue with: mfsmc-jax sweep --resume --out {out}" in err
+    assert time.perf_counter() - t0 < 120  # the compile and one tiny chunk, not the whole sweep
+    saved = sorted((out / "chunks").glob("*/*.parquet"))
+    assert [f.name for f in saved] == ["000000000-000000002.parquet"]  # the chunk in flight, kept
+    assert not (out / "results.parquet").exists()
+
+    r = subprocess.run(
+        [sys.executable, "-m", "mfsmc_jax.cli", "sweep", "--resume", "--out", str(out), "--devices", "2"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
-    assert "2 x" in load_manifest(out)["device"]
+    assert f"resuming {out}: 2 of 12 flights already done, 10 to fly" in r.stderr
+    m = load_manifest(out)
+    assert "2 x" in m["device"] and m["chunk_size"] == 2
     pd.testing.assert_frame_equal(reference_run, load_results(out))
+
+
+def test_resume_takes_the_chunk_size_from_the_manifest(small, tmp_path):
+    sw, _ = small
+    out = tmp_path / "part"
+    sweep.run_sweep(sw, out, chunk_size=4, progress=False, max_chunks=1)
+    part = sweep.run_sweep(sw, out, resume=True, progress=False, max_chunks=1)  # no chunk size
+    assert load_manifest(out)["chunk_size"] == 4 and len(part) == 6  # pid 0-3, then pid 4-5
+    with pytest.raises(ConfigError, match="leave --chunk-size out"):
+        sweep.run_sweep(sw, out, resume=True, chunk_size=3, progress=False)
+
+
+def test_set_changes_sweep_keys(small):
+    """``--set sweep.*`` shrinks or reshapes a sweep like a [scenario] key; the result is the
+    sweep that config would give, and a manifest (raw + overrides) rebuilds it."""
+    from mfsmc_jax.config.sweep import load_sweep, sweep_from_table
+
+    _, path = small
+    over = (
+        "sweep.seeds=2",
+        'sweep.controllers=["pid"]',
+        "sweep.grid.delay.input=[0.0, 0.002, 0.004]",
+        "sweep.classify.osc_att=0.2",
+        "duration=0.25",
+    )
+    sw = load_sweep(path, over)
+    assert (sw.seeds, sw.controllers, sw.grid[0].values) == (2, ("pid",), (0.0, 0.002, 0.004))
+    assert sw.classify.osc_att == 0.2 and sw.config.duration == 0.25
+    assert sw.n_flights == 6
+    again = sweep_from_table(sw.raw, sw.overrides)
+    assert again.digest() == sw.digest() and again.n_flights == 6
+    with pytest.raises(ConfigError, match="unknown sweep key 'sedes'"):
+        load_sweep(path, ("sweep.sedes=2",))
+    with pytest.raises(ConfigError, match="sweep.seeds = 0"):
+        load_sweep(path, ("sweep.seeds=0",))
+
+
+def test_wrong_kind_of_file_says_what_it_is(small):
+    from mfsmc_jax.config import load_scenario
+    from mfsmc_jax.config.sweep import load_sweep
+
+    _, sweep_path = small
+    with pytest.raises(ConfigError, match="this is a scenario file.*mfsmc-jax simulate"):
+        load_sweep(ROOT / "sweeps" / "default.toml")
+    with pytest.raises(ConfigError, match="this is a sweep config.*mfsmc-jax sweep"):
+        load_scenario(sweep_path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -127,7 +227,7 @@ def test_classify_real_flights_of_each_class():
     import jax
 
     import mfsmc_jax as mj
-    from mfsmc_jax.metrics import FlightMetrics
+    from mfsmc_jax.flight.metrics import FlightMetrics
 
     base = mj.default_params()
     flights = {
@@ -168,18 +268,27 @@ def _error(text: str) -> str:
         ('[sweep]\ncontrollers=["pdi"]', ["pdi", "mfsmc_state"]),
         ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"mfsmc.lam" = [1.0, 2.0]', ["mfsmc.lam", "pid"]),
         ('[sweep]\ncontrollers=["pid"]\nseeds = 0', ["sweep.seeds", "integer >= 1"]),
-        ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = { linspace = [0, 1] }',
-         ["linspace", "count"]),
-        ('[sweep]\ncontrollers=["pid"]\n[sweep.random]\n"plant.kt" = { uniform = [1, 0] }',
-         ["plant.kt", "lo < hi"]),
-        ('[sweep]\ncontrollers=["pid"]\n[sweep.random]\n"actuator.tau" = { normal = [0.25, 0.1] }',
-         ["actuator.tau", "min/max"]),
+        (
+            '[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = { linspace = [0, 1] }',
+            ["linspace", "count"],
+        ),
+        (
+            '[sweep]\ncontrollers=["pid"]\n[sweep.random]\n"plant.kt" = { uniform = [1, 0] }',
+            ["plant.kt", "lo < hi"],
+        ),
+        (
+            '[sweep]\ncontrollers=["pid"]\n[sweep.random]\n"actuator.tau" = { normal = [0.25, 0.1] }',
+            ["actuator.tau", "min/max"],
+        ),
         ('[scenario]\ndelay.inptu = 0.1\n[sweep]\ncontrollers=["pid"]', ["inptu", "input"]),
         ('[sweep]\ncontrollers=["pid"]\nbogus = 1', ["bogus", "seeds"]),
         ('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"duration" = [1.0]', ["duration", "static"]),
         ('[sweep]\ncontrollers=["pid", "hosm"]\nlinear = true', ["sweep.linear", "hosm", "mfsmc_state"]),
         ('[sweep]\ncontrollers=["pid"]\nlinear = 1', ["sweep.linear", "true or false"]),
-        ('[scenario]\nmodel.delay = 0.05\n[sweep]\ncontrollers=["mfsmc_state"]', ["model.delay", "max_delay"]),
+        (
+            '[scenario]\nmodel.delay = 0.05\n[sweep]\ncontrollers=["mfsmc_state"]',
+            ["model.delay", "max_delay"],
+        ),
     ],
 )
 def test_bad_sweep_configs_name_key_value_and_allowed(body, words):
@@ -191,21 +300,31 @@ def test_bad_sweep_configs_name_key_value_and_allowed(body, words):
 def test_bad_sweep_config_cli_exit_code_2(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('[sweep]\ncontrollers=["pid"]\n[sweep.grid]\n"delay.input" = [-1.0]\n')
-    r = subprocess.run([sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(bad), "--out",
-                        str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2
     assert "delay.input" in r.stderr and "Traceback" not in r.stderr
 
 
 # margins.toml is a margin-search config (mfsmc-jax margin treats its mfsmc.lam grid as a no-op
 # for pid, which a sweep refuses); tests/test_margin.py validates it.
-SHIPPED = [p for p in sorted((ROOT / "sweeps").glob("*.toml"))
-           if p.name not in ("default.toml", "margins.toml")]
+SHIPPED = [
+    p for p in sorted((ROOT / "sweeps").glob("*.toml")) if p.name not in ("default.toml", "margins.toml")
+]
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_shipped_sweeps_dry_run(path):
-    r = subprocess.run([sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(path), "--dry-run"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-m", "mfsmc_jax.cli", "sweep", str(path), "--dry-run"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     assert "flights" in r.stdout and "compiled kernels" in r.stdout

@@ -13,8 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mfsmc_jax.flight.trajectory import dof_reference, reference, smoothstep
 from mfsmc_jax.params import DofTrajectory, Ramp, Sine, Step, default_trajectory
-from mfsmc_jax.trajectory import dof_reference, reference, smoothstep
 
 H = 1e-5  # s, finite-difference step
 

@@ -1,17 +1,18 @@
 """What every control law shares: the channel limits and the protocol's types.
 
-A control law is a pair of pure functions on ONE flight (batching happens only at the edge)::
+A control law is a pair of pure functions on ONE flight (batching happens only at the edge),
+in the shape every component of the flight core has (sensors, estimator, laws)::
 
-    init(params, est0, config) -> state
-    step(state, estimate, reference, params, config) -> (Inputs, state)
+    init(est0, params, config) -> state
+    step(state, ControlInputs(estimate, reference), params, config) -> (Inputs, state)
     diagnostics(state) -> Diagnostics                (S and boundary layer, NaN where n/a)
 
 typed by the protocols :class:`InitFn`, :class:`StepFn` and :class:`DiagnosticsFn` (as optax
 types a ``GradientTransformation``'s ``init`` and ``update``).
 
 ``params`` is the whole :class:`~mfsmc_jax.params.Params` tree (a law reads its own group and the
-nominal ``model``), ``estimate`` an :class:`~mfsmc_jax.estimator.Estimate`, ``reference`` a
-:class:`~mfsmc_jax.trajectory.Reference`, and ``config`` the static
+nominal ``model``), ``estimate`` an :class:`~mfsmc_jax.flight.estimator.Estimate`, ``reference`` a
+:class:`~mfsmc_jax.flight.trajectory.Reference`, and ``config`` the static
 :class:`~mfsmc_jax.params.SimConfig` (control period ``config.dt`` [s], law options).
 """
 
@@ -25,9 +26,9 @@ import jax.numpy as jnp
 from mfsmc_jax.params import Params, QuadParams, SimConfig
 
 if TYPE_CHECKING:
-    from mfsmc_jax.estimator import Estimate
-    from mfsmc_jax.plant import Inputs
-    from mfsmc_jax.trajectory import Reference
+    from mfsmc_jax.flight.estimator import Estimate
+    from mfsmc_jax.flight.plant import Inputs
+    from mfsmc_jax.flight.trajectory import Reference
 
 State = Any  # a law's own pytree of arrays (PIDState, SlidingState, ...)
 
@@ -45,18 +46,25 @@ def no_diagnostics(like) -> Diagnostics:
     return Diagnostics((nan,) * 4, (nan,) * 4)
 
 
+class ControlInputs(NamedTuple):
+    """What a law reads at a tick: the estimate and the desired trajectory."""
+
+    est: Estimate
+    ref: Reference
+
+
 class InitFn(Protocol):
-    def __call__(self, params: Params, est0: Estimate, config: SimConfig) -> State: ...
+    def __call__(self, est0: Estimate, params: Params, config: SimConfig) -> State: ...
 
 
 class StepFn(Protocol):
     def __call__(
-        self, state: State, est: Estimate, ref: Reference, params: Params, config: SimConfig
+        self, state: State, /, inputs: ControlInputs, params: Params, config: SimConfig
     ) -> tuple[Inputs, State]: ...
 
 
 class DiagnosticsFn(Protocol):
-    def __call__(self, state: State) -> Diagnostics: ...
+    def __call__(self, state: State, /) -> Diagnostics: ...
 
 
 class ControlLaw(NamedTuple):
@@ -72,10 +80,10 @@ class ControlLaw(NamedTuple):
 class ChannelLimits(NamedTuple):
     """Largest achievable (U1, |U2|, |U3|, |U4|) with every rotor in ``[0, t_max]``."""
 
-    u1_max: jnp.ndarray
-    u2_max: jnp.ndarray
-    u3_max: jnp.ndarray
-    u4_max: jnp.ndarray
+    u1_max: float
+    u2_max: float
+    u3_max: float
+    u4_max: float
 
 
 def channel_limits(p: QuadParams) -> ChannelLimits:

@@ -21,10 +21,16 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.controllers.common import ControlLaw, Diagnostics, channel_bounds, no_diagnostics
+from mfsmc_jax.controllers.common import (
+    ControlInputs,
+    ControlLaw,
+    Diagnostics,
+    channel_bounds,
+    no_diagnostics,
+)
 from mfsmc_jax.controllers.sliding import channels
+from mfsmc_jax.flight.plant import Inputs
 from mfsmc_jax.params import HOSMParams
-from mfsmc_jax.plant import Inputs
 
 _TINY = 1e-12
 
@@ -47,13 +53,14 @@ class HOSMState(NamedTuple):
     diag: Diagnostics
 
 
-def init(params, est0, config) -> HOSMState:
+def init(est0, params, config) -> HOSMState:
     del params, config
     return HOSMState(no_diagnostics(est0.z))
 
 
-def step(st: HOSMState, est, ref, params, config):
+def step(st: HOSMState, inputs: ControlInputs, params, config) -> tuple[Inputs, HOSMState]:
     del st
+    est, ref = inputs
     g: HOSMParams = params.hosm
     chs = channels(est, ref, 0.0)
     u = []

@@ -19,11 +19,16 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.controllers.common import ControlLaw, Diagnostics, channel_bounds, no_diagnostics
-from mfsmc_jax.estimator import Estimate
+from mfsmc_jax.controllers.common import (
+    ControlInputs,
+    ControlLaw,
+    Diagnostics,
+    channel_bounds,
+    no_diagnostics,
+)
+from mfsmc_jax.flight.estimator import Estimate
+from mfsmc_jax.flight.plant import Inputs
 from mfsmc_jax.params import Params, PIDAxis, SimConfig
-from mfsmc_jax.plant import Inputs
-from mfsmc_jax.trajectory import Reference
 
 
 class AxisState(NamedTuple):
@@ -39,7 +44,7 @@ class PIDState(NamedTuple):
     psi: AxisState
 
 
-def init(params: Params, est0: Estimate, config: SimConfig) -> PIDState:
+def init(est0: Estimate, params: Params, config: SimConfig) -> PIDState:
     del config
     zero = jnp.zeros_like(est0.z)
     hover = params.model.mass * params.model.g + zero
@@ -62,7 +67,8 @@ def axis_step(st: AxisState, r, y, g: PIDAxis, lo, hi, dt: float):
     return jnp.clip(u, lo, hi), AxisState(integral, deriv, y)
 
 
-def step(st: PIDState, est: Estimate, ref: Reference, params: Params, config: SimConfig):
+def step(st: PIDState, inputs: ControlInputs, params: Params, config: SimConfig) -> tuple[Inputs, PIDState]:
+    est, ref = inputs
     dt = config.dt
     (l1, h1), (l2, h2), (l3, h3), (l4, h4) = channel_bounds(params.plant)
     g = params.pid

@@ -28,14 +28,19 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax import plant
-from mfsmc_jax.controllers.common import ControlLaw, Diagnostics, channel_bounds, no_diagnostics
-from mfsmc_jax.estimator import Estimate
+from mfsmc_jax.controllers.common import (
+    ControlInputs,
+    ControlLaw,
+    Diagnostics,
+    channel_bounds,
+    no_diagnostics,
+)
+from mfsmc_jax.flight import plant
+from mfsmc_jax.flight.estimator import Estimate
+from mfsmc_jax.flight.plant import Inputs
+from mfsmc_jax.flight.trajectory import Reference
 from mfsmc_jax.names import DOFS
 from mfsmc_jax.params import ModelParams, Params
-from mfsmc_jax.plant import Inputs
-from mfsmc_jax.trajectory import Reference
-
 
 
 class Channel(NamedTuple):
@@ -111,12 +116,7 @@ def actuator_model_step(am: ActuatorModel, cmd: Inputs, model: ModelParams, dt: 
     before, after, line = plant.delay_push_read(am.line, cmd, m)
     a1 = jnp.exp(-switch / model.tau)
     a2 = jnp.exp(-(dt - switch) / model.tau)
-    nxt = Inputs(
-        *(
-            ua + (ub + (x - ub) * a1 - ua) * a2
-            for x, ub, ua in zip(am.now, before, after)
-        )
-    )
+    nxt = Inputs(*(ua + (ub + (x - ub) * a1 - ua) * a2 for x, ub, ua in zip(am.now, before, after)))
     return ActuatorModel(nxt, am.now, line)
 
 
@@ -161,7 +161,8 @@ def make_sliding_law(name: str, group: str, channel_terms, uses_actuator_model: 
     ``channel_terms(ch, b_hat, beta, u_now, u_prev, f_nom, gains) -> ChannelTerms`` is the law
     itself, per channel; this wrapper adds the boundary layer, clipping and the actuator model.
     """
-    def init(params: Params, est0: Estimate, config) -> SlidingState:
+
+    def init(est0: Estimate, params: Params, config) -> SlidingState:
         u0 = hover_inputs(params, est0.z)
         one = jnp.ones_like(est0.z)
         return SlidingState(
@@ -171,7 +172,8 @@ def make_sliding_law(name: str, group: str, channel_terms, uses_actuator_model: 
             diag=no_diagnostics(est0.z),
         )
 
-    def step(st: SlidingState, est: Estimate, ref: Reference, params: Params, config):
+    def step(st: SlidingState, inputs: ControlInputs, params: Params, config) -> tuple[Inputs, SlidingState]:
+        est, ref = inputs
         g = getattr(params, group)
         dt = config.dt
         chs = channels(est, ref, g.lam)

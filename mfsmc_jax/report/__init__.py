@@ -25,11 +25,12 @@ One home for each idea:
 * :mod:`~mfsmc_jax.report.build`: :func:`build_report` and :func:`write_report`.
 
 The stability vocabulary (classes, majority with ties to the worse class) is
-:mod:`mfsmc_jax.stability`'s, the DOF names :mod:`mfsmc_jax.names`'s.
+:mod:`mfsmc_jax.analysis.stability`'s, the DOF names :mod:`mfsmc_jax.names`'s.
 """
 
 from __future__ import annotations
 
+from mfsmc_jax.analysis.stability import majority, status_counts
 from mfsmc_jax.report.build import Report, build_report, write_report
 from mfsmc_jax.report.claim import (
     NOT_EVALUATED,
@@ -46,7 +47,6 @@ from mfsmc_jax.report.claims.mfsmc_pair import SIMILAR_REL
 from mfsmc_jax.report.claims.pid_vs_mfsmc import APPROACH_RATIO
 from mfsmc_jax.report.runs import Role, Run, identify, load_run, load_runs
 from mfsmc_jax.report.statistics import Est, mean_ci, ratio_ci, welch_ci, wilson
-from mfsmc_jax.stability import majority, status_counts
 
 __all__ = [
     "APPROACH_RATIO",

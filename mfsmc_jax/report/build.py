@@ -21,6 +21,11 @@ class Report:
     runs: dict[str, Run]
     figures: dict[str, Path]
 
+    @property
+    def missing(self) -> list:
+        """The Roles of every sweep the claims read that was not given, in report order."""
+        return [r for c in self.claims for r in c.missing]
+
 
 def default_figure_dir(out: Path) -> Path:
     return out.parent / "img" / "report"
@@ -60,6 +65,8 @@ def build_report(
     """Read the results folders and build the report (writes figures when ``figure_dir``)."""
     runs = load_runs(dirs)
     results = [m.evaluate(runs) for m in registry.MODULES]
+    for module, result in zip(registry.MODULES, results):
+        result.missing = [r for r in module.ROLES if r.name not in runs]
     figs = figures(results, Path(figure_dir)) if figure_dir is not None else {}
     cmds = [sweep_command(r, [Path(d) for d in sweep_dirs]) for r in runs.values()]
     cmds.append(report_command(runs, out, figure_dir))

@@ -21,8 +21,11 @@ from collections.abc import Sequence
 from typing import Any
 
 REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_EVALUATED = (
-    "reproduced", "partly reproduced", "not reproduced", "not evaluated",
-)  # fmt: skip
+    "reproduced",
+    "partly reproduced",
+    "not reproduced",
+    "not evaluated",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,10 +65,19 @@ class ClaimResult:
     runs: list  # the mfsmc_jax.report.runs.Run objects the claim used
     key_numbers: str = ""  # one line for the summary table
     data: dict[str, Any] = dataclasses.field(default_factory=dict)  # what the figure draws
+    missing: list = dataclasses.field(default_factory=list)  # Roles of its sweeps not given
 
     @property
     def verdict(self) -> str:
         return verdict(self.checks)
+
+    @property
+    def shown_verdict(self) -> str:
+        """The verdict, marked when some of the claim's sweeps were not given: it then rests on
+        part of its inputs only (a check without data is left out, which can flip the verdict)."""
+        if not self.missing or self.verdict == NOT_EVALUATED:
+            return self.verdict
+        return f"{self.verdict} (partial inputs: {len(self.missing)} of its sweeps missing)"
 
 
 def missing(claim: Claim, role: str) -> ClaimResult:

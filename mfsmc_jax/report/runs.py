@@ -18,7 +18,7 @@ error, so a renamed or edited sweep cannot silently feed the wrong claim. Folder
 missing are reported as "not run"; a claim without its main data is "not evaluated".
 
 The stability classes of the flights are recomputed on reading (:func:`load_run`), with
-:func:`mfsmc_jax.stability.classify_causes` and the sweep's own thresholds.
+:func:`mfsmc_jax.analysis.stability.classify_causes` and the sweep's own thresholds.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import re
 import shlex
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pandas as pd
@@ -69,7 +69,7 @@ class Run:
     label: str  # the folder as given on the command line
     table: pd.DataFrame
     manifest: dict
-    sweep: Any  # mfsmc_jax.sweep.Sweep
+    sweep: Any  # mfsmc_jax.engine.sweep.Sweep
     found_by: str  # "marker" or "folder name"
     reclassified: int = 0  # flights whose stored status differs from the classification used
     growth_changes: pd.DataFrame | None = None  # flights whose class the growth rules changed
@@ -83,7 +83,7 @@ class Run:
         return np.full(len(self.table), float(get_path(self.sweep.params, path)))
 
     def law(self, name: str) -> pd.DataFrame:
-        return self.table[self.table["controller"] == name]
+        return cast(pd.DataFrame, self.table[self.table["controller"] == name])
 
     def laws(self) -> list[str]:
         return list(dict.fromkeys(self.table["controller"]))
@@ -91,7 +91,7 @@ class Run:
 
 def not_diverged(t: pd.DataFrame) -> pd.DataFrame:
     """The flights of a table that did not diverge (RMS and final errors use only these)."""
-    return t[~t["diverged"].astype(bool)]
+    return cast(pd.DataFrame, t[~t["diverged"].astype(bool)])
 
 
 def close_to(a, v) -> np.ndarray:
@@ -124,8 +124,9 @@ def identify(path: Path, roles: Mapping[str, Role] | None = None) -> tuple[Role,
         if found:
             name = found[0]
             if name not in roles:
-                raise ConfigError(f"{toml}: '# paper-claim: {name}': unknown role; allowed: "
-                                  + ", ".join(roles))  # fmt: skip
+                raise ConfigError(
+                    f"{toml}: '# paper-claim: {name}': unknown role; allowed: " + ", ".join(roles)
+                )
             return roles[name], "marker"
     by_dir = {r.dirname: r for r in roles.values()}
     if path.name in by_dir:
@@ -138,14 +139,16 @@ def identify(path: Path, roles: Mapping[str, Role] | None = None) -> tuple[Role,
 
 def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
     """Read, identify and check one results folder."""
-    from mfsmc_jax import results
-    from mfsmc_jax.stability import classify_causes
-    from mfsmc_jax.sweep import sweep_from_manifest
+    from mfsmc_jax.analysis.stability import classify_causes
+    from mfsmc_jax.engine import results
+    from mfsmc_jax.engine.sweep import sweep_from_manifest
 
     path = Path(text)
     if not (path / "results.parquet").is_file() or not (path / "manifest.json").is_file():
-        raise ConfigError(f"{text}: no results.parquet and manifest.json there; allowed: a folder "
-                          "written by `mfsmc-jax sweep --out DIR` (after the sweep has finished)")  # fmt: skip
+        raise ConfigError(
+            f"{text}: no results.parquet and manifest.json there; allowed: a folder "
+            "written by `mfsmc-jax sweep --out DIR` (after the sweep has finished)"
+        )
     role, found_by = identify(path, roles)
     manifest = results.load_manifest(path)
     sweep = sweep_from_manifest(manifest)
@@ -166,11 +169,16 @@ def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
         if have != want:
             problems.append(f"{key} = {have!r} (needs {want!r})")
     if role.hover is not None and is_hover(sweep.params) != role.hover:
-        problems.append("needs a constant-hover trajectory" if role.hover
-                        else "needs a trajectory with manoeuvres, not a hover")  # fmt: skip
+        problems.append(
+            "needs a constant-hover trajectory"
+            if role.hover
+            else "needs a trajectory with manoeuvres, not a hover"
+        )
     if problems:
-        raise ConfigError(f"{text}: found by its {found_by} to be '{role.name}' "
-                          f"({role.purpose}), but: {'; '.join(problems)}")  # fmt: skip
+        raise ConfigError(
+            f"{text}: found by its {found_by} to be '{role.name}' "
+            f"({role.purpose}), but: {'; '.join(problems)}"
+        )
     # The classes are derived from the metrics; recompute them with the sweep's thresholds (its
     # [sweep.classify], else the package defaults now), so that a change of the defaults after
     # the sweep ran cannot leave the report on stale classes.
@@ -180,23 +188,33 @@ def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
     table["status"] = status.astype(str).to_numpy()
     table["cause"] = cause.astype(str).to_numpy()
     changed = int((stored != table["status"].to_numpy()).sum())
-    return Run(role, path, str(text), table, manifest, sweep, found_by, changed,
-               growth_changes(table, sweep.classify))  # fmt: skip
+    return Run(
+        role,
+        path,
+        str(text),
+        table,
+        manifest,
+        sweep,
+        found_by,
+        changed,
+        growth_changes(table, sweep.classify),
+    )
 
 
 def growth_changes(table: pd.DataFrame, classify) -> pd.DataFrame:
     """Flights whose class differs between the oscillation-only rules (divergence, oscillation
     index: the classes before growth and drift were measured) and the current ones, counted by
     (controller, old class, new class, cause)."""
-    from mfsmc_jax.stability import classify_causes
+    from mfsmc_jax.analysis.stability import classify_causes
 
-    legacy = table[[c for c in table.columns if not c.startswith(GROWTH_COLUMNS)]]
+    legacy = cast(pd.DataFrame, table[[c for c in table.columns if not c.startswith(GROWTH_COLUMNS)]])
     old, _ = classify_causes(legacy, classify)
     diff = table[old.to_numpy() != table["status"].to_numpy()].assign(old=old)
     cols = ["controller", "old", "status", "cause"]
     if diff.empty:
         return pd.DataFrame(columns=cols + ["flights"])
-    return diff.groupby(cols, sort=False).size().rename("flights").reset_index()
+    sizes = cast(pd.Series, diff.groupby(cols, sort=False).size())
+    return sizes.rename("flights").reset_index()
 
 
 def load_runs(dirs: Iterable[str | Path], roles: Mapping[str, Role] | None = None) -> dict[str, Run]:

@@ -4,16 +4,16 @@
   t with n - 1 degrees of freedom): ``mean`` and ``±`` (:func:`mean_ci`). The flights of a grid
   point differ only in their noise seed (and in any random axis).
 * Paired differences (the two MFSMC laws, claim (b)) are per flight id: flight i of every law of a
-  sweep flies the same noise (:mod:`mfsmc_jax.sweep`); the claim takes :func:`mean_ci` of the
+  sweep flies the same noise (:mod:`mfsmc_jax.engine.sweep`); the claim takes :func:`mean_ci` of the
   per-flight differences.
 * Differences between grid points are unpaired (Welch t interval, :func:`welch_ci`).
 * A fraction is given as k/n with its 95% Wilson interval (:func:`wilson`).
 * Ratios of mean RMS errors (claim (f)) get a 95% percentile bootstrap interval over paired flight
   ids (:func:`ratio_ci`: 2000 resamples, fixed seed, so the report is reproducible).
 * The stability class of a flight is the ``status`` column of the results (stable, marginal,
-  unstable; thresholds in the sweep's ``[sweep.classify]``, see :class:`mfsmc_jax.sweep.Classify`).
+  unstable; thresholds in the sweep's ``[sweep.classify]``, see :class:`mfsmc_jax.engine.sweep.Classify`).
   The class of a grid point is its majority class over the seeds; a tie goes to the worse class
-  (:func:`mfsmc_jax.stability.majority`, the one tie rule of the package).
+  (:func:`mfsmc_jax.analysis.stability.majority`, the one tie rule of the package).
 * RMS and final-error statistics use the flights that did not diverge (a diverged flight's
   metrics stop at its divergence; :func:`mfsmc_jax.report.runs.not_diverged`); the number left
   out is shown.

@@ -60,8 +60,10 @@ def _check_registry() -> None:
     for m in MODULES:
         for r in m.ROLES:
             if r.claim != m.CLAIM.key:
-                raise ValueError(f"claims registry: role {r.name!r} of {m.__name__} is not named "
-                                 f"after its claim {m.CLAIM.key!r}")  # fmt: skip
+                raise ValueError(
+                    f"claims registry: role {r.name!r} of {m.__name__} is not named "
+                    f"after its claim {m.CLAIM.key!r}"
+                )
     if len(ROLES) != sum(len(m.ROLES) for m in MODULES):
         raise ValueError("claims registry: a role name twice")
 

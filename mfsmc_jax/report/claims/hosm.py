@@ -21,7 +21,11 @@ No figure.
 from __future__ import annotations
 
 import math
+from typing import cast
 
+import pandas as pd
+
+from mfsmc_jax.analysis.stability import majority, status_counts
 from mfsmc_jax.report.claim import (
     REPRODUCED,
     Check,
@@ -33,12 +37,13 @@ from mfsmc_jax.report.claim import (
 from mfsmc_jax.report.markdown import Section, bold, checklist, num, sources
 from mfsmc_jax.report.paper import ESTIMATED, PAPER_DELAY
 from mfsmc_jax.report.runs import Role, Run, not_diverged
-from mfsmc_jax.stability import majority, status_counts
 
 SMALL_DELAY = 0.003  # s: "relatively minor" feedback delays: up to the paper's 3 ms
 
 CLAIM = Claim(
-    "hosm", "e", "Levant's HOSM loses stability with minor delays or estimation errors",
+    "hosm",
+    "e",
+    "Levant's HOSM loses stability with minor delays or estimation errors",
     "2.2",
     "Simulations of the MFSMC algorithm proposed by Levant [18] showed that instability "
     "occurs even for relatively minor feedback delays or state estimation errors, thus it "
@@ -48,18 +53,38 @@ CLAIM = Claim(
     "3 ms destabilises a configuration that is stable without delay; (2) the paper's "
     "estimator destabilises it at a delay (<= 3 ms) at which perfect feedback is stable; "
     "(3) under the paper's conditions it is not stable.",
-)  # fmt: skip
+)
 
 ROLES = (
-    Role("hosm", "HOSM (r = 2), estimator, delay x noise", ("hosm",), ("delay.input",),
-         ESTIMATED + (("hosm_order", 2),)),
-    Role("hosm:true", "HOSM (r = 2), perfect feedback, delay", ("hosm",), ("delay.input",),
-         (("feedback", "true"), ("hosm_order", 2))),
-    Role("hosm:r3", "HOSM (r = 3), estimator, delay x noise", ("hosm",), ("delay.input",),
-         ESTIMATED + (("hosm_order", 3),)),
-    Role("hosm:r3-true", "HOSM (r = 3), perfect feedback, delay", ("hosm",), ("delay.input",),
-         (("feedback", "true"), ("hosm_order", 3))),
-)  # fmt: skip
+    Role(
+        "hosm",
+        "HOSM (r = 2), estimator, delay x noise",
+        ("hosm",),
+        ("delay.input",),
+        ESTIMATED + (("hosm_order", 2),),
+    ),
+    Role(
+        "hosm:true",
+        "HOSM (r = 2), perfect feedback, delay",
+        ("hosm",),
+        ("delay.input",),
+        (("feedback", "true"), ("hosm_order", 2)),
+    ),
+    Role(
+        "hosm:r3",
+        "HOSM (r = 3), estimator, delay x noise",
+        ("hosm",),
+        ("delay.input",),
+        ESTIMATED + (("hosm_order", 3),),
+    ),
+    Role(
+        "hosm:r3-true",
+        "HOSM (r = 3), perfect feedback, delay",
+        ("hosm",),
+        ("delay.input",),
+        (("feedback", "true"), ("hosm_order", 3)),
+    ),
+)
 
 
 def groups(run: Run) -> list[dict]:
@@ -68,12 +93,21 @@ def groups(run: Run) -> list[dict]:
     p = run.table.index.get_indexer(t.index)
     d, nz = run.value("delay.input")[p], run.value("sensors.noise_scale")[p]
     out = []
-    for (dv, nv), g in t.groupby([d, nz], sort=True):
+    for key, g in t.groupby([d, nz], sort=True):
+        dv, nv = cast(tuple, key)  # grouped by two keys
         ok = not_diverged(g)
-        out.append({"delay": float(dv), "noise": float(nv), "n": len(g), "counts": status_counts(g["status"]),
-                    "status": majority(g["status"]), "rms_z": float(ok["rms_z"].median()) if len(ok) else math.nan,
-                    "rms_phi": float(ok["rms_phi"].median()) if len(ok) else math.nan,
-                    "osc_phi": float(ok["osc_phi"].median()) if len(ok) else math.nan})  # fmt: skip
+        out.append(
+            {
+                "delay": float(dv),
+                "noise": float(nv),
+                "n": len(g),
+                "counts": status_counts(g["status"]),
+                "status": majority(g["status"]),
+                "rms_z": float(cast(pd.Series, ok["rms_z"]).median()) if len(ok) else math.nan,
+                "rms_phi": float(cast(pd.Series, ok["rms_phi"]).median()) if len(ok) else math.nan,
+                "osc_phi": float(cast(pd.Series, ok["osc_phi"]).median()) if len(ok) else math.nan,
+            }
+        )
     return out
 
 
@@ -88,7 +122,7 @@ def hosm_checks(est: Run | None, true: Run | None, label: str) -> list[Check]:
     configs = [("perfect feedback", tg)] + [
         (f"estimator, noise x{num(n)}", [g for g in eg if g["noise"] == n])
         for n in sorted({g["noise"] for g in eg})
-    ]  # fmt: skip
+    ]
     parts, hits, evaluable = [], 0, False
     for name, gs in configs:
         base = [g for g in gs if g["delay"] == 0.0]
@@ -101,12 +135,18 @@ def hosm_checks(est: Run | None, true: Run | None, label: str) -> list[Check]:
             parts.append(f"{name}: already {cls(base[0])} at 0 ms")
         elif lost:
             hits += 1
-            parts.append(f"{name}: {cls(base[0])} at 0 ms, {cls(lost[0])} at {num(lost[0]['delay'] * 1e3)} ms")
+            parts.append(
+                f"{name}: {cls(base[0])} at 0 ms, {cls(lost[0])} at {num(lost[0]['delay'] * 1e3)} ms"
+            )
         else:
             parts.append(f"{name}: stable up to {num(near[-1]['delay'] * 1e3)} ms")
-    checks = [Check(f"{label}: a minor delay (<= {num(SMALL_DELAY * 1e3)} ms) destabilises a "
-                    f"configuration that is stable without delay: " + ("; ".join(parts) or "no data"),
-                    bool(hits) if evaluable else None)]  # fmt: skip
+    checks = [
+        Check(
+            f"{label}: a minor delay (<= {num(SMALL_DELAY * 1e3)} ms) destabilises a "
+            f"configuration that is stable without delay: " + ("; ".join(parts) or "no data"),
+            bool(hits) if evaluable else None,
+        )
+    ]
 
     # (2) the estimator destabilises it at a minor delay where perfect feedback is stable
     parts, hits, evaluable = [], 0, False
@@ -123,18 +163,27 @@ def hosm_checks(est: Run | None, true: Run | None, label: str) -> list[Check]:
     if evaluable and not hits:
         ts = sorted({g["status"] for g in tg if g["delay"] <= SMALL_DELAY + 1e-12})
         es = sorted({g["status"] for g in eg if g["delay"] <= SMALL_DELAY + 1e-12})
-        parts.append(f"at no delay <= {num(SMALL_DELAY * 1e3)} ms (perfect feedback: {', '.join(ts)}; "
-                     f"estimator: {', '.join(es)})")  # fmt: skip
-    checks.append(Check(f"{label}: state estimation errors destabilise it where perfect feedback "
-                        f"is stable: " + ("; ".join(parts) or "no data"), bool(hits) if evaluable else None))  # fmt: skip
+        parts.append(
+            f"at no delay <= {num(SMALL_DELAY * 1e3)} ms (perfect feedback: {', '.join(ts)}; "
+            f"estimator: {', '.join(es)})"
+        )
+    checks.append(
+        Check(
+            f"{label}: state estimation errors destabilise it where perfect feedback "
+            f"is stable: " + ("; ".join(parts) or "no data"),
+            bool(hits) if evaluable else None,
+        )
+    )
 
     # (3) under the paper's conditions it is not stable
     paper = [g for g in eg if math.isclose(g["delay"], PAPER_DELAY, rel_tol=1e-6) and g["noise"] == 1.0]
-    checks.append(Check(
-        f"{label}: under the paper's conditions (estimator, {num(PAPER_DELAY * 1e3)} ms, datasheet "
-        f"noise) it is not stable: " + (f"majority {cls(paper[0])}" if paper else "not in grid"),
-        paper[0]["status"] != "stable" if paper else None,
-    ))  # fmt: skip
+    checks.append(
+        Check(
+            f"{label}: under the paper's conditions (estimator, {num(PAPER_DELAY * 1e3)} ms, datasheet "
+            f"noise) it is not stable: " + (f"majority {cls(paper[0])}" if paper else "not in grid"),
+            paper[0]["status"] != "stable" if paper else None,
+        )
+    )
     return checks
 
 
@@ -145,9 +194,11 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         return missing(claim, "hosm")
     s, x = Section(), Section()
     used = [r for r in (est, true) if r]
-    s.text(f"Data: {sources(used)}; Levant's quasi-continuous law with the package's gains and "
-           f"the relative degree it assumes by default (hosm_order = 2). 'Not stable' = marginal or "
-           f"unstable.")  # fmt: skip
+    s.text(
+        f"Data: {sources(used)}; Levant's quasi-continuous law with the package's gains and "
+        f"the relative degree it assumes by default (hosm_order = 2). 'Not stable' = marginal or "
+        f"unstable."
+    )
 
     def rows_of(rs):
         rows = []
@@ -155,39 +206,74 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             fb = r.sweep.config.feedback
             for g in groups(r):
                 c = g["counts"]
-                rows.append([r.role.name, f"r={r.sweep.config.hosm_order}, {fb}", num(g["delay"] * 1e3),
-                             num(g["noise"]) if fb == "estimated" else "-", g["n"], c["stable"], c["marginal"],
-                             c["unstable"], g["status"], num(g["rms_z"]), num(g["rms_phi"]), num(g["osc_phi"])])  # fmt: skip
+                rows.append(
+                    [
+                        r.role.name,
+                        f"r={r.sweep.config.hosm_order}, {fb}",
+                        num(g["delay"] * 1e3),
+                        num(g["noise"]) if fb == "estimated" else "-",
+                        g["n"],
+                        c["stable"],
+                        c["marginal"],
+                        c["unstable"],
+                        g["status"],
+                        num(g["rms_z"]),
+                        num(g["rms_phi"]),
+                        num(g["osc_phi"]),
+                    ]
+                )
         return rows
 
-    header = ["sweep", "law, feedback", "delay [ms]", "noise scale", "flights", "stable", "marginal",
-              "unstable", "majority", "median RMS z [m]", "median RMS φ [rad]", "median osc φ [rad/s]"]  # fmt: skip
+    header = [
+        "sweep",
+        "law, feedback",
+        "delay [ms]",
+        "noise scale",
+        "flights",
+        "stable",
+        "marginal",
+        "unstable",
+        "majority",
+        "median RMS z [m]",
+        "median RMS φ [rad]",
+        "median osc φ [rad/s]",
+    ]
     s.table("e1", "HOSM stability against the input delay", header, rows_of(used))
     checks = hosm_checks(est, true, "r = 2")
-    div = sum(int(r.table["diverged"].astype(bool).sum()) for r in used)
+    div = sum(int(cast(pd.Series, r.table["diverged"]).astype(bool).sum()) for r in used)
     total = sum(len(r.table) for r in used)
     s.text(f"Diverged flights: {div} of {total}.")
     ideal = [g for g in groups(true) if g["delay"] == 0.0] if true is not None else []
     if verdict(checks) != REPRODUCED:
-        x.text("Modelling choices that matter here: the relative degree the law assumes "
-               "(hosm_order; the 0.25 s rotor lag makes it 3, while the paper's Eq. 2 sliding "
-               "variable and the package default use 2), its relay gains (hosm.alpha_*, not "
-               "published), the 400 Hz discretisation of a discontinuous law, and which "
-               "derivatives the estimator supplies.")  # fmt: skip
+        x.text(
+            "Modelling choices that matter here: the relative degree the law assumes "
+            "(hosm_order; the 0.25 s rotor lag makes it 3, while the paper's Eq. 2 sliding "
+            "variable and the package default use 2), its relay gains (hosm.alpha_*, not "
+            "published), the 400 Hz discretisation of a discontinuous law, and which "
+            "derivatives the estimator supplies."
+        )
         if ideal and ideal[0]["status"] != "stable":
-            x.text(f"With the default r = 2 the law is {ideal[0]['status']} even with perfect "
-                   f"feedback and no delay (median oscillation index of φ "
-                   f"{num(ideal[0]['osc_phi'], 3)} rad/s), so there is no stable baseline for a "
-                   f"delay or the estimator to destabilise.")  # fmt: skip
+            x.text(
+                f"With the default r = 2 the law is {ideal[0]['status']} even with perfect "
+                f"feedback and no delay (median oscillation index of φ "
+                f"{num(ideal[0]['osc_phi'], 3)} rad/s), so there is no stable baseline for a "
+                f"delay or the estimator to destabilise."
+            )
     alt = [runs.get("hosm:r3"), runs.get("hosm:r3-true")]
     if any(alt):
-        x.table("e2", "Explanation test: the r = 3 law (the relative degree the 0.25 s rotor lag "
-                "gives from U to the outputs; hosm_order = 3, which also feeds back the estimated "
-                "accelerations)", header, rows_of([r for r in alt if r]))  # fmt: skip
+        x.table(
+            "e2",
+            "Explanation test: the r = 3 law (the relative degree the 0.25 s rotor lag "
+            "gives from U to the outputs; hosm_order = 3, which also feeds back the estimated "
+            "accelerations)",
+            header,
+            rows_of([r for r in alt if r]),
+        )
         alt_checks = hosm_checks(alt[0], alt[1], "r = 3")
-        x.text("The claim's checks applied to the r = 3 sweeps (not part of the verdict, which is "
-               f"for the package's default law) give {bold(verdict(alt_checks))}:\n\n"
-               + checklist(alt_checks))  # fmt: skip
+        x.text(
+            "The claim's checks applied to the r = 3 sweeps (not part of the verdict, which is "
+            f"for the package's default law) give {bold(verdict(alt_checks))}:\n\n" + checklist(alt_checks)
+        )
         if alt[1] is not None:
             tg = groups(alt[1])
             ok = [g["delay"] for g in tg if g["status"] == "stable"]
@@ -196,19 +282,25 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                 eg = groups(alt[0]) if alt[0] is not None else []
                 lost = sorted({g["delay"] for g in eg if g["status"] != "stable"})
                 zero = sorted({g["status"] for g in eg if g["delay"] == 0.0})
-                x.text(f"With perfect feedback the r = 3 law is stable at every delay swept, up to "
-                       f"{num(max(ok) * 1e3)} ms: a delay alone does not destabilise it. With the "
-                       f"estimator it is {'/'.join(zero) or 'not swept'} at zero delay and "
-                       + (f"not stable (at some noise level) at {', '.join(num(d * 1e3) for d in lost)} ms"
-                          if lost else "stable at every delay")
-                       + ".")  # fmt: skip
+                x.text(
+                    f"With perfect feedback the r = 3 law is stable at every delay swept, up to "
+                    f"{num(max(ok) * 1e3)} ms: a delay alone does not destabilise it. With the "
+                    f"estimator it is {'/'.join(zero) or 'not swept'} at zero delay and "
+                    + (
+                        f"not stable (at some noise level) at {', '.join(num(d * 1e3) for d in lost)} ms"
+                        if lost
+                        else "stable at every delay"
+                    )
+                    + "."
+                )
             elif bad:
-                x.text(f"With perfect feedback the r = 3 law is not stable from "
-                       f"{num(min(bad) * 1e3)} ms of delay on.")  # fmt: skip
+                x.text(
+                    f"With perfect feedback the r = 3 law is not stable from "
+                    f"{num(min(bad) * 1e3)} ms of delay on."
+                )
     else:
         x.text("Explanation test with the r = 3 law not run (roles `hosm:r3`, `hosm:r3-true`).")
-    key = (f"r = 2, perfect feedback, no delay: {ideal[0]['status'] if ideal else '-'}; "
-           f"diverged {div}/{total}")
+    key = f"r = 2, perfect feedback, no delay: {ideal[0]['status'] if ideal else '-'}; diverged {div}/{total}"
     return ClaimResult(claim, checks, s.blocks, x.blocks, used + [r for r in alt if r], key)
 
 

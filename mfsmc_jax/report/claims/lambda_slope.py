@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pandas as pd
 
+from mfsmc_jax.analysis.stability import majority, status_counts
 from mfsmc_jax.report.claim import (
     REPRODUCED,
     Check,
@@ -38,14 +40,15 @@ from mfsmc_jax.report.paper import (
 )
 from mfsmc_jax.report.plotting import new_figure, save
 from mfsmc_jax.report.runs import Role, Run, close_to
-from mfsmc_jax.stability import majority, status_counts
 
 LETTER = {"stable": "S", "marginal": "M", "unstable": "U"}  # the classes in Table d2
 MAINS = ("lambda:delay", "lambda:noise")  # the sweeps of the checks (and of the figure)
 ONE_OF = ("MFSMC", MFSMC_LAWS)
 
 CLAIM = Claim(
-    "lambda", "d", "Sliding-surface slope λ: 1 works, 2 is marginal, larger is unstable",
+    "lambda",
+    "d",
+    "Sliding-surface slope λ: 1 works, 2 is marginal, larger is unstable",
     "4.3",
     "A possible solution is to make the controller more aggressive by increasing the "
     "parameter λ from its current value of 1. Further simulations showed that the system "
@@ -54,27 +57,43 @@ CLAIM = Claim(
     "Under the paper's conditions (3 ms delay, datasheet noise, 0.01 rad/s bias): λ = 1 "
     "mostly stable, λ = 2 mostly marginal (bounded, oscillating), every λ > 2 mostly "
     "unstable (diverged, growing or drifting), for each MFSMC law.",
-)  # fmt: skip
+)
 
 ROLES = (
     Role("lambda:delay", "λ x input delay", (), ("mfsmc.lam", "delay.input"), ESTIMATED, one_of=ONE_OF),
-    Role("lambda:noise", "λ x sensor noise", (), ("mfsmc.lam", "sensors.noise_scale"), ESTIMATED,
-         one_of=ONE_OF),
-    Role("lambda:ideal", "λ x delay, no noise, no gyro bias", (), ("mfsmc.lam", "delay.input"), ESTIMATED,
-         one_of=ONE_OF),
-    Role("lambda:true", "λ x delay, perfect state feedback", (), ("mfsmc.lam", "delay.input"),
-         (("feedback", "true"),), one_of=ONE_OF),
-)  # fmt: skip
+    Role(
+        "lambda:noise", "λ x sensor noise", (), ("mfsmc.lam", "sensors.noise_scale"), ESTIMATED, one_of=ONE_OF
+    ),
+    Role(
+        "lambda:ideal",
+        "λ x delay, no noise, no gyro bias",
+        (),
+        ("mfsmc.lam", "delay.input"),
+        ESTIMATED,
+        one_of=ONE_OF,
+    ),
+    Role(
+        "lambda:true",
+        "λ x delay, perfect state feedback",
+        (),
+        ("mfsmc.lam", "delay.input"),
+        (("feedback", "true"),),
+        one_of=ONE_OF,
+    ),
+)
 
 
 def _paper_rows(run: Run) -> np.ndarray:
-    return (close_to(run.value("delay.input"), PAPER_DELAY) & close_to(run.value("sensors.noise_scale"), 1.0)
-            & close_to(run.value("sensors.gyro_bias_scale") * run.value("sensors.gyro_bias_phi"), PAPER_BIAS))  # fmt: skip
+    return (
+        close_to(run.value("delay.input"), PAPER_DELAY)
+        & close_to(run.value("sensors.noise_scale"), 1.0)
+        & close_to(run.value("sensors.gyro_bias_scale") * run.value("sensors.gyro_bias_phi"), PAPER_BIAS)
+    )
 
 
 def _stable_fraction(g: pd.DataFrame) -> pd.Series:
     """Fraction of stable flights per λ (index: λ)."""
-    return g.groupby("mfsmc.lam")["status"].apply(lambda st: float((st == "stable").mean()))
+    return cast(pd.Series, g.groupby("mfsmc.lam")["status"].apply(lambda st: float((st == "stable").mean())))
 
 
 def evaluate(runs: dict[str, Run]) -> ClaimResult:
@@ -85,43 +104,71 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
     s, x = Section(), Section()
     pooled = pd.concat([r.table[_paper_rows(r)] for r in mains], ignore_index=True)
     laws = [l for l in MFSMC_LAWS if l in set(pooled["controller"])]
-    s.text(f"Data: {sources(mains)}; the flights at the paper's conditions (delay "
-           f"{num(PAPER_DELAY * 1e3)} ms, noise scale 1, gyro bias 0.01 rad/s), pooled: "
-           f"{len(pooled)} flights. Fractions with 95% Wilson intervals; the majority class decides "
-           f"(ties go to the worse class).")  # fmt: skip
+    s.text(
+        f"Data: {sources(mains)}; the flights at the paper's conditions (delay "
+        f"{num(PAPER_DELAY * 1e3)} ms, noise scale 1, gyro bias 0.01 rad/s), pooled: "
+        f"{len(pooled)} flights. Fractions with 95% Wilson intervals; the majority class decides "
+        f"(ties go to the worse class)."
+    )
     rows, checks, maj = [], [], {}
     for law in laws:
-        t = pooled[pooled["controller"] == law]
-        for lam, g in t.groupby("mfsmc.lam", sort=True):
+        t = cast(pd.DataFrame, pooled[pooled["controller"] == law])
+        for key, g in t.groupby("mfsmc.lam", sort=True):
+            lam = cast(float, key)  # the λ of the group
             c = status_counts(g["status"])
             n = len(g)
             maj[(law, float(lam))] = majority(g["status"])
             tf = g.loc[g["diverged"].astype(bool), "t_fail"]
-            rows.append([law, num(lam), n, frac(c["stable"], n), frac(c["marginal"], n), frac(c["unstable"], n),
-                         maj[(law, float(lam))], num(float(tf.median())) if len(tf) else "-"])  # fmt: skip
-    s.table("d1", "stability classes against λ at the paper's conditions",
-            ["law", "λ", "flights", "stable", "marginal", "unstable", "majority", "median t_fail [s]"], rows)  # fmt: skip
+            rows.append(
+                [
+                    law,
+                    num(lam),
+                    n,
+                    frac(c["stable"], n),
+                    frac(c["marginal"], n),
+                    frac(c["unstable"], n),
+                    maj[(law, float(lam))],
+                    num(float(tf.median())) if len(tf) else "-",
+                ]
+            )
+    s.table(
+        "d1",
+        "stability classes against λ at the paper's conditions",
+        ["law", "λ", "flights", "stable", "marginal", "unstable", "majority", "median t_fail [s]"],
+        rows,
+    )
     for law in laws:
         lams = sorted(l for (w, l) in maj if w == law)
         m1 = maj.get((law, PAPER_LAM))
         m2 = maj.get((law, 2.0))
         big = [l for l in lams if l > 2.0]
-        checks.append(Check(f"{law}: λ = 1 works (majority stable): {m1 or 'not in grid'}",
-                            None if m1 is None else m1 == "stable"))  # fmt: skip
-        checks.append(Check(f"{law}: λ = 2 is marginally stable (majority marginal): {m2 or 'not in grid'}",
-                            None if m2 is None else m2 == "marginal"))  # fmt: skip
+        checks.append(
+            Check(
+                f"{law}: λ = 1 works (majority stable): {m1 or 'not in grid'}",
+                None if m1 is None else m1 == "stable",
+            )
+        )
+        checks.append(
+            Check(
+                f"{law}: λ = 2 is marginally stable (majority marginal): {m2 or 'not in grid'}",
+                None if m2 is None else m2 == "marginal",
+            )
+        )
         bad = [l for l in big if maj[(law, l)] != "unstable"]
-        checks.append(Check(
-            f"{law}: every λ > 2 is unstable (majority unstable): {len(big) - len(bad)} of {len(big)}"
-            + (f" (not: λ = {', '.join(num(l) for l in bad)})" if bad else ""),
-            None if not big else not bad,
-        ))  # fmt: skip
+        checks.append(
+            Check(
+                f"{law}: every λ > 2 is unstable (majority unstable): {len(big) - len(bad)} of {len(big)}"
+                + (f" (not: λ = {', '.join(num(l) for l in bad)})" if bad else ""),
+                None if not big else not bad,
+            )
+        )
 
     # the map over conditions, main and explanation sweeps
     map_rows, firsts, pattern = [], {}, {}
     curves: dict[tuple[str, str], list[tuple[float, pd.Series]]] = {}  # for the figure
-    lam_all: list[float] = sorted({float(v) for r in runs.values() if r.role.claim == "lambda"
-                                   for v in r.table["mfsmc.lam"]})  # fmt: skip
+    lam_all: list[float] = sorted(
+        {float(v) for r in runs.values() if r.role.claim == "lambda" for v in r.table["mfsmc.lam"]}
+    )
     for role in ("lambda:delay", "lambda:noise", "lambda:ideal", "lambda:true"):
         r = runs.get(role)
         if r is None:
@@ -132,81 +179,119 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             t = r.law(law)
             p = r.table.index.get_indexer(t.index)
             for v in sorted(set(vals[p])):
-                g = t[vals[p] == v]
+                g = cast(pd.DataFrame, t[vals[p] == v])
                 if role in MAINS:
                     curves.setdefault((role, law), []).append((v, _stable_fraction(g)))
-                cls = {float(l): majority(gg["status"]) for l, gg in g.groupby("mfsmc.lam")}
+                cls = {float(cast(float, l)): majority(gg["status"]) for l, gg in g.groupby("mfsmc.lam")}
                 ns = [l for l in sorted(cls) if cls[l] != "stable"]
                 un = [l for l in sorted(cls) if cls[l] == "unstable"]
                 firsts[(role, law, float(v))] = (ns[0] if ns else None, un[0] if un else None)
                 cond = f"delay {num(v * 1e3)} ms" if axis == "delay.input" else f"noise x{num(v)}"
                 big = [l for l in cls if l > 2.0]
-                pat = (cls.get(PAPER_LAM) == "stable" and cls.get(2.0) == "marginal" and bool(big)
-                       and all(cls[l] == "unstable" for l in big))  # fmt: skip
+                pat = (
+                    cls.get(PAPER_LAM) == "stable"
+                    and cls.get(2.0) == "marginal"
+                    and bool(big)
+                    and all(cls[l] == "unstable" for l in big)
+                )
                 pattern[(role, law, cond)] = pat
-                map_rows.append([role, law, cond] + [LETTER.get(cls.get(l, ""), "") for l in lam_all]
-                                + [num(ns[0]) if ns else "-", num(un[0]) if un else "-", mark(pat)])  # fmt: skip
-    s.table("d2", "majority class per λ (S stable, M marginal, U unstable) in every condition swept; "
-            "lambda:ideal = no noise and no gyro bias (estimator kept), lambda:true = perfect state feedback",
-            ["sweep", "law", "condition"] + [f"λ={num(l)}" for l in lam_all]
-            + ["first λ not stable", "first λ unstable", "paper's pattern"], map_rows)  # fmt: skip
+                map_rows.append(
+                    [role, law, cond]
+                    + [LETTER.get(cls.get(l, ""), "") for l in lam_all]
+                    + [num(ns[0]) if ns else "-", num(un[0]) if un else "-", mark(pat)]
+                )
+    s.table(
+        "d2",
+        "majority class per λ (S stable, M marginal, U unstable) in every condition swept; "
+        "lambda:ideal = no noise and no gyro bias (estimator kept), lambda:true = perfect state feedback",
+        ["sweep", "law", "condition"]
+        + [f"λ={num(l)}" for l in lam_all]
+        + ["first λ not stable", "first λ unstable", "paper's pattern"],
+        map_rows,
+    )
     holds = [f"{ro} {law} {cond}" for (ro, law, cond), p in pattern.items() if p]
-    s.text("The paper's pattern (λ = 1 stable, λ = 2 marginal, every larger λ unstable) holds in: "
-           + (", ".join(holds) if holds else "none of the conditions swept") + ".")  # fmt: skip
+    s.text(
+        "The paper's pattern (λ = 1 stable, λ = 2 marginal, every larger λ unstable) holds in: "
+        + (", ".join(holds) if holds else "none of the conditions swept")
+        + "."
+    )
     for role, axis_name in (("lambda:delay", "delay"), ("lambda:noise", "noise scale")):
         per = {}
         for (ro, law, v), (_, b) in firsts.items():
             if ro == role:
-                per.setdefault(law, []).append(f"{num(v * 1e3) + ' ms' if role == 'lambda:delay' else 'x' + num(v)}: "
-                                               f"{num(b) if b else 'none'}")  # fmt: skip
+                per.setdefault(law, []).append(
+                    f"{num(v * 1e3) + ' ms' if role == 'lambda:delay' else 'x' + num(v)}: "
+                    f"{num(b) if b else 'none'}"
+                )
         if per:
-            s.text(f"First unstable λ against the {axis_name}: "
-                   + "; ".join(f"{law} " + ", ".join(v) for law, v in per.items()) + ".")  # fmt: skip
+            s.text(
+                f"First unstable λ against the {axis_name}: "
+                + "; ".join(f"{law} " + ", ".join(v) for law, v in per.items())
+                + "."
+            )
 
     if verdict(checks) != REPRODUCED:
-        x.text("Where the boundary sits depends on modelling choices the paper does not fix: the "
-               "estimator (complementary-filter and low-pass lags, the sliding-mode differentiator "
-               "on the sonar altitude and its Lipschitz bound), the actuator model mismatch "
-               "(τ̂ = 0.3 s against 0.25 s), the input-gain bounds (model.uncertainty), the "
-               "discretisation at 400 Hz, and what counts as 'marginal' (the oscillation index "
-               "thresholds of [sweep.classify]). Evidence from the explanation sweeps:")  # fmt: skip
+        x.text(
+            "Where the boundary sits depends on modelling choices the paper does not fix: the "
+            "estimator (complementary-filter and low-pass lags, the sliding-mode differentiator "
+            "on the sonar altitude and its Lipschitz bound), the actuator model mismatch "
+            "(τ̂ = 0.3 s against 0.25 s), the input-gain bounds (model.uncertainty), the "
+            "discretisation at 400 Hz, and what counts as 'marginal' (the oscillation index "
+            "thresholds of [sweep.classify]). Evidence from the explanation sweeps:"
+        )
         lines = []
-        for role, what in (("lambda:ideal", "ideal sensors (no noise, no bias)"),
-                           ("lambda:true", "perfect state feedback")):  # fmt: skip
+        for role, what in (
+            ("lambda:ideal", "ideal sensors (no noise, no bias)"),
+            ("lambda:true", "perfect state feedback"),
+        ):
             r = runs.get(role)
             if r is None:
                 lines.append(f"{what}: not run (role `{role}`).")
                 continue
-            div = int(r.table["diverged"].astype(bool).sum())
-            fs = [f"{law} at delay {num(v * 1e3)} ms: first λ not stable {num(a) if a else 'none'}, "
-                  f"first unstable {num(b) if b else 'none'}"
-                  for (ro, law, v), (a, b) in firsts.items() if ro == role]  # fmt: skip
-            lines.append(f"{what} (`{r.label}`): {div} of {len(r.table)} flights diverged; " + "; ".join(fs) + ".")
+            div = int(cast(pd.Series, r.table["diverged"]).astype(bool).sum())
+            fs = [
+                f"{law} at delay {num(v * 1e3)} ms: first λ not stable {num(a) if a else 'none'}, "
+                f"first unstable {num(b) if b else 'none'}"
+                for (ro, law, v), (a, b) in firsts.items()
+                if ro == role
+            ]
+            lines.append(
+                f"{what} (`{r.label}`): {div} of {len(r.table)} flights diverged; " + "; ".join(fs) + "."
+            )
         x.bullets(lines)
         spans = {}
         for role in MAINS:
-            for (ro, law, v), (_, b) in firsts.items():
+            for (ro, law, _), (_, b) in firsts.items():
                 if ro == role:
                     spans.setdefault((role, law), []).append(b if b is not None else math.inf)
         step = min(np.diff(lam_all)) if len(lam_all) > 1 else math.nan
-        wide = lambda role: [law for (ro, law), v in spans.items()  # noqa: E731
-                             if ro == role and max(v) - min(v) > step * 1.01]  # fmt: skip
+        wide = lambda role: [
+            law
+            for (ro, law), v in spans.items()  # noqa: E731
+            if ro == role and max(v) - min(v) > step * 1.01
+        ]
         if spans:
             d_wide, n_wide = wide("lambda:delay"), wide("lambda:noise")
-            x.text(f"Across the delays swept the first unstable λ moves by more than one grid step "
-                   f"for {', '.join(d_wide) or 'no law'}; across the noise scales for "
-                   f"{', '.join(n_wide) or 'no law'}"
-                   + (" — the sensor noise, not the delay, sets the boundary." if n_wide and not d_wide else "."))  # fmt: skip
+            x.text(
+                f"Across the delays swept the first unstable λ moves by more than one grid step "
+                f"for {', '.join(d_wide) or 'no law'}; across the noise scales for "
+                f"{', '.join(n_wide) or 'no law'}"
+                + (" — the sensor noise, not the delay, sets the boundary." if n_wide and not d_wide else ".")
+            )
         tr = runs.get("lambda:true")
         if tr is not None:
-            div = int(tr.table["diverged"].astype(bool).sum())
-            x.text("Reading: " + (
-                "with perfect state feedback no flight diverges at any λ, so the divergence at "
-                "λ >= 2 comes from the estimated feedback, not from the law, the delay or the "
-                "discretisation alone."
-                if div == 0 else
-                f"{div} flights diverge even with perfect state feedback, so the law itself (with "
-                "the delay and the discretisation) loses stability there."))  # fmt: skip
+            div = int(cast(pd.Series, tr.table["diverged"]).astype(bool).sum())
+            x.text(
+                "Reading: "
+                + (
+                    "with perfect state feedback no flight diverges at any λ, so the divergence at "
+                    "λ >= 2 comes from the estimated feedback, not from the law, the delay or the "
+                    "discretisation alone."
+                    if div == 0
+                    else f"{div} flights diverge even with perfect state feedback, so the law itself (with "
+                    "the delay and the discretisation) loses stability there."
+                )
+            )
     key = "; ".join(f"{law}: λ=1 {maj.get((law, 1.0), '-')}, λ=2 {maj.get((law, 2.0), '-')}" for law in laws)
     used = mains + [runs[r] for r in ("lambda:ideal", "lambda:true") if r in runs]
     figure_laws = [l for l in MFSMC_LAWS if any(l in r.laws() for r in mains)]

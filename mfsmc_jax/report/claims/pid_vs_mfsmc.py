@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import cast
 
 import numpy as np
+import pandas as pd
 
 from mfsmc_jax.names import DOF_SYMBOL, DOF_UNIT, DOFS
 from mfsmc_jax.report.claim import Check, Claim, ClaimResult, missing
@@ -30,7 +32,9 @@ APPROACH_RATIO = 1.25  # "approach or exceed": upper CI of MFSMC/PID mean RMS <=
 DIVERGED_MAX = 0.10  # a law must not diverge in more than 10% of its flights
 
 CLAIM = Claim(
-    "pid_vs_mfsmc", "f", "MFSMC can approach or exceed PID (RMS tracking errors)",
+    "pid_vs_mfsmc",
+    "f",
+    "MFSMC can approach or exceed PID (RMS tracking errors)",
     "4.4",
     "Simulations have indicated that with improved state estimation and guidance "
     "algorithms, the performance of a MFSMC flight controller can approach or exceed that "
@@ -40,11 +44,9 @@ CLAIM = Claim(
     "section's HARDWARE observation (MFSMC better in altitude, PID better in roll and pitch) "
     "is shown for comparison but is not part of the verdict.",
     f"'approach or exceed' = upper 95% bound of MFSMC/PID <= {APPROACH_RATIO:g}",
-)  # fmt: skip
+)
 
-ROLES = (
-    Role("pid_vs_mfsmc", "PID and both MFSMC laws, paper conditions", ("pid",), (), ESTIMATED),
-)  # fmt: skip
+ROLES = (Role("pid_vs_mfsmc", "PID and both MFSMC laws, paper conditions", ("pid",), (), ESTIMATED),)
 
 
 def evaluate(runs: dict[str, Run]) -> ClaimResult:
@@ -54,9 +56,11 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         return missing(claim, "pid_vs_mfsmc")
     s, x = Section(), Section()
     laws = run.laws()
-    s.text(f"Data: {sources([run])}; the paper's conditions, every law on the same noise (flight "
-           f"ids). RMS of the true tracking errors over the whole flight; the flights that did not "
-           f"diverge.")  # fmt: skip
+    s.text(
+        f"Data: {sources([run])}; the paper's conditions, every law on the same noise (flight "
+        f"ids). RMS of the true tracking errors over the whole flight; the flights that did not "
+        f"diverge."
+    )
     rows, rms = [], {}
     for law in laws:
         t = run.law(law)
@@ -66,16 +70,37 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             rms[(law, d)] = v
             e = mean_ci(v)
             q = np.percentile(v, [5, 50, 95]) if len(v) else [math.nan] * 3
-            rows.append([law, DOF_SYMBOL[d], f"{len(ok)}/{len(t)}", num(e.mean), half(e), num(q[1]), num(q[0]), num(q[2])])
-    s.table("f1", "RMS true tracking error per law (mean, 95% CI half-width, median, 5th and 95th percentiles)",
-            ["law", "DOF", "not diverged", "mean", "±", "median", "p5", "p95"], rows)  # fmt: skip
+            rows.append(
+                [
+                    law,
+                    DOF_SYMBOL[d],
+                    f"{len(ok)}/{len(t)}",
+                    num(e.mean),
+                    half(e),
+                    num(q[1]),
+                    num(q[0]),
+                    num(q[2]),
+                ]
+            )
+    s.table(
+        "f1",
+        "RMS true tracking error per law (mean, 95% CI half-width, median, 5th and 95th percentiles)",
+        ["law", "DOF", "not diverged", "mean", "±", "median", "p5", "p95"],
+        rows,
+    )
     checks, rrows, ratios = [], [], {}
     pid = run.law("pid")
     for law in [l for l in laws if l != "pid"]:
         t = run.law(law)
-        fr = float(t["diverged"].astype(bool).mean())
-        checks.append(Check(f"{law} diverges in at most {DIVERGED_MAX:.0%} of the flights: "
-                            f"{frac(int(t['diverged'].astype(bool).sum()), len(t))}", fr <= DIVERGED_MAX))  # fmt: skip
+        diverged = cast(pd.Series, t["diverged"]).astype(bool)
+        fr = float(diverged.mean())
+        checks.append(
+            Check(
+                f"{law} diverges in at most {DIVERGED_MAX:.0%} of the flights: "
+                f"{frac(int(diverged.sum()), len(t))}",
+                fr <= DIVERGED_MAX,
+            )
+        )
         pr = pid.merge(t, on="flight", suffixes=("_p", "_m"))
         pr = pr[~pr["diverged_p"].astype(bool) & ~pr["diverged_m"].astype(bool)]
         for d in DOFS:
@@ -83,26 +108,43 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             ratios[(law, d)] = r
             ok = bool(np.isfinite(hi) and hi <= APPROACH_RATIO) if len(pr) > 1 else None
             rrows.append([law, DOF_SYMBOL[d], len(pr), num(r), num(lo), num(hi), mark(ok)])
-            checks.append(Check(f"{law} RMS {DOF_SYMBOL[d]} / PID: {num(r, 3)} [{num(lo, 3)}, {num(hi, 3)}] "
-                                f"(upper bound <= {APPROACH_RATIO:g})", ok))  # fmt: skip
-    s.table("f2", f"ratio of mean RMS errors MFSMC / PID over paired flights, 95% bootstrap interval "
-            f"('approaches or exceeds': upper bound <= {APPROACH_RATIO:g})",
-            ["law", "DOF", "pairs", "ratio", "CI low", "CI high", "approaches or exceeds"], rrows)  # fmt: skip
+            checks.append(
+                Check(
+                    f"{law} RMS {DOF_SYMBOL[d]} / PID: {num(r, 3)} [{num(lo, 3)}, {num(hi, 3)}] "
+                    f"(upper bound <= {APPROACH_RATIO:g})",
+                    ok,
+                )
+            )
+    s.table(
+        "f2",
+        f"ratio of mean RMS errors MFSMC / PID over paired flights, 95% bootstrap interval "
+        f"('approaches or exceeds': upper bound <= {APPROACH_RATIO:g})",
+        ["law", "DOF", "pairs", "ratio", "CI low", "CI high", "approaches or exceeds"],
+        rrows,
+    )
     hw = []
     for law in [l for l in laws if l != "pid"]:
         if all((law, d) in ratios for d in ("z", "phi", "theta")):
             word = lambda d: "lower" if ratios[(law, d)] < 1 else "higher"  # noqa: E731
             same = ratios[(law, "z")] < 1 and ratios[(law, "phi")] > 1 and ratios[(law, "theta")] > 1
-            hw.append(f"{law} has {word('z')} RMS z, {word('phi')} RMS φ and {word('theta')} RMS θ "
-                      f"than PID ({'the hardware pattern' if same else 'not the hardware pattern'})")  # fmt: skip
+            hw.append(
+                f"{law} has {word('z')} RMS z, {word('phi')} RMS φ and {word('theta')} RMS θ "
+                f"than PID ({'the hardware pattern' if same else 'not the hardware pattern'})"
+            )
     if hw:
-        s.text("For comparison only (not in the verdict): the paper's hardware flights (4.4) had MFSMC "
-               "better in altitude and PID better in roll and pitch. Simulated here: " + "; ".join(hw) + ".")  # fmt: skip
-    x.text("Caveat: the PID gains are the package's pole-placement design (params.pid_design: all "
-           "four closed-loop poles at -1/(4 τ̂) = -0.83 rad/s), not the paper's unpublished, "
-           "hand-tuned gains; a faster PID would shrink its RMS errors, so the ratios measure this "
-           "PID, not PID in general.")  # fmt: skip
-    key = ", ".join(f"{DOF_SYMBOL[d]} {num(ratios[('mfsmc_state', d)], 2)}" for d in DOFS if ("mfsmc_state", d) in ratios)
+        s.text(
+            "For comparison only (not in the verdict): the paper's hardware flights (4.4) had MFSMC "
+            "better in altitude and PID better in roll and pitch. Simulated here: " + "; ".join(hw) + "."
+        )
+    x.text(
+        "Caveat: the PID gains are the package's pole-placement design (params.pid_design: all "
+        "four closed-loop poles at -1/(4 τ̂) = -0.83 rad/s), not the paper's unpublished, "
+        "hand-tuned gains; a faster PID would shrink its RMS errors, so the ratios measure this "
+        "PID, not PID in general."
+    )
+    key = ", ".join(
+        f"{DOF_SYMBOL[d]} {num(ratios[('mfsmc_state', d)], 2)}" for d in DOFS if ("mfsmc_state", d) in ratios
+    )
     key = f"mfsmc_state/PID RMS ratio: {key}" if key else ""
     return ClaimResult(claim, checks, s.blocks, x.blocks, [run], key, data={"laws": laws, "rms": rms})
 

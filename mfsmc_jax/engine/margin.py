@@ -4,11 +4,11 @@ A margin search takes a sweep config (``[scenario]`` + ``[sweep]``, as ``mfsmc-j
 it) and one float parameter, the search axis ``PATH`` with a range ``[A, B]``. For every grid
 point of the config's other grid axes and every law of ``sweep.controllers`` it finds the value
 of ``PATH`` at which the fraction of the point's seeds that fly ``stable``
-(:func:`mfsmc_jax.stability.classify`) crosses one half, by bracketing and bisection:
+(:func:`mfsmc_jax.analysis.stability.classify`) crosses one half, by bracketing and bisection:
 
 1. Evaluate the stable fraction at ``A`` and at ``B``. A point is on the *stable side* at a
    value when MORE than half of its seeds are stable there (an even split is not stable, as a
-   tie in :func:`mfsmc_jax.stability.majority` goes to the worse class).
+   tie in :func:`mfsmc_jax.analysis.stability.majority` goes to the worse class).
 2. Both ends on the same side: no crossing in ``[A, B]``; the row says ``"stable throughout"``
    or ``"unstable throughout"`` and its critical value is NaN.
 3. Otherwise halve the bracket, keeping the half whose ends are on opposite sides, until it is
@@ -35,14 +35,14 @@ fraction of a point is then a deterministic function of ``PATH``, and the bisect
 chase noise.
 
 **Batching.** The points of a law that are still bisecting are evaluated together: one
-:func:`mfsmc_jax.parallel.run_batch` per law and step, all points' seeds in one batch (chunks
+:func:`mfsmc_jax.engine.parallel.run_batch` per law and step, all points' seeds in one batch (chunks
 of the sweep's ``chunk_size`` when larger). Every call of a law is padded to the same batch size
 (``min(chunk_size, points x seeds)``, padding with copies of the last flight, which are not
 counted or kept) so that each law compiles ONE kernel; the end-point step (``A`` and ``B``) is two
 such calls.
 
 **Grid axes that a law does not read.** A sweep refuses an axis that does not apply to one of
-its laws (``sweep._check_axis_applies``: ``mfsmc.lam`` and PID). A margin search instead treats
+its laws (``config.sweep.check_axis_applies``: ``mfsmc.lam`` and PID). A margin search instead treats
 such an axis as a no-op for that law: the law is searched once, on the grid of the axes it
 reads, and its rows hold NaN in the columns of the others (the figure draws it as a horizontal
 line across them). A search axis that some laws do not read skips those laws (with a note); one
@@ -54,7 +54,7 @@ search axis may not be a random axis.
 costs nothing per tick), with a note.
 
 **Linear prediction** (``linear=True``): the same bisection on the sign of ``lin_growth``, the
-dominant growth rate of the linearised loop from :func:`mfsmc_jax.linear.analyse`; a point is on
+dominant growth rate of the linearised loop from :func:`mfsmc_jax.analysis.linear.analyse`; a point is on
 the stable side when ``lin_growth < 0`` (for more than half its seeds when random axes make the
 seeds' parameters differ; otherwise it is analysed once per point, noise-free as the linear
 analysis is). Laws the linear analysis cannot serve (``hosm``) are refused before anything runs.
@@ -64,32 +64,35 @@ where the linear loop does (a delay, a gain), not e.g. ``initial.phi``.
 
 Outputs (:func:`write_outputs`): ``margins.parquet`` (one row per law and grid point),
 ``flights.parquet`` (every flight flown, with its value of ``PATH``, the bisection step and its
-class), ``manifest.json`` and ``margins.png`` (:mod:`mfsmc_jax.margin_plot`).
+class), ``manifest.json`` and ``margins.png`` (:mod:`mfsmc_jax.plotting.margin`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax import config as cfgmod
-from mfsmc_jax import stability
+from mfsmc_jax.analysis import stability
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.config.margin import (  # noqa: F401 - the search's names, for callers of the engine
+    LawPlan,
+    MarginSearch,
+    dense_values,
+    load,
+    n_steps,
+    prepare,
+)
 
-# Laws that mfsmc_jax.linear cannot linearise (its analyse() raises ValueError for them).
-NOT_LINEARISABLE = ("hosm",)
 CROSSINGS = ("found", "stable throughout", "unstable throughout")
 THRESHOLD = 0.5  # the stable side: a fraction of stable seeds above this
-DEFAULT_DIVISIONS = 64  # default tolerance: (B - A) / 64
 
-MARGIN_COLUMNS = ("critical", "critical_lo", "critical_hi", "crossing", "stable_lo", "stable_hi",
-                  "flights")  # fmt: skip
+MARGIN_COLUMNS = ("critical", "critical_lo", "critical_hi", "crossing", "stable_lo", "stable_hi", "flights")
 LINEAR_COLUMNS = ("lin_critical", "lin_crossing")
 
 
@@ -122,17 +125,6 @@ class Bisection:
         """Midpoint of the final bracket; NaN where there is no crossing."""
         mid = 0.5 * (self.lo + self.hi)
         return np.where(self.crossing == "found", mid, np.nan)
-
-
-def n_steps(lo: float, hi: float, tol: float) -> int:
-    """Halvings that take a bracket of width ``hi - lo`` to a width of at most ``tol``."""
-    ratio = (hi - lo) / tol
-    return max(0, math.ceil(math.log2(ratio) - 1e-9))
-
-
-def dense_values(lo: float, hi: float, tol: float) -> int:
-    """Values of a dense grid over ``[lo, hi]`` with spacing at most ``tol``: ceil((B-A)/T) + 1."""
-    return math.ceil((hi - lo) / tol - 1e-9) + 1
 
 
 def on_stable_side(fraction: np.ndarray, threshold: float = THRESHOLD) -> np.ndarray:
@@ -173,13 +165,17 @@ def bisect(
     points = np.arange(n_points)
     if on_step:
         on_step(0, n_points)
-    f = np.asarray(evaluate(np.concatenate([points, points]),
-                            np.concatenate([np.full(n_points, lo), np.full(n_points, hi)])),
-                   dtype=np.float64)  # fmt: skip
+    f = np.asarray(
+        evaluate(
+            np.concatenate([points, points]), np.concatenate([np.full(n_points, lo), np.full(n_points, hi)])
+        ),
+        dtype=np.float64,
+    )
     f_lo, f_hi = f[:n_points].copy(), f[n_points:].copy()
     s_lo, s_hi = on_stable_side(f_lo, threshold), on_stable_side(f_hi, threshold)
-    crossing = np.where(s_lo != s_hi, "found",
-                        np.where(s_lo, "stable throughout", "unstable throughout")).astype(object)  # fmt: skip
+    crossing = np.where(
+        s_lo != s_hi, "found", np.where(s_lo, "stable throughout", "unstable throughout")
+    ).astype(object)
     a, b = np.full(n_points, float(lo)), np.full(n_points, float(hi))
     evaluations = np.full(n_points, 2, dtype=np.int64)
     active = np.flatnonzero(crossing == "found")
@@ -198,228 +194,11 @@ def bisect(
 
 
 # --------------------------------------------------------------------------------------------
-# The search: validation and plan
-
-
-@dataclasses.dataclass(frozen=True)
-class LawPlan:
-    """One law's part of a search: its own sweep (the grid of the other axes it reads)."""
-
-    law: str
-    sweep: Any  # mfsmc_jax.sweep.Sweep with controllers == (law,)
-    unread: tuple[str, ...]  # other grid axes this law does not read (NaN in its rows)
-
-    @property
-    def n_points(self) -> int:
-        return self.sweep.n_grid
-
-
-@dataclasses.dataclass(frozen=True)
-class MarginSearch:
-    """A validated margin search (see :func:`prepare`)."""
-
-    axis: str
-    lo: float
-    hi: float
-    tol: float
-    plans: tuple[LawPlan, ...]
-    other_axes: tuple[str, ...]  # the config's grid axes other than the search axis, in order
-    seeds: int
-    linear: bool
-    notes: tuple[str, ...]
-    raw: Mapping[str, Any]
-    overrides: tuple[str, ...]
-    source: str | None = None
-
-    @property
-    def controllers(self) -> tuple[str, ...]:
-        return tuple(p.law for p in self.plans)
-
-    @property
-    def steps(self) -> int:
-        return n_steps(self.lo, self.hi, self.tol)
-
-    @property
-    def n_points(self) -> int:
-        """Grid points over all laws (a law that reads none of the other axes counts once)."""
-        return sum(p.n_points for p in self.plans)
-
-    @property
-    def dense_flights(self) -> int:
-        """Flights a dense grid of the same resolution would need: points x seeds x values."""
-        return self.n_points * self.seeds * dense_values(self.lo, self.hi, self.tol)
-
-    @property
-    def max_flights(self) -> int:
-        """Flights if every point has a crossing: points x seeds x (2 + steps)."""
-        return self.n_points * self.seeds * (2 + self.steps)
-
-
-def _applies(path: str, law: str) -> bool:
-    from mfsmc_jax import sweep as sweepmod
-
-    try:
-        sweepmod._check_axis_applies(path, (law,))
-    except ConfigError:
-        return False
-    return True
-
-
-def check_axis(path: str, params=None, value: float = 0.0) -> None:
-    """ConfigError unless ``path`` names one float parameter (not a group or a static setting);
-    ``value`` (``--lo``) only shows in the message."""
-    if path in cfgmod.setting_names():
-        raise ConfigError(f"--axis {path!r}: a static setting, not a float parameter; allowed: the "
-                          "dotted path of one float parameter, e.g. delay.input or mfsmc.lam")  # fmt: skip
-    try:
-        cfgmod.validate_value(path, value, params)
-    except ConfigError as e:
-        text = str(e)
-        if "out of range" in text or "not a number" in text:
-            return  # the path exists; the range is checked on --lo and --hi
-        raise ConfigError(f"--axis {text}") from None
-
-
-def check_range(path: str, lo: float, hi: float, tol: float | None, params=None) -> float:
-    """Validate ``--lo``, ``--hi`` and ``--tol``; returns the tolerance (default (B - A)/64)."""
-    for option, value in (("--lo", lo), ("--hi", hi)):
-        try:
-            cfgmod.validate_value(path, value, params)
-        except ConfigError as e:
-            raise ConfigError(f"{option} {e}") from None
-    if not lo < hi:
-        raise ConfigError(f"--lo {lo:g} --hi {hi:g}: empty range; allowed: --lo below --hi")
-    if tol is None:
-        return (hi - lo) / DEFAULT_DIVISIONS
-    if not (math.isfinite(tol) and 0 < tol < hi - lo):
-        raise ConfigError(f"--tol {tol:g}: allowed: a number in (0, {hi - lo:g}), "
-                          f"i.e. above 0 and below --hi - --lo")  # fmt: skip
-    return float(tol)
-
-
-def check_out_dir(out: str | Path) -> None:
-    """ConfigError when ``out`` exists and is not an empty folder (nothing is created here)."""
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigError(f"--out {out}: not an empty folder; allowed: a new or empty folder "
-                          "(a margin search has no --resume)")  # fmt: skip
-
-
-def prepare(
-    raw: Mapping[str, Any],
-    axis: str,
-    lo: float,
-    hi: float,
-    tol: float | None = None,
-    *,
-    overrides: Sequence[str] = (),
-    linear: bool = False,
-    source: str | None = None,
-) -> MarginSearch:
-    """Validate a margin search of ``axis`` over ``[lo, hi]`` on a sweep config (the parsed TOML).
-
-    Every mistake raises :class:`ConfigError` naming the key, the value and what is allowed,
-    before anything compiles (see the module docstring for the rules).
-    """
-    from mfsmc_jax import sweep as sweepmod
-
-    def as_sweep(table: Mapping[str, Any]):
-        try:
-            return sweepmod.sweep_from_table(table, tuple(overrides))
-        except ConfigError as e:
-            raise ConfigError(f"{source}: {e}" if source else str(e)) from None
-
-    sw_table = raw.get("sweep")
-    grid = sw_table.get("grid", {}) if isinstance(sw_table, Mapping) else None
-    random = sw_table.get("random", {}) if isinstance(sw_table, Mapping) else None
-    if not isinstance(grid, Mapping) or not isinstance(random, Mapping):
-        as_sweep(raw)  # raises the sweep's own message
-    # Scenario, controllers, seeds and thresholds, checked as the sweep checks them (no axes).
-    base = as_sweep({**raw, "sweep": {**sw_table, "grid": {}, "random": {}}})
-    check_axis(axis, base.params, lo)
-    if axis in random:
-        raise ConfigError(f"--axis {axis!r}: a random axis of the config ([sweep.random]); allowed: "
-                          "a parameter that is fixed per flight (drop it from [sweep.random])")  # fmt: skip
-    notes = []
-    if axis in grid:
-        notes.append(f"note: {axis} is a grid axis of the config; the search replaces it "
-                     f"(dropped from the grid)")  # fmt: skip
-    others = tuple(k for k in grid if k != axis)
-    laws_all = base.controllers
-    for k in others:  # an axis that no law reads: the sweep's error
-        if not any(_applies(k, law) for law in laws_all):
-            try:
-                sweepmod._check_axis_applies(k, laws_all)
-            except ConfigError as e:
-                raise ConfigError(f"{source}: {e}" if source else str(e)) from None
-    plans, skipped = [], []
-    for law in laws_all:
-        if not _applies(axis, law):
-            skipped.append(law)
-            continue
-        unread = tuple(k for k in others if not _applies(k, law))
-        sub = {**raw, "sweep": {**sw_table, "controllers": [law],
-                                "grid": {k: v for k, v in grid.items() if k in others and k not in unread}}}
-        plans.append(LawPlan(law, as_sweep(sub), unread))
-    if not plans:
-        allowed = [n for n in _controllers() if _applies(axis, n)]
-        raise ConfigError(f"--axis {axis!r}: applies to none of the controllers "
-                          f"{', '.join(laws_all)}; allowed for: {', '.join(allowed)}")  # fmt: skip
-    for law in skipped:
-        notes.append(f"note: {law} does not read {axis}: skipped")
-    for plan in plans:
-        if plan.unread:
-            notes.append(f"note: {plan.law} does not read {', '.join(plan.unread)}: searched once, "
-                         f"NaN in those columns")  # fmt: skip
-    params = plans[0].sweep.params
-    tol = check_range(axis, float(lo), float(hi), tol, params)
-    if linear:
-        bad = [p.law for p in plans if p.law in NOT_LINEARISABLE]
-        if bad:
-            raise ConfigError(f"--linear: controller {bad[0]!r} cannot be linearised (the linear "
-                              f"analysis serves "
-                              f"{', '.join(n for n in _controllers() if n not in NOT_LINEARISABLE)});"
-                              f" drop {bad[0]!r} from sweep.controllers or leave out --linear")  # fmt: skip
-    max_delay = plans[0].sweep.config.max_delay
-    if axis == "delay.input" and hi > max_delay:
-        plans = [dataclasses.replace(p, sweep=dataclasses.replace(
-            p.sweep, config=dataclasses.replace(p.sweep.config, max_delay=float(hi)))) for p in plans]  # fmt: skip
-        notes.append(f"note: max_delay raised from {max_delay:g} s to {hi:g} s for this run "
-                     f"(--hi {hi:g}); the ring-buffer delay line costs nothing extra per tick")  # fmt: skip
-    from mfsmc_jax.params import replace_path
-
-    for plan in plans:
-        for value in (lo, hi):
-            try:
-                cfgmod.check_consistency(replace_path(plan.sweep.params, axis, float(value)),
-                                         plan.sweep.config)  # fmt: skip
-            except ConfigError as e:
-                option = "--lo" if value == lo else "--hi"
-                raise ConfigError(f"{option} {value:g}: {e}") from None
-    seeds = plans[0].sweep.seeds
-    return MarginSearch(axis, float(lo), float(hi), tol, tuple(plans), others, seeds, linear,
-                        tuple(notes), raw, tuple(overrides), source)  # fmt: skip
-
-
-def load(path: str | Path, axis: str, lo: float, hi: float, tol: float | None = None, *,
-         overrides: Sequence[str] = (), linear: bool = False) -> MarginSearch:
-    """:func:`prepare` on a sweep config file."""
-    raw = cfgmod.read_toml(path)
-    return prepare(raw, axis, lo, hi, tol, overrides=overrides, linear=linear, source=str(path))
-
-
-def _controllers() -> tuple[str, ...]:
-    from mfsmc_jax import controllers
-
-    return tuple(controllers.LAWS)
-
-
-# --------------------------------------------------------------------------------------------
 # Flights
 
 
 def classify_settings(c) -> stability.Classify:
-    """The sweep's thresholds as :class:`mfsmc_jax.stability.Classify` (fields it knows)."""
+    """The sweep's thresholds as :class:`mfsmc_jax.analysis.stability.Classify` (fields it knows)."""
     if isinstance(c, stability.Classify):
         return c
     names = stability.Classify.field_names()
@@ -434,14 +213,15 @@ def batch_size(plan: LawPlan, n_devices: int, seeds: int | None = None) -> int:
     return -(-k // n_devices) * n_devices
 
 
-def flight_rows(plan: LawPlan, axis: str, points: np.ndarray, values: np.ndarray,
-                seeds: int | None = None) -> pd.DataFrame:
+def flight_rows(
+    plan: LawPlan, axis: str, points: np.ndarray, values: np.ndarray, seeds: int | None = None
+) -> pd.DataFrame:
     """The flight table of ``points`` (grid-point indices) at ``values`` of the search axis.
 
     Flight ids are the sweep engine's (``point * seeds + seed``), so a point's seeds are the same
     flights at every value; ``seeds`` (default all) takes the first few only.
     """
-    from mfsmc_jax import sweep as sweepmod
+    from mfsmc_jax.engine import sweep as sweepmod
 
     sw = plan.sweep
     per = sw.seeds if seeds is None else seeds
@@ -453,7 +233,7 @@ def flight_rows(plan: LawPlan, axis: str, points: np.ndarray, values: np.ndarray
 
 def _padded_params(plan: LawPlan, axis: str, table: pd.DataFrame, size: int):
     """Batched params of ``table`` padded to ``size`` rows with copies of its last row."""
-    from mfsmc_jax import sweep as sweepmod
+    from mfsmc_jax.engine import sweep as sweepmod
     from mfsmc_jax.params import replace_path
 
     if len(table) < size:
@@ -466,8 +246,13 @@ def _padded_params(plan: LawPlan, axis: str, table: pd.DataFrame, size: int):
 class Runner:
     """Evaluates stable fractions of one law's points, one padded kernel call per chunk."""
 
-    def __init__(self, search: MarginSearch, plan: LawPlan, n_devices: int = 1,
-                 log: Callable[[str], None] | None = None):  # fmt: skip
+    def __init__(
+        self,
+        search: MarginSearch,
+        plan: LawPlan,
+        n_devices: int = 1,
+        log: Callable[[str], None] | None = None,
+    ):
         self.search, self.plan, self.n_devices, self.log = search, plan, n_devices, log
         self.size = batch_size(plan, n_devices)
         self.classify = classify_settings(plan.sweep.classify)
@@ -479,14 +264,14 @@ class Runner:
 
     def metrics(self, table: pd.DataFrame) -> pd.DataFrame:
         """``table`` with the metric columns and ``status`` of its flights, in chunks."""
-        from mfsmc_jax.metrics import FlightMetrics
-        from mfsmc_jax.parallel import run_batch
+        from mfsmc_jax.engine.parallel import run_batch
+        from mfsmc_jax.flight.metrics import FlightMetrics
 
         sw = self.plan.sweep
         cfg = sw.config_for(self.plan.law)
         parts = []
         for a in range(0, len(table), self.size):
-            part = table.iloc[a: a + self.size].reset_index(drop=True)
+            part = table.iloc[a : a + self.size].reset_index(drop=True)
             params, ids = _padded_params(self.plan, self.search.axis, part, self.size)
             m = run_batch(params, ids, sw.seed, cfg, self.n_devices)
             self.calls += 1
@@ -512,8 +297,10 @@ class Runner:
         self.flights += len(rows)
         stable = (rows["status"] == "stable").to_numpy().reshape(len(points), self.plan.sweep.seeds)
         if self.log:
-            self.log(f"{self.plan.law}: step {self.step}, {len(rows)} flights at "
-                     f"{len(points)} value(s) in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+            self.log(
+                f"{self.plan.law}: step {self.step}, {len(rows)} flights at "
+                f"{len(points)} value(s) in {time.perf_counter() - t0:.1f} s"
+            )
         self.step += 1
         return stable.mean(axis=1)
 
@@ -521,7 +308,7 @@ class Runner:
 class LinearRunner:
     """Fraction of a point's (distinct) parameter sets whose linearised loop has lin_growth < 0.
 
-    ``batch`` parameter sets per :func:`mfsmc_jax.linear.analyse` call, the last call padded, so
+    ``batch`` parameter sets per :func:`mfsmc_jax.analysis.linear.analyse` call, the last call padded, so
     one kernel serves a whole search. (An early version of the linear analysis hung in batched
     calls on CPU; the calls were one set each then.)
     """
@@ -529,7 +316,7 @@ class LinearRunner:
     batch = 16
 
     def __init__(self, search: MarginSearch, plan: LawPlan):
-        from mfsmc_jax import linear  # lazily: only the --linear path needs it
+        from mfsmc_jax.analysis import linear  # lazily: only the --linear path needs it
 
         self.linear = linear
         self.search, self.plan = search, plan
@@ -542,7 +329,7 @@ class LinearRunner:
         table = flight_rows(self.plan, self.search.axis, points, values, seeds=self.per)
         out = []
         for a in range(0, len(table), self.batch):
-            part = table.iloc[a: a + self.batch].reset_index(drop=True)
+            part = table.iloc[a : a + self.batch].reset_index(drop=True)
             params, _ = _padded_params(self.plan, self.search.axis, part, self.batch)
             res = self.linear.analyse(params, self.cfg, batched=True)
             self.calls += 1
@@ -555,26 +342,32 @@ class LinearRunner:
 
 
 def probe_linear(search: MarginSearch) -> None:
-    """Import mfsmc_jax.linear and analyse each law once at ``lo``; ConfigError if it cannot."""
+    """Import mfsmc_jax.analysis.linear and analyse each law once at ``lo``; ConfigError if it cannot."""
     if not search.linear:
         return
     try:
-        from mfsmc_jax import linear  # noqa: F401
+        from mfsmc_jax.analysis import linear  # noqa: F401
     except ImportError as e:
-        raise ConfigError(f"--linear: the linear analysis (mfsmc_jax.linear) is not available "
-                          f"here ({e}); run without --linear")  # fmt: skip
+        raise ConfigError(
+            f"--linear: the linear analysis (mfsmc_jax.analysis.linear) is not available "
+            f"here ({e}); run without --linear"
+        ) from None
     supported = getattr(linear, "SUPPORTED", None)
     for plan in search.plans:
         if supported is not None and plan.law not in supported:
-            raise ConfigError(f"--linear: controller {plan.law!r} cannot be linearised (the linear "
-                              f"analysis serves {', '.join(supported)}); drop it from "
-                              f"sweep.controllers or leave out --linear")  # fmt: skip
+            raise ConfigError(
+                f"--linear: controller {plan.law!r} cannot be linearised (the linear "
+                f"analysis serves {', '.join(supported)}); drop it from "
+                f"sweep.controllers or leave out --linear"
+            )
     for plan in search.plans:
         try:
             LinearRunner(search, plan).growth(np.array([0]), np.array([search.lo]))
         except ValueError as e:
-            raise ConfigError(f"--linear: controller {plan.law!r}: the linear analysis refuses it "
-                              f"({e}); drop it from sweep.controllers or leave out --linear") from None  # fmt: skip
+            raise ConfigError(
+                f"--linear: controller {plan.law!r}: the linear analysis refuses it "
+                f"({e}); drop it from sweep.controllers or leave out --linear"
+            ) from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -599,7 +392,7 @@ class MarginResult:
 
 
 def _point_columns(plan: LawPlan, others: Sequence[str]) -> dict[str, np.ndarray]:
-    from mfsmc_jax import sweep as sweepmod
+    from mfsmc_jax.engine import sweep as sweepmod
 
     pts = np.array(sweepmod.grid_points(plan.sweep), dtype=np.float64).reshape(plan.n_points, -1)
     cols = {}
@@ -621,7 +414,12 @@ def run(search: MarginSearch, n_devices: int = 1, log: Callable[[str], None] | N
         padding += runner.padding
         calls += runner.calls
         flights.extend(runner.tables)
-        part = pd.DataFrame({"controller": np.full(plan.n_points, plan.law, dtype=object), **_point_columns(plan, search.other_axes)})
+        part = pd.DataFrame(
+            {
+                "controller": np.full(plan.n_points, plan.law, dtype=object),
+                **_point_columns(plan, search.other_axes),
+            }
+        )
         part["critical"] = res.critical
         part["critical_lo"], part["critical_hi"] = res.lo, res.hi
         part["crossing"] = res.crossing.astype(str)
@@ -629,10 +427,18 @@ def run(search: MarginSearch, n_devices: int = 1, log: Callable[[str], None] | N
         part["flights"] = res.evaluations * plan.sweep.seeds
         if search.linear:
             t_lin = time.perf_counter()
-            step_log = (lambda k, n, law=plan.law: log(f"{law}: linear step {k}, {n} point(s), "
-                                                        f"{time.perf_counter() - t_lin:.1f} s")) if log else None  # fmt: skip
-            lin = bisect(LinearRunner(search, plan), plan.n_points, search.lo, search.hi, search.tol,
-                         on_step=step_log)  # fmt: skip
+            step_log = (
+                (
+                    lambda k, n, law=plan.law: log(
+                        f"{law}: linear step {k}, {n} point(s), {time.perf_counter() - t_lin:.1f} s"
+                    )
+                )
+                if log
+                else None
+            )
+            lin = bisect(
+                LinearRunner(search, plan), plan.n_points, search.lo, search.hi, search.tol, on_step=step_log
+            )
             part["lin_critical"] = lin.critical
             part["lin_crossing"] = lin.crossing.astype(str)
         rows.append(part)
@@ -652,29 +458,39 @@ def _fmt(v: float) -> str:
 def summary(result: MarginResult) -> str:
     """Per law the critical values (or "none in [A, B]"), then the flights used."""
     s = result.search
-    lines = [f"critical {s.axis} (more than half of {s.seeds} seeds stable on one side) in "
-             f"[{_fmt(s.lo)}, {_fmt(s.hi)}], bracket width <= {_fmt(s.tol)} ({s.steps} bisection "
-             f"steps):"]  # fmt: skip
+    lines = [
+        f"critical {s.axis} (more than half of {s.seeds} seeds stable on one side) in "
+        f"[{_fmt(s.lo)}, {_fmt(s.hi)}], bracket width <= {_fmt(s.tol)} ({s.steps} bisection "
+        f"steps):"
+    ]
     width = max(len(p.law) for p in s.plans)
     for plan in s.plans:
         part = result.table[result.table["controller"] == plan.law]
-        for i, (_, r) in enumerate(part.iterrows()):
+        for i, (_, row) in enumerate(part.iterrows()):
+            r: Any = row  # a row's cells are scalars (pandas infers Series | scalar for each)
             where = ", ".join(f"{a} = {_fmt(r[a])}" for a in s.other_axes if a not in plan.unread)
             head = f"  {plan.law if i == 0 else '':<{width}}  " + (f"{where}: " if where else "")
             if r["crossing"] == "found":
-                text = (f"{_fmt(r['critical'])} [{_fmt(r['critical_lo'])}, {_fmt(r['critical_hi'])}]"
-                        f"  (stable {r['stable_lo']:.0%} -> {r['stable_hi']:.0%})")  # fmt: skip
+                text = (
+                    f"{_fmt(r['critical'])} [{_fmt(r['critical_lo'])}, {_fmt(r['critical_hi'])}]"
+                    f"  (stable {r['stable_lo']:.0%} -> {r['stable_hi']:.0%})"
+                )
             else:
                 text = f"none in [{_fmt(s.lo)}, {_fmt(s.hi)}] ({r['crossing']})"
             if s.linear:
                 lin = r["lin_critical"]
-                text += f"; linear: {_fmt(lin)}" if r["lin_crossing"] == "found" else \
-                    f"; linear: none ({r['lin_crossing']})"  # fmt: skip
+                text += (
+                    f"; linear: {_fmt(lin)}"
+                    if r["lin_crossing"] == "found"
+                    else f"; linear: none ({r['lin_crossing']})"
+                )
             if i == 0 and plan.unread:
                 text += f"  (does not read {', '.join(plan.unread)})"
             lines.append(head + text)
-    lines.append(f"flights used: {result.flights_used} (a dense grid of the same resolution "
-                 f"would need {s.dense_flights})")  # fmt: skip
+    lines.append(
+        f"flights used: {result.flights_used} (a dense grid of the same resolution "
+        f"would need {s.dense_flights})"
+    )
     return "\n".join(lines)
 
 
@@ -714,10 +530,12 @@ def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) ->
     }
 
 
-def write_outputs(result: MarginResult, out: str | Path, versions: Mapping[str, str] | None = None) -> list[Path]:
+def write_outputs(
+    result: MarginResult, out: str | Path, versions: Mapping[str, str] | None = None
+) -> list[Path]:
     """Write margins.parquet, flights.parquet, manifest.json and margins.png into ``out``."""
-    from mfsmc_jax import results
-    from mfsmc_jax.margin_plot import margin_figure
+    from mfsmc_jax.engine import results
+    from mfsmc_jax.plotting.margin import margin_figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -727,11 +545,11 @@ def write_outputs(result: MarginResult, out: str | Path, versions: Mapping[str, 
     results.write_json(files[2], results.json_safe(manifest(result, versions)))
     s = result.search
     name = Path(s.source).stem if s.source else "margin"
-    fig = margin_figure(result.table, s.axis, lo=s.lo, hi=s.hi,
-                        title=f"{name}: where {s.seeds} seeds stop flying stable")  # fmt: skip
+    fig = margin_figure(
+        result.table, s.axis, lo=s.lo, hi=s.hi, title=f"{name}: where {s.seeds} seeds stop flying stable"
+    )
     results.write_atomic(files[3], lambda tmp: fig.savefig(tmp, dpi=130, format="png"))
     return files
 
 
-__all__ = ["Bisection", "MarginResult", "MarginSearch", "bisect", "check_out_dir", "load",
-           "prepare", "run", "summary", "write_outputs"]  # fmt: skip
+__all__ = ["Bisection", "MarginResult", "bisect", "run", "summary", "write_outputs"]

@@ -132,9 +132,13 @@ class Trig(NamedTuple):
 
 def trig(s: PlantState) -> Trig:
     return Trig(
-        jnp.sin(s.phi), jnp.cos(s.phi), jnp.sin(s.theta), jnp.cos(s.theta),
-        jnp.sin(s.psi), jnp.cos(s.psi),
-    )  # fmt: skip
+        jnp.sin(s.phi),
+        jnp.cos(s.phi),
+        jnp.sin(s.theta),
+        jnp.cos(s.theta),
+        jnp.sin(s.psi),
+        jnp.cos(s.psi),
+    )
 
 
 def rotate_trig(tr: Trig, dphi, dtheta, dpsi) -> Trig:
@@ -192,9 +196,7 @@ def rotor_response(T0: Rotors, before: Rotors, after: Rotors, switch, t, tau) ->
     """
     e_before = jnp.exp(-jnp.minimum(t, switch) / tau)
     e_after = jnp.exp(-jnp.maximum(t - switch, 0.0) / tau)
-    return Rotors(
-        *(a + (b + (x - b) * e_before - a) * e_after for x, b, a in zip(T0, before, after))
-    )
+    return Rotors(*(a + (b + (x - b) * e_before - a) * e_after for x, b, a in zip(T0, before, after)))
 
 
 def _rigid_derivative(s: PlantState, T: Rotors, p: QuadParams, tr: Trig, acc=None) -> tuple:
@@ -203,13 +205,20 @@ def _rigid_derivative(s: PlantState, T: Rotors, p: QuadParams, tr: Trig, acc=Non
 
 
 def _with_rigid(s: PlantState, rigid) -> PlantState:
-    return PlantState(*rigid, s.T1, s.T2, s.T3, s.T4)
+    return PlantState._make((*rigid, s.T1, s.T2, s.T3, s.T4))
 
 
 def advance_control_period(
-    s: PlantState, cmd_before: Rotors, cmd_after: Rotors, switch, dt: float, substeps: int, p,
-    act, acc0=None,
-) -> PlantState:  # fmt: skip
+    s: PlantState,
+    cmd_before: Rotors,
+    cmd_after: Rotors,
+    switch,
+    dt: float,
+    substeps: int,
+    p,
+    act,
+    acc0=None,
+) -> PlantState:
     """Advance the plant over one control period ``[t_k, t_k + dt)``.
 
     The actuator sees ``cmd_before`` on ``[t_k, t_k + switch)`` and ``cmd_after`` after it (the
@@ -249,7 +258,7 @@ def advance_control_period(
             x + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d) for x, a, b, c, d in zip(rigid, k1, k2, k3, k4)
         )
     T1 = rotor_response(T0, cmd_before, cmd_after, switch, dt, act.tau)
-    return PlantState(*rigid, *T1)
+    return PlantState._make((*rigid, *T1))
 
 
 # --------------------------------------------------------------------------------------------

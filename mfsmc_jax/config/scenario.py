@@ -31,7 +31,6 @@ key, the value and what is allowed. :func:`validate_value` checks one ``(path, v
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import re
 import tomllib
@@ -39,6 +38,7 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from mfsmc_jax.config.errors import ConfigError, did_you_mean, fail, kind_of, unknown_key_error
 from mfsmc_jax.params import (
     BOUNDARY_LAYERS,
     FEEDBACK_MODES,
@@ -49,85 +49,16 @@ from mfsmc_jax.params import (
     Interval,
     Params,
     Ramp,
-    Sine,
     SimConfig,
+    Sine,
     Step,
     default_params,
-    leaf_paths,
     limits_for,
     replace_path,
 )
 
-
-class ConfigError(Exception):
-    """A mistake in a scenario or an override; the message names key, value and what is allowed."""
-
-
 # Trajectory component tuples: the field name in DofTrajectory -> the component type.
 COMPONENTS: dict[str, type] = {"steps": Step, "ramps": Ramp, "sines": Sine}
-
-
-
-# --------------------------------------------------------------------------------------------
-# Messages
-
-
-def show_value(value: Any) -> str:
-    """A value as it would be written in TOML (short)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return '"' + value.replace('"', '\\"') + '"'
-    if isinstance(value, Mapping):
-        text = "{" + ", ".join(f"{k} = {show_value(v)}" for k, v in value.items()) + "}"
-    elif isinstance(value, (list, tuple)):
-        text = "[" + ", ".join(show_value(v) for v in value) + "]"
-    else:
-        text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _kind(value: Any) -> str:
-    """What a TOML value is, with its article ("a string")."""
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, int):
-        return "an integer"
-    if isinstance(value, float):
-        return "a number"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, Mapping):
-        return "a table"
-    if isinstance(value, (list, tuple)):
-        return "an array"
-    return f"a {type(value).__name__}"
-
-
-def _fail(path: str, value: Any, problem: str, allowed: str) -> ConfigError:
-    return ConfigError(f"{path} = {show_value(value)}: {problem}; allowed: {allowed}")
-
-
-def _did_you_mean(name: str, candidates: Iterable[str]) -> str:
-    """`` (did you mean 'x'?)`` for close matches of ``name``, case-insensitively; else ``''``."""
-    candidates = list(candidates)
-    lowered = {c.lower(): c for c in candidates}
-    close = difflib.get_close_matches(name.lower(), list(lowered), n=3, cutoff=0.6)
-    if not close:
-        return ""
-    return " (did you mean " + " or ".join(repr(lowered[c]) for c in close) + "?)"
-
-
-def unknown_key_error(path: str, value: Any, where: str, names: Iterable[str]) -> ConfigError:
-    name = path.split(".")[len(where.split(".")) if where else 0]
-    names = list(names)
-    place = f"in [{where}]" if where else "at the top level"
-    hint = _did_you_mean(name, names)
-    if not where and not hint:  # e.g. 'mass = 0.5' written outside its table
-        homes = [p for p in leaf_paths(default_params()) if p.rsplit(".", 1)[-1] == name]
-        if homes:
-            hint = " (did you mean " + " or ".join(repr(h) for h in homes[:3]) + "?)"
-    return _fail(path, value, f"unknown key {name!r} {place}{hint}", ", ".join(names))
 
 
 # --------------------------------------------------------------------------------------------
@@ -137,30 +68,30 @@ def unknown_key_error(path: str, value: Any, where: str, names: Iterable[str]) -
 def _check_number(path: str, value: Any, interval: Interval) -> float:
     """A float in ``interval``; ints are accepted, bools and strings are not."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(path, value, f"wrong type, {_kind(value)}", interval.describe())
+        raise fail(path, value, f"wrong type, {kind_of(value)}", interval.describe())
     number = float(value)
     if math.isnan(number):
-        raise _fail(path, value, "not a number", interval.describe())
+        raise fail(path, value, "not a number", interval.describe())
     if not interval.contains(number):
-        raise _fail(path, value, "out of range", interval.describe())
+        raise fail(path, value, "out of range", interval.describe())
     return number
 
 
 def _check_integer(path: str, value: Any, lo: int, hi: int | None) -> int:
     allowed = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
     if isinstance(value, bool) or not isinstance(value, int):
-        raise _fail(path, value, f"wrong type, {_kind(value)}", allowed)
+        raise fail(path, value, f"wrong type, {kind_of(value)}", allowed)
     if value < lo or (hi is not None and value > hi):
-        raise _fail(path, value, "out of range", allowed)
+        raise fail(path, value, "out of range", allowed)
     return value
 
 
 def _check_choice(path: str, value: Any, choices: tuple[str, ...], what: str) -> str:
     allowed = ", ".join(choices)
     if not isinstance(value, str):
-        raise _fail(path, value, f"wrong type, {_kind(value)}", f"a string: {allowed}")
+        raise fail(path, value, f"wrong type, {kind_of(value)}", f"a string: {allowed}")
     if value not in choices:
-        raise _fail(path, value, f"unknown {what}{_did_you_mean(value, choices)}", allowed)
+        raise fail(path, value, f"unknown {what}{did_you_mean(value, choices)}", allowed)
     return value
 
 
@@ -196,7 +127,7 @@ def _check_setting(name: str, value: Any) -> Any:
     default = getattr(SimConfig(), name)
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise _fail(name, value, f"wrong type, {_kind(value)}", "a string")
+            raise fail(name, value, f"wrong type, {kind_of(value)}", "a string")
         return value
     if isinstance(default, int) and not isinstance(default, bool):
         return _check_integer(name, value, 0, None)
@@ -229,11 +160,12 @@ def _resolve(params: Params, path: str, value: Any) -> Any:
                 else:
                     count, allowed = "no entries", whole
                 problem = f"no entry {name!r} in {where}, which has {count}"
-                raise _fail(path, value, problem, allowed)
+                raise fail(path, value, problem, allowed)
             node = node[int(name)]
         else:
-            raise _fail(path, value, f"{where} is a single number, it has no key {name!r}",
-                        f"{where} = <number>")  # fmt: skip
+            raise fail(
+                path, value, f"{where} is a single number, it has no key {name!r}", f"{where} = <number>"
+            )
     return node
 
 
@@ -264,7 +196,7 @@ def validate_value(path: str, value: Any, params: Params | None = None) -> Any:
     if _is_tree(node) or _is_component_tuple(node):
         inner = ", ".join(node._fields) if _is_tree(node) else "an array of tables"
         problem = f"{path} is a group, not a single number"
-        raise _fail(path, value, problem, f"{path}.<key>: {inner}")
+        raise fail(path, value, problem, f"{path}.<key>: {inner}")
     return _check_number(path, value, limits_for(path))
 
 
@@ -276,24 +208,27 @@ def _build_component(kind: type, path: str, value: Any) -> NamedTuple:
     fields = kind._fields
     shape = "a table with " + ", ".join(fields)
     if not isinstance(value, Mapping):
-        raise _fail(path, value, f"wrong type, {_kind(value)}", shape)
+        raise fail(path, value, f"wrong type, {kind_of(value)}", shape)
     for key in value:
         if key not in fields:
             raise unknown_key_error(f"{path}.{key}", value[key], path, fields)
     missing = [f for f in fields if f not in value and f not in kind._field_defaults]
     if missing:
-        raise _fail(path, value, "missing " + ", ".join(missing), shape)
+        raise fail(path, value, "missing " + ", ".join(missing), shape)
     merged = {**kind._field_defaults, **value}
-    return kind(**{f: _check_number(f"{path}.{f}", merged[f], limits_for(f"{path}.{f}"))
-                   for f in fields})  # fmt: skip
+    return kind(**{f: _check_number(f"{path}.{f}", merged[f], limits_for(f"{path}.{f}")) for f in fields})
 
 
 def _build(node: Any, path: str, value: Any) -> Any:
     """The new subtree at ``path`` (currently ``node``) after writing ``value`` into it."""
     if _is_tree(node):
         if not isinstance(value, Mapping):
-            raise _fail(path, value, f"wrong type, {_kind(value)}",
-                        f"a table [{path}] with keys " + ", ".join(node._fields))  # fmt: skip
+            raise fail(
+                path,
+                value,
+                f"wrong type, {kind_of(value)}",
+                f"a table [{path}] with keys " + ", ".join(node._fields),
+            )
         for key, item in value.items():
             if key not in node._fields:
                 raise unknown_key_error(f"{path}.{key}", item, path, node._fields)
@@ -302,8 +237,12 @@ def _build(node: Any, path: str, value: Any) -> Any:
     if _is_component_tuple(node):
         kind = COMPONENTS[path.rsplit(".", 1)[-1]]
         if not isinstance(value, (list, tuple)):
-            raise _fail(path, value, f"wrong type, {_kind(value)}",
-                        "an array of tables with " + ", ".join(kind._fields))  # fmt: skip
+            raise fail(
+                path,
+                value,
+                f"wrong type, {kind_of(value)}",
+                "an array of tables with " + ", ".join(kind._fields),
+            )
         return tuple(_build_component(kind, f"{path}.{i}", v) for i, v in enumerate(value))
     return _check_number(path, value, limits_for(path))
 
@@ -319,8 +258,9 @@ class _Scenario:
         head, _, rest = path.partition(".")
         if head in self.settings:
             if rest:
-                raise _fail(path, value, f"{head} is a single value, it has no key {rest!r}",
-                            f"{head} = <value>")  # fmt: skip
+                raise fail(
+                    path, value, f"{head} is a single value, it has no key {rest!r}", f"{head} = <value>"
+                )
             self.settings[head] = _check_setting(head, value)
         elif head in self.params._fields:
             node = _resolve(self.params, path, value)
@@ -346,8 +286,12 @@ def check_delay(key: str, value: float, config: SimConfig, hint: str = "raise ma
     """The one rule between a delay and the buffer: ``value <= max_delay`` (``key`` names where
     the value came from: a scenario key or a sweep axis)."""
     if value > config.max_delay:
-        raise _fail(key, value, f"longer than max_delay = {config.max_delay:g} s",
-                    f"{key} <= max_delay ({hint} for longer delays)")  # fmt: skip
+        raise fail(
+            key,
+            value,
+            f"longer than max_delay = {config.max_delay:g} s",
+            f"{key} <= max_delay ({hint} for longer delays)",
+        )
 
 
 def check_consistency(params: Params, config: SimConfig) -> None:
@@ -361,7 +305,7 @@ def check_consistency(params: Params, config: SimConfig) -> None:
     if config.n_ticks < 1:
         shortest = 0.5 / config.control_rate
         allowed = f"duration >= {shortest:g} s at control_rate = {config.control_rate:g} Hz"
-        raise _fail("duration", config.duration, "shorter than one control tick", allowed)
+        raise fail("duration", config.duration, "shorter than one control tick", allowed)
     for path in DELAY_PATHS:
         group, name = path.split(".")
         check_delay(path, float(getattr(getattr(params, group), name)), config)
@@ -369,23 +313,37 @@ def check_consistency(params: Params, config: SimConfig) -> None:
         if name.endswith("_rate"):
             rate = float(getattr(params.sensors, name))
             if rate > config.control_rate:
-                raise _fail(f"sensors.{name}", rate,
-                            f"faster than control_rate = {config.control_rate:g} Hz",
-                            "a rate <= control_rate (sensors sample at control ticks)")  # fmt: skip
+                raise fail(
+                    f"sensors.{name}",
+                    rate,
+                    f"faster than control_rate = {config.control_rate:g} Hz",
+                    "a rate <= control_rate (sensors sample at control ticks)",
+                )
     start, end = float(params.metrics.eval_start), float(params.metrics.eval_end)
     if not start < end:
-        raise _fail("metrics.eval_start", start, f"not before metrics.eval_end = {end:g}",
-                    "metrics.eval_start < metrics.eval_end")  # fmt: skip
+        raise fail(
+            "metrics.eval_start",
+            start,
+            f"not before metrics.eval_end = {end:g}",
+            "metrics.eval_start < metrics.eval_end",
+        )
     if start >= config.duration:
-        raise _fail("metrics.eval_start", start,
-                    f"not before the end of the flight (duration = {config.duration:g} s)",
-                    "metrics.eval_start < duration")  # fmt: skip
+        raise fail(
+            "metrics.eval_start",
+            start,
+            f"not before the end of the flight (duration = {config.duration:g} s)",
+            "metrics.eval_start < duration",
+        )
     for dof in params.trajectory._fields:
         for family in ("ramps", "sines"):
             for i, c in enumerate(getattr(getattr(params.trajectory, dof), family)):
                 if not float(c.t1) > float(c.t0):
-                    raise _fail(f"trajectory.{dof}.{family}.{i}.t1", float(c.t1),
-                                f"not after t0 = {float(c.t0):g}", "t1 > t0")  # fmt: skip
+                    raise fail(
+                        f"trajectory.{dof}.{family}.{i}.t1",
+                        float(c.t1),
+                        f"not after t0 = {float(c.t0):g}",
+                        "t1 > t0",
+                    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -466,9 +424,7 @@ def scenario_from_table(
     return scenario.params, config
 
 
-def load_scenario(
-    path: str | Path | None = None, overrides: Iterable[str] = ()
-) -> tuple[Params, SimConfig]:
+def load_scenario(path: str | Path | None = None, overrides: Iterable[str] = ()) -> tuple[Params, SimConfig]:
     """Parameters and static settings of a scenario file (or the defaults), then the overrides.
 
     Args:
@@ -479,6 +435,12 @@ def load_scenario(
         ConfigError: for any mistake in the file or the overrides (see the module docstring).
     """
     table = {} if path is None else read_toml(path)
+    if path is not None and ("sweep" in table or "scenario" in table):
+        raise ConfigError(
+            f"{path}: this is a sweep config (it has a [sweep] or [scenario] table); allowed here: a "
+            f"scenario file, whose top-level keys are settings and parameter tables (e.g. "
+            f"sweeps/default.toml); run a sweep config with `mfsmc-jax sweep {path} --out DIR`"
+        )
     return scenario_from_table(table, overrides, source=None if path is None else str(path))
 
 

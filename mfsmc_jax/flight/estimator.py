@@ -28,10 +28,9 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.params import LEVANT_GAINS, EstimatorParams
-from mfsmc_jax.plant import PlantState
-from mfsmc_jax.sensors import Measurement
-
+from mfsmc_jax.flight.plant import PlantState
+from mfsmc_jax.flight.sensors import Measurement
+from mfsmc_jax.params import LEVANT_GAINS, Params, SimConfig
 
 
 class Estimate(NamedTuple):
@@ -49,6 +48,13 @@ class Estimate(NamedTuple):
     psi: jnp.ndarray
     psid: jnp.ndarray
     psidd: jnp.ndarray
+
+
+class EstimatorStart(NamedTuple):
+    """What the estimator starts from: the true initial state and its noise-free readings."""
+
+    plant: PlantState
+    held: Measurement
 
 
 class EstimatorState(NamedTuple):
@@ -103,7 +109,7 @@ def smd_step(z: tuple, f, L, dt: float, signed_power=None) -> tuple:
 
     ``signed_power(e, p, i)``: replaces level i's ``|e|^p sign e`` (``p = 0`` for the last
     level's sign); the linear analysis passes a describing-function stand-in
-    (:func:`mfsmc_jax.linear.describing_function_step`).
+    (:func:`mfsmc_jax.analysis.linear.describing_function_step`).
     """
     n = len(z) - 1
     if n + 1 > len(LEVANT_GAINS):
@@ -128,12 +134,15 @@ def smd_step(z: tuple, f, L, dt: float, signed_power=None) -> tuple:
     return tuple(out)
 
 
-def init(s: PlantState, order: int, m0: Measurement) -> EstimatorState:
+def init(start: EstimatorStart, params: Params, config: SimConfig) -> EstimatorState:
     """Estimator converged on the true initial state (module docstring).
 
-    ``m0``: the noise-free sensor readings of that state, whose gyro values (bias included)
-    serve as the previous reading of the angular-acceleration filters.
+    ``start.held``: the noise-free sensor readings of that state, whose gyro values (bias
+    included) serve as the previous reading of the angular-acceleration filters. The
+    differentiator has ``config.smd_order + 1`` levels.
     """
+    del params
+    s, m0, order = start.plant, start.held, config.smd_order
     zero = jnp.zeros_like(s.z)
     return EstimatorState(
         alt=s.z,
@@ -156,13 +165,15 @@ def accelerometer_attitude(m: Measurement):
 
 
 def step(
-    st: EstimatorState, m: Measurement, p: EstimatorParams, dt: float, differentiator=None
+    st: EstimatorState, m: Measurement, params: Params, config: SimConfig, differentiator=None
 ) -> tuple[Estimate, EstimatorState]:
     """Update every filter with the held measurements of this tick; return the new estimate.
 
+    Reads ``params.estimator`` and the control period ``config.dt`` [s].
     ``differentiator(z, f, L, dt) -> z``: the altitude differentiator's update, :func:`smd_step`
-    unless given (the linear analysis, :mod:`mfsmc_jax.linear`, passes a linear stand-in).
+    unless given (the linear analysis, :mod:`mfsmc_jax.analysis.linear`, passes a linear stand-in).
     """
+    p, dt = params.estimator, config.dt
     phi_acc, theta_acc = accelerometer_attitude(m)
     alt = lowpass(st.alt, m.sonar, p.alt_tau, dt)
     phi = complementary(st.phi, m.gyro_phi, phi_acc, p.cf_tau, dt)
@@ -173,16 +184,32 @@ def step(
     acc_theta = filtered_derivative(st.acc_theta, m.gyro_theta, gt, p.angacc_tau, dt)
     acc_psi = filtered_derivative(st.acc_psi, m.gyro_psi, gs, p.angacc_tau, dt)
     # z_i[k] estimates the i-th derivative at t_k; the update with alt_k gives z_i[k+1].
+    zd = st.smd[1]
     zdd = st.smd[2] if len(st.smd) > 2 else jnp.zeros_like(alt)
     smd = (differentiator or smd_step)(st.smd, alt, p.smd_L, dt)
     est = Estimate(
-        z=alt, zd=st.smd[1], zdd=zdd,
-        phi=phi, phid=m.gyro_phi, phidd=acc_phi,
-        theta=theta, thetad=m.gyro_theta, thetadd=acc_theta,
-        psi=psi, psid=m.gyro_psi, psidd=acc_psi,
-    )  # fmt: skip
+        z=alt,
+        zd=zd,
+        zdd=zdd,
+        phi=phi,
+        phid=m.gyro_phi,
+        phidd=acc_phi,
+        theta=theta,
+        thetad=m.gyro_theta,
+        thetadd=acc_theta,
+        psi=psi,
+        psid=m.gyro_psi,
+        psidd=acc_psi,
+    )
     new = EstimatorState(
-        alt, phi, theta, psi, acc_phi, acc_theta, acc_psi,
-        (m.gyro_phi, m.gyro_theta, m.gyro_psi), smd,
-    )  # fmt: skip
+        alt,
+        phi,
+        theta,
+        psi,
+        acc_phi,
+        acc_theta,
+        acc_psi,
+        (m.gyro_phi, m.gyro_theta, m.gyro_psi),
+        smd,
+    )
     return est, new

@@ -18,7 +18,7 @@ seconds of the flight, the excess total variation of the true tracking error per
 (however slow) scores 0; an oscillation of amplitude A and frequency f scores about ``4 A f``;
 chattering and noise-driven jitter score what they add to the path length.
 
-For growth (:mod:`mfsmc_jax.stability` turns these into classes): the flight is cut into windows
+For growth (:mod:`mfsmc_jax.analysis.stability` turns these into classes): the flight is cut into windows
 of ``growth_window`` seconds (``W``); at the end of each window the log of the standard deviation
 of each DOF's true error over it, ``y_j = log std_j``, is taken, and the windows that start in
 the last ``growth_span`` (a fraction) of the flight enter a least-squares line
@@ -55,7 +55,6 @@ from mfsmc_jax.names import DOFS  # noqa: F401 - closed_loop reads metrics.DOFS
 from mfsmc_jax.params import MetricParams
 
 
-
 class Accumulators(NamedTuple):
     n_eval: jnp.ndarray  # ticks counted in the window
     sq_true: tuple  # sums of squared true errors, per DOF
@@ -73,7 +72,7 @@ class Accumulators(NamedTuple):
     fin_tv: tuple  # total variation of the true error inside the final window, per DOF
     diverged: jnp.ndarray  # bool
     t_fail: jnp.ndarray  # time of divergence [s], inf if none
-    growth: "GrowthAccumulators"
+    growth: GrowthAccumulators
 
 
 class GrowthAccumulators(NamedTuple):
@@ -161,9 +160,24 @@ def init(u0: tuple) -> Accumulators:
     four = (z, z, z, z)
     growth = GrowthAccumulators(z, four, four, four, z, four, four, four, four, four, four, four, four, four)
     return Accumulators(
-        z, four, four, four, four, four, z, tuple(u0), four, four, four,
-        jnp.zeros((), bool), four, four, jnp.zeros((), bool), z + jnp.inf, growth,
-    )  # fmt: skip
+        z,
+        four,
+        four,
+        four,
+        four,
+        four,
+        z,
+        tuple(u0),
+        four,
+        four,
+        four,
+        jnp.zeros((), bool),
+        four,
+        four,
+        jnp.zeros((), bool),
+        z + jnp.inf,
+        growth,
+    )
 
 
 def _close_window(g: GrowthAccumulators, close, mp: MetricParams, t_end: float):
@@ -192,8 +206,9 @@ def _close_window(g: GrowthAccumulators, close, mp: MetricParams, t_end: float):
     )
 
 
-def _growth_update(g: GrowthAccumulators, t, true_err, moving, alive, mp: MetricParams,
-                   t_end: float, dt: float) -> GrowthAccumulators:  # fmt: skip
+def _growth_update(
+    g: GrowthAccumulators, t, true_err, moving, alive, mp: MetricParams, t_end: float, dt: float
+) -> GrowthAccumulators:
     win = jnp.floor((t + 0.5 * dt) / mp.growth_window)
     close = alive & (win > g.win) & (g.win_n > 0)
     g = _close_window(g, close, mp, t_end)
@@ -239,8 +254,7 @@ class TickSignals(NamedTuple):
     moving: tuple  # bool per DOF: its reference is not constant at this tick
 
 
-def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, t_end: float,
-           dt: float):  # fmt: skip
+def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, t_end: float, dt: float):
     """Add one tick. ``diverged_now`` is this tick's check; ticks after divergence add nothing.
 
     ``t_end``: the flight's duration [s]; ``dt``: the control period [s].
@@ -272,8 +286,7 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
             jnp.where(in_final & ~acc.fin_started, e, a) for a, e in zip(acc.fin_first, true_err)
         ),
         fin_tv=tuple(
-            a + step_in_final * safe(jnp.abs(e - p))
-            for a, e, p in zip(acc.fin_tv, true_err, acc.last_true)
+            a + step_in_final * safe(jnp.abs(e - p)) for a, e, p in zip(acc.fin_tv, true_err, acc.last_true)
         ),
         diverged=acc.diverged | diverged_now,
         t_fail=jnp.where(~acc.diverged & diverged_now, t, acc.t_fail),
@@ -301,9 +314,7 @@ def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: fl
     return tuple(growth), tuple(g.last_std), tuple(t_limit), tuple(frac)
 
 
-def finalize(
-    acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end: float
-) -> FlightMetrics:
+def finalize(acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end: float) -> FlightMetrics:
     growth, tail, t_limit, tail_frac = growth_results(acc.growth, mp, dt, t_end)
     n = jnp.maximum(acc.n_eval, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
@@ -314,21 +325,23 @@ def finalize(
         jnp.maximum(tv - jnp.abs(last - first), 0.0) / final_window
         for tv, first, last in zip(acc.fin_tv, acc.fin_first, acc.last_true)
     )
-    return FlightMetrics(
-        *rms(acc.sq_true),
-        *rms(acc.sq_est),
-        *acc.max_true,
-        *acc.last_true,
-        *rms(acc.sq_effort),
-        acc.n_sat / n,
-        *(v / (n * dt) for v in acc.tv),
-        *layer,
-        *frac_in,
-        *osc,
-        *growth,
-        *tail,
-        *t_limit,
-        *tail_frac,
-        acc.diverged,
-        acc.t_fail,
+    return FlightMetrics._make(
+        (
+            *rms(acc.sq_true),
+            *rms(acc.sq_est),
+            *acc.max_true,
+            *acc.last_true,
+            *rms(acc.sq_effort),
+            acc.n_sat / n,
+            *(v / (n * dt) for v in acc.tv),
+            *layer,
+            *frac_in,
+            *osc,
+            *growth,
+            *tail,
+            *t_limit,
+            *tail_frac,
+            acc.diverged,
+            acc.t_fail,
+        )
     )

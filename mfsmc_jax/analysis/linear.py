@@ -3,7 +3,7 @@
 What is linearised
 ------------------
 The map is ONE PERIOD of the sensor holds, ``P`` control ticks of
-:func:`mfsmc_jax.closed_loop.make_tick` (plant with its exact rotor lag and input delay line,
+:func:`mfsmc_jax.flight.closed_loop.make_tick` (plant with its exact rotor lag and input delay line,
 sensor holds, estimator, control law), noise off. ``P`` is the smallest number of ticks after
 which every sensor's sampling pattern repeats (:func:`sensor_period`: the lcm of the
 denominators of the exact rational ratios ``rate / control_rate``, refused above 400 ticks;
@@ -17,7 +17,7 @@ turns at ``|arg mu| / (2 pi P T)`` [Hz] (``T = 1/control_rate``; frequencies ali
 The trim: hover at the scenario's initial altitude ``trajectory.z.base`` with zero attitude
 (the trajectory replaced by constant references), zero initial offsets (``params.initial``),
 sensor noise and gyro biases zero, every controller state at its equilibrium. It starts from
-:func:`~mfsmc_jax.closed_loop.initial_carry` with the sliding laws' boundary layers started at
+:func:`~mfsmc_jax.flight.closed_loop.initial_carry` with the sliding laws' boundary layers started at
 their equilibrium widths and, where that is not yet a fixed point (a true
 mass other than the nominal one, smc's altitude offset), takes Newton steps on the host,
 ``x <- x - (J_cc - I)^+ (F(x) - x)_c`` per channel block: the off-trim coordinates (altitude,
@@ -61,7 +61,7 @@ computed per channel block, four small eigen-problems.
 
 The obstacle: Levant's differentiator
 -------------------------------------
-The estimator's altitude differentiator (:func:`mfsmc_jax.estimator.smd_step`) applies
+The estimator's altitude differentiator (:func:`mfsmc_jax.flight.estimator.smd_step`) applies
 ``|e|^p sign e`` with ``p < 1`` (and ``sign e``) to its errors, which are exactly 0 at the trim:
 the slope is infinite and the plain Jacobian non-finite (``0 * inf``). With the PID, which does
 not read the differentiator, only the differentiator's own rows are; the sliding laws read zd and
@@ -76,7 +76,7 @@ So:
   amplitude A of its own error under the sonar noise, where ``N_p(A) = (2/pi) A^(p-1)
   sqrt(pi) Gamma((p+2)/2) / Gamma((p+3)/2)`` is the first harmonic of ``|A sin|^p sign``
   divided by A (``N_0(A) = 4 / (pi A)`` for the sign). The amplitudes are chained through the
-  recursive differentiator: in :func:`~mfsmc_jax.estimator.smd_step` the error of level
+  recursive differentiator: in :func:`~mfsmc_jax.flight.estimator.smd_step` the error of level
   ``i >= 1`` is ``z_i - v_{i-1} = z_i - (phi_{i-1} + z_i) = -phi_{i-1}``, minus the previous
   level's correction, whose peak is ``lam_{n-i+1} L^(1/(n-i+2)) A_{i-1}^(p_{i-1})``; so
   ``A_0 = max(sonar_sigma * noise_scale, 1e-4 m)`` (the scenario's sonar noise BEFORE it is
@@ -168,25 +168,34 @@ from __future__ import annotations
 import math
 from fractions import Fraction
 from functools import cache
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mfsmc_jax import closed_loop, controllers, estimator, plant, sensors
+from mfsmc_jax import controllers
+from mfsmc_jax.controllers.common import ControlInputs
 from mfsmc_jax.controllers.pid import AxisState, PIDState
 from mfsmc_jax.controllers.sliding import ActuatorModel, SlidingState
-from mfsmc_jax.estimator import LEVANT_GAINS, EstimatorState
+from mfsmc_jax.flight import closed_loop, estimator, plant, sensors
+from mfsmc_jax.flight.estimator import LEVANT_GAINS, EstimatorState
+from mfsmc_jax.flight.plant import Inputs, PlantState
+from mfsmc_jax.flight.trajectory import reference
 from mfsmc_jax.params import InitialOffsets, Params, SimConfig, hover_trajectory
-from mfsmc_jax.plant import Inputs, PlantState
-from mfsmc_jax.trajectory import reference
 
 CHANNELS = ("z", "phi", "theta", "psi")
 COLUMNS = (
-    "lin_growth", "lin_freq", "lin_radius", "lin_growth_att", "lin_freq_att", "lin_growth_z",
-    "lin_freq_z", "lin_coupling", "lin_residual",
-)  # fmt: skip
+    "lin_growth",
+    "lin_freq",
+    "lin_radius",
+    "lin_growth_att",
+    "lin_freq_att",
+    "lin_growth_z",
+    "lin_freq_z",
+    "lin_coupling",
+    "lin_residual",
+)
 MAX_PERIOD = 400  # ticks: a longer sensor period is refused
 SONAR_AMPLITUDE_FLOOR = 1e-4  # m, A_0 of the stand-in for noise-free scenarios
 NEWTON_STEPS = 3  # at most, on the host (the first is exact to round-off)
@@ -281,14 +290,14 @@ def df_amplitudes(order: int, L, a0) -> tuple:
 
 
 def recursive_smd_step(z: tuple, f, L, dt: float, signed_power) -> tuple:
-    """:func:`~mfsmc_jax.estimator.smd_step` with level i's ``|e|^p sign e`` replaced by
+    """:func:`~mfsmc_jax.flight.estimator.smd_step` with level i's ``|e|^p sign e`` replaced by
     ``signed_power(e, p, i)`` (p = 0 for the last level's sign)."""
     return estimator.smd_step(z, f, L, dt, signed_power)
 
 
 def describing_function_step(amplitudes: tuple):
     """The linear stand-in differentiator ``differentiator(z, f, L, dt) -> z`` for
-    :func:`~mfsmc_jax.closed_loop.make_tick`: level i's ``|e|^p sign e`` becomes
+    :func:`~mfsmc_jax.flight.closed_loop.make_tick`: level i's ``|e|^p sign e`` becomes
     ``N_p(A_i) e`` (:func:`df_gain`, :func:`df_amplitudes`)."""
 
     def step(z, f, L, dt):
@@ -364,14 +373,26 @@ def layout(config: SimConfig, rows: int | None = None, model_rows: int | None = 
         per[c].append((Piece(c, key, None, col, nrows), labels))
 
     Z, PHI, TH, PSI = range(4)
-    for c, names in ((Z, ("z", "zd")), (PHI, ("phi", "phid", "yd")), (TH, ("theta", "thetad", "xd")),
-                     (PSI, ("psi", "psid"))):  # fmt: skip
+    for c, names in (
+        (Z, ("z", "zd")),
+        (PHI, ("phi", "phid", "yd")),
+        (TH, ("theta", "thetad", "xd")),
+        (PSI, ("psi", "psid")),
+    ):
         for name in names:
             add(c, f"plant.{name}")
         add(c, "plant.U", f"plant.U{c + 1}", c)
         add_line(c, "plant.delay", "plant.delay", rows, c)
-    for c, f in ((PHI, "gyro_phi"), (TH, "gyro_theta"), (PSI, "gyro_psi"), (TH, "acc_x"),
-                 (PHI, "acc_y"), (Z, "acc_z"), (PSI, "mag_psi"), (Z, "sonar")):  # fmt: skip
+    for c, f in (
+        (PHI, "gyro_phi"),
+        (TH, "gyro_theta"),
+        (PSI, "gyro_psi"),
+        (TH, "acc_x"),
+        (PHI, "acc_y"),
+        (Z, "acc_z"),
+        (PSI, "mag_psi"),
+        (Z, "sonar"),
+    ):
         add(c, f"held.{f}")
     add(Z, "est.alt")
     for c, dof in ((PHI, "phi"), (TH, "theta"), (PSI, "psi")):
@@ -443,19 +464,35 @@ def from_canonical(d: dict, tmpl: closed_loop.Carry, p: Params) -> closed_loop.C
     """Inverse of :func:`to_canonical`; x, y, the accumulators and diagnostics from ``tmpl``."""
     T = plant.unmix(Inputs(*d["plant.U"]), p.plant)
     s = PlantState(
-        tmpl.plant.x, tmpl.plant.y, d["plant.z"], d["plant.phi"], d["plant.theta"],
-        d["plant.psi"], d["plant.xd"], d["plant.yd"], d["plant.zd"], d["plant.phid"],
-        d["plant.thetad"], d["plant.psid"], *T,
-    )  # fmt: skip
+        tmpl.plant.x,
+        tmpl.plant.y,
+        d["plant.z"],
+        d["plant.phi"],
+        d["plant.theta"],
+        d["plant.psi"],
+        d["plant.xd"],
+        d["plant.yd"],
+        d["plant.zd"],
+        d["plant.phid"],
+        d["plant.thetad"],
+        d["plant.psid"],
+        *T,
+    )
     rows = jnp.stack(plant.unmix(Inputs(*d["plant.delay"].T), p.plant), axis=1)
     held = sensors.Measurement(*(d[f"held.{f}"] for f in sensors.Measurement._fields))
     est = EstimatorState(
-        d["est.alt"], d["est.phi"], d["est.theta"], d["est.psi"], d["est.acc_phi"],
-        d["est.acc_theta"], d["est.acc_psi"], tuple(d["est.gyro_prev"]), tuple(d["est.smd"]),
-    )  # fmt: skip
+        d["est.alt"],
+        d["est.phi"],
+        d["est.theta"],
+        d["est.psi"],
+        d["est.acc_phi"],
+        d["est.acc_theta"],
+        d["est.acc_psi"],
+        tuple(d["est.gyro_prev"]),
+        tuple(d["est.smd"]),
+    )
     if isinstance(tmpl.ctrl, PIDState):
-        ctrl = PIDState(*(AxisState(*(d[f"ctrl.{dof}.{f}"] for f in AxisState._fields))
-                          for dof in CHANNELS))  # fmt: skip
+        ctrl = PIDState(*(AxisState(*(d[f"ctrl.{dof}.{f}"] for f in AxisState._fields)) for dof in CHANNELS))
     else:
         act = ActuatorModel(Inputs(*d["ctrl.now"]), Inputs(*d["ctrl.prev"]), _ring(d["ctrl.line"]))
         ctrl = SlidingState(act, tuple(d["ctrl.layer"]), jnp.ones((), bool), tmpl.ctrl.diag)
@@ -483,7 +520,7 @@ def unflatten(x: jnp.ndarray, lay: Layout, tmpl: dict) -> dict:
     for pc in lay.pieces:
         k = pc.size
         if pc.col is not None:
-            d[pc.key] = d[pc.key].at[: pc.rows, pc.col].set(x[i:i + k])
+            d[pc.key] = d[pc.key].at[: pc.rows, pc.col].set(x[i : i + k])
         elif pc.index is not None:
             d[pc.key] = d[pc.key].at[pc.index].set(x[i])
         else:
@@ -498,14 +535,11 @@ def unflatten(x: jnp.ndarray, lay: Layout, tmpl: dict) -> dict:
 
 def trim_params(p: Params) -> Params:
     """Hover at ``trajectory.z.base``, zero attitude and offsets, no noise, no gyro bias."""
-    z0 = jnp.asarray(p.trajectory.z.base)
-    zero = jnp.zeros_like(z0)
-    s = p.sensors._replace(
-        noise_scale=zero, gyro_bias_phi=zero, gyro_bias_theta=zero, gyro_bias_psi=zero
-    )
-    return p._replace(
-        trajectory=hover_trajectory(z0), initial=InitialOffsets(*(zero,) * 8), sensors=s
-    )
+    # Params leaves are annotated float; here they are arrays (traced, or one leaf of a batch).
+    z0 = cast(float, jnp.asarray(p.trajectory.z.base))
+    zero = cast(float, jnp.zeros_like(z0))
+    s = p.sensors._replace(noise_scale=zero, gyro_bias_phi=zero, gyro_bias_theta=zero, gyro_bias_psi=zero)
+    return p._replace(trajectory=hover_trajectory(z0), initial=InitialOffsets(*(zero,) * 8), sensors=s)
 
 
 def _period_map(tick, k0: int, period: int, lay: Layout, tmpl_carry, tmpl_canon, p):
@@ -548,8 +582,7 @@ def _line_pieces(lay: Layout, config: SimConfig, period: int, p: Params):
     return out
 
 
-def _structured_jacobian(F, x, lay: Layout, config: SimConfig, period: int, p: Params,
-                         full: bool = False):
+def _structured_jacobian(F, x, lay: Layout, config: SimConfig, period: int, p: Params, full: bool = False):
     """``F(x)``, the channel blocks of ``dF/dx`` and the coupling, by forward mode with the
     delay lines' known structure (and the full matrix with ``full``).
 
@@ -564,7 +597,7 @@ def _structured_jacobian(F, x, lay: Layout, config: SimConfig, period: int, p: P
     lines = _line_pieces(lay, config, period, p)
     in_line = np.zeros(N, bool)
     for o, R, _, _ in lines:
-        in_line[o:o + R] = True
+        in_line[o : o + R] = True
     per_ch: list[list] = [[] for _ in CHANNELS]  # JVP columns (global indices) per channel
     unit: list[list] = [[] for _ in CHANNELS]  # (dst, src) global indices of unit entries
     for c, s in enumerate(lay.slices):
@@ -591,7 +624,7 @@ def _structured_jacobian(F, x, lay: Layout, config: SimConfig, period: int, p: P
     blocks, start, cross, big = [], 0, jnp.zeros((), x.dtype), jnp.max(jnp.abs(out))
     for c, s in enumerate(lay.slices):
         k = cols_c[c].shape[0]
-        oc = out[:, start:start + k]
+        oc = out[:, start : start + k]
         start += k
         cross = jnp.maximum(cross, jnp.max(jnp.where((ch != c)[:, None], jnp.abs(oc), 0.0)))
         n_c = s.stop - s.start
@@ -617,9 +650,9 @@ def _start_carry(pt: Params, config: SimConfig) -> closed_loop.Carry:
     c0 = closed_loop.initial_carry(pt, config)
     if not isinstance(c0.ctrl, SlidingState):
         return c0
-    est, _ = estimator.step(c0.est, c0.held, pt.estimator, config.dt)
+    est, _ = estimator.step(c0.est, c0.held, pt, config)
     _, st = controllers.get(config.controller).step(
-        c0.ctrl, est, reference(pt.trajectory, 0.0), pt, config
+        c0.ctrl, ControlInputs(est, reference(pt.trajectory, 0.0)), pt, config
     )
     return c0._replace(ctrl=c0.ctrl._replace(phi=st.phi, started=jnp.ones((), bool)))
 
@@ -672,7 +705,7 @@ def _as_batch(params: Params, batched: bool) -> tuple[Params, int]:
     return params, int(jax.tree.leaves(params)[0].shape[0])
 
 
-def _whole_ticks(delay: np.ndarray, dt: float, n: int) -> int:
+def _whole_ticks(delay: np.ndarray | float, dt: float, n: int) -> int:
     """The largest ``m = floor(d / T)`` of the batch, as ``plant.delay_split`` computes it."""
     m = np.floor(np.asarray(delay, np.float64) / dt + 1e-6)
     return int(np.clip(np.max(m), 0, n - 2))
@@ -682,8 +715,9 @@ def _setup(params: Params, config: SimConfig, batched: bool):
     _law_kind(config)
     pb, nb = _as_batch(params, batched)
     sp = pb.sensors
-    rates = np.unique(np.concatenate([np.ravel(getattr(sp, f"{s}_rate"))
-                                      for s in ("gyro", "acc", "mag", "sonar")]))  # fmt: skip
+    rates = np.unique(
+        np.concatenate([np.ravel(getattr(sp, f"{s}_rate")) for s in ("gyro", "acc", "mag", "sonar")])
+    )
     period = sensor_period(rates, config.control_rate)
     _check_period(rates, config.control_rate, period)
     n = config.buffer_len
@@ -860,9 +894,15 @@ def linearise(params: Params, config: SimConfig, *, batched: bool = True) -> Lin
     """Trim and linearise each flight (the kernel behind :func:`analyse`; always batched
     arrays, one flight with ``batched=False``)."""
     out, lay, period = _evaluate(params, config, batched, "blocks")
-    return Linearisation(tuple(np.asarray(b) for b in out["blocks"]), np.asarray(out["x"]),
-                         np.asarray(out["residual"], float), np.asarray(out["coupling"], float),
-                         lay, period, config.dt)  # fmt: skip
+    return Linearisation(
+        tuple(np.asarray(b) for b in out["blocks"]),
+        np.asarray(out["x"]),
+        np.asarray(out["residual"], float),
+        np.asarray(out["coupling"], float),
+        lay,
+        period,
+        config.dt,
+    )
 
 
 def columns(lin: Linearisation) -> dict[str, np.ndarray]:
@@ -872,7 +912,7 @@ def columns(lin: Linearisation) -> dict[str, np.ndarray]:
     cols = {k: np.full(nb, np.nan) for k in COLUMNS}
     for b in range(nb):
         dom, radius = [], 0.0
-        for c, m in enumerate(lin.modes(b)):
+        for m in lin.modes(b):
             dom.append(_dominant(m.loop, pdt))
             for mu in (m.loop, m.rest):
                 if mu.size:

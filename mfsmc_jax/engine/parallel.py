@@ -19,8 +19,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from mfsmc_jax.closed_loop import simulate
+from mfsmc_jax.flight.closed_loop import simulate
 from mfsmc_jax.params import Params, SimConfig
+
+# XLA compiles a batch of one flight per device to other code (its size-1 axis is squeezed away)
+# whose float32 results differ from the same flight in a wider batch (seen: max_phi 5.3918e-4 vs
+# 5.3915e-4 for chunks of 2 on 2 devices); two or more per device agree bit for bit.
+MIN_PER_DEVICE = 2
 
 
 def use_cpu_devices(n: int | None = None) -> None:
@@ -41,7 +46,7 @@ def _run_flights(params: Params, flight_ids, master_seed, config: SimConfig):
     return jax.vmap(one)(params, flight_ids)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def flight_kernel(config: SimConfig, n_devices: int):
     """A jitted ``kernel(params, flight_ids, master_seed) -> FlightMetrics`` over ``n_devices``.
 
@@ -63,12 +68,14 @@ def flight_kernel(config: SimConfig, n_devices: int):
 def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n_devices: int = 1):
     """Metrics (NumPy arrays, one entry per flight) of a batch, sharded over ``n_devices``.
 
-    The batch is padded to a multiple of ``n_devices`` with copies of its last flight and the
-    padding is dropped again, so any batch size works.
+    The batch is padded to a multiple of ``n_devices``, and to at least ``MIN_PER_DEVICE`` flights
+    per device, with copies of its last flight; the padding is dropped again, so any batch size
+    works.
     """
     ids = np.asarray(flight_ids, dtype=np.int32)
     n = ids.shape[0]
-    pad = (-n) % n_devices
+    pad = max(n, MIN_PER_DEVICE * n_devices) - n
+    pad += (-(n + pad)) % n_devices
     if pad:
         ids = np.concatenate([ids, np.repeat(ids[-1:], pad)])
         params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad)]), params)

@@ -11,7 +11,8 @@ and second derivatives vanish at both ends.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
@@ -85,9 +86,10 @@ def dof_reference(traj: DofTrajectory, t) -> Ref:
     x = jnp.asarray(traj.base, dtype=jnp.result_type(float)) + 0.0 * t
     xd = jnp.zeros_like(x)
     xdd = jnp.zeros_like(x)
-    for comp, fn in [(c, _step) for c in traj.steps] + [(c, _ramp) for c in traj.ramps] + [
-        (c, _sine) for c in traj.sines
-    ]:
+    parts: list[tuple[Any, Callable[[Any, Any], Ref]]] = [(c, _step) for c in traj.steps]
+    parts += [(c, _ramp) for c in traj.ramps]
+    parts += [(c, _sine) for c in traj.sines]
+    for comp, fn in parts:
         r = fn(comp, t)
         x, xd, xdd = x + r.x, xd + r.xd, xdd + r.xdd
     return Ref(x, xd, xdd)

@@ -1,6 +1,6 @@
 """Stability classes of flights and grid points: the one place that says "stable" (no JAX here).
 
-A flight's class comes from its metrics columns (:mod:`mfsmc_jax.metrics`), by the first rule that
+A flight's class comes from its metrics columns (:mod:`mfsmc_jax.flight.metrics`), by the first rule that
 applies, with the thresholds of :class:`Classify` (a sweep's ``[sweep.classify]`` table):
 
 1. ``unstable``, cause ``diverged``: the flight hit a divergence limit (non-finite state,
@@ -11,7 +11,7 @@ applies, with the thresholds of :class:`Classify` (a sweep's ``[sweep.classify]`
    successive windows of ``metrics.growth_window`` seconds in the last ``metrics.growth_span``
    (a fraction) of the flight, counting only windows in which that DOF's reference is constant
    and needing ``metrics.growth_min_windows`` of them (else NaN, and this rule does not apply):
-   see :mod:`mfsmc_jax.metrics`. A flight counts as growing when that rate exceeds
+   see :mod:`mfsmc_jax.flight.metrics`. A flight counts as growing when that rate exceeds
    ``growth_rate`` and the spread in the last window, ``tail_std_<dof>``, is above the noise
    floor (``floor_z`` [m], ``floor_att`` [rad]), so that noise-level wander never counts.
 3. ``unstable``, cause ``drifting <dof>``: the error is heading for its divergence limit: at the
@@ -36,7 +36,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Iterable, Mapping
+from collections.abc import Iterable, Mapping
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -112,8 +113,10 @@ def classify_causes(table: pd.DataFrame, c: Classify = Classify()) -> tuple[pd.S
     for dof in DOFS:
         limit = c.osc_z if dof == "z" else c.osc_att
         mark(table[f"osc_{dof}"].to_numpy(float) > limit, "marginal", f"oscillating {dof}")
-    return (pd.Series(status, index=table.index, name="status"),
-            pd.Series(cause, index=table.index, name="cause"))  # fmt: skip
+    return (
+        pd.Series(status, index=table.index, name="status"),
+        pd.Series(cause, index=table.index, name="cause"),
+    )
 
 
 def classify(table: pd.DataFrame, c: Classify = Classify()) -> pd.Series:
@@ -127,13 +130,13 @@ def majority(statuses: Iterable[str]) -> str:
     counts = pd.Series(list(statuses), dtype=object).value_counts()
     if counts.empty:
         return "n/a"
-    top = counts[counts == counts.max()].index
+    top = cast(pd.Series, counts[counts == counts.max()]).index
     return max(top, key=lambda s: SEVERITY.get(s, -1))
 
 
 def status_counts(statuses: Iterable[str]) -> dict[str, int]:
     counts = pd.Series(list(statuses), dtype=object).value_counts()
-    return {s: int(counts.get(s, 0)) for s in STATUSES}
+    return {s: int(cast(int, counts.get(s, 0))) for s in STATUSES}
 
 
 def stable_fraction(statuses: Iterable[str]) -> float:

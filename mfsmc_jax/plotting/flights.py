@@ -6,7 +6,8 @@ change), so they render the same with or without a display.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import matplotlib
 import pandas as pd
@@ -14,6 +15,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from mfsmc_jax.names import DOF_TEX, DOF_UNIT, DOFS
+from mfsmc_jax.plotting.common import attach
+
+# One flight's look among several: a law hidden exactly under another must still show.
+LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)))
+MARKERS = ("o", "s", "^", "D", "v")
 
 # Trace column of each controlled DOF and its axis label.
 DOF_LABELS = tuple((d, f"{DOF_TEX[d]} [{DOF_UNIT[d]}]") for d in DOFS)
@@ -24,12 +30,12 @@ def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) 
 
     Left column: the true states; right column: the estimates the controller sees (the
     state-estimation view, where e.g. a gyro bias shows as the estimate on target while the truth
-    is off). Each flight has its own colour; the desired trajectory, taken from the first trace,
+    is off). Each flight has its own colour, dash pattern and marker; the desired trajectory, taken from the first trace,
     is black dashed. Rows share their y scale, so true and estimated values compare directly.
 
     Args:
         traces: label (e.g. the controller name) -> trace table with the columns of
-            :func:`mfsmc_jax.closed_loop.trace_columns`: ``t`` [s], ``z``, ``phi``, ``theta``,
+            :func:`mfsmc_jax.flight.closed_loop.trace_columns`: ``t`` [s], ``z``, ``phi``, ``theta``,
             ``psi``, their ``_est`` and ``_ref`` columns.
         title: optional figure title.
     """
@@ -40,12 +46,24 @@ def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) 
     axes = fig.subplots(4, 2, sharex=True, sharey="row")
     colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     desired = next(iter(traces.values()))
+    n = len(traces)
     for row, (dof, label) in enumerate(DOF_LABELS):
         for col, suffix in enumerate(("", "_est")):
             ax = axes[row, col]
             for i, (name, trace) in enumerate(traces.items()):
-                ax.plot(trace["t"], trace[dof + suffix], color=colours[i % len(colours)],
-                        lw=1.2, label=name)  # fmt: skip
+                # Laws that track alike draw on top of each other: each has its own dash pattern
+                # and markers, and later ones are thinner, so every one stays visible.
+                ax.plot(
+                    trace["t"],
+                    trace[dof + suffix],
+                    color=colours[i % len(colours)],
+                    ls=LINE_STYLES[i % len(LINE_STYLES)],
+                    marker=MARKERS[i % len(MARKERS)],
+                    markevery=(0.02 * i, 0.1),
+                    ms=4,
+                    lw=1.8 - 0.9 * i / max(n - 1, 1),
+                    label=name,
+                )
             ax.plot(desired["t"], desired[dof + "_ref"], "k--", lw=1.0, label="desired")
             ax.grid(alpha=0.3)
         axes[row, 0].set_ylabel(label)
@@ -56,4 +74,24 @@ def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) 
     axes[0, 0].legend(loc="best", fontsize="small")
     if title:
         fig.suptitle(title)
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# Re-simulated sweep flights
+
+
+def time_series(
+    results_dir: str | Path, flights: Sequence, trace_every: int = 4, title: str | None = None
+) -> Figure:
+    """True vs desired vs estimated z, phi, theta, psi of re-simulated sweep flights.
+
+    See :func:`mfsmc_jax.engine.flights.trace_sweep_flights` for ``flights``; the figure is
+    :func:`flight_figure` (the paper's Fig. 1 layout), with ``fig.traces``.
+    """
+    from mfsmc_jax.engine.flights import trace_sweep_flights
+
+    traces = trace_sweep_flights(results_dir, flights, trace_every)
+    fig = flight_figure(traces, title=title or f"re-simulated flights of {Path(results_dir).name}")
+    attach(fig, traces=traces, colorbars=[])
     return fig

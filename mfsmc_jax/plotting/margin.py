@@ -1,6 +1,6 @@
 """The margin figure: critical value of the search axis per law (``margins.parquet``).
 
-:func:`margin_figure` draws, as the figures of :mod:`mfsmc_jax.plots` do (object API, Agg canvas,
+:func:`margin_figure` draws, as the figures of :mod:`mfsmc_jax.plotting` do (object API, Agg canvas,
 no pyplot), the critical value against one of the other grid axes, one line per law, with error
 bars spanning the final bisection bracket ``[critical_lo, critical_hi]``; the linear prediction
 ``lin_critical`` (when the table has it) as a dashed line of the same colour. Points without a
@@ -12,14 +12,15 @@ horizontal line with its bracket as a band. When a table has more than one other
 combination of the remaining axes gets a panel; with none, each law is one point with its bar.
 
 The figure carries what it drew: ``fig.margins`` (the table), ``fig.x`` (the x column, or
-``"controller"``) and ``fig.colorbars`` (none), as the figures of :mod:`mfsmc_jax.plots`.
+``"controller"``) and ``fig.colorbars`` (none), as the figures of :mod:`mfsmc_jax.plotting`.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from typing import Sequence
+from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -27,14 +28,23 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from mfsmc_jax.plots import label
+from mfsmc_jax.plotting.common import attach, label
 
-RESULT_COLUMNS = ("critical", "critical_lo", "critical_hi", "crossing", "stable_lo", "stable_hi",
-                  "flights", "lin_critical", "lin_crossing")  # fmt: skip
+RESULT_COLUMNS = (
+    "critical",
+    "critical_lo",
+    "critical_hi",
+    "crossing",
+    "stable_lo",
+    "stable_hi",
+    "flights",
+    "lin_critical",
+    "lin_crossing",
+)
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 MARKERS = ("o", "s", "D", "P", "X", "*")
 DODGE = 0.012  # laws are shifted sideways by this fraction of the x range, so that equal
-               # margins (the two MFSMC laws) stay visible side by side
+# margins (the two MFSMC laws) stay visible side by side
 MAX_PANELS = 12
 
 
@@ -53,23 +63,40 @@ def _x_axis(table: pd.DataFrame, axes: Sequence[str], x: str | None) -> str | No
 
 
 def _draw_found(ax, xs, part: pd.DataFrame, colour: str, marker: str = "o") -> None:
-    found = part["crossing"] == "found"
+    found = cast(pd.Series, part["crossing"] == "found")
     y = part["critical"].to_numpy(float)
     err = np.vstack([y - part["critical_lo"].to_numpy(float), part["critical_hi"].to_numpy(float) - y])
     if found.any():
-        ax.errorbar(np.asarray(xs)[found], y[found], yerr=err[:, found.to_numpy()], color=colour,
-                    marker=marker, ms=5, capsize=3, lw=1.6, ls="none")  # fmt: skip
+        ax.errorbar(
+            np.asarray(xs)[found],
+            y[found],
+            yerr=err[:, found.to_numpy()],
+            color=colour,
+            marker=marker,
+            ms=5,
+            capsize=3,
+            lw=1.6,
+            ls="none",
+        )
     if found.sum() > 1:  # the line joins found points only; gaps where there is none
         ax.plot(np.asarray(xs), np.where(found, y, np.nan), color=colour, lw=1.6)
 
 
-def _draw_edges(ax, xs, part: pd.DataFrame, colour: str, lo: float, hi: float) -> None:
+def _draw_edges(ax, xs, part: pd.DataFrame, colour: str, lo: float | None, hi: float | None) -> None:
     xs = np.asarray(xs)
     for kind, y, marker in (("stable throughout", hi, "^"), ("unstable throughout", lo, "v")):
         sel = (part["crossing"] == kind).to_numpy()
         if sel.any() and y is not None and math.isfinite(y):
-            ax.plot(xs[sel], np.full(sel.sum(), y), ls="none", marker=marker, ms=8, mfc="none",
-                    mec=colour, mew=1.5)  # fmt: skip
+            ax.plot(
+                xs[sel],
+                np.full(sel.sum(), y),
+                ls="none",
+                marker=marker,
+                ms=8,
+                mfc="none",
+                mec=colour,
+                mew=1.5,
+            )
 
 
 def _draw_linear(ax, xs, part: pd.DataFrame, colour: str) -> None:
@@ -80,8 +107,15 @@ def _draw_linear(ax, xs, part: pd.DataFrame, colour: str) -> None:
         ax.plot(np.asarray(xs), y, color=colour, ls="--", lw=1.2, marker="x", ms=5)
 
 
-def margin_figure(table: pd.DataFrame, axis: str, *, x: str | None = None, lo: float | None = None,
-                  hi: float | None = None, title: str | None = None) -> Figure:  # fmt: skip
+def margin_figure(
+    table: pd.DataFrame,
+    axis: str,
+    *,
+    x: str | None = None,
+    lo: float | None = None,
+    hi: float | None = None,
+    title: str | None = None,
+) -> Figure:
     """The margin figure of a margins table (module docstring).
 
     Args:
@@ -101,21 +135,25 @@ def margin_figure(table: pd.DataFrame, axis: str, *, x: str | None = None, lo: f
     FigureCanvasAgg(fig)
     panels = fig.subplots(1, len(combos), sharey=True, squeeze=False)[0]
     handles = {}
-    span = np.ptp(table[xcol].dropna().to_numpy(float)) if xcol is not None and table[xcol].notna().any() else 0.0
+    span = (
+        np.ptp(table[xcol].dropna().to_numpy(float))
+        if xcol is not None and cast(pd.Series, table[xcol]).notna().any()
+        else 0.0
+    )
     dodge = DODGE * span
     for ax, combo in zip(panels, combos):
         sel = np.ones(len(table), dtype=bool)
         for a, v in zip(rest, combo):
             sel &= (table[a] == v).to_numpy() | table[a].isna().to_numpy()
-        shown = table[sel]
+        shown = cast(pd.DataFrame, table[sel])
         for i, law in enumerate(laws):
-            part = shown[shown["controller"] == law]
+            part = cast(pd.DataFrame, shown[shown["controller"] == law])
             if part.empty:
                 continue
             c, mk = colours[law], MARKERS[i % len(MARKERS)]
             if xcol is None:
                 xs = np.full(len(part), i, dtype=float)
-            elif part[xcol].isna().all():  # the law does not read the x axis
+            elif cast(pd.Series, part[xcol]).isna().all():  # the law does not read the x axis
                 r = part.iloc[0]
                 name = f"{law} (does not read {xcol})"
                 if r["crossing"] == "found":
@@ -132,7 +170,7 @@ def margin_figure(table: pd.DataFrame, axis: str, *, x: str | None = None, lo: f
                     ax.axhline(r["lin_critical"], color=c, lw=1.0, ls="--")
                 continue
             else:
-                part = part.sort_values(xcol)
+                part = cast(pd.DataFrame, part.sort_values(xcol))
                 xs = part[xcol].to_numpy(float) + dodge * (i - (len(laws) - 1) / 2)
             handles.setdefault(law, Line2D([], [], color=c, marker=mk, ms=5, lw=1.6, label=law))
             _draw_found(ax, xs, part, c, mk)
@@ -152,16 +190,18 @@ def margin_figure(table: pd.DataFrame, axis: str, *, x: str | None = None, lo: f
         ax.grid(True, alpha=0.3)
     panels[0].set_ylabel(f"critical {label(axis)}")
     for kind, marker, where in (("stable throughout", "^", "hi"), ("unstable throughout", "v", "lo")):
-        if (table["crossing"] == kind).any():
+        if cast(pd.Series, table["crossing"] == kind).any():
             name = f"no crossing: {kind} (at {where})"
-            handles.setdefault(name, Line2D([], [], color="0.3", ls="none", marker=marker, mfc="none",
-                                            label=name))  # fmt: skip
+            handles.setdefault(
+                name, Line2D([], [], color="0.3", ls="none", marker=marker, mfc="none", label=name)
+            )
     if "lin_critical" in table and np.isfinite(table["lin_critical"].to_numpy(float)).any():
-        handles.setdefault("linear prediction", Line2D([], [], color="0.3", ls="--", marker="x",
-                                                       label="linear prediction"))  # fmt: skip
+        handles.setdefault(
+            "linear prediction", Line2D([], [], color="0.3", ls="--", marker="x", label="linear prediction")
+        )
     if handles:
         fig.legend(list(handles.values()), list(handles.keys()), loc="outside right center", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.margins, fig.x, fig.colorbars = table, (xcol or "controller"), []
+    attach(fig, margins=table, x=(xcol or "controller"), colorbars=[])
     return fig

@@ -15,7 +15,7 @@ and ``key`` (see :func:`simulate_batch`). The control law, rate, duration, subst
 and differentiator order are static (:class:`~mfsmc_jax.params.SimConfig`); every float in
 :class:`~mfsmc_jax.params.Params` is traced, so new values never recompile.
 
-A flight that diverges (:func:`mfsmc_jax.metrics.is_diverged`) is frozen at the state in which the
+A flight that diverges (:func:`mfsmc_jax.flight.metrics.is_diverged`) is frozen at the state in which the
 divergence was detected (which may be non-finite): its metrics cover the ticks before divergence
 and carry ``diverged`` and ``t_fail``.
 """
@@ -28,11 +28,13 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mfsmc_jax import controllers, estimator, metrics, plant, sensors
-from mfsmc_jax.names import STATE_NAMES
+from mfsmc_jax import controllers
+from mfsmc_jax.controllers.common import ControlInputs
+from mfsmc_jax.flight import estimator, metrics, plant, sensors
+from mfsmc_jax.flight.plant import PlantState, Rotors
+from mfsmc_jax.flight.trajectory import reference
+from mfsmc_jax.names import DOFS, STATE_NAMES
 from mfsmc_jax.params import Params, SimConfig
-from mfsmc_jax.plant import PlantState, Rotors
-from mfsmc_jax.trajectory import reference
 
 
 class Carry(NamedTuple):
@@ -59,8 +61,6 @@ class FlightResult(NamedTuple):
     trace: TraceRow | None  # leaves of shape (n_rows,) when requested
 
 
-
-
 def initial_plant_state(params: Params) -> PlantState:
     """Hover trim on the reference at t = 0 plus the configured offsets; rotors at m g / 4."""
     r = reference(params.trajectory, 0.0)
@@ -68,12 +68,23 @@ def initial_plant_state(params: Params) -> PlantState:
     zero = jnp.zeros_like(jnp.asarray(r.z.x))
     t_hover = plant.hover_thrust(params.plant) / 4.0 + zero
     return PlantState(
-        x=zero, y=zero, z=r.z.x + o.z,
-        phi=r.phi.x + o.phi, theta=r.theta.x + o.theta, psi=r.psi.x + o.psi,
-        xd=zero, yd=zero, zd=r.z.xd + o.zd,
-        phid=r.phi.xd + o.phid, thetad=r.theta.xd + o.thetad, psid=r.psi.xd + o.psid,
-        T1=t_hover, T2=t_hover, T3=t_hover, T4=t_hover,
-    )  # fmt: skip
+        x=zero,
+        y=zero,
+        z=r.z.x + o.z,
+        phi=r.phi.x + o.phi,
+        theta=r.theta.x + o.theta,
+        psi=r.psi.x + o.psi,
+        xd=zero,
+        yd=zero,
+        zd=r.z.xd + o.zd,
+        phid=r.phi.xd + o.phid,
+        thetad=r.theta.xd + o.thetad,
+        psid=r.psi.xd + o.psid,
+        T1=t_hover,
+        T2=t_hover,
+        T3=t_hover,
+        T4=t_hover,
+    )
 
 
 def _initial_estimate(s: PlantState) -> estimator.Estimate:
@@ -95,13 +106,13 @@ def initial_carry(params: Params, config: SimConfig) -> Carry:
     law = controllers.get(config.controller)
     s0 = initial_plant_state(params)
     trim = Rotors(s0.T1, s0.T2, s0.T3, s0.T4)
-    held = sensors.init(s0, params.plant, params.sensors)
+    held = sensors.init(s0, params, config)
     return Carry(
         plant=s0,
         delay=plant.delay_init(trim, config.buffer_len),
         held=held,
-        est=estimator.init(s0, config.smd_order, held),
-        ctrl=law.init(params, _initial_estimate(s0), config),
+        est=estimator.init(estimator.EstimatorStart(s0, held), params, config),
+        ctrl=law.init(_initial_estimate(s0), params, config),
         acc=metrics.init(plant.mix(trim, params.plant)),
     )
 
@@ -110,7 +121,7 @@ def make_tick(params: Params, key, config: SimConfig, differentiator=None):
     """The body of the scan for one flight: ``tick(carry, k) -> (carry, TraceRow)``.
 
     ``differentiator``: replaces the estimator's altitude differentiator (see
-    :func:`mfsmc_jax.estimator.step`); ``None`` for the flight's own.
+    :func:`mfsmc_jax.flight.estimator.step`); ``None`` for the flight's own.
     """
     law = controllers.get(config.controller)
     dt = config.dt
@@ -122,13 +133,11 @@ def make_tick(params: Params, key, config: SimConfig, differentiator=None):
         s = c.plant
         noise = sensors.tick_noise(key, k)
         accel = plant.rigid_body_accelerations(s, params.plant)  # accelerometer, RK4 stage 1
-        held = sensors.step(
-            c.held, s, noise, k, params.plant, params.sensors, config.control_rate, accel
-        )
-        est, est_state = estimator.step(c.est, held, params.estimator, dt, differentiator)
+        meas, held = sensors.step(c.held, sensors.SensorInputs(s, accel, noise, k), params, config)
+        est, est_state = estimator.step(c.est, meas, params, config, differentiator)
         if config.feedback == "true":
             est = true_estimate(s, accel)
-        U, ctrl = law.step(c.ctrl, est, ref, params, config)
+        U, ctrl = law.step(c.ctrl, ControlInputs(est, ref), params, config)
         cmd, saturated = plant.saturate(plant.unmix(U, params.plant), params.plant)
         cmd_before, cmd_after, line = plant.delay_push_read(c.delay, cmd, m_delay)
 
@@ -138,16 +147,19 @@ def make_tick(params: Params, key, config: SimConfig, differentiator=None):
         effort = (U.U1 - plant.hover_thrust(params.plant), U.U2, U.U3, U.U4)
         bad = metrics.is_diverged(true_err, s[:12], params.metrics)
         diag = law.diagnostics(ctrl)
-        moving = tuple(
-            (jnp.abs(d.xd) + jnp.abs(d.xdd)) > 1e-9 for d in (ref.z, ref.phi, ref.theta, ref.psi)
-        )
-        signals = metrics.TickSignals(
-            t, true_err, est_err, effort, U, saturated, diag.S, diag.phi, moving
-        )
+        moving = tuple((jnp.abs(d.xd) + jnp.abs(d.xdd)) > 1e-9 for d in (ref.z, ref.phi, ref.theta, ref.psi))
+        signals = metrics.TickSignals(t, true_err, est_err, effort, U, saturated, diag.S, diag.phi, moving)
         acc = metrics.update(c.acc, signals, bad, params.metrics, config.duration, dt)
 
         nxt = plant.advance_control_period(
-            s, cmd_before, cmd_after, switch, dt, config.substeps, params.plant, params.actuator,
+            s,
+            cmd_before,
+            cmd_after,
+            switch,
+            dt,
+            config.substeps,
+            params.plant,
+            params.actuator,
             accel,
         )
         frozen = acc.diverged
@@ -168,7 +180,7 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
         trace_every: 0 for metrics only; n > 0 also records every n-th tick (t = 0, nT, 2nT ...).
 
     Returns:
-        FlightResult with :class:`~mfsmc_jax.metrics.FlightMetrics` and, on request, a TraceRow of
+        FlightResult with :class:`~mfsmc_jax.flight.metrics.FlightMetrics` and, on request, a TraceRow of
         arrays.
     """
     tick = make_tick(params, key, config)
@@ -177,7 +189,9 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     window = jnp.minimum(params.metrics.final_window, config.duration)
     if trace_every <= 0:
         carry, _ = jax.lax.scan(lambda c, k: (tick(c, k)[0], None), carry, jnp.arange(n))
-        return FlightResult(metrics.finalize(carry.acc, config.dt, window, params.metrics, config.duration), None)
+        return FlightResult(
+            metrics.finalize(carry.acc, config.dt, window, params.metrics, config.duration), None
+        )
 
     n_rows, rest = divmod(n, trace_every)
 
@@ -212,7 +226,7 @@ def trace_columns(trace: TraceRow) -> dict[str, Any]:
         cols[name] = getattr(trace.plant, name)
     for name in estimator.Estimate._fields:
         cols[f"{name}_est"] = getattr(trace.est, name)
-    for name, v in zip(metrics.DOFS, trace.ref):
+    for name, v in zip(DOFS, trace.ref):
         cols[f"{name}_ref"] = v
     for name in plant.Inputs._fields:
         cols[name] = getattr(trace.U, name)

@@ -22,8 +22,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mfsmc_jax.plant import PlantState, rigid_body_accelerations
-from mfsmc_jax.params import QuadParams, SensorParams
+from mfsmc_jax.flight.plant import PlantState, rigid_body_accelerations
+from mfsmc_jax.params import Params, QuadParams, SensorParams, SimConfig
 
 N_NOISE = 8  # standard normals per tick: gyro (3), accelerometer (3), magnetometer, ultrasonic
 
@@ -39,6 +39,15 @@ class Measurement(NamedTuple):
     acc_z: jnp.ndarray
     mag_psi: jnp.ndarray
     sonar: jnp.ndarray
+
+
+class SensorInputs(NamedTuple):
+    """What the sensors read at tick ``k``: the true state, its accelerations, this tick's noise."""
+
+    plant: PlantState
+    accel: tuple  # true accelerations of ``plant`` (:func:`~mfsmc_jax.flight.plant.accelerations`)
+    noise: jnp.ndarray  # (N_NOISE,) standard normals of this tick (:func:`tick_noise`)
+    k: jnp.ndarray  # control tick index
 
 
 def tick_noise(flight_key, k):
@@ -57,7 +66,7 @@ def samples_at(k, rate, control_rate: float):
 def ideal(s: PlantState, p: QuadParams, sp: SensorParams, acc=None) -> Measurement:
     """Noise-free sensor signals of the current true state (gyro bias included).
 
-    ``acc``: the true accelerations of ``s`` (:func:`~mfsmc_jax.plant.accelerations`), when the
+    ``acc``: the true accelerations of ``s`` (:func:`~mfsmc_jax.flight.plant.accelerations`), when the
     caller has computed them already.
     """
     xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p) if acc is None else acc
@@ -85,17 +94,22 @@ def ideal(s: PlantState, p: QuadParams, sp: SensorParams, acc=None) -> Measureme
     )
 
 
-def init(s: PlantState, p: QuadParams, sp: SensorParams) -> Measurement:
+def init(s: PlantState, params: Params, config: SimConfig) -> Measurement:
     """Held outputs before the first tick (overwritten at tick 0, when every sensor samples)."""
-    return ideal(s, p, sp)
+    del config
+    return ideal(s, params.plant, params.sensors)
 
 
 def step(
-    held: Measurement, s: PlantState, noise, k, p: QuadParams, sp: SensorParams,
-    control_rate: float, acc=None,
-) -> Measurement:  # fmt: skip
-    """Sensor outputs at tick ``k``: a fresh noisy sample where a sensor is due, else the hold."""
-    clean = ideal(s, p, sp, acc)
+    held: Measurement, inputs: SensorInputs, params: Params, config: SimConfig
+) -> tuple[Measurement, Measurement]:
+    """Sensor outputs at tick ``k``: a fresh noisy sample where a sensor is due, else the hold.
+
+    Returns ``(output, new_state)``, both the held measurements (the hold is the sensors' state).
+    """
+    p, sp, noise, k = params.plant, params.sensors, inputs.noise, inputs.k
+    control_rate = config.control_rate
+    clean = ideal(inputs.plant, p, sp, inputs.accel)
     sc = sp.noise_scale
     sig_g, sig_a = sc * sp.gyro_sigma, sc * sp.acc_sigma * p.g
     noisy = Measurement(
@@ -113,4 +127,5 @@ def step(
     m = samples_at(k, sp.mag_rate, control_rate)
     u = samples_at(k, sp.sonar_rate, control_rate)
     due = (g, g, g, a, a, a, m, u)
-    return Measurement(*(jnp.where(d, n, h) for d, n, h in zip(due, noisy, held)))
+    new = Measurement(*(jnp.where(d, n, h) for d, n, h in zip(due, noisy, held)))
+    return new, new

@@ -1,0 +1,509 @@
+"""Monte Carlo sweeps: a validated sweep (:mod:`mfsmc_jax.config.sweep`) -> one table row per flight.
+
+Flights: the grid points times ``seeds``, for each controller; flight ``i`` of a controller is
+grid point ``i // seeds``, seed ``i % seeds``. The flight id does not depend on the controller, so
+every law flies the same noise and the same random draws. Noise key: ``fold_in(key(seed), i)``;
+random axis values: a draw from ``fold_in(fold_in(key(seed + 1), axis_index), i)``. Neither
+depends on the chunk size or the device count. Chunks of flights are compiled calls; each
+finished chunk is a file (:mod:`mfsmc_jax.engine.results`), so an interrupted sweep resumes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, Protocol, cast
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from mfsmc_jax.analysis.stability import STATUSES, classify_causes
+from mfsmc_jax.config import ConfigError
+from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for callers of the engine
+    Axis,
+    Sweep,
+    load_sweep,
+    sweep_from_manifest,
+    sweep_from_table,
+)
+from mfsmc_jax.params import Params, replace_path
+
+# --------------------------------------------------------------------------------------------
+# Flight table
+
+
+def grid_points(sweep: Sweep) -> list[tuple[float, ...]]:
+    return list(itertools.product(*(a.values for a in sweep.grid)))
+
+
+def random_values(sweep: Sweep, flight_ids: np.ndarray) -> dict[str, np.ndarray]:
+    """Draws of every random axis for the given flights (independent of chunking)."""
+    out = {}
+    base = jax.random.key(sweep.seed + 1)
+    ids = jnp.asarray(flight_ids, dtype=jnp.int32)
+    for j, ax in enumerate(sweep.random):
+        k_axis = jax.random.fold_in(base, j)
+        keys = jax.vmap(lambda i: jax.random.fold_in(k_axis, i))(ids)
+        a, b = ax.args
+        if ax.dist == "uniform":
+            v = jax.vmap(lambda k: jax.random.uniform(k, (), minval=a, maxval=b))(keys)
+        else:
+            z = jax.vmap(lambda k: jax.random.normal(k, ()))(keys)
+            v = a + b * z if ax.dist == "normal" else jnp.exp(a + b * z)
+        out[ax.path] = np.clip(np.asarray(v, dtype=np.float64), ax.lo, ax.hi)
+    return out
+
+
+def flight_table(sweep: Sweep, flight_ids: np.ndarray) -> pd.DataFrame:
+    """Axis values and seed of the given flight ids (one controller's flights)."""
+    ids = np.asarray(flight_ids, dtype=np.int64)
+    table = pd.DataFrame({"flight": ids, "seed": ids % sweep.seeds})
+    points = np.array(grid_points(sweep), dtype=np.float64).reshape(sweep.n_grid, len(sweep.grid))
+    for j, ax in enumerate(sweep.grid):
+        table[ax.path] = points[ids // sweep.seeds, j]
+    for path, v in random_values(sweep, ids).items():
+        table[path] = v
+    return table
+
+
+def flight_setup(sweep: Sweep, controller: str, flight_id: int):
+    """``(params, config, key)`` that reproduce one flight of the table, e.g. to trace it.
+
+    ``closed_loop.simulate(params, key, config, trace_every=n)`` then gives the same metrics as
+    the table's row (to float32 round-off of the batched kernel) plus a trace.
+    """
+    from mfsmc_jax.engine.parallel import flight_key
+
+    if controller not in sweep.controllers:
+        raise ConfigError(f"controller {controller!r}: not in this sweep ({', '.join(sweep.controllers)})")
+    if not 0 <= flight_id < sweep.flights_per_controller:
+        raise ConfigError(f"flight {flight_id}: allowed 0..{sweep.flights_per_controller - 1}")
+    row = flight_table(sweep, np.array([flight_id]))
+    p = sweep.params
+    for ax in sweep.axes:
+        p = replace_path(p, ax.path, float(np.float32(row[ax.path].iloc[0])))
+    return p, sweep.config_for(controller), flight_key(sweep.seed, flight_id)
+
+
+def batched_params(sweep: Sweep, table: pd.DataFrame) -> Params:
+    """The base params broadcast to the table's flights, with each axis column written in."""
+    n = len(table)
+    p = jax.tree.map(lambda x: np.full((n,), x, dtype=np.float32), sweep.params)
+    for ax in sweep.axes:
+        p = replace_path(p, ax.path, table[ax.path].to_numpy(dtype=np.float32))
+    return p
+
+
+# --------------------------------------------------------------------------------------------
+# Engine
+
+
+def final_window_warning(sweep: Sweep) -> str | None:
+    """A warning when the reference still moves during the oscillation index's final window."""
+    from mfsmc_jax.flight.trajectory import reference
+
+    t_end = sweep.config.duration
+    t0 = max(0.0, t_end - float(sweep.params.metrics.final_window))
+    times = np.linspace(t0, t_end, 41)
+    moving = []
+    for name in ("z", "phi", "theta", "psi"):
+        values = np.array([float(getattr(reference(sweep.params.trajectory, t), name).x) for t in times])
+        if np.ptp(values) > 1e-6:
+            moving.append(name)
+    if not moving:
+        return None
+    return (
+        f"warning: the reference of {', '.join(moving)} still changes in the final window "
+        f"[{t0:g}, {t_end:g}] s, so oscillation-based 'marginal' classes mix in tracking; "
+        f"lengthen duration or shorten metrics.final_window"
+    )
+
+
+def effective_chunk_size(sweep: Sweep, chunk_size: int) -> int:
+    """The chunk size actually used: never more flights than one law has (no wasted padding)."""
+    return max(1, min(chunk_size, sweep.flights_per_controller))
+
+
+def chunks(sweep: Sweep, chunk_size: int) -> list[tuple[str, int, int]]:
+    """(controller, first flight, end) of every chunk, controller by controller."""
+    f = sweep.flights_per_controller
+    return [(c, a, min(a + chunk_size, f)) for c in sweep.controllers for a in range(0, f, chunk_size)]
+
+
+def run_chunk(sweep: Sweep, controller: str, start: int, stop: int, chunk_size: int, n_devices: int):
+    """The results rows of flights ``start..stop-1`` of one law (padded to ``chunk_size``)."""
+    from mfsmc_jax.engine.parallel import run_batch
+    from mfsmc_jax.flight.metrics import FlightMetrics
+
+    ids = np.arange(start, stop)
+    table = flight_table(sweep, ids)
+    padded = np.concatenate([ids, np.full(chunk_size - len(ids), ids[-1])]) if len(ids) < chunk_size else ids
+    ptable = flight_table(sweep, padded) if len(padded) != len(ids) else table
+    m = run_batch(batched_params(sweep, ptable), padded, sweep.seed, sweep.config_for(controller), n_devices)
+    rows = table.copy()
+    rows.insert(0, "controller", controller)
+    for name in FlightMetrics._fields:
+        rows[name] = np.asarray(getattr(m, name))[: len(ids)].astype(np.float64)
+    if sweep.linear:
+        from mfsmc_jax.analysis import linear
+
+        lin = linear.analyse(batched_params(sweep, ptable), sweep.config_for(controller))
+        for name, values in lin.items():
+            rows[name] = np.asarray(values)[: len(ids)].astype(np.float64)
+    rows["diverged"] = rows["diverged"].astype(bool)
+    status, cause = classify_causes(rows, sweep.classify)
+    rows.insert(list(rows.columns).index("diverged"), "status", status)
+    rows.insert(list(rows.columns).index("diverged"), "cause", cause)
+    return rows
+
+
+class Progress:
+    """A one-line progress bar on stderr with flights/s and ETA."""
+
+    def __init__(self, total: int, done: int = 0, enabled: bool = True):
+        import sys
+        import time
+
+        self.total, self.done, self.enabled = total, done, enabled
+        self.start_done, self.t0, self.time, self.out = done, time.perf_counter(), time, sys.stderr
+
+    def update(self, n: int, label: str) -> None:
+        self.done += n
+        if not self.enabled:
+            return
+        dt = self.time.perf_counter() - self.t0
+        rate = (self.done - self.start_done) / dt if dt > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        eta_s = "--" if math.isnan(eta) else f"{int(eta) // 60}:{int(eta) % 60:02d}"
+        width = 30
+        fill = int(width * self.done / max(self.total, 1))
+        self.out.write(
+            f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} flights"
+            f"  {rate:,.1f} flights/s  ETA {eta_s}  ({label})   "
+        )
+        self.out.flush()
+
+    def pause(self) -> None:
+        """End the current line so that a message can follow (the next update redraws)."""
+        if self.enabled and self.done > self.start_done:
+            self.out.write("\n")
+
+    def close(self) -> None:
+        if self.enabled:
+            self.out.write("\n")
+
+
+def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int) -> str:
+    """What a sweep would do: flights, kernels, chunks, and time and memory estimates.
+
+    The time comes from the rates measured by earlier sweeps on this machine
+    (:mod:`mfsmc_jax.engine.timing`), law by law; a law never run here is estimated from a
+    laptop-class figure, and the line says which.
+    """
+    from mfsmc_jax.engine import timing
+
+    chunk_size = effective_chunk_size(sweep, chunk_size)
+    n_chunks = len(chunks(sweep, chunk_size))
+    ticks = {law: sweep.flights_per_controller * sweep.config.n_ticks for law in sweep.controllers}
+    est = timing.estimate(ticks, max(n_devices, 1))
+    if not est.guessed:
+        basis = "from the rates measured on this machine"
+    elif not est.measured:
+        basis = (
+            "a rough figure: no sweep has run on this machine yet (a first small sweep measures it; "
+            f"assumed {timing.FALLBACK_TICKS_PER_S:.0e} ticks/s per device and {timing.FALLBACK_COMPILE_S:g} s "
+            "of compile per law)"
+        )
+    else:
+        basis = f"measured here for {', '.join(est.measured)}; a rough figure for {', '.join(est.guessed)}"
+    row_bytes = 8 * (60 + len(sweep.axes))
+    mem = 350e6 + chunk_size * 16e3 + sweep.n_flights * row_bytes
+    axes = ", ".join(f"{a.path} ({len(a.values)} values)" for a in sweep.grid) or "none"
+    rnd = ", ".join(f"{a.path} ~ {a.dist}{list(a.args)}" for a in sweep.random) or "none"
+    return "\n".join(
+        [
+            f"controllers : {', '.join(sweep.controllers)}  ({len(sweep.controllers)} compiled kernels)",
+            f"grid axes   : {axes}  -> {sweep.n_grid} grid points",
+            f"random axes : {rnd}",
+            f"seeds       : {sweep.seeds} per grid point (master seed {sweep.seed})",
+            f"flights     : {sweep.n_flights} ({sweep.flights_per_controller} per controller), "
+            f"{sweep.config.duration:g} s each = {sweep.config.n_ticks} ticks",
+            f"chunks      : {n_chunks} of up to {chunk_size} flights on {n_devices} device(s)",
+            f"estimate    : about {_minutes(est.seconds)}, peak memory about {mem / 2**20:.0f} MiB ({basis})",
+        ]
+    )
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.1f} min"
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a sweep; the chunks finished before it are on disk.
+
+    ``abandoned``: a chunk was in flight and was given up (a second Ctrl-C); otherwise the sweep
+    stopped after saving the chunk in flight.
+    """
+
+    def __init__(self, out: Path, flights_done: int, n_flights: int, abandoned: bool):
+        super().__init__(f"{flights_done} of {n_flights} flights saved in {out}")
+        self.out, self.flights_done, self.n_flights, self.abandoned = out, flights_done, n_flights, abandoned
+
+
+def _run_in_thread(fn, describe, log) -> Any:
+    """``fn()`` in a worker thread while the main thread stays responsive to Ctrl-C.
+
+    The first Ctrl-C says what it is waiting for (``describe()``) and lets ``fn`` finish, then
+    raises :class:`KeyboardInterrupt` with ``.after_chunk = True`` carrying ``fn``'s result; a
+    second one gives up at once (``.after_chunk = False``).
+    """
+    import threading
+
+    box: dict[str, Any] = {}
+    finished = threading.Event()  # not Thread.join: a Ctrl-C inside join() can corrupt is_alive()
+
+    def work():
+        try:
+            box["value"] = fn()
+        except BaseException as e:  # re-raised in the main thread
+            box["error"] = e
+        finally:
+            finished.set()
+
+    threading.Thread(target=work, name="mfsmc-chunk", daemon=True).start()
+    stopping = False
+    while not finished.is_set():
+        try:
+            finished.wait(0.2)
+        except KeyboardInterrupt:
+            if stopping:
+                e = KeyboardInterrupt()
+                e.after_chunk = False  # type: ignore[attr-defined]
+                raise e from None
+            stopping = True
+            log(f"\nstopping: waiting for {describe()} to finish and be saved; Ctrl-C again to stop now")
+    if "error" in box:
+        raise box["error"]
+    if stopping:
+        e = KeyboardInterrupt()
+        e.after_chunk = True  # type: ignore[attr-defined]
+        e.value = box["value"]  # type: ignore[attr-defined]
+        raise e
+    return box["value"]
+
+
+class ChunkEngine(Protocol):
+    """What carries a sweep's chunks: ``run`` yields ``((law, start, stop), rows)`` as each chunk
+    finishes, in any order; :func:`run_sweep` writes them. A KeyboardInterrupt raised by ``run``
+    with ``after_chunk = True`` means the chunks yielded so far are all there is (stop cleanly);
+    without it, work in flight was given up."""
+
+    def run(
+        self,
+        sweep: Sweep,
+        todo: list[tuple[str, int, int]],
+        chunk_size: int,
+        log: Callable[[str], None],
+        bar: Progress,
+    ) -> Iterator[tuple[tuple[str, int, int], pd.DataFrame]]: ...
+
+
+class LocalEngine:
+    """This process's devices, one chunk at a time in a worker thread (so that Ctrl-C is heard
+    while a kernel runs); announces each law's compile and records the speed it measured
+    (:mod:`mfsmc_jax.engine.timing`) for later estimates."""
+
+    def __init__(self, n_devices: int = 1):
+        self.n_devices = n_devices
+
+    def run(self, sweep, todo, chunk_size, log, bar):
+        import time
+
+        from mfsmc_jax.engine import timing
+
+        n_ticks, n_devices = sweep.config.n_ticks, self.n_devices
+        first: dict[str, float] = {}  # law -> seconds of its first chunk (compile included)
+        steady: dict[str, list[float]] = {}  # law -> ticks/s per device of its later chunks
+        try:
+            for law, a, b in todo:
+                if law not in first:
+                    known = timing.lookup(law)
+                    last = f"; {known.compile_s:.0f} s last time on this machine" if known else ""
+                    bar.pause()
+                    log(
+                        f"compiling the {law} kernel for chunks of {chunk_size} flights (its first chunk includes it{last})"
+                    )
+                started = time.perf_counter()
+
+                def describe(law=law, a=a, b=b, started=started) -> str:
+                    rate = steady.get(law)
+                    left = ""
+                    if rate:
+                        need = chunk_size * n_ticks / (rate[-1] * n_devices) - (time.perf_counter() - started)
+                        left = f", about {max(0.0, need):.0f} s more"
+                    elif law not in first:
+                        left = ", compiling its kernel first"
+                    return f"the chunk in flight ({law} flights {a}..{b - 1}{left})"
+
+                def compute(law=law, a=a, b=b):
+                    return run_chunk(sweep, law, a, b, chunk_size, n_devices)
+
+                try:
+                    rows = _run_in_thread(compute, describe, log)
+                except KeyboardInterrupt as e:
+                    if getattr(e, "after_chunk", False):
+                        yield (law, a, b), e.value  # type: ignore[attr-defined]
+                    raise
+                seconds = time.perf_counter() - started
+                if law in first:
+                    steady.setdefault(law, []).append(chunk_size * n_ticks / (seconds * n_devices))
+                else:
+                    first[law] = seconds
+                yield (law, a, b), rows
+        finally:
+            for law, secs in first.items():  # what this machine did, for later estimates
+                rates = steady.get(law)
+                if rates:
+                    rate = float(np.median(rates))
+                    timing.record(law, rate, secs - chunk_size * n_ticks / (rate * n_devices), n_devices)
+
+
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    chunk_size: int | None = None,
+    n_devices: int = 1,
+    progress: bool = True,
+    max_chunks: int | None = None,
+    source: str | Path | None = None,
+    engine: ChunkEngine | None = None,
+) -> pd.DataFrame:
+    """Run every missing chunk of ``sweep`` into ``out`` and return the merged results table.
+
+    Each chunk is written as soon as it finishes, atomically; with ``resume`` the chunks already
+    on disk are kept (the config hash must match; the chunk size defaults to the one that started
+    the sweep and must equal it), so an interrupted sweep loses only the chunk in flight. Ctrl-C
+    (:class:`SweepInterrupted`) waits for the chunk in flight and saves it; a second Ctrl-C gives it
+    up. ``max_chunks`` stops after that many new chunks (for tests). With ``progress``, compiles
+    are announced and a progress line shows flights/s and the ETA on stderr. ``engine`` carries
+    the chunks (default: :class:`LocalEngine` on ``n_devices`` local devices); whatever carries
+    them, the chunk files and the table are the same.
+    """
+    import sys
+    import time
+
+    import mfsmc_jax
+    from mfsmc_jax.engine import results
+
+    def log(text: str) -> None:
+        if progress:
+            print(text, file=sys.stderr, flush=True)
+
+    out = Path(out)
+    manifest_path = out / "manifest.json"
+    old = results.load_manifest(out) if resume and manifest_path.exists() else None
+    if out.exists() and any(out.iterdir()):
+        if not resume:
+            raise ConfigError(
+                f"--out {out}: directory is not empty (use --resume to continue it, or another --out)"
+            )
+        if old is not None:
+            if old.get("config_hash") != sweep.digest():
+                raise ConfigError(f"--resume {out}: the sweep config differs from the one that started it")
+            if chunk_size is None:
+                chunk_size = int(old["chunk_size"])
+            elif effective_chunk_size(sweep, chunk_size) != old.get("chunk_size"):
+                raise ConfigError(
+                    f"--chunk-size {chunk_size}: the sweep in {out} was started with "
+                    f"--chunk-size {old.get('chunk_size')}; leave --chunk-size out to resume with that"
+                )
+    chunk_size = effective_chunk_size(sweep, chunk_size or sweep.chunk_size)
+    out.mkdir(parents=True, exist_ok=True)
+    if source is not None:
+        text = Path(source).read_text(encoding="utf-8")
+        results.write_atomic(out / "sweep.toml", lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    manifest = {
+        "config": sweep.raw,
+        "overrides": list(sweep.overrides),
+        "config_hash": sweep.digest(),
+        "chunk_size": chunk_size,
+        "controllers": list(sweep.controllers),
+        "n_flights": sweep.n_flights,
+        "axes": [a.path for a in sweep.axes],
+        "classify": dataclasses.asdict(sweep.classify),  # the thresholds behind `status`
+        "growth_fit": {  # how the growth_* columns were measured (metrics.py)
+            k: float(getattr(sweep.params.metrics, k))
+            for k in ("growth_window", "growth_span", "growth_min_windows", "final_window")
+        },
+        "linear": sweep.linear,
+        "source": str(source) if source is not None else (old or {}).get("source"),
+        "package_version": mfsmc_jax.__version__,
+        "jax_version": jax.__version__,
+        "device": f"{n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})",
+        "finished": False,
+    }
+    results.write_json(manifest_path, manifest)
+    todo = [c for c in chunks(sweep, chunk_size) if not results.chunk_path(out, *c).exists()]
+    done = sweep.n_flights - sum(b - a for _, a, b in todo)
+    if resume and done:
+        log(
+            f"resuming {out}: {done} of {sweep.n_flights} flights already done, {sweep.n_flights - done} to fly"
+        )
+    bar = Progress(sweep.n_flights, done, progress)
+    t0 = time.perf_counter()
+    todo = todo if max_chunks is None else todo[:max_chunks]
+    engine = engine or LocalEngine(n_devices)
+    interrupted: SweepInterrupted | None = None
+    try:
+        for (law, a, b), rows in engine.run(sweep, todo, chunk_size, log, bar):
+            results.write_table(results.chunk_path(out, law, a, b), rows)
+            bar.update(b - a, law)
+    except KeyboardInterrupt as e:
+        abandoned = not getattr(e, "after_chunk", False)
+        interrupted = SweepInterrupted(out, bar.done, sweep.n_flights, abandoned=abandoned)
+    bar.close()
+    if interrupted is not None and interrupted.abandoned:
+        raise interrupted
+    elapsed = time.perf_counter() - t0
+    ran = bar.done - done
+    table = results.read_chunks(out)
+    complete = len(table) == sweep.n_flights
+    if complete:
+        order = {c: i for i, c in enumerate(sweep.controllers)}
+        table = table.sort_values(
+            ["controller", "flight"], key=lambda s: s.map(order) if s.name == "controller" else s
+        )
+        table = table.reset_index(drop=True)
+        results.write_table(out / "results.parquet", table)
+    counts = table["status"].value_counts().to_dict() if len(table) else {}
+    manifest.update(
+        finished=complete,
+        flights_done=len(table),
+        seconds_this_run=round(elapsed, 3),
+        flights_this_run=ran,
+        flights_per_second_this_run=round(ran / elapsed, 1) if elapsed > 0 else None,
+        counts={s: int(counts.get(s, 0)) for s in STATUSES},
+    )
+    results.write_json(manifest_path, manifest)
+    if interrupted is not None:
+        raise interrupted
+    return table
+
+
+def summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Per controller: flights by status and the median RMS errors of the stable flights."""
+    counts = cast(
+        pd.DataFrame, table.groupby(["controller", "status"], sort=False).size().unstack(fill_value=0)
+    )
+    counts = counts.reindex(columns=list(STATUSES), fill_value=0)
+    stable = table[table.status == "stable"]
+    med = stable.groupby("controller", sort=False)[["rms_z", "rms_phi", "rms_theta", "rms_psi"]]
+    out = counts.join(med.median().add_prefix("median "), how="left")
+    return out.reindex(table["controller"].unique())

@@ -1,0 +1,116 @@
+"""Measured speed of this machine, kept between runs, for honest time estimates.
+
+Every sweep records, per control law, the closed-loop ticks per second per device it ran at and
+how long its first chunk took beyond that (the kernel's compile, or loading it from the
+persistent compilation cache) into ``rates.json`` in the cache folder (``$MFSMC_JAX_CACHE``, else
+``~/.cache/mfsmc_jax``; ``MFSMC_JAX_CACHE=off`` keeps nothing). ``sweep --dry-run`` then
+estimates from what was measured here, and a sweep announces how long a compile took last time.
+Entries are per host name, so a shared home directory serves several machines.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+CACHE_ENV = "MFSMC_JAX_CACHE"
+DEFAULT_CACHE_DIR = "~/.cache/mfsmc_jax"
+# Without a measurement: a laptop-class core's PID figure of benchmarks/throughput.py, and a
+# compile of ~15 s per law (the development machine took 9-20 s).
+FALLBACK_TICKS_PER_S = 1.0e6
+FALLBACK_COMPILE_S = 15.0
+
+
+class Rate(NamedTuple):
+    """One law's measured speed on this host."""
+
+    ticks_per_s: float  # closed-loop ticks per second per device, compile excluded
+    compile_s: float  # first chunk's time beyond its ticks (compile or cache load) [s]
+    when: str  # ISO date of the measurement
+    devices: int  # devices of that run
+
+
+def cache_dir() -> Path | None:
+    """The cache folder, None when ``MFSMC_JAX_CACHE=off``."""
+    setting = os.environ.get(CACHE_ENV, "").strip()
+    if setting.lower() == "off":
+        return None
+    return Path(setting or DEFAULT_CACHE_DIR).expanduser()
+
+
+def _path() -> Path | None:
+    folder = cache_dir()
+    return None if folder is None else folder / "rates.json"
+
+
+def _load() -> dict[str, Any]:
+    path = _path()
+    if path is None or not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}  # a damaged store is only a lost estimate
+    return data if isinstance(data, dict) else {}
+
+
+def lookup(law: str) -> Rate | None:
+    """The last measurement of ``law`` on this host, if any."""
+    entry = _load().get(platform.node(), {}).get(law)
+    try:
+        return Rate(
+            float(entry["ticks_per_s"]), float(entry["compile_s"]), str(entry["when"]), int(entry["devices"])
+        )
+    except (TypeError, KeyError, ValueError):
+        return None
+
+
+def record(law: str, ticks_per_s: float, compile_s: float, devices: int) -> None:
+    """Store a measurement (silently skipped when the cache is off or not writable)."""
+    path = _path()
+    if path is None or not (math.isfinite(ticks_per_s) and ticks_per_s > 0):
+        return
+    data = _load()
+    data.setdefault(platform.node(), {})[law] = {
+        "ticks_per_s": round(ticks_per_s, 1),
+        "compile_s": round(max(compile_s, 0.0), 2),
+        "when": time.strftime("%Y-%m-%d"),
+        "devices": devices,
+    }
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(data, indent=1), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+class Estimate(NamedTuple):
+    seconds: float
+    measured: tuple[str, ...]  # laws whose figures were measured here
+    guessed: tuple[str, ...]  # laws estimated from the fallback figures
+
+
+def estimate(ticks_per_law: dict[str, int], devices: int) -> Estimate:
+    """Wall time of flying ``ticks`` closed-loop ticks of each law on ``devices`` devices.
+
+    A law measured on this host uses its own rate (per device, scaled by the device count) and
+    compile time; the others the fallback figures. Device scaling is taken as linear: on CPU the
+    devices are cores, which is what the measurement ran on.
+    """
+    seconds, measured, guessed = 0.0, [], []
+    for law, ticks in ticks_per_law.items():
+        rate = lookup(law)
+        if rate is None:
+            seconds += ticks / (FALLBACK_TICKS_PER_S * devices) + FALLBACK_COMPILE_S
+            guessed.append(law)
+        else:
+            seconds += ticks / (rate.ticks_per_s * devices) + rate.compile_s
+            measured.append(law)
+    return Estimate(seconds, tuple(measured), tuple(guessed))

@@ -1,0 +1,167 @@
+"""What every results figure shares: labels with units, the columns a table offers, saving.
+
+Figures of sweep results are built on matplotlib's object API with an Agg canvas: no pyplot, no
+global backend change, the same output with or without a display. The numbers behind a figure
+ride on it as attributes (``fig.grids``, ``fig.fractions``...), so a test or a notebook can read
+what was drawn instead of its pixels; each figure also sets ``fig.colorbars``. They are set with
+:func:`attach`.
+
+Labels come from :data:`LABELS` and :func:`label` (name and unit, falling back to the column
+name). A name that is not a column raises :class:`~mfsmc_jax.config.ConfigError` listing the
+columns that would do.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any, cast
+
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from mfsmc_jax.analysis.stability import STATUSES
+from mfsmc_jax.config import ConfigError
+from mfsmc_jax.names import CHANNEL_NAME, CHANNEL_UNIT, CHANNELS, DOF_NAME, DOF_UNIT
+
+STATUS_COLOURS = {"stable": "#1a9850", "marginal": "#fdae61", "unstable": "#d73027"}
+
+
+_DOF_NAMES, _DOF_UNITS = DOF_NAME, DOF_UNIT
+_CHANNELS = {c: (CHANNEL_NAME[c], CHANNEL_UNIT[c]) for c in CHANNELS}
+
+
+def _metric_labels() -> dict[str, str]:
+    out = {}
+    for d, name in _DOF_NAMES.items():
+        u = _DOF_UNITS[d]
+        out[f"rms_{d}"] = f"RMS {name} error [{u}]"
+        out[f"rms_est_{d}"] = f"RMS estimated {name} error [{u}]"
+        out[f"max_{d}"] = f"max |{name} error| [{u}]"
+        out[f"final_{d}"] = f"final {name} error [{u}]"
+        out[f"osc_{d}"] = f"{name} oscillation index [{u}/s]"
+        out[f"bl_width_{d}"] = f"{name} boundary-layer width (mean)"
+        out[f"in_layer_{d}"] = f"{name}: fraction of ticks in the boundary layer [-]"
+    for c, (name, u) in _CHANNELS.items():
+        out[f"effort_{c}"] = f"RMS effort, {name} [{u}]"
+        out[f"chatter_{c}"] = f"chattering, {name} [{u}/s]"
+    return out
+
+
+#: Axis label (name and unit) of a column: sweep axes by dotted path, metrics by field name.
+LABELS: dict[str, str] = {
+    "controller": "controller",
+    "seed": "noise seed",
+    "flight": "flight id",
+    "delay.input": "input delay [s]",
+    "sensors.noise_scale": "sensor noise [x datasheet sigma]",
+    "sensors.gyro_bias_scale": "gyro bias [x 0.01 rad/s]",
+    "sensors.gyro_bias_phi": "roll gyro bias [rad/s]",
+    "sensors.gyro_bias_theta": "pitch gyro bias [rad/s]",
+    "sensors.gyro_bias_psi": "yaw gyro bias [rad/s]",
+    "sensors.gyro_sigma": "gyro noise sigma [rad/s]",
+    "sensors.sonar_sigma": "ultrasonic noise sigma [m]",
+    "sensors.gyro_rate": "gyro rate [Hz]",
+    "sensors.sonar_rate": "ultrasonic rate [Hz]",
+    "actuator.tau": "rotor lag time constant [s]",
+    "plant.mass": "true mass [kg]",
+    "plant.mass_scale": "true / nominal mass [-]",
+    "plant.inertia_scale": "true / nominal inertia [-]",
+    "plant.kt": "translational drag kt [kg/s]",
+    "plant.kr": "rotational drag kr [N m s^2]",
+    "plant.t_max": "rotor thrust limit [N]",
+    "model.tau": "modelled rotor lag [s]",
+    "model.delay": "modelled input delay [s]",
+    "model.uncertainty": "model uncertainty bound [-]",
+    "model.mass": "nominal mass [kg]",
+    "mfsmc.lam": r"sliding-surface slope $\lambda$ [1/s]",
+    "mfsmc.sigma": r"MFSMC $\sigma$ [-]",
+    "mfsmc.eta": r"MFSMC $\eta$",
+    "smc.lam": r"SMC $\lambda$ [1/s]",
+    "estimator.cf_tau": "complementary filter tau [s]",
+    "estimator.alt_tau": "altitude low-pass tau [s]",
+    "sat_frac": "fraction of ticks saturated [-]",
+    "t_fail": "time of divergence [s]",
+    **_metric_labels(),
+}
+
+
+def label(name: str) -> str:
+    """Axis label of a column: :data:`LABELS`, else the name itself."""
+    return LABELS.get(name, name)
+
+
+# --------------------------------------------------------------------------------------------
+# Columns
+
+
+def axis_columns(table: pd.DataFrame) -> list[str]:
+    """Columns that can serve as a map axis: controller, seed and the sweep axes."""
+    from mfsmc_jax.flight.metrics import FlightMetrics
+
+    metrics = set(FlightMetrics._fields)
+    return [c for c in table.columns if c not in metrics and c not in ("status", "diverged", "flight")]
+
+
+def metric_columns(table: pd.DataFrame) -> list[str]:
+    """Numeric metric columns of the table (the FlightMetrics fields it has, but ``diverged``)."""
+    from mfsmc_jax.flight.metrics import FlightMetrics
+
+    return [c for c in FlightMetrics._fields if c in table.columns and c != "diverged"]
+
+
+def require_column(table: pd.DataFrame, name: str, role: str, allowed: Sequence[str] | None = None) -> None:
+    """Raise ConfigError unless ``name`` is a column (and one of ``allowed`` when given)."""
+    choices = list(allowed) if allowed is not None else list(table.columns)
+    if name not in table.columns or name not in choices:
+        raise ConfigError(
+            f"{role} {name!r}: not a column of the results table; allowed: {', '.join(choices) or '(none)'}"
+        )
+
+
+def require_controllers(table: pd.DataFrame, controllers: Iterable[str] | None) -> list[str]:
+    present = list(pd.unique(cast(pd.Series, table["controller"]))) if "controller" in table.columns else []
+    if controllers is None:
+        return present
+    names = [controllers] if isinstance(controllers, str) else list(controllers)
+    for n in names:
+        if n not in present:
+            raise ConfigError(
+                f"controller {n!r}: not in the results table; allowed: {', '.join(present) or '(none)'}"
+            )
+    return names
+
+
+def check_statuses(statuses: Sequence[str]) -> None:
+    for s in statuses:
+        if s not in STATUSES:
+            raise ConfigError(f"statuses {s!r}: allowed: {', '.join(STATUSES)}")
+
+
+def attach(fig: Figure, **data: Any) -> Figure:
+    """Set each of ``data`` as an attribute of ``fig`` and return it: the numbers behind a figure
+    ride on it as attributes (``attach(fig, grids=..., colorbars=[cb])``), for a test or a notebook
+    to read as ``fig.grids``."""
+    for name, value in data.items():
+        setattr(fig, name, value)
+    return fig
+
+
+def new_figure(n_panels: int, width: float = 4.2, height: float = 3.6) -> tuple[Figure, list]:
+    fig = Figure(figsize=(0.6 + width * n_panels, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, n_panels, sharey=True, squeeze=False)[0]
+    return fig, list(axes)
+
+
+def save(fig: Figure, path: str | Path, formats: Sequence[str] = ("png",), dpi: int = 150) -> list[Path]:
+    """Write ``fig`` as ``path`` with each suffix of ``formats``; returns the files written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    for fmt in formats:
+        file = path.with_name(f"{path.name}.{fmt}")
+        fig.savefig(file, dpi=dpi)
+        out.append(file)
+    return out

@@ -1,0 +1,425 @@
+"""Heat maps of sweep results: stability fraction and majority class, RMS statistics per cell.
+
+Every function takes a results table (one row per flight, as
+:func:`mfsmc_jax.engine.results.load_results` returns it) and returns a matplotlib figure (see
+:mod:`mfsmc_jax.plotting.common`). The numbers behind a figure ride on it as attributes:
+
+* :func:`stability_map`: ``fig.grids`` (controller -> fraction of seeds stable, a DataFrame with
+  the y values as index and the x values as columns, what :func:`stability_fraction` returns),
+  ``fig.dominant`` (controller -> the most frequent status per cell, :func:`dominant_status`);
+* :func:`rms_map`: ``fig.grids`` (controller -> the statistic per cell, :func:`cell_statistic`);
+
+Axes. A heat-map axis is any column of the table: a sweep axis by its dotted path
+(``delay.input``), ``seed``, or the categorical ``controller``. A numeric axis with at most
+:data:`MAX_LEVELS` distinct values is drawn at its values (on a log scale when they are evenly
+spaced in log, as a ``logspace`` grid axis is); one with more distinct values (a random axis,
+drawn afresh per flight) is binned into ``bins`` equal-width bins, each cell at its bin centre. A
+non-numeric column is categorical, one cell per value in the order of first appearance.
+
+Cells of a map are the groups of flights that share an (x, y) value, i.e. the seeds of one grid
+point (and, when neither axis is ``controller``, one map per controller).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import cast
+
+import matplotlib
+import matplotlib.colors as mcolors
+import numpy as np
+import pandas as pd
+from matplotlib import patheffects
+from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle
+
+from mfsmc_jax.analysis.stability import majority
+from mfsmc_jax.config import ConfigError
+from mfsmc_jax.plotting.common import (
+    attach,
+    axis_columns,
+    check_statuses,
+    label,
+    metric_columns,
+    new_figure,
+    require_column,
+    require_controllers,
+)
+
+MAX_LEVELS = 25  # a numeric axis with more distinct values than this is binned
+HATCHES = {"marginal": "..", "unstable": "///"}
+LINEAR_COLOUR = "#2b83ba"  # the linearised loop's boundary, dashed over the Monte Carlo map
+HATCH_COLOUR = "0.55"  # mid grey: visible on both ends of the colour map
+ANNOTATE_MAX_CELLS = 60  # write the percentage in each cell up to this many cells per panel
+
+_OUTLINE = [patheffects.withStroke(linewidth=3.5, foreground="black")]
+
+
+class _Axis:
+    """How one map axis is drawn: its levels, their plot coordinates, ticks and scale."""
+
+    def __init__(self, table: pd.DataFrame, name: str, role: str, bins: int):
+        require_column(table, name, role, axis_columns(table))
+        col = cast(pd.Series, table[name])
+        self.name = name
+        self.categorical = not pd.api.types.is_numeric_dtype(col) or pd.api.types.is_bool_dtype(col)
+        self.binned = False
+        self.log = False
+        if self.categorical:
+            self.levels = list(pd.unique(col.dropna()))
+            self.coords = np.arange(len(self.levels), dtype=float)
+            self.values = col
+            return
+        values = col.to_numpy(dtype=float)
+        levels = np.unique(values[np.isfinite(values)])
+        if len(levels) > MAX_LEVELS:
+            self.binned = True
+            edges = np.linspace(levels[0], levels[-1], bins + 1)
+            idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, bins - 1)
+            centres = 0.5 * (edges[:-1] + edges[1:])
+            self.values = pd.Series(np.where(np.isfinite(values), centres[idx], np.nan), index=table.index)
+            levels = centres
+        else:
+            self.values = col.astype(float)
+        self.levels = [float(v) for v in levels]
+        lv = np.asarray(self.levels)
+        if len(lv) >= 3 and lv[0] > 0:
+            ratios = lv[1:] / lv[:-1]
+            steps = np.diff(lv)
+            self.log = bool(
+                np.allclose(ratios, ratios[0], rtol=1e-6)
+                and ratios[0] > 1.5
+                and not np.allclose(steps, steps[0], rtol=1e-6)
+            )
+        self.coords = np.log10(lv) if self.log else lv
+
+    def edges(self) -> np.ndarray:
+        """Cell edges in plot coordinates: midway between levels, half a step beyond the ends."""
+        c = self.coords
+        if len(c) == 1:
+            return (
+                np.array([c[0] - 0.5, c[0] + 0.5])
+                if self.categorical or c[0] == 0
+                else (np.array([c[0] - 0.5 * abs(c[0]), c[0] + 0.5 * abs(c[0])]))
+            )
+        mid = 0.5 * (c[1:] + c[:-1])
+        return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+    def style(self, ax, which: str) -> None:
+        """Ticks at the levels (thinned to about 8), labelled by value; the axis label."""
+        n = len(self.levels)
+        step = max(1, math.ceil(n / 8))
+        ticks = self.coords[::step]
+        names = [self.text(v) for v in self.levels[::step]]
+        getattr(ax, f"set_{which}ticks")(ticks, names)
+        text = label(self.name) + (" (binned)" if self.binned else "")
+        getattr(ax, f"set_{which}label")(text)
+        if which == "y" and self.categorical and not ax.yaxis_inverted():
+            ax.invert_yaxis()  # first category on top, as a table reads
+        if which == "x" and not self.categorical and n > 5:
+            ax.tick_params(axis="x", labelrotation=45)
+
+    def text(self, v) -> str:
+        return str(v) if self.categorical else f"{v:.3g}"
+
+
+def _cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis, values: pd.Series, func) -> pd.DataFrame:
+    """``func`` of ``values`` over each (y, x) cell, as a DataFrame (y levels x x levels)."""
+    keys = pd.DataFrame({"y": ax_y.values.loc[table.index], "x": ax_x.values.loc[table.index]})
+    grouped = values.groupby([keys["y"], keys["x"]], sort=False).agg(func)
+    grid = cast(pd.DataFrame, grouped.unstack("x")) if len(grouped) else pd.DataFrame()
+    grid = grid.reindex(index=ax_y.levels, columns=ax_x.levels)
+    grid.index.name, grid.columns.name = ax_y.name, ax_x.name
+    return grid.astype(float) if func != majority else grid
+
+
+def stability_fraction(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
+    """Fraction of the flights of each (x, y) cell whose status is ``stable``.
+
+    Returns a DataFrame with the y levels as index and the x levels as columns (NaN where a cell
+    has no flight). Computed over every row given: filter to one controller first, or make
+    ``controller`` one of the axes.
+    """
+    ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
+    require_column(table, "status", "status")
+    return _cells(table, ax_x, ax_y, (cast(pd.Series, table["status"]) == "stable").astype(float), "mean")
+
+
+def dominant_status(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
+    """The majority status of each (x, y) cell (:func:`mfsmc_jax.analysis.stability.majority`: ties go to
+    the worse status)."""
+    ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
+    require_column(table, "status", "status")
+    return _cells(table, ax_x, ax_y, cast(pd.Series, table["status"]).astype(object), majority)
+
+
+def _p95(s: pd.Series) -> float:
+    return float(np.nanpercentile(s, 95)) if s.notna().any() else math.nan
+
+
+STATS = {"median": "median", "mean": "mean", "p95": _p95, "max": "max"}
+
+
+P95_MIN_FLIGHTS = 20  # below this many flights per cell a 95th percentile is just the largest one
+
+
+def cell_counts(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
+    """Number of flights in each (x, y) cell (0 where none), over every row given."""
+    ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
+    ones = pd.Series(1.0, index=table.index)
+    return _cells(table, ax_x, ax_y, ones, "sum").fillna(0.0)
+
+
+def cell_statistic(
+    table: pd.DataFrame, x: str, y: str, metric: str, stat: str = "median", *, bins: int = 8
+) -> pd.DataFrame:
+    """``stat`` (median, mean, p95 or max) of ``metric`` over the flights of each (x, y) cell."""
+    if stat not in STATS:
+        raise ConfigError(f"stat {stat!r}: allowed: {', '.join(STATS)}")
+    require_column(table, metric, "metric", metric_columns(table))
+    ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
+    return _cells(table, ax_x, ax_y, cast(pd.Series, table[metric]).astype(float), STATS[stat])
+
+
+# --------------------------------------------------------------------------------------------
+# Maps
+
+
+def _panels(table: pd.DataFrame, x: str, y: str, controllers) -> list[tuple[str, pd.DataFrame]]:
+    """(title, rows) of each panel: one per controller, or one when controller is an axis."""
+    names = require_controllers(table, controllers) if "controller" in table.columns else []
+    if "controller" in (x, y) or "controller" not in table.columns:
+        rows = cast(pd.DataFrame, table[table["controller"].isin(names)]) if names else table
+        return [("", rows)]
+    return [(n, cast(pd.DataFrame, table[table["controller"] == n])) for n in names]
+
+
+def _draw_cells(ax, ax_x: _Axis, ax_y: _Axis, grid: pd.DataFrame, cmap, norm, first: bool = True):
+    cmap = (matplotlib.colormaps[cmap] if isinstance(cmap, str) else cmap).with_extremes(bad="#d9d9d9")
+    z = np.ma.masked_invalid(grid.to_numpy(dtype=float))
+    mesh = ax.pcolormesh(ax_x.edges(), ax_y.edges(), z, cmap=cmap, norm=norm, shading="flat")
+    ax_x.style(ax, "x")
+    ax_y.style(ax, "y")
+    if not first:
+        ax.set_ylabel("")  # the panels share y: label the first only
+    return mesh
+
+
+def _annotate(ax, ax_x: _Axis, ax_y: _Axis, grid: pd.DataFrame, fmt, norm, cmap) -> None:
+    if grid.size > ANNOTATE_MAX_CELLS:
+        return
+    cm = matplotlib.colormaps[cmap] if isinstance(cmap, str) else cmap
+    for i, yc in enumerate(ax_y.coords):
+        for j, xc in enumerate(ax_x.coords):
+            v = grid.iat[i, j]
+            if not np.isfinite(v):
+                continue
+            r, g, b, _ = cm(norm(v))
+            colour = "black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white"
+            ax.text(xc, yc, fmt(v), ha="center", va="center", fontsize=7, color=colour)
+
+
+def stability_map(
+    table: pd.DataFrame,
+    x: str,
+    y: str,
+    controllers: Iterable[str] | None = None,
+    *,
+    bins: int = 8,
+    cmap: str = "viridis",
+    title: str | None = None,
+) -> Figure:
+    """Fraction of seeds stable per (x, y) cell, one panel per controller.
+
+    All panels share the colour scale [0, 1] and one labelled colour bar. The 50 % boundary is
+    drawn as a white contour of the cell fractions (linear interpolation between cell centres,
+    in the plot coordinates: log10 of a log-scaled axis); there is none along a categorical
+    axis. Where the table has the linear analysis (``lin_growth``, a sweep with ``linear =
+    true``), the linearised loop's boundary ``lin_growth = 0`` is drawn over it, dashed blue. Cells whose most frequent status is ``marginal`` or ``unstable`` are hatched (``..``
+    and ``//``); cells without flights are grey. Up to :data:`ANNOTATE_MAX_CELLS` cells per
+    panel, each cell shows its percentage.
+
+    Args:
+        table: results table with ``status``, ``x`` and ``y`` columns.
+        x, y: columns for the axes (a sweep axis, ``seed`` or ``controller``).
+        controllers: the laws to show, in this order (default: all, in table order).
+        bins: bins of a numeric axis with more than :data:`MAX_LEVELS` distinct values.
+
+    Returns:
+        The figure, with ``fig.grids`` and ``fig.dominant`` (panel -> DataFrame, see
+        :func:`stability_fraction` and :func:`dominant_status`; the panel of a map with
+        ``controller`` as an axis is ``"all"``) and ``fig.colorbars``.
+    """
+    if x == y:
+        raise ConfigError(f"y {y!r}: must differ from x")
+    require_column(table, "status", "status")
+    panels = _panels(table, x, y, controllers)
+    shown = pd.concat([rows for _, rows in panels])
+    ax_x, ax_y = _Axis(shown, x, "x", bins), _Axis(shown, y, "y", bins)
+    fig, axes = new_figure(len(panels))
+    norm = mcolors.Normalize(0.0, 1.0)
+    grids: dict[str, pd.DataFrame] = {}
+    dominant: dict[str, pd.DataFrame] = {}
+    linear: dict[str, pd.DataFrame] = {}
+    attach(fig, grids=grids, dominant=dominant)
+    mesh, contoured, hatched, linear_drawn = None, False, set(), False
+    for ax, (name, rows) in zip(axes, panels):
+        status_col = cast(pd.Series, rows["status"])
+        frac = _cells(rows, ax_x, ax_y, (status_col == "stable").astype(float), "mean")
+        dom = _cells(rows, ax_x, ax_y, status_col.astype(object), majority)
+        grids[name or "all"], dominant[name or "all"] = frac, dom
+        mesh = _draw_cells(ax, ax_x, ax_y, frac, cmap, norm, first=ax is axes[0])
+        xe, ye = ax_x.edges(), ax_y.edges()
+        for i in range(len(ax_y.levels)):
+            for j in range(len(ax_x.levels)):
+                status = dom.iat[i, j]
+                if status in HATCHES:
+                    hatched.add(status)
+                    ax.add_patch(
+                        Rectangle(
+                            (xe[j], ye[i]),
+                            xe[j + 1] - xe[j],
+                            ye[i + 1] - ye[i],
+                            fill=False,
+                            hatch=HATCHES[status],
+                            lw=0,
+                            edgecolor=HATCH_COLOUR,
+                        )
+                    )
+        _annotate(ax, ax_x, ax_y, frac, lambda v: f"{v:.0%}", norm, cmap)
+        values = frac.to_numpy(dtype=float)
+        if (
+            not ax_x.categorical
+            and not ax_y.categorical
+            and min(values.shape) >= 2
+            and np.nanmin(values) < 0.5 < np.nanmax(values)
+        ):
+            ax.contour(
+                ax_x.coords,
+                ax_y.coords,
+                np.ma.masked_invalid(values),
+                levels=[0.5],
+                colors="white",
+                linewidths=2.0,
+                path_effects=_OUTLINE,
+            )
+            contoured = True
+        if "lin_growth" in rows and not ax_x.categorical and not ax_y.categorical:
+            lin = _cells(rows, ax_x, ax_y, cast(pd.Series, rows["lin_growth"]).astype(float), "mean")
+            lv = lin.to_numpy(dtype=float)
+            linear[name or "all"] = lin
+            attach(fig, linear=linear)
+            if min(lv.shape) >= 2 and np.nanmin(lv) < 0.0 < np.nanmax(lv):
+                ax.contour(
+                    ax_x.coords,
+                    ax_y.coords,
+                    np.ma.masked_invalid(lv),
+                    levels=[0.0],
+                    colors=LINEAR_COLOUR,
+                    linewidths=1.8,
+                    linestyles="--",
+                )
+                linear_drawn = True
+        n = cast(pd.Series, rows.groupby([ax_y.values.loc[rows.index], ax_x.values.loc[rows.index]]).size())
+        per = f"{n.min()}" if len(n) and n.min() == n.max() else (f"{n.min()}-{n.max()}" if len(n) else "0")
+        ax.set_title(f"{name + ': ' if name else ''}{per} flights per cell", fontsize=10)
+    assert mesh is not None  # one mesh per panel, and there is at least one panel
+    cb = fig.colorbar(mesh, ax=axes, label="fraction of seeds stable", shrink=0.9)
+    attach(fig, colorbars=[cb])
+    handles = []
+    if contoured:
+        handles.append(Line2D([], [], color="white", lw=2, path_effects=_OUTLINE, label="50 % stable"))
+    if linear_drawn:
+        handles.append(
+            Line2D([], [], color=LINEAR_COLOUR, lw=1.8, ls="--", label="linear boundary (lin_growth = 0)")
+        )
+    handles += [
+        Patch(facecolor="white", edgecolor=HATCH_COLOUR, hatch=HATCHES[s], label=f"mostly {s}")
+        for s in HATCHES
+        if s in hatched
+    ]
+    if handles:
+        fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8, frameon=False)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def rms_map(
+    table: pd.DataFrame,
+    x: str,
+    y: str,
+    metric: str = "rms_phi",
+    stat: str = "median",
+    controllers: Iterable[str] | None = None,
+    *,
+    statuses: Sequence[str] = ("stable",),
+    log: bool | None = None,
+    bins: int = 8,
+    cmap: str = "magma_r",
+    title: str | None = None,
+) -> Figure:
+    """Heat map of ``stat`` (median or p95, also mean or max) of ``metric`` over the seeds.
+
+    Only flights whose status is in ``statuses`` count (default: stable; the errors of a diverged
+    flight are accumulated only until it diverged); a cell with none is grey. Panels (one per
+    controller) share one colour scale, logarithmic when ``log`` or, by default, when the values
+    span more than a factor of 20.
+
+    Returns:
+        The figure, with ``fig.grids`` (panel -> :func:`cell_statistic` of the counted flights)
+        and ``fig.colorbars``.
+    """
+    if stat not in STATS:
+        raise ConfigError(f"stat {stat!r}: allowed: {', '.join(STATS)}")
+    require_column(table, metric, "metric", metric_columns(table))
+    if x == y:
+        raise ConfigError(f"y {y!r}: must differ from x")
+    check_statuses(statuses)
+    panels = _panels(table, x, y, controllers)
+    shown = pd.concat([rows for _, rows in panels])
+    ax_x, ax_y = _Axis(shown, x, "x", bins), _Axis(shown, y, "y", bins)
+    grids = {}
+    for name, rows in panels:
+        rows = cast(pd.DataFrame, rows[rows["status"].isin(statuses)])
+        grids[name or "all"] = _cells(
+            rows, ax_x, ax_y, cast(pd.Series, rows[metric]).astype(float), STATS[stat]
+        )
+    finite = np.concatenate([g.to_numpy(dtype=float).ravel() for g in grids.values()])
+    finite = finite[np.isfinite(finite)]
+    lo, hi = (finite.min(), finite.max()) if len(finite) else (0.0, 1.0)
+    if log is None:
+        log = bool(lo > 0 and hi / lo > 20)
+    if log and not lo > 0:
+        positive = finite[finite > 0]
+        lo = positive.min() if len(positive) else 1e-6
+    if log:
+        norm = mcolors.LogNorm(lo, max(hi, lo * 1.0001))
+    else:
+        norm = mcolors.Normalize(lo, hi if hi > lo else lo + 1.0)
+    fig, axes = new_figure(len(panels))
+    mesh = None
+    for ax, (name, _) in zip(axes, panels):
+        grid = grids[name or "all"]
+        mesh = _draw_cells(ax, ax_x, ax_y, grid, cmap, norm, first=ax is axes[0])
+        _annotate(ax, ax_x, ax_y, grid, lambda v: f"{v:.2g}", norm, cmap)
+        ax.set_title(name or "", fontsize=10)
+    which = ", ".join(statuses)
+    assert mesh is not None  # one mesh per panel, and there is at least one panel
+    cb = fig.colorbar(mesh, ax=axes, label=f"{stat} of {label(metric)}", shrink=0.9)
+    attach(fig, colorbars=[cb], grids=grids)
+    fig.text(
+        0.5,
+        0.0,
+        f"{stat} over the {which} flights of each cell; grey: none",
+        ha="center",
+        va="bottom",
+        fontsize=8,
+    )
+    cast(ConstrainedLayoutEngine, fig.get_layout_engine()).set(rect=(0, 0.04, 1, 0.96))
+    if title:
+        fig.suptitle(title)
+    return fig

@@ -63,6 +63,7 @@ def flight(tmp_path_factory):
     return proc, out, cache
 
 
+@pytest.mark.slow
 def test_simulate_succeeds_and_writes_its_files(flight):
     proc, out, cache = flight
     assert proc.returncode == 0, proc.stderr

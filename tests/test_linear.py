@@ -29,6 +29,8 @@ from mfsmc_jax.analysis import linear
 from mfsmc_jax.flight import estimator
 from mfsmc_jax.params import DelayParams, pid_design
 
+pytestmark = pytest.mark.slow  # compiles several big kernels (see pyproject's markers)
+
 GRID = np.round(np.arange(0.0, 0.3 + 1e-9, 0.005), 4)  # input delays [s] of the shared grid
 GRID_MAX_DELAY = 0.3
 

@@ -173,6 +173,7 @@ def real(real_config):
     return search, margin.run(search)
 
 
+@pytest.mark.slow
 def test_real_search_brackets_the_dense_crossing(real):
     search, result = real
     row = result.table.iloc[0]
@@ -253,6 +254,7 @@ def cli_run(real_config, tmp_path_factory):
     return status, stdout.getvalue(), stderr.getvalue(), out
 
 
+@pytest.mark.slow
 def test_cli_writes_margins_manifest_and_figure(cli_run, real):
     status, stdout, stderr, out = cli_run
     assert status == 0, stderr
@@ -360,6 +362,7 @@ def test_linear_with_hosm_fails_before_anything_runs(tmp_path, capsys):
     importlib.util.find_spec("mfsmc_jax.analysis.linear") is None,
     reason="mfsmc_jax.analysis.linear is not there yet",
 )
+@pytest.mark.slow
 def test_linear_analysis_serves_the_search(real_config):
     """The real linear analysis: the hover trim has no initial offset, so initial.phi cannot
     move lin_growth and the row has no linear crossing (two analysis calls, one compile)."""

@@ -24,6 +24,7 @@ def test_readme_has_a_python_section():
         assert name in code
 
 
+@pytest.mark.slow
 def test_readme_python_runs_as_written(tmp_path, monkeypatch, capsys):
     """Every ```python block, executed in order from a copy of the repository root's layout."""
     (tmp_path / "sweeps").symlink_to(REPO / "sweeps")

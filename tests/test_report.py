@@ -29,6 +29,8 @@ from mfsmc_jax.engine import sweep
 from mfsmc_jax.report.claims.mfsmc_pair import SIMILAR_REL
 from mfsmc_jax.report.claims.pid_vs_mfsmc import APPROACH_RATIO
 
+pytestmark = pytest.mark.slow  # compiles several big kernels (see pyproject's markers)
+
 DURATION = 1.0
 CHUNK = 8
 HOVER = """

@@ -102,6 +102,7 @@ def test_interrupted_then_resumed_equals_uninterrupted(small, reference_run, tmp
     assert m["finished"] is True and sum(m["counts"].values()) == len(full)
 
 
+@pytest.mark.slow
 def test_ctrl_c_on_two_devices_then_resume_from_the_manifest_alone(small, reference_run, tmp_path):
     """A fresh process on 2 CPU devices, Ctrl-C while its first kernel compiles: it says what it
     waits for, saves that chunk and exits 130 with the resume command; ``sweep --resume --out DIR``

@@ -23,6 +23,22 @@ SEED = 20180112  # the seed of every random draw in these tests (numpy and jax)
 FLIGHT_CONFIG = mj.SimConfig(duration=15.0)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def private_cache(tmp_path_factory):
+    """Sweeps record this machine's speed in the cache folder: keep the tests' records out of the
+    user's ~/.cache (tests that need their own folder set MFSMC_JAX_CACHE themselves)."""
+    import os
+
+    folder = tmp_path_factory.mktemp("mfsmc_cache")
+    old = os.environ.get("MFSMC_JAX_CACHE")
+    os.environ["MFSMC_JAX_CACHE"] = str(folder)
+    yield folder
+    if old is None:
+        os.environ.pop("MFSMC_JAX_CACHE", None)
+    else:
+        os.environ["MFSMC_JAX_CACHE"] = old
+
+
 @pytest.fixture
 def x64():
     """Enable float64 for the duration of one test (restored afterwards)."""

@@ -156,6 +156,16 @@ def test_ctrl_c_on_two_devices_then_resume_from_the_manifest_alone(small, refere
     pd.testing.assert_frame_equal(reference_run, load_results(out))
 
 
+def test_a_sweep_records_the_speed_it_measured(reference_run):
+    """The reference run (chunks of 4) left its compile time and rate for --dry-run estimates."""
+    from mfsmc_jax.engine import timing
+
+    for law in ("pid", "mfsmc_state"):
+        rate = timing.lookup(law, 4)
+        assert rate is not None and rate.chunk_size == 4 and rate.ticks_per_s > 0
+        assert rate.compile_s > 0.1  # a compile, timed apart from the flights
+
+
 def test_resume_takes_the_chunk_size_from_the_manifest(small, tmp_path):
     sw, _ = small
     out = tmp_path / "part"

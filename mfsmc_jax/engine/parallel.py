@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import os
+import time
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +27,11 @@ from mfsmc_jax.params import Params, SimConfig
 # whose float32 results differ from the same flight in a wider batch (seen: max_phi 5.3918e-4 vs
 # 5.3915e-4 for chunks of 2 on 2 devices); two or more per device agree bit for bit.
 MIN_PER_DEVICE = 2
+
+# The kernels run_batch compiled ahead of time in this process, by (config, devices, batch size),
+# and how long each compile took [s].
+_COMPILED: dict = {}
+COMPILE_SECONDS: dict = {}
 
 
 def use_cpu_devices(n: int | None = None) -> None:
@@ -79,6 +85,19 @@ def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n
     if pad:
         ids = np.concatenate([ids, np.repeat(ids[-1:], pad)])
         params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad)]), params)
-    kernel = flight_kernel(config, n_devices)
-    out = kernel(params, jnp.asarray(ids), jnp.asarray(master_seed, dtype=jnp.uint32))
+    args = (params, jnp.asarray(ids), jnp.asarray(master_seed, dtype=jnp.uint32))
+    key = (config, n_devices, ids.shape[0])
+    if key not in _COMPILED:  # compiled ahead of time, so that the compile can be timed apart
+        started = time.perf_counter()
+        _COMPILED[key] = flight_kernel(config, n_devices).lower(*args).compile()
+        COMPILE_SECONDS[key] = time.perf_counter() - started
+    out = _COMPILED[key](*args)
     return jax.tree.map(lambda x: np.asarray(x)[:n], out)
+
+
+def compile_seconds(config: SimConfig, n_devices: int, batch: int) -> float | None:
+    """How long this process took to compile (or load from the persistent cache) the kernel of
+    ``run_batch`` for this batch size, None if it has not."""
+    padded = max(batch, MIN_PER_DEVICE * n_devices)
+    padded += (-padded) % n_devices
+    return COMPILE_SECONDS.get((config, n_devices, padded))

@@ -163,13 +163,16 @@ def run_chunk(sweep: Sweep, controller: str, start: int, stop: int, chunk_size: 
 
 
 class Progress:
-    """A one-line progress bar on stderr with flights/s and ETA."""
+    """A one-line progress bar on stderr with flights/s and ETA.
+
+    ``note`` is added to every label: an engine's own facts (a cluster's ", 3 workers").
+    """
 
     def __init__(self, total: int, done: int = 0, enabled: bool = True):
         import sys
         import time
 
-        self.total, self.done, self.enabled = total, done, enabled
+        self.total, self.done, self.enabled, self.note = total, done, enabled, ""
         self.start_done, self.t0, self.time, self.out = done, time.perf_counter(), time, sys.stderr
 
     def update(self, n: int, label: str) -> None:
@@ -184,7 +187,7 @@ class Progress:
         fill = int(width * self.done / max(self.total, 1))
         self.out.write(
             f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} flights"
-            f"  {rate:,.1f} flights/s  ETA {eta_s}  ({label})   "
+            f"  {rate:,.1f} flights/s  ETA {eta_s}  ({label}{self.note})   "
         )
         self.out.flush()
 
@@ -210,7 +213,7 @@ def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int) -> str:
     chunk_size = effective_chunk_size(sweep, chunk_size)
     n_chunks = len(chunks(sweep, chunk_size))
     ticks = {law: sweep.flights_per_controller * sweep.config.n_ticks for law in sweep.controllers}
-    est = timing.estimate(ticks, max(n_devices, 1))
+    est = timing.estimate(ticks, max(n_devices, 1), chunk_size)
     if not est.guessed:
         basis = "from the rates measured on this machine"
     elif not est.measured:
@@ -325,14 +328,15 @@ class LocalEngine:
         import time
 
         from mfsmc_jax.engine import timing
+        from mfsmc_jax.engine.parallel import compile_seconds
 
         n_ticks, n_devices = sweep.config.n_ticks, self.n_devices
-        first: dict[str, float] = {}  # law -> seconds of its first chunk (compile included)
-        steady: dict[str, list[float]] = {}  # law -> ticks/s per device of its later chunks
+        first: dict[str, float] = {}  # law -> seconds its kernel took to compile in this run
+        steady: dict[str, list[float]] = {}  # law -> ticks/s per device of its chunks (no compile)
         try:
             for law, a, b in todo:
                 if law not in first:
-                    known = timing.lookup(law)
+                    known = timing.lookup(law, chunk_size)
                     last = f"; {known.compile_s:.0f} s last time on this machine" if known else ""
                     bar.pause()
                     log(
@@ -360,17 +364,19 @@ class LocalEngine:
                         yield (law, a, b), e.value  # type: ignore[attr-defined]
                     raise
                 seconds = time.perf_counter() - started
-                if law in first:
-                    steady.setdefault(law, []).append(chunk_size * n_ticks / (seconds * n_devices))
-                else:
-                    first[law] = seconds
+                if law not in first:
+                    compile_s = compile_seconds(sweep.config_for(law), n_devices, chunk_size) or 0.0
+                    first[law] = compile_s
+                    seconds -= compile_s
+                    bar.pause()
+                    log(f"compiled the {law} kernel in {compile_s:.1f} s")
+                steady.setdefault(law, []).append(chunk_size * n_ticks / (max(seconds, 1e-6) * n_devices))
                 yield (law, a, b), rows
         finally:
-            for law, secs in first.items():  # what this machine did, for later estimates
+            for law, compile_s in first.items():  # what this machine did, for later estimates
                 rates = steady.get(law)
                 if rates:
-                    rate = float(np.median(rates))
-                    timing.record(law, rate, secs - chunk_size * n_ticks / (rate * n_devices), n_devices)
+                    timing.record(law, float(np.median(rates)), compile_s, n_devices, chunk_size)
 
 
 def run_sweep(

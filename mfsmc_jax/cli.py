@@ -476,6 +476,24 @@ def _add_sweep(subparsers) -> None:
         help="print flights, kernels, time and memory estimates; run nothing",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--engine",
+        choices=("local", "dask"),
+        default="local",
+        help="what runs the chunks: local (this process's devices; the default) or dask (one task per "
+        "chunk on a dask.distributed cluster; needs mfsmc-jax[cluster]); the table is the same",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="with --engine dask: join the running cluster whose scheduler is at ADDRESS (tcp://HOST:PORT)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        metavar="N",
+        help="with --engine dask: start a local cluster of N worker processes (default: one per CPU core)",
+    )
     p.set_defaults(run=cmd_sweep)
 
 
@@ -504,7 +522,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from mfsmc_jax.engine import sweep
     from mfsmc_jax.engine.parallel import use_cpu_devices
 
-    use_cpu_devices(args.devices)  # before anything starts JAX's backend
+    dask = args.engine == "dask"
+    if not dask:
+        for option, value in (("--scheduler", args.scheduler), ("--workers", args.workers)):
+            if value is not None:
+                raise UsageError(
+                    f"sweep: {option} {value}: allowed only with --engine dask (this is --engine local)"
+                )
+        use_cpu_devices(args.devices)  # before anything starts JAX's backend
+    elif args.scheduler is not None and args.workers is not None:
+        raise UsageError(
+            f"sweep: --scheduler {args.scheduler} and --workers {args.workers}: allowed: one of them "
+            f"(join a running cluster, or start a local one of N workers)"
+        )
+    elif args.devices is not None:
+        raise UsageError(
+            f"sweep: --devices {args.devices}: allowed only with --engine local (a Dask worker runs "
+            f"each chunk on one device of its own: start one worker per CPU core or GPU)"
+        )
     if args.config is None:
         if not args.resume:
             raise UsageError("sweep: CONFIG.toml is required (or --resume --out DIR to continue a sweep)")
@@ -516,17 +551,25 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if warning:
         print(warning, file=sys.stderr)
     if args.dry_run:
-        print(sweep.dry_run_summary(sw, chunk or sw.chunk_size, args.devices or os.cpu_count() or 1))
+        devices = args.devices or (args.workers if dask else None) or os.cpu_count() or 1
+        print(sweep.dry_run_summary(sw, chunk or sw.chunk_size, devices))
         return 0
     if not args.out:
         raise UsageError("sweep: --out DIR is required (or use --dry-run)")
-    import jax
+    engine = None
+    if dask:  # connect (or start the local cluster) before anything is written to --out
+        from mfsmc_jax.engine.cluster import DaskEngine
 
-    available = len(jax.local_devices())
-    if args.devices and args.devices > available:
-        raise ConfigError(f"--devices {args.devices}: only {available} JAX device(s) here")
-    n_devices = args.devices or available
-    enable_compilation_cache()
+        engine = DaskEngine(scheduler=args.scheduler, workers=args.workers)
+        n_devices = 1  # per worker; the client computes nothing
+    else:
+        import jax
+
+        available = len(jax.local_devices())
+        if args.devices and args.devices > available:
+            raise ConfigError(f"--devices {args.devices}: only {available} JAX device(s) here")
+        n_devices = args.devices or available
+        enable_compilation_cache()
     start = time.perf_counter()
     try:
         table = sweep.run_sweep(
@@ -537,27 +580,31 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             n_devices=n_devices,
             progress=not args.quiet,
             source=source if args.config is not None else None,
+            engine=engine,
         )
     except sweep.SweepInterrupted as e:
-        lost = "the chunk in flight was given up; " if e.abandoned else ""
+        lost = ("the chunks in flight were" if dask else "the chunk in flight was") + " given up; "
         print(
-            f"interrupted: {lost}{e.flights_done} of {e.n_flights} flights are saved in {e.out}; "
-            f"continue with: mfsmc-jax sweep --resume --out {e.out}",
+            f"interrupted: {lost if e.abandoned else ''}{e.flights_done} of {e.n_flights} flights are "
+            f"saved in {e.out}; continue with: mfsmc-jax sweep --resume --out {e.out}",
             file=sys.stderr,
             flush=True,
         )
-        if e.abandoned:  # a worker thread still runs its kernel: leave without waiting for it
+        if e.abandoned and not dask:  # a worker thread still runs its kernel: leave without waiting
             sys.stdout.flush()
             os._exit(130)
         return 130
+    else:
+        where = engine.describe() if engine is not None else f"{n_devices} device(s)"
+    finally:
+        if engine is not None:
+            engine.close()  # a local cluster's processes end here
     wall = time.perf_counter() - start
     from mfsmc_jax.engine.results import load_manifest
 
     flown = load_manifest(args.out).get("flights_this_run", len(table))
     before = f", {len(table) - flown} of them from before" if flown < len(table) else ""
-    print(
-        f"{len(table)} of {sw.n_flights} flights ({flown} flown in {wall:.1f} s on {n_devices} device(s){before})"
-    )
+    print(f"{len(table)} of {sw.n_flights} flights ({flown} flown in {wall:.1f} s on {where}{before})")
     if len(table):
         print(sweep.summary(table).to_string(float_format=lambda v: f"{v:.4g}"))
     print(f"wrote {Path(args.out) / 'results.parquet'} and manifest.json")

@@ -427,6 +427,64 @@ def _simulate_compare(args, params, config, laws, out: Path, cache) -> int:
 # sweep
 
 
+def _add_engine_options(p: argparse.ArgumentParser, unit: str) -> None:
+    """--engine, --scheduler and --workers: what flies the flights (sweep and margin alike)."""
+    p.add_argument(
+        "--engine",
+        choices=("local", "dask"),
+        default="local",
+        help=f"what runs the flights: local (this process's devices; the default) or dask (one task per "
+        f"{unit} on a dask.distributed cluster; needs mfsmc-jax[cluster]); the results are the same",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="with --engine dask: join the running cluster whose scheduler is at ADDRESS (tcp://HOST:PORT)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        metavar="N",
+        help="with --engine dask: start a local cluster of N worker processes (default: one per CPU core)",
+    )
+
+
+def _check_engine_options(args: argparse.Namespace, command: str) -> bool:
+    """UsageError for engine options that do not fit together; True for --engine dask. On the
+    local engine it also splits the CPU into --devices (before anything starts JAX's backend)."""
+    from mfsmc_jax.engine.parallel import use_cpu_devices
+
+    dask = args.engine == "dask"
+    if not dask:
+        for option, value in (("--scheduler", args.scheduler), ("--workers", args.workers)):
+            if value is not None:
+                raise UsageError(
+                    f"{command}: {option} {value}: allowed only with --engine dask (this is --engine local)"
+                )
+        use_cpu_devices(args.devices)
+    elif args.scheduler is not None and args.workers is not None:
+        raise UsageError(
+            f"{command}: --scheduler {args.scheduler} and --workers {args.workers}: allowed: one of them "
+            f"(join a running cluster, or start a local one of N workers)"
+        )
+    elif args.devices is not None:
+        raise UsageError(
+            f"{command}: --devices {args.devices}: allowed only with --engine local (a Dask worker runs "
+            f"each task on one device of its own: start one worker per CPU core or GPU)"
+        )
+    return dask
+
+
+def _local_devices(args: argparse.Namespace) -> int:
+    """The devices of the local engine: --devices, else every local JAX device."""
+    import jax
+
+    available = len(jax.local_devices())
+    if args.devices and args.devices > available:
+        raise ConfigError(f"--devices {args.devices}: only {available} JAX device(s) here")
+    return args.devices or available
+
+
 def _add_sweep(subparsers) -> None:
     p = subparsers.add_parser(
         "sweep",
@@ -476,24 +534,7 @@ def _add_sweep(subparsers) -> None:
         help="print flights, kernels, time and memory estimates; run nothing",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--engine",
-        choices=("local", "dask"),
-        default="local",
-        help="what runs the chunks: local (this process's devices; the default) or dask (one task per "
-        "chunk on a dask.distributed cluster; needs mfsmc-jax[cluster]); the table is the same",
-    )
-    p.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="with --engine dask: join the running cluster whose scheduler is at ADDRESS (tcp://HOST:PORT)",
-    )
-    p.add_argument(
-        "--workers",
-        type=_positive_int,
-        metavar="N",
-        help="with --engine dask: start a local cluster of N worker processes (default: one per CPU core)",
-    )
+    _add_engine_options(p, "chunk")
     p.set_defaults(run=cmd_sweep)
 
 
@@ -520,26 +561,8 @@ def _resumed_sweep(args: argparse.Namespace):
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from mfsmc_jax.engine import sweep
-    from mfsmc_jax.engine.parallel import use_cpu_devices
 
-    dask = args.engine == "dask"
-    if not dask:
-        for option, value in (("--scheduler", args.scheduler), ("--workers", args.workers)):
-            if value is not None:
-                raise UsageError(
-                    f"sweep: {option} {value}: allowed only with --engine dask (this is --engine local)"
-                )
-        use_cpu_devices(args.devices)  # before anything starts JAX's backend
-    elif args.scheduler is not None and args.workers is not None:
-        raise UsageError(
-            f"sweep: --scheduler {args.scheduler} and --workers {args.workers}: allowed: one of them "
-            f"(join a running cluster, or start a local one of N workers)"
-        )
-    elif args.devices is not None:
-        raise UsageError(
-            f"sweep: --devices {args.devices}: allowed only with --engine local (a Dask worker runs "
-            f"each chunk on one device of its own: start one worker per CPU core or GPU)"
-        )
+    dask = _check_engine_options(args, "sweep")
     if args.config is None:
         if not args.resume:
             raise UsageError("sweep: CONFIG.toml is required (or --resume --out DIR to continue a sweep)")
@@ -563,12 +586,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         engine = DaskEngine(scheduler=args.scheduler, workers=args.workers)
         n_devices = 1  # per worker; the client computes nothing
     else:
-        import jax
-
-        available = len(jax.local_devices())
-        if args.devices and args.devices > available:
-            raise ConfigError(f"--devices {args.devices}: only {available} JAX device(s) here")
-        n_devices = args.devices or available
+        n_devices = _local_devices(args)
         enable_compilation_cache()
     start = time.perf_counter()
     try:
@@ -895,13 +913,13 @@ def _add_margin(subparsers) -> None:
         help="also the linear prediction: where lin_growth of mfsmc_jax.analysis.linear crosses 0",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_engine_options(p, "batch of a bisection step")
     p.set_defaults(run=cmd_margin)
 
 
 def cmd_margin(args: argparse.Namespace) -> int:
     from mfsmc_jax.config import margin as margin_config
     from mfsmc_jax.engine import margin, sweep
-    from mfsmc_jax.engine.parallel import use_cpu_devices
 
     # Validation starts no JAX backend: every mistake is reported before the devices are set up.
     search = margin_config.load(
@@ -914,13 +932,15 @@ def cmd_margin(args: argparse.Namespace) -> int:
         linear=args.linear,
     )
     margin_config.check_out_dir(args.out)
-    use_cpu_devices(args.devices)  # before anything starts JAX's backend
-    import jax
+    dask = _check_engine_options(args, "margin")
+    engine = None
+    if dask:  # connect (or start the local cluster) before any flight
+        from mfsmc_jax.engine.cluster import DaskEngine
 
-    available = len(jax.local_devices())
-    if args.devices and args.devices > available:
-        raise ConfigError(f"--devices {args.devices}: only {available} JAX device(s) here")
-    n_devices = args.devices or available
+        engine = DaskEngine(scheduler=args.scheduler, workers=args.workers)
+        n_devices = 1  # per worker; the client computes nothing but the linear analysis
+    else:
+        n_devices = _local_devices(args)
     for note in search.notes:
         print(note, file=sys.stderr)
     warning = sweep.final_window_warning(search.plans[0].sweep)
@@ -930,15 +950,19 @@ def cmd_margin(args: argparse.Namespace) -> int:
     try:
         enable_compilation_cache()
         margin.probe_linear(search)  # a law the linear analysis refuses: error before any flight
-        result = margin.run(search, n_devices, log)
+        result = margin.run(search, n_devices, log, engine)
+        where = engine.describe() if engine is not None else f"{n_devices} device(s)"
     except KeyboardInterrupt:
         print(
             f"interrupted: nothing written to {args.out} (a margin search keeps no partial results)",
             file=sys.stderr,
         )
         return 130
+    finally:
+        if engine is not None:
+            engine.close()
     print(margin.summary(result))
-    print(f"{result.seconds:.1f} s on {n_devices} device(s)")
+    print(f"{result.seconds:.1f} s on {where}")
     files = margin.write_outputs(result, args.out, versions())
     print("wrote " + ", ".join(str(f) for f in files))
     return 0

@@ -180,6 +180,19 @@ def test_resume_across_engines(tiny, reference, engine, tmp_path):
     pd.testing.assert_frame_equal(reference, full)
 
 
+def test_margin_search_on_the_cluster_equals_the_local_one(config, engine):
+    """Each bisection step's batches as tasks: the same margins and flights as on this process."""
+    from mfsmc_jax.config import margin as margin_config
+    from mfsmc_jax.engine import margin
+
+    search = margin_config.load(config, "actuator.tau", 0.05, 0.6, 0.1)
+    local = margin.run(search, 1)
+    remote = margin.run(search, 1, engine=engine)
+    pd.testing.assert_frame_equal(local.table, remote.table)
+    pd.testing.assert_frame_equal(local.flights, remote.flights)
+    assert remote.kernel_calls == local.kernel_calls >= 2  # batches, each one task
+
+
 def test_cli_joins_a_running_cluster(config, reference, engine, tmp_path, capsys):
     out = tmp_path / "cli"
     argv = ["sweep", str(config), "--out", str(out), "--chunk-size", str(CHUNK), "--quiet"]

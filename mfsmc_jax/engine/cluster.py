@@ -149,6 +149,22 @@ def compute_chunk(
     return run_chunk(sw, law, start, stop, chunk_size, n_devices)
 
 
+def compute_batch(
+    params: Any,
+    flight_ids: Any,
+    master_seed: int,
+    config: Any,
+    *,
+    n_devices: int,
+    expected: Mapping[str, str],
+) -> Any:
+    """One Dask task of a margin search: the metrics of one padded batch (``run_batch``)."""
+    from mfsmc_jax.engine.parallel import run_batch
+
+    _prepare_worker(expected)
+    return run_batch(params, flight_ids, master_seed, config, n_devices)
+
+
 # --------------------------------------------------------------------------------------------
 # Client side: the engine
 
@@ -349,6 +365,44 @@ class DaskEngine:
                     self.client.cancel(list(pending.values()))
                 except Exception:  # noqa: BLE001 - best effort while unwinding; keep the original error
                     pass
+
+
+def map_batches(engine: DaskEngine, jobs: Sequence[tuple[Any, Any, int, Any]]) -> list[Any]:
+    """Metrics of each ``(params, flight_ids, master_seed, config)`` batch, one task per batch,
+    in the order given (a margin search's bisection step: every batch of a law's step at once)."""
+    from concurrent.futures import CancelledError
+
+    from distributed import KilledWorker
+
+    if not jobs:
+        return []
+    token = uuid.uuid4().hex[:12]
+    futures = [
+        engine.client.submit(
+            compute_batch,
+            params,
+            ids,
+            seed,
+            config,
+            key=f"mfsmc-batch-{i}-{token}",
+            pure=False,
+            retries=engine.retries,
+            n_devices=engine.n_devices,
+            expected=versions(),
+        )
+        for i, (params, ids, seed, config) in enumerate(jobs)
+    ]
+    try:
+        return list(engine.client.gather(futures))
+    except (KilledWorker, CancelledError) as e:
+        raise RuntimeError(
+            f"a batch of the search was lost ({type(e).__name__}: {e}); a margin search keeps no "
+            f"partial results: fix the workers and run it again"
+        ) from e
+    except WorkerMismatch as e:
+        raise ConfigError(str(e)) from None
+    finally:
+        engine.client.cancel([f for f in futures if not f.done()])
 
 
 def _plural(n: int, word: str) -> str:

@@ -252,8 +252,10 @@ class Runner:
         plan: LawPlan,
         n_devices: int = 1,
         log: Callable[[str], None] | None = None,
+        engine: Any = None,
     ):
         self.search, self.plan, self.n_devices, self.log = search, plan, n_devices, log
+        self.engine = engine  # a DaskEngine: each step's batches become its tasks
         self.size = batch_size(plan, n_devices)
         self.classify = classify_settings(plan.sweep.classify)
         self.flights = 0  # flights flown (padding not counted)
@@ -263,17 +265,20 @@ class Runner:
         self.tables: list[pd.DataFrame] = []
 
     def metrics(self, table: pd.DataFrame) -> pd.DataFrame:
-        """``table`` with the metric columns and ``status`` of its flights, in chunks."""
-        from mfsmc_jax.engine.parallel import run_batch
+        """``table`` with the metric columns and ``status`` of its flights, in padded batches of
+        one size (one kernel per law), all of them handed to ``map_batches`` at once."""
         from mfsmc_jax.flight.metrics import FlightMetrics
 
         sw = self.plan.sweep
         cfg = sw.config_for(self.plan.law)
-        parts = []
+        parts, jobs = [], []
         for a in range(0, len(table), self.size):
             part = table.iloc[a : a + self.size].reset_index(drop=True)
             params, ids = _padded_params(self.plan, self.search.axis, part, self.size)
-            m = run_batch(params, ids, sw.seed, cfg, self.n_devices)
+            parts.append(part)
+            jobs.append((params, ids, sw.seed, cfg))
+        out = []
+        for part, m in zip(parts, self.map_batches(jobs)):
             self.calls += 1
             self.padding += self.size - len(part)
             rows = part.copy()
@@ -281,10 +286,21 @@ class Runner:
                 rows[name] = np.asarray(getattr(m, name))[: len(part)].astype(np.float64)
             rows["diverged"] = rows["diverged"].astype(bool)
             status, cause = stability.classify_causes(rows, self.classify)
-            rows.insert(rows.columns.get_loc("diverged"), "status", status)
-            rows.insert(rows.columns.get_loc("diverged"), "cause", cause)
-            parts.append(rows)
-        return pd.concat(parts, ignore_index=True)
+            rows.insert(list(rows.columns).index("diverged"), "status", status)
+            rows.insert(list(rows.columns).index("diverged"), "cause", cause)
+            out.append(rows)
+        return pd.concat(out, ignore_index=True)
+
+    def map_batches(self, jobs: list[tuple[Any, Any, int, Any]]) -> list[Any]:
+        """Metrics of each ``(params, ids, seed, config)`` batch: on this process's devices, or
+        one task per batch on the Dask engine given to :func:`run`."""
+        from mfsmc_jax.engine.parallel import run_batch
+
+        if self.engine is not None:
+            from mfsmc_jax.engine.cluster import map_batches
+
+            return map_batches(self.engine, jobs)
+        return [run_batch(p, ids, seed, cfg, self.n_devices) for p, ids, seed, cfg in jobs]
 
     def __call__(self, points: np.ndarray, values: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()
@@ -402,13 +418,20 @@ def _point_columns(plan: LawPlan, others: Sequence[str]) -> dict[str, np.ndarray
     return cols
 
 
-def run(search: MarginSearch, n_devices: int = 1, log: Callable[[str], None] | None = None) -> MarginResult:
-    """Run the search law by law (see the module docstring); nothing is written."""
+def run(
+    search: MarginSearch, n_devices: int = 1, log: Callable[[str], None] | None = None, engine: Any = None
+) -> MarginResult:
+    """Run the search law by law (see the module docstring); nothing is written.
+
+    ``engine``: a :class:`~mfsmc_jax.engine.cluster.DaskEngine` to fly each bisection step's
+    batches as tasks on a cluster (the same result as here: every batch has one size and the
+    metrics do not depend on the device that flew them); None for this process's devices.
+    """
     t0 = time.perf_counter()
     rows, flights, by_law = [], [], {}
     padding = calls = 0
     for plan in search.plans:
-        runner = Runner(search, plan, n_devices, log)
+        runner = Runner(search, plan, n_devices, log, engine)
         res = bisect(runner, plan.n_points, search.lo, search.hi, search.tol)
         by_law[plan.law] = runner.flights
         padding += runner.padding

@@ -452,7 +452,11 @@ def run_sweep(
         "source": str(source) if source is not None else (old or {}).get("source"),
         "package_version": mfsmc_jax.__version__,
         "jax_version": jax.__version__,
-        "device": f"{n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})",
+        "device": (
+            engine.describe()
+            if engine is not None and hasattr(engine, "describe")
+            else f"{n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})"
+        ),
         "finished": False,
     }
     results.write_json(manifest_path, manifest)

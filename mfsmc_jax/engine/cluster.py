@@ -393,7 +393,7 @@ def map_batches(engine: DaskEngine, jobs: Sequence[tuple[Any, Any, int, Any]]) -
         for i, (params, ids, seed, config) in enumerate(jobs)
     ]
     try:
-        return list(engine.client.gather(futures))
+        return cast(list, engine.client.gather(futures))  # a list here: this client is synchronous
     except (KilledWorker, CancelledError) as e:
         raise RuntimeError(
             f"a batch of the search was lost ({type(e).__name__}: {e}); a margin search keeps no "

@@ -315,6 +315,10 @@ class ChunkEngine(Protocol):
         bar: Progress,
     ) -> Iterator[tuple[tuple[str, int, int], pd.DataFrame]]: ...
 
+    def describe(self) -> str:
+        """Where the flights run, for the manifest and the last line of the run."""
+        ...
+
 
 class LocalEngine:
     """This process's devices, one chunk at a time in a worker thread (so that Ctrl-C is heard
@@ -323,6 +327,9 @@ class LocalEngine:
 
     def __init__(self, n_devices: int = 1):
         self.n_devices = n_devices
+
+    def describe(self) -> str:
+        return f"{self.n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})"
 
     def run(self, sweep, todo, chunk_size, log, bar):
         import time
@@ -452,11 +459,7 @@ def run_sweep(
         "source": str(source) if source is not None else (old or {}).get("source"),
         "package_version": mfsmc_jax.__version__,
         "jax_version": jax.__version__,
-        "device": (
-            engine.describe()
-            if engine is not None and hasattr(engine, "describe")
-            else f"{n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})"
-        ),
+        "device": (engine or LocalEngine(n_devices)).describe(),
         "finished": False,
     }
     results.write_json(manifest_path, manifest)

@@ -969,6 +969,101 @@ def cmd_margin(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# tune
+
+
+def _add_tune(subparsers) -> None:
+    p = subparsers.add_parser(
+        "tune",
+        help="optimise a law's gains by CMA-ES over a sweep config's flights",
+        description="Tune the gains of one control law by CMA-ES (the cma package) over the flights "
+        "of a tune config (a sweep config plus a [tune] table: gains, bounds, population, sigma0, "
+        "[tune.cost]; see mfsmc_jax/config/tune.py and sweeps/tune_pid_roll.toml). Every candidate "
+        "flies the same flights (common noise); each generation is one batch. Writes DIR/tuned.toml "
+        "(a complete scenario: `mfsmc-jax simulate DIR/tuned.toml` flies the tuned law), "
+        "DIR/history.parquet (after every generation), DIR/manifest.json and DIR/convergence.png.",
+    )
+    p.add_argument("config", metavar="CONFIG.toml", help="tune config (see sweeps/tune_pid_roll.toml)")
+    p.add_argument("--controller", required=True, metavar="NAME", help="the control law to tune")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
+    p.add_argument(
+        "--budget",
+        type=_positive_int,
+        metavar="FLIGHTS",
+        help="flights to spend, at least one generation (population x flights per candidate); "
+        "default: 30 generations",
+    )
+    p.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        help="seed of the optimiser's sampling (default 0); the "
+        "flights' noise follows the config's sweep.seed",
+    )
+    p.add_argument(
+        "--devices",
+        type=_positive_int,
+        metavar="N",
+        help="JAX devices to shard over (default: one per CPU core, or all GPUs)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a [scenario], [sweep] or [tune] key, e.g. --set duration=1 sweep.seeds=2 "
+        "tune.population=6 tune.cost.unstable=50",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(run=cmd_tune)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from mfsmc_jax.config import tune as tune_config
+
+    # Validation starts no JAX backend: every mistake is reported before the devices are set up.
+    tune = tune_config.load_tune(args.config, args.controller, args.budget, args.seed, args.overrides)
+    tune_config.check_out_dir(args.out)
+    from mfsmc_jax.engine import sweep as sweep_engine
+    from mfsmc_jax.engine import tune as engine
+    from mfsmc_jax.engine.parallel import use_cpu_devices
+
+    use_cpu_devices(args.devices)
+    n_devices = _local_devices(args)
+    warning = sweep_engine.final_window_warning(tune.sweep)
+    if warning:
+        print(warning, file=sys.stderr)
+    out = _output_dir(args.out)
+    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    print(
+        f"tuning {tune.controller}: {len(tune.gains)} gain(s), population {tune.population}, "
+        f"{tune.flights_per_candidate} flight(s) per candidate, {tune.generations} generation(s) "
+        f"= {tune.generations * tune.flights_per_generation} of --budget {tune.budget} flights",
+        file=sys.stderr,
+        flush=True,
+    )
+    enable_compilation_cache()
+    run = engine.run(tune, out, n_devices, log, threaded=True)
+    if run.result.generations == 0:
+        print(f"interrupted before the first generation finished: nothing written to {out}", file=sys.stderr)
+        return 130
+    files = engine.write_outputs(run, out, versions())
+    print(engine.summary(run))
+    print("wrote " + ", ".join(str(f) for f in files))
+    if run.result.interrupted:
+        print(
+            f"interrupted: the {run.result.generations} finished generation(s) are kept in "
+            f"{out / 'history.parquet'} (tuned.toml holds the best so far); tune has no --resume: "
+            f"run the same command again with a new --out to restart the search",
+            file=sys.stderr,
+        )
+        return 130
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # Entry point
 
 
@@ -984,6 +1079,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plot(subparsers)
     _add_report(subparsers)
     _add_margin(subparsers)
+    _add_tune(subparsers)
     return parser
 
 

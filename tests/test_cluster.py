@@ -124,6 +124,9 @@ class KillAWorkerAfterTheFirstChunk:
         self.engine = engine
         self.killed: tuple[str, int, list] | None = None
 
+    def describe(self) -> str:
+        return self.engine.describe()
+
     def run(self, sweep, todo, chunk_size, log, bar):
         client = self.engine.client
         for i, item in enumerate(self.engine.run(sweep, todo, chunk_size, log, bar)):

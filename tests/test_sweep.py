@@ -324,7 +324,9 @@ def test_bad_sweep_config_cli_exit_code_2(tmp_path):
 # margins.toml is a margin-search config (mfsmc-jax margin treats its mfsmc.lam grid as a no-op
 # for pid, which a sweep refuses); tests/test_margin.py validates it.
 SHIPPED = [
-    p for p in sorted((ROOT / "sweeps").glob("*.toml")) if p.name not in ("default.toml", "margins.toml")
+    p
+    for p in sorted((ROOT / "sweeps").glob("*.toml"))
+    if p.name not in ("default.toml", "margins.toml") and not p.name.startswith("tune_")  # tune: test_tune.py
 ]
 
 

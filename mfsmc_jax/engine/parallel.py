@@ -28,8 +28,8 @@ from mfsmc_jax.params import Params, SimConfig
 # 5.3915e-4 for chunks of 2 on 2 devices); two or more per device agree bit for bit.
 MIN_PER_DEVICE = 2
 
-# The kernels run_batch compiled ahead of time in this process, by (config, devices, batch size),
-# and how long each compile took [s].
+# The kernels run_batch compiled ahead of time in this process, by (config, devices, batch size,
+# parameter tree structure), and how long each compile took [s].
 _COMPILED: dict = {}
 COMPILE_SECONDS: dict = {}
 
@@ -86,7 +86,9 @@ def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n
         ids = np.concatenate([ids, np.repeat(ids[-1:], pad)])
         params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad)]), params)
     args = (params, jnp.asarray(ids), jnp.asarray(master_seed, dtype=jnp.uint32))
-    key = (config, n_devices, ids.shape[0])
+    # The tree's structure is part of the key: trajectories with other numbers of steps, ramps or
+    # sines are other programs under one SimConfig.
+    key = (config, n_devices, ids.shape[0], jax.tree.structure(params))
     if key not in _COMPILED:  # compiled ahead of time, so that the compile can be timed apart
         started = time.perf_counter()
         _COMPILED[key] = flight_kernel(config, n_devices).lower(*args).compile()
@@ -97,7 +99,9 @@ def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n
 
 def compile_seconds(config: SimConfig, n_devices: int, batch: int) -> float | None:
     """How long this process took to compile (or load from the persistent cache) the kernel of
-    ``run_batch`` for this batch size, None if it has not."""
+    ``run_batch`` for this batch size, None if it has not (the latest, if several parameter
+    trees had one)."""
     padded = max(batch, MIN_PER_DEVICE * n_devices)
     padded += (-padded) % n_devices
-    return COMPILE_SECONDS.get((config, n_devices, padded))
+    times = [t for k, t in COMPILE_SECONDS.items() if k[:3] == (config, n_devices, padded)]
+    return times[-1] if times else None

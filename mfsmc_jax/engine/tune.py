@@ -1,0 +1,455 @@
+"""Gain tuning by CMA-ES: a validated :class:`~mfsmc_jax.config.tune.Tune` -> the best gains found.
+
+The optimiser is the reference CMA-ES implementation (the ``cma`` package, Hansen), driven by
+ask/tell: each generation asks for ``population`` candidates, flies them all as ONE batch of
+``population x flights`` flights (every candidate on the same flight ids, so on common noise and
+the same random draws; :func:`~mfsmc_jax.engine.parallel.run_batch` pads the batch to the
+devices, and the batch size never changes, so the kernel compiles once), and tells it their mean
+costs (:mod:`mfsmc_jax.config.tune` defines the cost). The search runs in normalised coordinates
+u in [0, 1]^n (:class:`Box`: log scale for gains with positive bounds) with cma's own bound
+handling on the unit box; the starting point is the scenario's gains, injected as the first
+candidate of the first generation, so the starting cost is measured on the same flights as
+every candidate at no extra flights.
+
+The best candidate is the one with the lowest mean cost over all generations (the costs are
+deterministic on common noise, so the best is a fair pick on this flight set; a different flight
+set can rank candidates differently). The search stops when the budget's generations are flown,
+or earlier when CMA-ES's own termination criteria fire (the reason is kept).
+
+:func:`minimise` is the loop with a pluggable evaluator (a function of a candidate matrix), so the
+optimiser can be tested on an analytic function; :class:`FlightEvaluator` flies the candidates;
+:func:`run` ties them together and writes the history after every generation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import pandas as pd
+
+from mfsmc_jax.config.tune import COST_METRICS, Tune
+
+Evaluate = Callable[[np.ndarray], np.ndarray]  # (population, n) gains -> (population,) costs
+
+
+# --------------------------------------------------------------------------------------------
+# Normalised coordinates
+
+
+@dataclasses.dataclass(frozen=True)
+class Box:
+    """The map between gains ``x`` in ``[lo, hi]`` and normalised coordinates ``u`` in ``[0, 1]``:
+    ``u = log(x / lo) / log(hi / lo)`` where ``lo > 0`` (a gain's decades explored evenly),
+    ``u = (x - lo) / (hi - lo)`` elsewhere."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @classmethod
+    def of(cls, lo: Sequence[float], hi: Sequence[float]) -> Box:
+        return cls(np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64))
+
+    @property
+    def log(self) -> np.ndarray:
+        return self.lo > 0
+
+    def _ends(self) -> tuple[np.ndarray, np.ndarray]:
+        safe_lo = np.where(self.log, self.lo, 1.0)
+        safe_hi = np.where(self.log, self.hi, 1.0)
+        a = np.where(self.log, np.log(safe_lo), self.lo)
+        b = np.where(self.log, np.log(safe_hi), self.hi)
+        return a, b
+
+    def to_unit(self, x: np.ndarray) -> np.ndarray:
+        a, b = self._ends()
+        x = np.asarray(x, dtype=np.float64)
+        t = np.where(self.log, np.log(np.where(self.log, np.maximum(x, 1e-300), 1.0)), x)
+        return (t - a) / (b - a)
+
+    def from_unit(self, u: np.ndarray) -> np.ndarray:
+        a, b = self._ends()
+        t = a + np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0) * (b - a)
+        x = np.where(self.log, np.exp(t), t)
+        return np.clip(x, self.lo, self.hi)
+
+
+# --------------------------------------------------------------------------------------------
+# The optimiser loop
+
+
+HISTORY_COLUMNS = ("generation", "flights", "best_cost", "pop_mean", "pop_min", "pop_max", "sigma")
+
+
+@dataclasses.dataclass
+class SearchResult:
+    """What a search found: best gains and cost, the starting cost, one history row per generation."""
+
+    best: np.ndarray  # gains (natural units)
+    best_cost: float
+    start_cost: float
+    history: pd.DataFrame
+    generations: int
+    evaluations: int  # candidates evaluated
+    stop: str  # why it stopped: "budget", a CMA-ES criterion, or "interrupted"
+    interrupted: bool = False
+
+
+def minimise(
+    evaluate: Evaluate,
+    start: Sequence[float],
+    box: Box,
+    *,
+    sigma0: float,
+    population: int,
+    generations: int,
+    seed: int = 0,
+    names: Sequence[str] | None = None,
+    per_candidate: int = 1,
+    on_generation: Callable[[pd.DataFrame], None] | None = None,
+) -> SearchResult:
+    """CMA-ES on ``evaluate`` in ``box``'s normalised coordinates, from ``start``.
+
+    ``evaluate`` gets a ``(population, n)`` matrix of gains (natural units) and returns their
+    costs; the first generation's first row is ``start`` itself. ``per_candidate``: flights (or
+    evaluations) per candidate, for the history's ``flights`` column. ``names``: the gain columns
+    of the history (default ``x0, x1, ...``). ``on_generation(history)`` runs after each
+    generation (to save it). A KeyboardInterrupt from ``evaluate`` carrying ``after_chunk`` and
+    ``value`` (see :func:`mfsmc_jax.engine.sweep._run_in_thread`) finishes that generation and
+    stops; one without ends the search before it. Either way the result has ``interrupted`` set
+    and the history of the generations finished. ``seed``: the optimiser's random numbers
+    (cma's seed ``seed + 1``: cma reads 0 as "seed from the clock").
+    """
+    import cma
+
+    x0 = np.asarray(start, dtype=np.float64)
+    n = len(x0)
+    names = list(names) if names is not None else [f"x{i}" for i in range(n)]
+    u0 = box.to_unit(x0)
+    options = {
+        "popsize": population,
+        "bounds": [0.0, 1.0],
+        "seed": (seed % (2**32 - 2)) + 1,
+        "verbose": -9,
+        "verb_log": 0,
+        "verb_disp": 0,
+        "maxiter": max(generations, 1),
+    }
+    es = cma.CMAEvolutionStrategy(list(u0), sigma0, options)
+    es.inject([u0], force=True)
+    best, best_cost, start_cost = x0.copy(), math.inf, math.nan
+    rows: list[dict[str, Any]] = []
+    stop, interrupted, evaluations = "budget", False, 0
+    for g in range(1, generations + 1):
+        us = es.ask()
+        U = np.array(us, dtype=np.float64)
+        X = box.from_unit(U)
+        if g == 1:
+            X[0] = x0  # the injected start, exactly (not through log and exp)
+        try:
+            costs = np.asarray(evaluate(X), dtype=np.float64)
+        except KeyboardInterrupt as e:
+            if not getattr(e, "after_chunk", False):
+                stop, interrupted = "interrupted", True
+                break
+            costs = np.asarray(e.value, dtype=np.float64)  # type: ignore[attr-defined]
+            stop, interrupted = "interrupted", True
+        evaluations += len(X)
+        costs = np.where(np.isfinite(costs), costs, np.finfo(np.float64).max)
+        if g == 1:
+            start_cost = float(costs[0])
+        i = int(np.argmin(costs))
+        if costs[i] < best_cost:
+            best, best_cost = X[i].copy(), float(costs[i])
+        es.tell(us, list(costs))
+        row: dict[str, Any] = {
+            "generation": g,
+            "flights": evaluations * per_candidate,
+            "best_cost": best_cost,
+            "pop_mean": float(np.mean(costs)),
+            "pop_min": float(np.min(costs)),
+            "pop_max": float(np.max(costs)),
+            "sigma": float(es.sigma),
+        }
+        row.update({name: float(v) for name, v in zip(names, best)})
+        rows.append(row)
+        if on_generation is not None:
+            on_generation(pd.DataFrame(rows))
+        if interrupted:
+            break
+        reasons = {k: v for k, v in (es.stop() or {}).items() if k != "maxiter"}
+        if reasons and g < generations:
+            stop = "cma: " + ", ".join(sorted(reasons))
+            break
+    history = pd.DataFrame(rows, columns=[*HISTORY_COLUMNS, *names])
+    return SearchResult(best, best_cost, start_cost, history, len(rows), evaluations, stop, interrupted)
+
+
+# --------------------------------------------------------------------------------------------
+# Flights
+
+
+def flight_costs(table: pd.DataFrame, weights: dict[str, float] | Any) -> np.ndarray:
+    """Cost of each flight (rows with the metric columns and ``status``; :mod:`mfsmc_jax.config.tune`).
+
+    A non-finite metric term counts 0 and makes its flight count as unstable.
+    """
+    n = len(table)
+    total = np.zeros(n)
+    broken = np.zeros(n, dtype=bool)
+    for name in COST_METRICS:
+        w = float(weights[name])
+        if w == 0:
+            continue
+        v = table[name].to_numpy(dtype=np.float64)
+        bad = ~np.isfinite(v)
+        broken |= bad
+        total += w * np.where(bad, 0.0, v)
+    status = table["status"].to_numpy(dtype=object)
+    total += float(weights["unstable"]) * ((status == "unstable") | broken)
+    total += float(weights["marginal"]) * ((status == "marginal") & ~broken)
+    return total
+
+
+class FlightEvaluator:
+    """Flies candidates' gains on the tune's flight set: one batch of ``candidates x flights``.
+
+    Calling it with a ``(population, n)`` matrix of gains returns their mean costs; :meth:`flights`
+    gives the per-flight rows (metrics, status, cost, ``candidate``). ``last`` holds the rows of
+    the latest batch. ``threaded``: run each batch in a worker thread so that a first Ctrl-C lets
+    the batch finish (its generation is kept) and a second one stops at once.
+    """
+
+    def __init__(
+        self, tune: Tune, n_devices: int = 1, log: Callable[[str], None] | None = None, threaded=False
+    ):
+        from mfsmc_jax.engine.sweep import batched_params, flight_table
+
+        self.tune, self.n_devices, self.log, self.threaded = tune, n_devices, log, threaded
+        sw = tune.sweep
+        self.ids = np.arange(sw.flights_per_controller)
+        self.base = batched_params(sw, flight_table(sw, self.ids))
+        self.config = sw.config_for(tune.controller)
+        self.last: pd.DataFrame | None = None
+        self.batches = 0
+
+    def _fly(self, gains: np.ndarray) -> pd.DataFrame:
+        import jax
+
+        from mfsmc_jax.analysis.stability import classify_causes
+        from mfsmc_jax.engine.parallel import run_batch
+        from mfsmc_jax.flight.metrics import FlightMetrics
+        from mfsmc_jax.params import replace_path
+
+        gains = np.atleast_2d(np.asarray(gains, dtype=np.float64))
+        pop, f = len(gains), len(self.ids)
+        p = jax.tree.map(lambda x: np.tile(x, pop), self.base)
+        for j, path in enumerate(self.tune.gains):
+            p = replace_path(p, path, np.repeat(gains[:, j], f).astype(np.float32))
+        ids = np.tile(self.ids, pop)
+        m = run_batch(p, ids, self.tune.sweep.seed, self.config, self.n_devices)
+        rows = pd.DataFrame({"candidate": np.repeat(np.arange(pop), f), "flight": ids})
+        for name in FlightMetrics._fields:
+            rows[name] = np.asarray(getattr(m, name)).astype(np.float64)
+        rows["diverged"] = rows["diverged"].astype(bool)
+        status, cause = classify_causes(rows, self.tune.sweep.classify)
+        rows["status"], rows["cause"] = status, cause
+        rows["cost"] = flight_costs(rows, self.tune.cost)
+        return rows
+
+    def flights(self, gains: np.ndarray) -> pd.DataFrame:
+        """Per-flight rows of the candidates (announcing the compile of the first batch)."""
+        if self.batches == 0 and self.log is not None:
+            n = len(np.atleast_2d(gains)) * len(self.ids)
+            self.log(
+                f"compiling the {self.tune.controller} kernel for batches of {n} flights "
+                f"(the first generation includes it)"
+            )
+        if self.threaded:
+            from mfsmc_jax.engine.sweep import _run_in_thread
+
+            def describe() -> str:
+                return f"generation {self.batches + 1} in flight"
+
+            rows = _run_in_thread(lambda: self._fly(gains), describe, self.log or (lambda _: None))
+        else:
+            rows = self._fly(gains)
+        self.batches += 1
+        self.last = rows
+        return rows
+
+    def __call__(self, gains: np.ndarray) -> np.ndarray:
+        try:
+            rows = self.flights(gains)
+        except KeyboardInterrupt as e:
+            if getattr(e, "after_chunk", False):  # the batch finished: hand its costs on
+                self.batches += 1
+                self.last = e.value  # type: ignore[attr-defined]
+                e.value = candidate_costs(e.value)  # type: ignore[attr-defined]
+            raise
+        return candidate_costs(rows)
+
+
+def candidate_costs(rows: pd.DataFrame) -> np.ndarray:
+    """Mean flight cost of each candidate of a batch (rows of :meth:`FlightEvaluator.flights`)."""
+    means = cast(pd.Series, rows.groupby("candidate", sort=True)["cost"].mean())
+    return np.asarray(means.to_numpy(), dtype=np.float64)
+
+
+# --------------------------------------------------------------------------------------------
+# A tuning run
+
+
+@dataclasses.dataclass
+class TuneRun:
+    """A finished (or interrupted) tuning run: the search result and how long it took."""
+
+    tune: Tune
+    result: SearchResult
+    seconds: float
+    n_devices: int
+
+    @property
+    def flights_used(self) -> int:
+        return self.result.evaluations * self.tune.flights_per_candidate
+
+    def gains(self, which: str) -> dict[str, float]:
+        values = self.tune.start if which == "start" else self.result.best
+        return {p: float(v) for p, v in zip(self.tune.gains, values)}
+
+
+def run(
+    tune: Tune,
+    out: str | Path | None = None,
+    n_devices: int = 1,
+    log: Callable[[str], None] | None = None,
+    evaluate: Evaluate | None = None,
+    threaded: bool = False,
+) -> TuneRun:
+    """Tune ``tune``'s gains; with ``out``, write ``history.parquet`` after every generation.
+
+    ``evaluate`` replaces the flights (for tests); ``threaded`` makes a Ctrl-C wait for the
+    generation in flight (the CLI's behaviour).
+    """
+    from mfsmc_jax.engine import results
+
+    evaluate = evaluate or FlightEvaluator(tune, n_devices, log, threaded)
+    folder = Path(out) if out is not None else None
+    history_tail: list[float] = []
+
+    def saved(history: pd.DataFrame) -> None:
+        if folder is not None:
+            results.write_table(folder / "history.parquet", history)
+        row = history.iloc[-1]
+        history_tail.append(float(row["best_cost"]))
+        if log is not None:
+            log(
+                f"generation {int(row['generation'])}/{tune.generations}: {int(row['flights'])} flights, "
+                f"best {row['best_cost']:.5g}, population mean {row['pop_mean']:.5g}, sigma {row['sigma']:.3g}"
+            )
+
+    started = time.perf_counter()
+    result = minimise(
+        evaluate,
+        tune.start,
+        Box.of(tune.lo, tune.hi),
+        sigma0=tune.sigma0,
+        population=tune.population,
+        generations=tune.generations,
+        seed=tune.seed,
+        names=tune.gains,
+        per_candidate=tune.flights_per_candidate,
+        on_generation=saved,
+    )
+    return TuneRun(tune, result, time.perf_counter() - started, n_devices)
+
+
+def tuned_scenario(tune: Tune, gains: Sequence[float] | np.ndarray) -> tuple[Any, Any]:
+    """``(params, config)`` of the base scenario with ``gains`` written in and ``controller`` set."""
+    from mfsmc_jax.params import replace_path
+
+    params = tune.sweep.params
+    for path, value in zip(tune.gains, gains):
+        params = replace_path(params, path, float(value))
+    return params, tune.sweep.config_for(tune.controller)
+
+
+def tuned_toml(tune: Tune, gains: Sequence[float] | np.ndarray, header: str = "") -> str:
+    """A complete scenario file (TOML) of the base scenario with the tuned gains."""
+    import tomli_w
+
+    from mfsmc_jax.config import scenario_dict
+
+    params, config = tuned_scenario(tune, gains)
+    lines = "".join(f"# {line}\n" for line in header.splitlines())
+    return lines + tomli_w.dumps(scenario_dict(params, config))
+
+
+def summary(run: TuneRun) -> str:
+    """Starting vs tuned cost, the gains before and after, the flights used."""
+    t, r = run.tune, run.result
+    lines = [
+        f"controller {t.controller}: {len(t.gains)} gain(s), population {t.population}, "
+        f"{t.flights_per_candidate} flight(s) per candidate on common noise",
+        f"cost: start {r.start_cost:.6g} -> tuned {r.best_cost:.6g}"
+        + (f" ({100 * (1 - r.best_cost / r.start_cost):.1f}% lower)" if r.start_cost > 0 else ""),
+        f"tuning effort: {run.flights_used} flights in {r.generations} generation(s) "
+        f"(budget {t.budget}; stopped: {r.stop}), {run.seconds:.1f} s on {run.n_devices} device(s)",
+        "",
+        f"{'gain':<24}{'start':>14}{'tuned':>14}{'bounds':>28}",
+    ]
+    for path, x0, x1, lo, hi in zip(t.gains, t.start, r.best, t.lo, t.hi):
+        lines.append(f"{path:<24}{x0:>14.6g}{x1:>14.6g}{f'[{lo:.4g}, {hi:.4g}]':>28}")
+    return "\n".join(lines)
+
+
+def write_outputs(run: TuneRun, out: str | Path, versions: dict[str, str]) -> list[Path]:
+    """``tuned.toml``, ``history.parquet``, ``manifest.json`` and ``convergence.png`` in ``out``."""
+    from mfsmc_jax.engine import results
+    from mfsmc_jax.plotting.tune import convergence_figure
+
+    t, r = run.tune, run.result
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    header = (
+        f"Tuned by `mfsmc-jax tune` ({t.controller}, {len(t.gains)} gains): cost {r.start_cost:.6g} -> "
+        f"{r.best_cost:.6g} over {t.flights_per_candidate} flights per candidate, "
+        f"{run.flights_used} flights used{' (interrupted)' if r.interrupted else ''}.\n"
+        f"A complete scenario: fly it with `mfsmc-jax simulate {folder / 'tuned.toml'}`."
+    )
+    text = tuned_toml(t, r.best, header)
+    toml_path = folder / "tuned.toml"
+    results.write_atomic(toml_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    results.write_table(folder / "history.parquet", r.history)
+    manifest = {
+        "config": t.raw,
+        "controller": t.controller,
+        "budget": t.budget,
+        "seed": t.seed,
+        "population": t.population,
+        "sigma0": t.sigma0,
+        "flights_per_candidate": t.flights_per_candidate,
+        "flights_used": run.flights_used,
+        "generations": r.generations,
+        "stop": r.stop,
+        "finished": not r.interrupted,
+        "start_cost": r.start_cost,
+        "best_cost": r.best_cost,
+        "gains": {
+            p: {"start": x0, "tuned": float(x1), "bounds": [lo, hi], "log_scale": lo > 0}
+            for p, x0, x1, lo, hi in zip(t.gains, t.start, r.best, t.lo, t.hi)
+        },
+        "cost_weights": dict(t.cost),
+        "seconds": round(run.seconds, 3),
+        "n_devices": run.n_devices,
+        "versions": versions,
+    }
+    results.write_json(folder / "manifest.json", results.json_safe(manifest))
+    fig = convergence_figure(r.history, t.gains, t.lo, t.hi, title=f"{t.controller}: {folder.name}")
+    fig.savefig(folder / "convergence.png", dpi=110)
+    return [toml_path, folder / "history.parquet", folder / "manifest.json", folder / "convergence.png"]

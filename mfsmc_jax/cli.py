@@ -1017,6 +1017,7 @@ def _add_tune(subparsers) -> None:
         "tune.population=6 tune.cost.unstable=50",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_engine_options(p, "worker's share of a generation")
     p.set_defaults(run=cmd_tune)
 
 
@@ -1028,10 +1029,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
     tune_config.check_out_dir(args.out)
     from mfsmc_jax.engine import sweep as sweep_engine
     from mfsmc_jax.engine import tune as engine
-    from mfsmc_jax.engine.parallel import use_cpu_devices
 
-    use_cpu_devices(args.devices)
-    n_devices = _local_devices(args)
+    cluster = None
+    if _check_engine_options(args, "tune"):  # connect (or start the local cluster) before any flight
+        from mfsmc_jax.engine.cluster import DaskEngine
+
+        cluster = DaskEngine(scheduler=args.scheduler, workers=args.workers)
+        n_devices = 1  # per worker
+    else:
+        n_devices = _local_devices(args)
     warning = sweep_engine.final_window_warning(tune.sweep)
     if warning:
         print(warning, file=sys.stderr)
@@ -1045,7 +1051,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
         flush=True,
     )
     enable_compilation_cache()
-    run = engine.run(tune, out, n_devices, log, threaded=True)
+    try:
+        run = engine.run(tune, out, n_devices, log, threaded=True, engine=cluster)
+    finally:
+        if cluster is not None:
+            cluster.close()
     if run.result.generations == 0:
         print(f"interrupted before the first generation finished: nothing written to {out}", file=sys.stderr)
         return 130
@@ -1057,6 +1067,111 @@ def cmd_tune(args: argparse.Namespace) -> int:
             f"interrupted: the {run.result.generations} finished generation(s) are kept in "
             f"{out / 'history.parquet'} (tuned.toml holds the best so far); tune has no --resume: "
             f"run the same command again with a new --out to restart the search",
+            file=sys.stderr,
+        )
+        return 130
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# falsify
+
+
+def _add_falsify(subparsers) -> None:
+    p = subparsers.add_parser(
+        "falsify",
+        help="search a box of uncertain parameters for a law's worst flight (CMA-ES)",
+        description="Search a box of uncertain parameters (a falsify config: a sweep config plus a "
+        "[falsify] table: box, objective, stop_at_unstable, population, sigma0, [falsify.cost]; see "
+        "mfsmc_jax/config/falsify.py and sweeps/falsify_pid_delay.toml) for the worst flight of one "
+        "control law, by CMA-ES maximising a robustness cost; each generation is one batch. Writes "
+        "DIR/worst.toml (a complete scenario of the worst flight; its header says how to re-fly it "
+        "on its noise), DIR/history.parquet (after every generation), DIR/flights.parquet, "
+        "DIR/manifest.json and DIR/worst_flight.png.",
+    )
+    p.add_argument("config", metavar="CONFIG.toml", help="falsify config (see sweeps/falsify_pid_delay.toml)")
+    p.add_argument("--controller", required=True, metavar="NAME", help="the control law to falsify")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
+    p.add_argument(
+        "--budget",
+        type=_positive_int,
+        metavar="FLIGHTS",
+        help="flights to spend, at least one generation (population x flights per candidate); "
+        "default: 30 generations",
+    )
+    p.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        help="seed of the optimiser's sampling (default 0); the flights' noise follows the config's sweep.seed",
+    )
+    p.add_argument(
+        "--devices",
+        type=_positive_int,
+        metavar="N",
+        help="JAX devices to shard over (default: one per CPU core, or all GPUs)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a [scenario], [sweep] or [falsify] key, e.g. --set duration=5 "
+        "falsify.objective=peak 'falsify.box.delay.input=[0, 0.3]'",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_engine_options(p, "worker's share of a generation")
+    p.set_defaults(run=cmd_falsify)
+
+
+def cmd_falsify(args: argparse.Namespace) -> int:
+    from mfsmc_jax.config import falsify as falsify_config
+
+    # Validation starts no JAX backend: every mistake is reported before the devices are set up.
+    falsify = falsify_config.load_falsify(
+        args.config, args.controller, args.budget, args.seed, args.overrides
+    )
+    falsify_config.check_out_dir(args.out)
+    from mfsmc_jax.engine import falsify as engine
+
+    cluster = None
+    if _check_engine_options(args, "falsify"):  # connect (or start the local cluster) before any flight
+        from mfsmc_jax.engine.cluster import DaskEngine
+
+        cluster = DaskEngine(scheduler=args.scheduler, workers=args.workers)
+        n_devices = 1  # per worker
+    else:
+        n_devices = _local_devices(args)
+    out = _output_dir(args.out)
+    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    f = falsify
+    print(
+        f"falsifying {f.controller}: {len(f.paths)} box axis/axes, objective {f.objective}, population "
+        f"{f.population}, {f.flights_per_candidate} flight(s) per candidate, {f.generations} generation(s) "
+        f"= {f.generations * f.flights_per_generation} of --budget {f.budget} flights"
+        + (", stopping at the first unstable flight" if f.stop_at_unstable else ""),
+        file=sys.stderr,
+        flush=True,
+    )
+    enable_compilation_cache()
+    try:
+        run = engine.run(f, out, n_devices, log, threaded=True, engine=cluster)
+    finally:
+        if cluster is not None:
+            cluster.close()
+    if run.result.generations == 0 or run.evaluator.worst is None:
+        print(f"interrupted before the first generation finished: nothing written to {out}", file=sys.stderr)
+        return 130
+    files = engine.write_outputs(run, out, versions())
+    print(engine.summary(run))
+    print("wrote " + ", ".join(str(p) for p in files))
+    if run.result.interrupted:
+        print(
+            f"interrupted: the {run.result.generations} finished generation(s) are kept in "
+            f"{out / 'history.parquet'} (worst.toml holds the worst flight so far); falsify has no "
+            f"--resume: run the same command again with a new --out to restart the search",
             file=sys.stderr,
         )
         return 130
@@ -1080,6 +1195,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_report(subparsers)
     _add_margin(subparsers)
     _add_tune(subparsers)
+    _add_falsify(subparsers)
     return parser
 
 

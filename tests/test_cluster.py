@@ -196,6 +196,20 @@ def test_margin_search_on_the_cluster_equals_the_local_one(config, engine):
     assert remote.kernel_calls == local.kernel_calls >= 2  # batches, each one task
 
 
+def test_tuning_on_the_cluster_equals_the_local_one(config, engine, tmp_path):
+    """Each generation split into one task per worker: the same history and best gains."""
+    from mfsmc_jax.config import tune as tune_config
+    from mfsmc_jax.engine import tune
+
+    path = tmp_path / "tune.toml"
+    path.write_text(config.read_text() + '\n[tune]\ngains = ["pid.phi.kp", "pid.phi.kd"]\npopulation = 4\n')
+    t = tune_config.load_tune(path, "pid", 2 * 4 * 24, 0, [])
+    local = tune.run(t)
+    remote = tune.run(t, engine=engine)
+    pd.testing.assert_frame_equal(local.result.history, remote.result.history)
+    assert local.result.generations == remote.result.generations == 2
+
+
 def test_cli_joins_a_running_cluster(config, reference, engine, tmp_path, capsys):
     out = tmp_path / "cli"
     argv = ["sweep", str(config), "--out", str(out), "--chunk-size", str(CHUNK), "--quiet"]

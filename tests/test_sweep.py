@@ -326,7 +326,8 @@ def test_bad_sweep_config_cli_exit_code_2(tmp_path):
 SHIPPED = [
     p
     for p in sorted((ROOT / "sweeps").glob("*.toml"))
-    if p.name not in ("default.toml", "margins.toml") and not p.name.startswith("tune_")  # tune: test_tune.py
+    if p.name not in ("default.toml", "margins.toml")
+    and not p.name.startswith(("tune_", "falsify_"))  # own tests
 ]
 
 

@@ -111,7 +111,7 @@ def minimise(
     seed: int = 0,
     names: Sequence[str] | None = None,
     per_candidate: int = 1,
-    on_generation: Callable[[pd.DataFrame], None] | None = None,
+    on_generation: Callable[[pd.DataFrame], str | None] | None = None,
 ) -> SearchResult:
     """CMA-ES on ``evaluate`` in ``box``'s normalised coordinates, from ``start``.
 
@@ -119,7 +119,9 @@ def minimise(
     costs; the first generation's first row is ``start`` itself. ``per_candidate``: flights (or
     evaluations) per candidate, for the history's ``flights`` column. ``names``: the gain columns
     of the history (default ``x0, x1, ...``). ``on_generation(history)`` runs after each
-    generation (to save it). A KeyboardInterrupt from ``evaluate`` carrying ``after_chunk`` and
+    generation (to save it); a non-empty string it returns stops the search after that
+    generation, with that string as the result's ``stop`` (falsify's stop at the first unstable
+    flight). A KeyboardInterrupt from ``evaluate`` carrying ``after_chunk`` and
     ``value`` (see :func:`mfsmc_jax.engine.sweep._run_in_thread`) finishes that generation and
     stops; one without ends the search before it. Either way the result has ``interrupted`` set
     and the history of the generations finished. ``seed``: the optimiser's random numbers
@@ -178,9 +180,11 @@ def minimise(
         }
         row.update({name: float(v) for name, v in zip(names, best)})
         rows.append(row)
-        if on_generation is not None:
-            on_generation(pd.DataFrame(rows))
+        asked_stop = on_generation(pd.DataFrame(rows)) if on_generation is not None else None
         if interrupted:
+            break
+        if asked_stop:
+            stop = asked_stop
             break
         reasons = {k: v for k, v in (es.stop() or {}).items() if k != "maxiter"}
         if reasons and g < generations:
@@ -226,11 +230,17 @@ class FlightEvaluator:
     """
 
     def __init__(
-        self, tune: Tune, n_devices: int = 1, log: Callable[[str], None] | None = None, threaded=False
+        self,
+        tune: Tune,
+        n_devices: int = 1,
+        log: Callable[[str], None] | None = None,
+        threaded=False,
+        engine: Any = None,
     ):
         from mfsmc_jax.engine.sweep import batched_params, flight_table
 
         self.tune, self.n_devices, self.log, self.threaded = tune, n_devices, log, threaded
+        self.engine = engine  # a DaskEngine: each generation is split into one task per worker
         sw = tune.sweep
         self.ids = np.arange(sw.flights_per_controller)
         self.base = batched_params(sw, flight_table(sw, self.ids))
@@ -252,7 +262,10 @@ class FlightEvaluator:
         for j, path in enumerate(self.tune.gains):
             p = replace_path(p, path, np.repeat(gains[:, j], f).astype(np.float32))
         ids = np.tile(self.ids, pop)
-        m = run_batch(p, ids, self.tune.sweep.seed, self.config, self.n_devices)
+        if self.engine is None:
+            m = run_batch(p, ids, self.tune.sweep.seed, self.config, self.n_devices)
+        else:
+            m = self._fly_on_cluster(p, ids)
         rows = pd.DataFrame({"candidate": np.repeat(np.arange(pop), f), "flight": ids})
         for name in FlightMetrics._fields:
             rows[name] = np.asarray(getattr(m, name)).astype(np.float64)
@@ -261,6 +274,32 @@ class FlightEvaluator:
         rows["status"], rows["cause"] = status, cause
         rows["cost"] = flight_costs(rows, self.tune.cost)
         return rows
+
+    def _fly_on_cluster(self, params: Any, ids: np.ndarray) -> Any:
+        """The generation's batch as equal parts, one task per worker (equal sizes: each worker
+        compiles one kernel); the metrics do not depend on how the flights are batched."""
+        import jax
+
+        from mfsmc_jax.engine.cluster import map_batches
+
+        n = len(ids)
+        parts = max(1, min(self.engine.n_workers(), n // 2))  # >= 2 flights per part
+        size = -(-n // parts)
+        pad = parts * size - n
+        if pad:  # copies of the last flight, dropped again below
+            ids = np.concatenate([ids, np.repeat(ids[-1:], pad)])
+            params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad)]), params)
+        jobs = [
+            (
+                jax.tree.map(lambda x, i=i: x[i * size : (i + 1) * size], params),
+                ids[i * size : (i + 1) * size],
+                self.tune.sweep.seed,
+                self.config,
+            )
+            for i in range(parts)
+        ]
+        metrics = map_batches(self.engine, jobs)
+        return jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *metrics)
 
     def flights(self, gains: np.ndarray) -> pd.DataFrame:
         """Per-flight rows of the candidates (announcing the compile of the first batch)."""
@@ -330,15 +369,18 @@ def run(
     log: Callable[[str], None] | None = None,
     evaluate: Evaluate | None = None,
     threaded: bool = False,
+    engine: Any = None,
 ) -> TuneRun:
     """Tune ``tune``'s gains; with ``out``, write ``history.parquet`` after every generation.
 
     ``evaluate`` replaces the flights (for tests); ``threaded`` makes a Ctrl-C wait for the
-    generation in flight (the CLI's behaviour).
+    generation in flight (the CLI's behaviour); ``engine``: a
+    :class:`~mfsmc_jax.engine.cluster.DaskEngine` flies each generation as one task per worker
+    (the same history as here).
     """
     from mfsmc_jax.engine import results
 
-    evaluate = evaluate or FlightEvaluator(tune, n_devices, log, threaded)
+    evaluate = evaluate or FlightEvaluator(tune, n_devices, log, threaded, engine)
     folder = Path(out) if out is not None else None
     history_tail: list[float] = []
 

@@ -1,0 +1,358 @@
+"""A loop-aware PID design: gains chosen on the loop the controller actually closes.
+
+:func:`mfsmc_jax.params.pid_design` (the default, kept unchanged) places four poles on
+``b / (s^2 (tau s + 1))`` and ignores everything between the plant and the PID's input. Here each
+channel is modelled *as the controller sees it* (``docs/model.md`` §1-5), from the controllers'
+nominal model (:class:`~mfsmc_jax.params.ModelParams`) plus the estimator and sensor settings, and
+the three gains are chosen for the fastest loop that meets stated frequency-domain targets.
+NumPy only (no JAX, no python-control); the independent check is ``tests/test_pid_design.py``
+against the python-control roll reference.
+
+Channel model (units SI, angles rad, moments N m, thrust N)
+-----------------------------------------------------------
+Loop cut at the controller output ``u``; ``L(s) = C(s) H(s) G(s) E(s) e^{-s d_eff}`` with:
+
+* ``G(s) = b / ((tau s + 1) s (s + c_p))``: nominal input gain ``b = 1/m, 1/Ix, 1/Iy, 1/Iz``
+  (``model.*``), the controllers' rotor lag ``tau = model.tau`` (0.3 s), the rigid body. The
+  angular channels have ``c_p = 0`` (the quadratic rotational drag has zero slope at hover); the
+  altitude has the linear translational drag ``c_p = kt / m`` (``plant.kt`` over ``model.mass``:
+  the controllers' model has no drag value, so the designer is taken to have measured it).
+* ``E(s)``, estimate over true value (docs/model.md §4):
+  roll and pitch, complementary filter ``cf`` with the accelerometer angle lagging the true
+  angle through the drag, ``phi_acc = c/(s + c) phi`` (``c = kt/m``), hence
+  ``E = (cf s (s + c) + c) / ((s + c)(cf s + 1))``; yaw, the magnetometer measures psi, so
+  ``E = 1``; altitude, the ultrasonic range through the low-pass ``E = 1/(alt_tau s + 1)``
+  (range = altitude at level hover).
+  **Structural limit:** ``E`` of roll and pitch has the zero pair ``cf s^2 + cf c s + c = 0``
+  (``-0.29 +- 0.71j`` rad/s at the defaults, time constant ``2/c`` = 3.4 s). As the loop gain
+  grows two closed-loop poles go to these zeros, so no PID on the estimate can make the true
+  roll settle faster than about ``2/c`` after the estimate has; the slow-pole bound below is set
+  above it.
+* ``C(s)``: the discrete PID of ``controllers/pid.py`` evaluated exactly at ``z = e^{j w T}``
+  (``T = 1/control_rate``): ``C = kp + ki T z^-1/(1 - z^-1) + kd (1 - z^-1)/((tau_d + T)(1 -
+  alpha z^-1))``, ``alpha = tau_d/(tau_d + T)`` (derivative on the measurement; for the loop gain
+  the sign is that of the error path).
+* ``H(s) = (1 - e^{-sT})/(sT)``: the zero-order hold of the command.
+* ``d_eff = model.delay + (T_s - T)/2``: the nominal transport delay plus the mean extra age of a
+  sensor sample held at its own period ``T_s`` on the control ticks (200 Hz gyro/accelerometer/
+  magnetometer: +1.25 ms; 25 Hz ultrasonic: +18.75 ms).
+
+Neglected: aliasing and the linear-time-variation of the sensor holds (replaced by their mean
+delay), the backward-Euler discretisation of the complementary filter and altitude low-pass,
+noise, saturation and anti-windup (linear design), the gyro bias (a constant: it sets the
+``-cf b`` offset but not the loop), the cross-couplings (second order at hover), the tilt term of
+the range, and the model error between ``model`` and the plant (``model.tau`` 0.3 s against the
+plant's 0.25 s: the test checks the targets on both).
+
+Targets (defaults) and how they are checked
+-------------------------------------------
+* phase margin ``>= phase_margin`` [deg] (45) at every gain crossover, ``pi - |arg L|``;
+* gain margins ``>= gain_margin_db`` [dB] (6) in both directions: at every phase crossover
+  (``L`` real negative) with ``|L| < 1`` the loop gain may rise by the margin (upper), and at every
+  one with ``|L| > 1`` (the low-frequency crossings of a PID on a double integrator) fall by it
+  (lower);
+* no slow closed-loop pole: every pole has a time constant ``-1/Re p <= max_time_constant`` [s]
+  (5 s: above the 3.4 s of the estimator's zeros, far below the tens of seconds of today's
+  design). Poles come from the continuous equivalent (``C`` with its exact derivative filter,
+  ``H e^{-s d_eff}`` as the delay ``d_eff + T/2`` through a second-order Pade), the roots of
+  ``den(L) + num(L)``; the closed loop must be stable.
+
+"Fastest" means the largest gain crossover frequency ``w_c``. For a candidate ``w_c`` the PID is
+written ``kp (1 + 1/(Ti s) + Td s)`` and ``(Td w_c, Ti w_c)`` scanned on a log grid, ``kp``
+set by ``|L(j w_c)| = 1``; the largest ``w_c`` with a feasible candidate is found by a scan from
+above and bisection, and among the feasible candidates there the one with the largest ``ki``
+(best rejection of a constant disturbance) is kept. ``tau_d`` is a fixed input (0.01 s, as
+``pid_design``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from mfsmc_jax.params import ModelParams, Params, PIDAxis, PIDParams, default_params, pid_design
+
+CHANNELS = ("z", "phi", "theta", "psi")
+
+
+class ChannelModel(NamedTuple):
+    """One channel as the controller sees it (module docstring); SI units."""
+
+    name: str
+    b: float  # input gain: 1/kg (z) or 1/(kg m^2)
+    tau: float  # s, the controllers' rotor lag
+    drag: float  # 1/s, plant velocity drag rate c_p (z only)
+    est_num: tuple[float, ...]  # E(s) numerator, highest power first
+    est_den: tuple[float, ...]  # E(s) denominator
+    delay: float  # s, d_eff: nominal delay + mean sensor-hold age
+    dt: float  # s, control period T
+
+
+class Margins(NamedTuple):
+    """Achieved margins of one channel's loop (angles in degrees, gains in dB)."""
+
+    phase_margin: float  # deg, smallest over the gain crossovers
+    crossover: float  # rad/s, the highest gain crossover
+    gain_margin_db: float  # dB, upward (inf if no phase crossover with |L| < 1)
+    gain_margin_low_db: float  # dB, downward (inf if no phase crossover with |L| > 1)
+    slowest_time_constant: float  # s, max over the closed-loop poles of -1/Re p
+    stable: bool  # every closed-loop pole in the open left half plane
+    peak_sensitivity: float  # max |1/(1 + L)| (a diagnostic, no target)
+
+
+class Design(NamedTuple):
+    """Result of :func:`loop_shaped_design`: the gains and their margins per channel."""
+
+    pid: PIDParams
+    margins: dict[str, Margins]
+    targets: dict[str, float]
+
+
+def channel_models(params: Params | None = None, control_rate: float = 400.0) -> dict[str, ChannelModel]:
+    """The four channel models (z, phi, theta, psi) from ``params`` (default ``default_params()``)."""
+    p = default_params() if params is None else params
+    m: ModelParams = p.model
+    T = 1.0 / control_rate
+    c = p.plant.kt / m.mass
+    cf = p.estimator.cf_tau
+    s = p.sensors
+
+    def hold(rate: float) -> float:
+        return max(1.0 / rate - T, 0.0) / 2.0
+
+    if c > 0.0:
+        tilt_num = (cf, cf * c, c)  # cf s (s + c) + c
+        tilt_den = tuple(np.polymul([1.0, c], [cf, 1.0]))
+    else:  # no drag: the accelerometer angle is 0, E = cf s / (cf s + 1)
+        tilt_num, tilt_den = (cf, 0.0), (cf, 1.0)
+    att_hold = hold(min(s.gyro_rate, s.acc_rate))
+    return {
+        "z": ChannelModel(
+            "z", 1.0 / m.mass, m.tau, c, (1.0,), (p.estimator.alt_tau, 1.0), m.delay + hold(s.sonar_rate), T
+        ),
+        "phi": ChannelModel("phi", 1.0 / m.Ix, m.tau, 0.0, tilt_num, tilt_den, m.delay + att_hold, T),
+        "theta": ChannelModel("theta", 1.0 / m.Iy, m.tau, 0.0, tilt_num, tilt_den, m.delay + att_hold, T),
+        "psi": ChannelModel(
+            "psi", 1.0 / m.Iz, m.tau, 0.0, (1.0,), (1.0,), m.delay + hold(min(s.gyro_rate, s.mag_rate)), T
+        ),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Frequency response and poles
+
+
+def _plant_response(ch: ChannelModel, w: np.ndarray) -> np.ndarray:
+    """``H G E e^{-s d_eff}`` at ``s = j w`` (everything but the controller)."""
+    s = 1j * w
+    hold = (1.0 - np.exp(-s * ch.dt)) / (s * ch.dt)
+    G = ch.b / ((ch.tau * s + 1.0) * s * (s + ch.drag))
+    E = np.polyval(ch.est_num, s) / np.polyval(ch.est_den, s)
+    return hold * G * E * np.exp(-s * ch.delay)
+
+
+def _pid_response(kp, ki, kd, tau_d: float, w: np.ndarray, dt: float) -> np.ndarray:
+    """The discrete PID at ``z = e^{j w T}``; kp, ki, kd broadcast against ``w``."""
+    zi = np.exp(-1j * w * dt)
+    alpha = tau_d / (tau_d + dt)
+    return kp + ki * dt * zi / (1.0 - zi) + kd * (1.0 - zi) / ((tau_d + dt) * (1.0 - alpha * zi))
+
+
+def loop_response(ch: ChannelModel, axis: PIDAxis, w) -> np.ndarray:
+    """``L(j w)`` of the channel with the PID ``axis``, for real ``w`` [rad/s]."""
+    w = np.asarray(w, float)
+    return _pid_response(axis.kp, axis.ki, axis.kd, axis.tau_d, w, ch.dt) * _plant_response(ch, w)
+
+
+def closed_loop_poles(ch: ChannelModel, axis: PIDAxis) -> np.ndarray:
+    """Closed-loop poles [1/s] of the continuous equivalent (module docstring)."""
+    kp, ki, kd, td = axis
+    d = ch.delay + ch.dt / 2.0
+    pade_num = [d * d / 12.0, -d / 2.0, 1.0]
+    pade_den = [d * d / 12.0, d / 2.0, 1.0]
+    c_num = np.polyadd(
+        np.polymul([kp, 0.0], [td, 1.0]), np.polyadd(np.polymul([ki], [td, 1.0]), [kd, 0.0, 0.0])
+    )
+    c_den = [td, 1.0, 0.0]
+    g_den = np.polymul(np.polymul([ch.tau, 1.0], [1.0, 0.0]), [1.0, ch.drag])
+    num = np.polymul(np.polymul(np.polymul(c_num, [ch.b]), ch.est_num), pade_num)
+    den = np.polymul(np.polymul(np.polymul(c_den, g_den), ch.est_den), pade_den)
+    return np.roots(np.polyadd(den, num))
+
+
+_W = np.logspace(-3, math.log10(0.95 * math.pi * 400.0), 900)
+
+
+class _Crossings(NamedTuple):
+    pm: np.ndarray  # rad, smallest pi - |arg L| over the gain crossovers (nan: none)
+    wc: np.ndarray  # rad/s, highest gain crossover (nan: none)
+    gm_up: np.ndarray  # dB, smallest upward gain margin (inf: none)
+    gm_low: np.ndarray  # dB, smallest downward gain margin (inf: none)
+
+
+def _crossings(L: np.ndarray, w: np.ndarray) -> _Crossings:
+    """Margins along the last axis of ``L`` (rows: candidates), every crossing refined by linear
+    interpolation between grid points (in L, and in log w for the frequency)."""
+    L = np.atleast_2d(L)
+    m = np.log(np.abs(L))
+    a, b = L[:, :-1], L[:, 1:]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        gc = np.sign(m[:, 1:]) != np.sign(m[:, :-1])
+        f = m[:, :-1] / (m[:, :-1] - m[:, 1:])
+        pm = np.where(gc, np.pi - np.abs(np.angle(a + f * (b - a))), np.inf)
+        wgrid = w[:-1] * (w[1:] / w[:-1]) ** f
+        wc = np.where(gc, wgrid, -np.inf).max(axis=1)
+        ai, bi = np.imag(a), np.imag(b)
+        pc = (np.sign(ai) != np.sign(bi)) & (np.real(a) < 0) & (np.real(b) < 0)
+        g = np.abs(np.real(a + (ai / (ai - bi)) * (b - a)))
+        db = 20.0 * np.log10(g)
+    gm_up = np.where(pc & (g < 1.0), -db, np.inf).min(axis=1)
+    gm_low = np.where(pc & (g > 1.0), db, np.inf).min(axis=1)
+    pm_min = pm.min(axis=1)
+    none = ~gc.any(axis=1)
+    return _Crossings(np.where(none, np.nan, pm_min), np.where(none, np.nan, wc), gm_up, gm_low)
+
+
+def _grid(ch: ChannelModel) -> np.ndarray:
+    return _W[_W < 0.95 * math.pi / ch.dt]
+
+
+def margins(ch: ChannelModel, axis: PIDAxis) -> Margins:
+    """Phase and gain margins, slowest pole and stability of one channel with gains ``axis``."""
+    w = _grid(ch)
+    L = loop_response(ch, axis, w)
+    c = _crossings(L, w)
+    re = np.real(closed_loop_poles(ch, axis))
+    stable = bool(np.all(re < 0))
+    return Margins(
+        phase_margin=float(np.degrees(c.pm[0])),
+        crossover=float(c.wc[0]),
+        gain_margin_db=float(c.gm_up[0]),
+        gain_margin_low_db=float(c.gm_low[0]),
+        slowest_time_constant=float(np.max(-1.0 / re)) if stable else math.inf,
+        stable=stable,
+        peak_sensitivity=float(np.max(np.abs(1.0 / (1.0 + L)))),
+    )
+
+
+def design_margins(params: Params | None = None, pid: PIDParams | None = None, control_rate: float = 400.0):
+    """Margins per channel of ``pid`` (default: ``params.pid``) on :func:`channel_models`."""
+    p = default_params() if params is None else params
+    g = p.pid if pid is None else pid
+    models = channel_models(p, control_rate)
+    return {name: margins(models[name], getattr(g, name)) for name in CHANNELS}
+
+
+# --------------------------------------------------------------------------------------------
+# The design
+
+
+_TD = np.logspace(-1.5, 1.5, 25)  # Td * w_c
+_TI = np.logspace(-0.3, 2.0, 18)  # Ti * w_c
+
+
+def _feasible(ch, wc, tau_d, pm, gm, tmax):
+    """The feasible candidate with the largest ki at crossover ``wc``, or None."""
+    td, ti = np.meshgrid(_TD / wc, _TI / wc, indexing="ij")
+    td, ti = td.ravel(), ti.ravel()
+    at = np.array([wc])
+    kp = 1.0 / np.abs(_pid_response(1.0, 1.0 / ti, td, tau_d, at, ch.dt) * _plant_response(ch, at)[0])
+    w = _grid(ch)
+    L = _pid_response(kp[:, None], (kp / ti)[:, None], (kp * td)[:, None], tau_d, w[None, :], ch.dt)
+    c = _crossings(L * _plant_response(ch, w)[None, :], w)
+    ok = (c.pm >= math.radians(pm)) & (c.wc <= wc * 1.02) & (c.gm_up >= gm) & (c.gm_low >= gm)
+    for k in sorted(np.nonzero(ok)[0], key=lambda j: -kp[j] / ti[j]):
+        axis = PIDAxis(float(kp[k]), float(kp[k] / ti[k]), float(kp[k] * td[k]), tau_d)
+        re = np.real(closed_loop_poles(ch, axis))
+        if np.all(re < 0) and np.max(-1.0 / re) <= tmax:
+            return axis
+    return None
+
+
+def _design_channel(ch, tau_d, pm, gm, tmax):
+    grid = np.logspace(math.log10(30.0), -2, 36)  # rad/s, from fast to slow
+    for j, wc in enumerate(grid):
+        found = _feasible(ch, wc, tau_d, pm, gm, tmax)
+        if found is None:
+            continue
+        if j == 0:
+            return found
+        lo, hi = math.log(wc), math.log(grid[j - 1])
+        for _ in range(9):
+            mid = 0.5 * (lo + hi)
+            f = _feasible(ch, math.exp(mid), tau_d, pm, gm, tmax)
+            if f is None:
+                hi = mid
+            else:
+                lo, found = mid, f
+        return found
+    raise ValueError(f"{ch.name}: no PID meets the targets (pm {pm} deg, gm {gm} dB, slowest pole {tmax} s)")
+
+
+def loop_shaped_design(
+    params: Params | None = None,
+    *,
+    phase_margin: float = 45.0,
+    gain_margin_db: float = 6.0,
+    max_time_constant: float = 5.0,
+    tau_d: float = 0.01,
+    control_rate: float = 400.0,
+    channels: tuple[str, ...] = CHANNELS,
+) -> Design:
+    """Loop-shaped gains and their achieved margins (module docstring for the maths).
+
+    Args:
+        params: supplies ``model`` (nominal mass, inertias, rotor lag, delay), ``estimator``
+            (``cf_tau``, ``alt_tau``), ``sensors`` rates and ``plant.kt``; default
+            ``default_params()``.
+        phase_margin: minimum phase margin [deg] at every gain crossover.
+        gain_margin_db: minimum gain margin [dB], up and down.
+        max_time_constant: bound on every closed-loop pole's time constant [s].
+        tau_d: derivative filter time constant of every channel [s].
+        control_rate: the PID's rate [Hz] (``SimConfig.control_rate``).
+        channels: the channels to design; the others keep :func:`~mfsmc_jax.params.pid_design`.
+    """
+    p = default_params() if params is None else params
+    models = channel_models(p, control_rate)
+    base = pid_design(p.model, tau_d)
+    gains = {
+        name: (
+            _design_channel(models[name], tau_d, phase_margin, gain_margin_db, max_time_constant)
+            if name in channels
+            else getattr(base, name)
+        )
+        for name in CHANNELS
+    }
+    pid = PIDParams(**gains)
+    targets = {
+        "phase_margin": phase_margin,
+        "gain_margin_db": gain_margin_db,
+        "max_time_constant": max_time_constant,
+    }
+    return Design(pid, design_margins(p, pid, control_rate), targets)
+
+
+def loop_shaped_pid(
+    params: Params | None = None,
+    *,
+    phase_margin: float = 45.0,
+    gain_margin_db: float = 6.0,
+    max_time_constant: float = 5.0,
+    tau_d: float = 0.01,
+    control_rate: float = 400.0,
+    channels: tuple[str, ...] = CHANNELS,
+) -> PIDParams:
+    """The gains of :func:`loop_shaped_design` (same arguments): a named alternative to
+    :func:`mfsmc_jax.params.pid_design`, which stays the default. Use it as
+    ``params._replace(pid=loop_shaped_pid(params))``."""
+    return loop_shaped_design(
+        params,
+        phase_margin=phase_margin,
+        gain_margin_db=gain_margin_db,
+        max_time_constant=max_time_constant,
+        tau_d=tau_d,
+        control_rate=control_rate,
+        channels=channels,
+    ).pid

@@ -25,25 +25,10 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import textwrap
 import time
 from pathlib import Path
 
-
-def sweep_toml(flights: int, duration: float, controller: str) -> str:
-    return textwrap.dedent(
-        f"""
-        [scenario]
-        duration = {duration}
-        [sweep]
-        controllers = ["{controller}"]
-        seeds = {flights}
-        seed = 0
-        [sweep.random]
-        "delay.input" = {{ uniform = [0.0, 0.01] }}
-        "sensors.gyro_bias_scale" = {{ uniform = [0.0, 2.0] }}
-        """
-    )
+from sweep_scale import sweep_toml  # the same random sweep (benchmarks/ is on sys.path when run)
 
 
 def warm_up(engine, sw, chunk_size: int) -> float:

@@ -475,6 +475,16 @@ def _check_engine_options(args: argparse.Namespace, command: str) -> bool:
     return dask
 
 
+def _open_engine(args: argparse.Namespace, dask: bool):
+    """``(engine, n_devices)``: a DaskEngine (connected, or its local cluster started: before
+    anything is written) and 1 device per worker, or None and the local devices."""
+    if not dask:
+        return None, _local_devices(args)
+    from mfsmc_jax.engine.cluster import DaskEngine
+
+    return DaskEngine(scheduler=args.scheduler, workers=args.workers), 1
+
+
 def _local_devices(args: argparse.Namespace) -> int:
     """The devices of the local engine: --devices, else every local JAX device."""
     import jax
@@ -579,14 +589,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise UsageError("sweep: --out DIR is required (or use --dry-run)")
-    engine = None
-    if dask:  # connect (or start the local cluster) before anything is written to --out
-        from mfsmc_jax.engine.cluster import DaskEngine
-
-        engine = DaskEngine(scheduler=args.scheduler, workers=args.workers)
-        n_devices = 1  # per worker; the client computes nothing
-    else:
-        n_devices = _local_devices(args)
+    engine, n_devices = _open_engine(args, dask)  # the client of a cluster computes nothing
+    if engine is None:
         enable_compilation_cache()
     start = time.perf_counter()
     try:
@@ -641,9 +645,10 @@ def _add_plot(subparsers) -> None:
         "plot",
         help="draw stability maps, RMS maps and error distributions of a sweep",
         description="Draw the figures of a sweep results folder into DIR/figures: the fraction "
-        "of seeds stable over two axes (one panel per controller, 50% contour), the median and "
-        "95th percentile of each metric over the stable flights, the metric's distribution per "
-        "controller (violin and ECDF) and the flights' status by controller. Without --x/--y the "
+        "of seeds stable over two axes (one panel per controller, 50% contour), the median of "
+        "each metric over the stable flights and its 95th percentile where every cell holds 20 "
+        "flights or more, the metric's distribution per controller (violin and ECDF) and the "
+        "flights' status by controller, and DIR/index.html, one page with every figure. Without --x/--y the "
         "first two grid axes of the sweep are used (one grid axis: controller on the other axis). "
         "--flights re-simulates flights with a trace (sweeps store none).",
     )
@@ -932,15 +937,7 @@ def cmd_margin(args: argparse.Namespace) -> int:
         linear=args.linear,
     )
     margin_config.check_out_dir(args.out)
-    dask = _check_engine_options(args, "margin")
-    engine = None
-    if dask:  # connect (or start the local cluster) before any flight
-        from mfsmc_jax.engine.cluster import DaskEngine
-
-        engine = DaskEngine(scheduler=args.scheduler, workers=args.workers)
-        n_devices = 1  # per worker; the client computes nothing but the linear analysis
-    else:
-        n_devices = _local_devices(args)
+    engine, n_devices = _open_engine(args, _check_engine_options(args, "margin"))
     for note in search.notes:
         print(note, file=sys.stderr)
     warning = sweep.final_window_warning(search.plans[0].sweep)
@@ -972,19 +969,10 @@ def cmd_margin(args: argparse.Namespace) -> int:
 # tune
 
 
-def _add_tune(subparsers) -> None:
-    p = subparsers.add_parser(
-        "tune",
-        help="optimise a law's gains by CMA-ES over a sweep config's flights",
-        description="Tune the gains of one control law by CMA-ES (the cma package) over the flights "
-        "of a tune config (a sweep config plus a [tune] table: gains, bounds, population, sigma0, "
-        "[tune.cost]; see mfsmc_jax/config/tune.py and sweeps/tune_pid_roll.toml). Every candidate "
-        "flies the same flights (common noise); each generation is one batch. Writes DIR/tuned.toml "
-        "(a complete scenario: `mfsmc-jax simulate DIR/tuned.toml` flies the tuned law), "
-        "DIR/history.parquet (after every generation), DIR/manifest.json and DIR/convergence.png.",
-    )
-    p.add_argument("config", metavar="CONFIG.toml", help="tune config (see sweeps/tune_pid_roll.toml)")
-    p.add_argument("--controller", required=True, metavar="NAME", help="the control law to tune")
+def _add_search_options(p: argparse.ArgumentParser, command: str, set_help: str) -> None:
+    """The options tune and falsify share: the law, the output folder, the budget in flights, the
+    optimiser's seed, devices, overrides, quiet, and the engine."""
+    p.add_argument("--controller", required=True, metavar="NAME", help=f"the control law to {command}")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
     p.add_argument(
         "--budget",
@@ -997,8 +985,7 @@ def _add_tune(subparsers) -> None:
         "--seed",
         type=_seed,
         default=0,
-        help="seed of the optimiser's sampling (default 0); the "
-        "flights' noise follows the config's sweep.seed",
+        help="seed of the optimiser's sampling (default 0); the flights' noise follows the config's sweep.seed",
     )
     p.add_argument(
         "--devices",
@@ -1007,17 +994,30 @@ def _add_tune(subparsers) -> None:
         help="JAX devices to shard over (default: one per CPU core, or all GPUs)",
     )
     p.add_argument(
-        "--set",
-        dest="overrides",
-        action="extend",
-        nargs="+",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a [scenario], [sweep] or [tune] key, e.g. --set duration=1 sweep.seeds=2 "
-        "tune.population=6 tune.cost.unstable=50",
+        "--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE", help=set_help
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     _add_engine_options(p, "worker's share of a generation")
+
+
+def _add_tune(subparsers) -> None:
+    p = subparsers.add_parser(
+        "tune",
+        help="optimise a law's gains by CMA-ES over a sweep config's flights",
+        description="Tune the gains of one control law by CMA-ES (the cma package) over the flights "
+        "of a tune config (a sweep config plus a [tune] table: gains, bounds, population, sigma0, "
+        "[tune.cost]; see mfsmc_jax/config/tune.py and sweeps/tune_pid_roll.toml). Every candidate "
+        "flies the same flights (common noise); each generation is one batch. Writes DIR/tuned.toml "
+        "(a complete scenario: `mfsmc-jax simulate DIR/tuned.toml` flies the tuned law), "
+        "DIR/history.parquet (after every generation), DIR/manifest.json and DIR/convergence.png.",
+    )
+    p.add_argument("config", metavar="CONFIG.toml", help="tune config (see sweeps/tune_pid_roll.toml)")
+    _add_search_options(
+        p,
+        "tune",
+        "override a [scenario], [sweep] or [tune] key, e.g. --set duration=1 sweep.seeds=2 "
+        "tune.population=6 tune.cost.unstable=50",
+    )
     p.set_defaults(run=cmd_tune)
 
 
@@ -1030,14 +1030,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from mfsmc_jax.engine import sweep as sweep_engine
     from mfsmc_jax.engine import tune as engine
 
-    cluster = None
-    if _check_engine_options(args, "tune"):  # connect (or start the local cluster) before any flight
-        from mfsmc_jax.engine.cluster import DaskEngine
-
-        cluster = DaskEngine(scheduler=args.scheduler, workers=args.workers)
-        n_devices = 1  # per worker
-    else:
-        n_devices = _local_devices(args)
+    cluster, n_devices = _open_engine(args, _check_engine_options(args, "tune"))
     warning = sweep_engine.final_window_warning(tune.sweep)
     if warning:
         print(warning, file=sys.stderr)
@@ -1090,39 +1083,12 @@ def _add_falsify(subparsers) -> None:
         "DIR/manifest.json and DIR/worst_flight.png.",
     )
     p.add_argument("config", metavar="CONFIG.toml", help="falsify config (see sweeps/falsify_pid_delay.toml)")
-    p.add_argument("--controller", required=True, metavar="NAME", help="the control law to falsify")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
-    p.add_argument(
-        "--budget",
-        type=_positive_int,
-        metavar="FLIGHTS",
-        help="flights to spend, at least one generation (population x flights per candidate); "
-        "default: 30 generations",
-    )
-    p.add_argument(
-        "--seed",
-        type=_seed,
-        default=0,
-        help="seed of the optimiser's sampling (default 0); the flights' noise follows the config's sweep.seed",
-    )
-    p.add_argument(
-        "--devices",
-        type=_positive_int,
-        metavar="N",
-        help="JAX devices to shard over (default: one per CPU core, or all GPUs)",
-    )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="extend",
-        nargs="+",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a [scenario], [sweep] or [falsify] key, e.g. --set duration=5 "
+    _add_search_options(
+        p,
+        "falsify",
+        "override a [scenario], [sweep] or [falsify] key, e.g. --set duration=5 "
         "falsify.objective=peak 'falsify.box.delay.input=[0, 0.3]'",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    _add_engine_options(p, "worker's share of a generation")
     p.set_defaults(run=cmd_falsify)
 
 
@@ -1136,14 +1102,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     falsify_config.check_out_dir(args.out)
     from mfsmc_jax.engine import falsify as engine
 
-    cluster = None
-    if _check_engine_options(args, "falsify"):  # connect (or start the local cluster) before any flight
-        from mfsmc_jax.engine.cluster import DaskEngine
-
-        cluster = DaskEngine(scheduler=args.scheduler, workers=args.workers)
-        n_devices = 1  # per worker
-    else:
-        n_devices = _local_devices(args)
+    cluster, n_devices = _open_engine(args, _check_engine_options(args, "falsify"))
     out = _output_dir(args.out)
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     f = falsify

@@ -68,7 +68,7 @@ above and bisection, and among the feasible candidates there the one with the la
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -334,25 +334,8 @@ def loop_shaped_design(
     return Design(pid, design_margins(p, pid, control_rate), targets)
 
 
-def loop_shaped_pid(
-    params: Params | None = None,
-    *,
-    phase_margin: float = 45.0,
-    gain_margin_db: float = 6.0,
-    max_time_constant: float = 5.0,
-    tau_d: float = 0.01,
-    control_rate: float = 400.0,
-    channels: tuple[str, ...] = CHANNELS,
-) -> PIDParams:
-    """The gains of :func:`loop_shaped_design` (same arguments): a named alternative to
+def loop_shaped_pid(params: Params | None = None, **options: Any) -> PIDParams:
+    """The gains of :func:`loop_shaped_design` (same keyword arguments): a named alternative to
     :func:`mfsmc_jax.params.pid_design`, which stays the default. Use it as
     ``params._replace(pid=loop_shaped_pid(params))``."""
-    return loop_shaped_design(
-        params,
-        phase_margin=phase_margin,
-        gain_margin_db=gain_margin_db,
-        max_time_constant=max_time_constant,
-        tau_d=tau_d,
-        control_rate=control_rate,
-        channels=channels,
-    ).pid
+    return loop_shaped_design(params, **options).pid

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 from mfsmc_jax.params import default_params, leaf_paths
@@ -76,3 +77,11 @@ def unknown_key_error(path: str, value: Any, where: str, names: Iterable[str]) -
         if homes:
             hint = " (did you mean " + " or ".join(repr(h) for h in homes[:3]) + "?)"
     return fail(path, value, f"unknown key {name!r} {place}{hint}", ", ".join(names))
+
+
+def require_new_folder(out: str | Path, why: str) -> None:
+    """ConfigError when ``out`` exists and is not an empty folder (nothing is created here);
+    ``why`` ends the message (e.g. "a margin search has no --resume")."""
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"--out {out}: not an empty folder; allowed: a new or empty folder ({why})")

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mfsmc_jax.config import scenario as cfgmod
-from mfsmc_jax.config.errors import ConfigError
+from mfsmc_jax.config.errors import ConfigError, require_new_folder
 from mfsmc_jax.config.sweep import LINEARISABLE, Sweep, check_axis_applies, sweep_from_table
 from mfsmc_jax.params import replace_path
 
@@ -136,12 +136,7 @@ def check_range(path: str, lo: float, hi: float, tol: float | None, params=None)
 
 def check_out_dir(out: str | Path) -> None:
     """ConfigError when ``out`` exists and is not an empty folder (nothing is created here)."""
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigError(
-            f"--out {out}: not an empty folder; allowed: a new or empty folder "
-            "(a margin search has no --resume)"
-        )
+    require_new_folder(out, "a margin search has no --resume")
 
 
 def prepare(

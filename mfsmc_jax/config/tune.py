@@ -91,7 +91,7 @@ from typing import Any
 
 from mfsmc_jax import controllers
 from mfsmc_jax.config import scenario as cfgmod
-from mfsmc_jax.config.errors import ConfigError, fail, unknown_key_error
+from mfsmc_jax.config.errors import ConfigError, fail, require_new_folder, unknown_key_error
 from mfsmc_jax.config.sweep import Sweep, sweep_from_table
 from mfsmc_jax.params import get_path, leaf_paths, limits_for
 
@@ -380,8 +380,4 @@ def load_tune(
 
 def check_out_dir(out: str | Path) -> None:
     """ConfigError when ``out`` exists and is not an empty folder (nothing is created here)."""
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigError(
-            f"--out {out}: not an empty folder; allowed: a new or empty folder (a tuning run has no --resume)"
-        )
+    require_new_folder(out, "a tuning run has no --resume")

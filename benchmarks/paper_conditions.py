@@ -12,6 +12,8 @@ uses the same noise key (common random numbers). Prints Markdown tables:
 1. every law: RMS of the true tracking errors (the paper's metric), final errors (the steady
    attitude offsets the paper discusses: every angle reference is constant from 8.5 s on),
    divergences and the chattering index of U2 (total variation of the roll moment per second);
+   the PID twice: its default (loop-shaped) gains and the first release's pole placement
+   (``pid (pole placement)``, ``controllers.pid_design.pole_placement_pid``);
 2. the same with zero gyro bias, for the MFSMC laws and the PID (paper 4.3: the PID's offset is
    the bias times the filter tau; the MFSMC offsets do not vanish without bias);
 3. a scan of the sliding-surface slope lam of the state-based MFSMC (paper: lam = 2 marginally
@@ -35,6 +37,7 @@ import numpy as np
 
 from mfsmc_jax import SimConfig, default_params, simulate_batch
 from mfsmc_jax.controllers import LAWS
+from mfsmc_jax.controllers.pid_design import pole_placement_pid
 
 ZERO_BIAS_LAWS = ("pid", "mfsmc_input", "mfsmc_state")
 LAM_SCAN_LAW = "mfsmc_state"
@@ -56,6 +59,9 @@ def variants(law: str) -> list[tuple[str, object]]:
     out = [("paper", p)]
     if law in ZERO_BIAS_LAWS:
         out.append(("zero bias", zero_bias(p)))
+    if law == "pid":
+        pp = p._replace(pid=pole_placement_pid(p.model))
+        out += [("pole placement", pp), ("pole placement, zero bias", zero_bias(pp))]
     if law == LAM_SCAN_LAW:
         out += [(f"lam={lam:g}", with_lam(p, lam)) for lam in LAMBDAS]
     return out
@@ -111,18 +117,24 @@ def main(argv=None) -> None:
         f"({platform.machine()}). Mean ± std over the flights that did not diverge.\n"
     )
 
+    second = {"paper": "pole placement", "zero bias": "pole placement, zero bias"}
+
     def law_rows(label: str, laws) -> list[list[str]]:
         rows = []
         for law in laws:
-            m = results[law][label]
-            ok = ~m.diverged
-            rows.append(
-                [law]
-                + [stat(getattr(m, f"rms_{d}"), ok) for d in ("z", "phi", "theta", "psi")]
-                + [stat(getattr(m, f"final_{d}"), ok) for d in ("phi", "theta", "psi")]
-                + [f"{int(m.diverged.sum())}/{n}", stat(m.chatter_U2, ok, 5)]
-            )
+            rows.append(row(law, results[law][label]))
+            if law == "pid":
+                rows.append(row("pid (pole placement)", results[law][second[label]]))
         return rows
+
+    def row(name: str, m) -> list[str]:
+        ok = ~m.diverged
+        return (
+            [name]
+            + [stat(getattr(m, f"rms_{d}"), ok) for d in ("z", "phi", "theta", "psi")]
+            + [stat(getattr(m, f"final_{d}"), ok) for d in ("phi", "theta", "psi")]
+            + [f"{int(m.diverged.sum())}/{n}", stat(m.chatter_U2, ok, 5)]
+        )
 
     header = [
         "law",

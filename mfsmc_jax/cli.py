@@ -1044,6 +1044,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         flush=True,
     )
     enable_compilation_cache()
+    device = cluster.describe() if cluster is not None else None
     try:
         run = engine.run(tune, out, n_devices, log, threaded=True, engine=cluster)
     finally:
@@ -1052,7 +1053,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if run.result.generations == 0:
         print(f"interrupted before the first generation finished: nothing written to {out}", file=sys.stderr)
         return 130
-    files = engine.write_outputs(run, out, versions())
+    files = engine.write_outputs(run, out, versions(), source=args.config, device=device)
     print(engine.summary(run))
     print("wrote " + ", ".join(str(f) for f in files))
     if run.result.interrupted:

@@ -113,20 +113,37 @@ class ModelParams(NamedTuple):
 
 
 class PIDAxis(NamedTuple):
-    """One discrete PID: ``u = kp e + ki int(e) - kd D``, D a filtered derivative of the estimate.
+    """One discrete PID: ``u = kp e + ki int(e) + kd (c r' - D)`` on the estimate ``y``, with
+    ``e = r - y``, ``r'`` the reference's analytic rate and ``D`` a filtered rate of the DOF.
 
-    ``tau_d`` is the derivative filter time constant. The integrator is clamped so the output stays
-    inside the channel's actuator limits (conditional integration, anti-windup).
+    ``tau_d`` is the time constant of the derivative's filter. Two weights in [0, 1] set the
+    structure (``controllers/pid.py``):
+
+    * ``rate_weight`` ``c``, the derivative's set-point weight (the two-degree-of-freedom PID):
+      1 differentiates the error, with the same reference rate the sliding laws read; 0
+      differentiates the measurement only, which lags a ramp by ``(kd / kp) r'`` until the
+      integrator catches up. It changes the reference path only, not the loop.
+    * ``measured_rate`` ``w``, where ``D`` comes from: 0 the filtered difference of the estimate
+      ``y``; 1 the estimator's rate output filtered the same way (the gyro for the angles, the
+      sliding-mode differentiator for z: the rate the sliding laws read). For roll and pitch it
+      changes the loop, since the angle estimate lags the true angle (docs/model.md §4) and the
+      gyro does not.
+
+    Both 0 is the plain PID on the estimate (the first release's structure). The integrator is
+    clamped so the output stays inside the channel's actuator limits (conditional integration,
+    anti-windup).
     """
 
     kp: float
     ki: float
     kd: float
     tau_d: float = 0.01  # s
+    rate_weight: float = 0.0  # c, dimensionless in [0, 1]
+    measured_rate: float = 0.0  # w, dimensionless in [0, 1]
 
 
 class PIDParams(NamedTuple):
-    """Gains for the four PIDs (z, phi, theta, psi); defaults from :func:`pid_design`."""
+    """Gains for the four PIDs (z, phi, theta, psi); defaults :data:`DEFAULT_PID`."""
 
     z: PIDAxis
     phi: PIDAxis
@@ -345,29 +362,47 @@ class SimConfig:
         return int(math.floor(self.max_delay * self.control_rate + 1e-9)) + 2
 
 
-def pid_design(model: ModelParams = ModelParams(), tau_d: float = 0.01) -> PIDParams:
-    """Default PID gains by pole placement on the controllers' nominal linear model.
-
-    Each channel is modelled as ``b / (s^2 (tau s + 1))`` (double integrator behind the assumed
-    first-order actuator, ``b = 1/m, 1/Ix, 1/Iy, 1/Iz``). With ``u = kp e + ki/s e + kd s e`` the
-    closed loop has the characteristic polynomial ``tau s^4 + s^3 + b kd s^2 + b kp s + b ki``;
-    its s^3 coefficient is fixed by the actuator, so the procedure puts all four poles at
-    ``-a`` with ``a = 1/(4 tau)``, the fastest repeated-pole placement the actuator allows:
-    ``kd = 6 a^2 tau / b``, ``kp = 4 a^3 tau / b``, ``ki = a^4 tau / b``. Delay and the
-    derivative filter are neglected in the design.
-    """
-    a = 1.0 / (4.0 * model.tau)
-
-    def axis(b: float) -> PIDAxis:
-        t = model.tau
-        return PIDAxis(kp=4 * a**3 * t / b, ki=a**4 * t / b, kd=6 * a**2 * t / b, tau_d=tau_d)
-
-    return PIDParams(
-        z=axis(1.0 / model.mass),
-        phi=axis(1.0 / model.Ix),
-        theta=axis(1.0 / model.Iy),
-        psi=axis(1.0 / model.Iz),
-    )
+DEFAULT_PID = PIDParams(
+    z=PIDAxis(
+        kp=0.5269197581031173,
+        ki=0.07024408735999939,
+        kd=1.0805475901154689,
+        tau_d=0.01,
+        rate_weight=1.0,
+        measured_rate=0.0,
+    ),
+    phi=PIDAxis(
+        kp=0.005634354442913433,
+        ki=0.0014273775981550648,
+        kd=0.014418303304810318,
+        tau_d=0.01,
+        rate_weight=1.0,
+        measured_rate=0.0,
+    ),
+    theta=PIDAxis(
+        kp=0.007517035334678154,
+        ki=0.0019043260323735565,
+        kd=0.01923608046076756,
+        tau_d=0.01,
+        rate_weight=1.0,
+        measured_rate=0.0,
+    ),
+    psi=PIDAxis(
+        kp=0.004651903060508846,
+        ki=0.0005729960297389039,
+        kd=0.010324627817948436,
+        tau_d=0.01,
+        rate_weight=1.0,
+        measured_rate=0.0,
+    ),
+)
+"""The default PID gains: ``controllers.pid_design.loop_shaped_pid(default_params())``, stored
+(the design takes seconds; ``tests/test_pid_design.py`` regenerates and compares them). Each
+channel is designed on the loop the controller closes (rotor lag, delay, sensor holds, the
+estimator) for phase margin >= 45 deg, gain margins >= 6 dB both ways and no closed-loop mode
+slower than 5 s; the derivative acts on the error (``rate_weight = 1``) and is taken from the
+estimate (``measured_rate = 0``). Not redesigned when
+``model`` changes: set ``pid.design`` in the scenario for that."""
 
 
 def default_params() -> Params:
@@ -380,7 +415,7 @@ def default_params() -> Params:
         sensors=SensorParams(),
         estimator=EstimatorParams(),
         model=model,
-        pid=pid_design(model),
+        pid=DEFAULT_PID,
         mfsmc=SlidingParams(),
         smc=SlidingParams(),
         hosm=HOSMParams(),
@@ -505,6 +540,8 @@ LIMITS: dict[str, Interval] = {
     "hosm.alpha_*": Interval(0.0, 1.0, open_lo=True),
     "hosm.*": POSITIVE,
     "pid.*.tau_d": POSITIVE,
+    "pid.*.rate_weight": Interval(0.0, 1.0),
+    "pid.*.measured_rate": Interval(0.0, 1.0),
     "pid.*.*": NONNEG,
     "trajectory.*.*.*.duration": POSITIVE,
     "trajectory.*.*.*.blend": POSITIVE,

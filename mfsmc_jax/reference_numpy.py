@@ -19,8 +19,11 @@ One tick k, ``t_k = k T`` with ``T = 1 / control_rate``:
    Livne-Levant update, its output read before the update. All start converged on the true
    initial state: filters on the initial altitude and angles, the differentiator on (z, zd, 0..),
    the derivative filters at 0 with the initial gyro reading (true rates + bias) as previous one.
-3. PID per channel (z, phi, theta, psi): ``e = r - y``, ``D = alpha D + (y - y_prev)/(tau_d + T)``,
-   ``u = kp e + I - kd D``; ``I += ki T e`` unless u is at a channel limit and e pushes it further
+3. PID per channel (z, phi, theta, psi): ``e = r - y``,
+   ``D = alpha D + ((1 - w)(y - y_prev) + w T y')/(tau_d + T)`` (``w`` the measured-rate weight,
+   ``y'`` the estimator's rate output),
+   ``u = kp e + I + kd (c r' - D)`` (``c`` the rate weight, ``r'`` the reference rate);
+   ``I += ki T e`` unless u is at a channel limit and e pushes it further
    out; output clipped to the channel limits.
 4. rotor commands ``T_cmd = clip(M^-1 U, 0, t_max)`` (M the X mixing matrix of plant.py).
 5. plant: the actuator sees ``T_cmd[k-m-1]`` on ``[t_k, t_k + f T)`` and ``T_cmd[k-m]`` after,
@@ -435,6 +438,7 @@ def simulate_numpy(
     t_all = np.arange(n_ticks)[:, None] * T
     traj = P.trajectory
     refs = [np.broadcast_to(_dof(getattr(traj, d), t_all)[0], (n_ticks, B)) for d in DOFS]
+    ref_rates = [np.broadcast_to(_dof(getattr(traj, d), t_all)[1], (n_ticks, B)) for d in DOFS]
     moving = np.stack([np.abs(_dof(getattr(traj, d), t_all)[1]) > 1e-9 for d in DOFS], axis=1)
     ref0 = [_dof(getattr(traj, d), np.zeros(1)) for d in DOFS]
 
@@ -484,6 +488,8 @@ def simulate_numpy(
     gains = [P.pid.z, P.pid.phi, P.pid.theta, P.pid.psi]
     kp, ki, kd = (_rows([getattr(g, f) for g in gains], B) for f in ("kp", "ki", "kd"))
     tau_d = _rows([g.tau_d for g in gains], B)
+    c_rate = _rows([g.rate_weight for g in gains], B)
+    w_rate = _rows([g.measured_rate for g in gains], B)
     a_d = tau_d / (tau_d + T)
     integ = np.zeros((4, B))
     integ[0] = P.model.mass * P.model.g
@@ -531,6 +537,7 @@ def simulate_numpy(
         for k in range(n_ticks):
             t = k * T
             r = np.stack([refs[0][k], refs[1][k], refs[2][k], refs[3][k]])
+            r_rate = np.stack([ref_rates[0][k], ref_rates[1][k], ref_rates[2][k], ref_rates[3][k]])
 
             # Sensors (zero-order holds).
             if any_due[k]:
@@ -581,10 +588,11 @@ def simulate_numpy(
 
             # PID.
             y = est[0::3]  # z, phi, theta, psi
+            y_rate = est[1::3]  # zd (differentiator), the three gyro rates
             e = r - y
-            deriv = a_d * deriv + (y - y_prev) / (tau_d + T)
+            deriv = a_d * deriv + ((1.0 - w_rate) * (y - y_prev) + w_rate * T * y_rate) / (tau_d + T)
             y_prev = y
-            u = kp * e + integ - kd * deriv
+            u = kp * e + integ + kd * (c_rate * r_rate - deriv)
             hold = ((u >= pl.hi) & (e > 0.0)) | ((u <= pl.lo) & (e < 0.0))
             integ = np.where(hold, integ, integ + ki * T * e)
             U = np.clip(u, pl.lo, pl.hi)
@@ -674,7 +682,8 @@ def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, n
     ``growth_window`` seconds by tick time, each window's standard deviation (two-pass) and RMS of
     the error over its ticks before divergence, a least-squares line (``numpy.polyfit``) through
     the log standard deviations of the windows that start in the fit span and whose reference is
-    constant, the last window counted when it holds half a window of ticks. ``errors``:
+    constant, the last window (the flight's last alive one) counted when it holds half a window of
+    ticks. ``errors``:
     (ticks, 4, B); ``alive``: (ticks, B); ``moving``: (ticks, 4, B).
     """
     n_ticks, _, B = errors.shape
@@ -688,12 +697,15 @@ def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, n
         W, fit_start = float(Ws[b]), duration * (1.0 - float(spans[b]))
         need = max(float(needs[b]), 3.0)
         win = np.floor((t + 0.5 * T) / W).astype(int)
+        # the final window is the last one the flight was alive in (a diverged flight's
+        # metrics stop at its divergence), so it may be partial for either reason
+        final = int(win[alive[:, b]].max()) if alive[:, b].any() else -1
         for i, d in enumerate(DOFS):
             stats = []  # (window, std, rms, busy)
             for j in range(win[-1] + 1):
                 sel = (win == j) & alive[:, b]
                 n = int(sel.sum())
-                last = j == win[-1]
+                last = j == final
                 if n == 0 or (last and n * T < 0.5 * W):
                     continue
                 e = errors[sel, i, b]

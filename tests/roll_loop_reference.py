@@ -49,8 +49,9 @@ Components (defaults of :func:`mfsmc_jax.params.default_params`)
 * Angular acceleration: ``phidd_hat = s / (ta s + 1) * gyro``, ``ta = estimator.angacc_tau``.
 * Laws (reference zero, so every tracking error is the estimate itself):
 
-  ``pid``: ``U2 = -(kp + ki/s) phi_hat - kd s/(tau_d s + 1) phi_hat`` (gains ``params.pid.phi``;
-  the PID differentiates the estimate, with filter ``tau_d``).
+  ``pid``: ``U2 = -(kp + ki/s) phi_hat - kd s/(tau_d s + 1) [(1 - w) phi_hat + w phi]`` (gains
+  ``params.pid.phi``, ``w = measured_rate``: the PID differentiates the estimate, or takes the
+  gyro ``phi'``, with filter ``tau_d``).
 
   ``mfsmc_state``: with ``S = gyro + lam phi_hat`` and ``S' = phidd_hat + lam gyro``, the law of
   ``controllers/mfsmc.py`` (``state_based_terms``) has base
@@ -253,6 +254,7 @@ class RollValues(NamedTuple):
     ki: float  # N m/(rad s)
     kd: float  # N m s/rad
     tau_d: float  # s
+    w: float  # the derivative's gyro weight (pid.phi.measured_rate)
     b_hat: float  # 1/(kg m^2), sqrt(1 - unc^2)/model.Ix
     tau_m: float  # s, the controllers' actuator lag
     d_m: float  # s, the controllers' assumed delay
@@ -271,6 +273,7 @@ def roll_values(params=None) -> RollValues:
         ki=p.pid.phi.ki,
         kd=p.pid.phi.kd,
         tau_d=p.pid.phi.tau_d,
+        w=p.pid.phi.measured_rate,
         b_hat=math.sqrt(1.0 - p.model.uncertainty**2) / p.model.Ix,
         tau_m=p.model.tau,
         d_m=p.model.delay,
@@ -354,27 +357,30 @@ def _blocks(
     if law == "pid":
         if derivative_filter:
             td = r.tau_d
+            # dfilt follows y_D = (1 - w) phi_hat + w phi through the filter: kd (y_D - dfilt)/td
+            # is kd s/(td s + 1) y_D
+            w = r.w
             bl.append(
                 _block(
                     "pid",
                     [[0, 0], [0, -1 / td]],
-                    [[-r.ki, 0], [1 / td, 0]],
+                    [[-r.ki, 0], [(1 - w) / td, w / td]],
                     [[1.0, r.kd / td]],
-                    [[-r.kp - r.kd / td, 0]],
-                    ("phi_hat", "phi_hat_dot"),
+                    [[-r.kp - (1 - w) * r.kd / td, -w * r.kd / td]],
+                    ("phi_hat", "phi"),
                     ("u",),
                     ("pid.int", "pid.dfilt"),
                 )
             )
-        else:  # exact derivative of the estimate
+        else:  # exact derivative of the estimate (or of phi: the gyro)
             bl.append(
                 _block(
                     "pid",
                     [[0]],
-                    [[-r.ki, 0]],
+                    [[-r.ki, 0, 0]],
                     [[1.0]],
-                    [[-r.kp, -r.kd]],
-                    ("phi_hat", "phi_hat_dot"),
+                    [[-r.kp, -(1 - r.w) * r.kd, -r.w * r.kd]],
+                    ("phi_hat", "phi_hat_dot", "phid"),
                     ("u",),
                     ("pid.int",),
                 )
@@ -474,7 +480,7 @@ def loop_transfer(
 
         phi = U2 / (Ix s^2),  U2 = v / (tau s + 1)
         phi_hat = [cf s + c/(s + c)] / (cf s + 1) phi       (phi_acc = c/(s+c) phi)
-        pid:    u = -(kp + ki/s + kd s/(tau_d s + 1)) phi_hat
+        pid:    u = -(kp + ki/s) phi_hat - kd s/(tau_d s + 1) ((1 - w) phi_hat + w phi)
         mfsmc:  u = -(phidd_hat + 2 lam s phi + lam^2 phi_hat) / (b_hat (1 - E G_m)),
                 G_m = e^{-s d_m}/(tau_m s + 1),  E = 1 | 2 - e^{-sT} | 1 + T s
     """
@@ -490,7 +496,7 @@ def loop_transfer(
         phi_hat, phidd_hat = phi, s**2 * phi
     if law == "pid":
         deriv = r.kd * s / (r.tau_d * s + 1.0) if derivative_filter else r.kd * s
-        u = -(r.kp + r.ki / s + deriv) * phi_hat
+        u = -(r.kp + r.ki / s) * phi_hat - deriv * ((1.0 - r.w) * phi_hat + r.w * phi)
     else:
         T = 1.0 / control_rate
         G_m = np.exp(-s * r.d_m) / (r.tau_m * s + 1.0)

@@ -5,15 +5,16 @@ Every flight here uses the session's one configuration (``flight_config``, 15 s 
 ``simulate_jit`` (every tick traced) and ``simulate_batch`` (batches of 4, and one of 2) each
 compile once for the whole file.
 
-A finding that shapes the attitude tests: under PID with the default gyro bias, roll and pitch do
-NOT simply settle at -tau b; they ring around it, lightly damped, with a period of about 10.7 s.
-The roll (pitch) estimate mixes the gyro with the accelerometer angle, and a tilted vehicle's
-accelerometer angle only follows the true tilt through the translational-drag lag m / k_t =
-1.7 s; with the slow PID (all poles at -1/(4 tau_hat) = -0.83 rad/s, params.pid_design) that
-outer coupling is barely damped. The linearised loop (built below from docs/model.md §1-5,
-not from the code) has its slowest pair at -0.024 +- 0.584j rad/s: period 10.75 s, decay time
-42 s. Yaw has no such coupling (magnetometer) and settles within about 6 s. The offset tests
-therefore average over one ringing period, t in [5, 15] s.
+A finding that shaped the attitude tests: under the first release's pole-placement PID (all
+poles at -1/(4 tau_hat) = -0.83 rad/s, ``controllers.pid_design.pole_placement_pid``) with the
+default gyro bias, roll and pitch do NOT simply settle at -tau b; they ring around it, lightly
+damped, with a period of about 10.7 s. The roll (pitch) estimate mixes the gyro with the
+accelerometer angle, and a tilted vehicle's accelerometer angle only follows the true tilt
+through the translational-drag lag m / k_t = 1.7 s; that slow PID barely damps the coupling. The
+linearised loop (built below from docs/model.md §1-5, not from the code) has its slowest pair at
+-0.024 +- 0.584j rad/s: period 10.75 s, decay time 42 s (test_roll_ringing_is_the_predicted_slow_mode
+flies that PID). The loop-shaped default PID damps it (slowest mode 4.9 s on its design model);
+the offset tests average over t in [5, 15] s.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ def _hover(**paths) -> mj.Params:
 
 # Four different flights: seeds, delays and gyro biases all differ.
 BASE = mj.default_params()
+POLE_PLACEMENT = BASE._replace(pid=mj.pole_placement_pid(BASE.model))
 FLIGHTS = [
     (BASE, 3),
     (_set(BASE, delay__input=0.0071, sensors__gyro_bias_phi=0.0), 4),
@@ -102,6 +104,10 @@ def test_batched_flights_match_single_flights(batch4, fly):
     differs at the last bit, which the closed loop amplifies. Measured over 15 s: RMS, max and
     effort metrics agree to 1e-4 relative, final errors and oscillation indices to 3.3e-5
     absolute (m, rad), against flight-to-flight differences of 1e-2 relative and more.
+    ``t_limit_*`` (a distance over a trend) is compared as its inverse, the trend, to 1e-4 /s
+    absolute: where the trend is nearly zero it is thousands of seconds and its round-off
+    relative error large (rule changed after it failed with the loop-shaped PID: t_limit_theta
+    8346 s batched against 8196 s alone; the classifier only asks whether it is below 10 s).
     """
     batch, _ = batch4
     for i, (p, seed) in enumerate(FLIGHTS):
@@ -110,6 +116,8 @@ def test_batched_flights_match_single_flights(batch4, fly):
             a, b = batch[name][i], single[name]
             if a.dtype == bool:
                 assert a == b, name
+            elif name.startswith("t_limit_"):
+                np.testing.assert_allclose(1.0 / a, 1.0 / b, rtol=0, atol=1e-4, err_msg=name)
             else:
                 np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-4, equal_nan=True, err_msg=name)
     # and the flights are distinguishable at that tolerance
@@ -219,7 +227,7 @@ def _linearised_roll_loop() -> np.ndarray:
     the accelerometer angle is (k_t / (m g)) v; e' = p + b + (acc angle - e) / tau_cf;
     Uc = -kp e + I - kd D, I' = -ki e, D' = (e' - D) / tau_d. Delay and sampling are neglected.
     """
-    p = mj.default_params()
+    p = POLE_PLACEMENT
     q, g = p.plant, p.pid.phi
     m, ix, kt, grav = q.mass, q.Ix, q.kt, q.g
     ta, tcf, td = p.actuator.tau, p.estimator.cf_tau, g.tau_d
@@ -237,14 +245,14 @@ def _linearised_roll_loop() -> np.ndarray:
 
 
 def test_roll_ringing_is_the_predicted_slow_mode(fly):
-    """Noise-free hover with the default bias: roll crosses -tau b every half period of the
+    """Noise-free hover with the default bias and the pole-placement PID: roll crosses -tau b every half period of the
     linearised loop's slowest mode (10.75 s), and decays about as slowly (model: amplitude
     x 0.88 per half period; measured 5.27 s and 5.38 s half periods, amplitude ratio 0.92)."""
     ev = _linearised_roll_loop()
     slow = ev[np.argmax(ev.real)]
     period = 2 * np.pi / abs(slow.imag)
     assert 10.0 < period < 11.5 and -1.0 / slow.real > 20.0  # the model's own verdict
-    _, c = fly(_hover(sensors__noise_scale=0.0), 0)
+    _, c = fly(_hover(sensors__noise_scale=0.0)._replace(pid=POLE_PLACEMENT.pid), 0)
     t, x = c["t"], c["phi"] + TAU_B
     i = np.nonzero(np.sign(x[1:]) != np.sign(x[:-1]))[0]
     crossings = t[i] - x[i] * (t[i + 1] - t[i]) / (x[i + 1] - x[i])

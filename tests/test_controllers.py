@@ -27,6 +27,7 @@ import pytest
 from mfsmc_jax import controllers
 from mfsmc_jax.controllers import LAWS, sliding
 from mfsmc_jax.controllers.mfsmc import f_hat
+from mfsmc_jax.controllers.pid_design import pole_placement_pid
 from mfsmc_jax.flight import closed_loop, plant
 from mfsmc_jax.flight.closed_loop import simulate_batch
 from mfsmc_jax.flight.plant import PlantState, Rotors
@@ -37,7 +38,6 @@ from mfsmc_jax.params import (
     get_path,
     ideal_conditions,
     leaf_paths,
-    pid_design,
     replace_path,
 )
 
@@ -54,12 +54,13 @@ def stack(trees):
 def ideal_params(law: str):
     """The ideal plant (no noise, bias or delay; 0.02 s rotors, known to the controllers).
 
-    The PID's default gains come from :func:`pid_design` for the paper's 0.3 s actuator model;
-    here the same documented procedure is applied to the ideal model (0.02 s), as a designer would.
+    The PID's gains come from the pole placement (:func:`pole_placement_pid`, derivative on the
+    estimate), applied to the ideal model (0.02 s), as a designer would: the loop-shaped default
+    is designed for the paper's 0.3 s actuator model and estimator.
     """
     p = ideal_conditions(default_params())
     if law == "pid":
-        p = p._replace(pid=pid_design(p.model))
+        p = p._replace(pid=pole_placement_pid(p.model))
     return p
 
 

@@ -26,8 +26,9 @@ from scipy.linalg import expm
 
 import mfsmc_jax as mj
 from mfsmc_jax.analysis import linear
+from mfsmc_jax.controllers.pid_design import pole_placement_pid
 from mfsmc_jax.flight import estimator
-from mfsmc_jax.params import DelayParams, pid_design
+from mfsmc_jax.params import DelayParams
 
 pytestmark = pytest.mark.slow  # compiles several big kernels (see pyproject's markers)
 
@@ -217,7 +218,7 @@ def test_pid_attitude_poles_are_the_pole_placement():
     p = p._replace(
         actuator=p.actuator._replace(tau=p.model.tau),
         delay=DelayParams(0.0),
-        pid=pid_design(p.model, tau_d=1e-3),
+        pid=pole_placement_pid(p.model, tau_d=1e-3),
     )
     cfg = mj.SimConfig(controller="pid", feedback="true", max_delay=0.0)
     modes = linear.modes(p, cfg)

@@ -1,4 +1,4 @@
-"""The loop-shaped PID (mfsmc_jax/analysis/pid_design.py) checked by the INDEPENDENT python-control
+"""The loop-shaped PID (mfsmc_jax/controllers/pid_design.py, the default gains) checked by the INDEPENDENT python-control
 reference of the roll loop (tests/roll_loop_reference.py, public functions only).
 
 The reference takes a ``Params`` tree: its roll loop uses ``pid.phi`` and ``plant.Ix``, so pitch is
@@ -22,10 +22,13 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from mfsmc_jax.analysis import pid_design as D
-from mfsmc_jax.params import default_params, pid_design
+from mfsmc_jax.config import scenario as S
+from mfsmc_jax.config.errors import ConfigError
+from mfsmc_jax.controllers import pid_design as D
+from mfsmc_jax.params import DEFAULT_PID, default_params
 
 P = default_params()
+PP = D.pole_placement_pid(P.model)
 T = 1.0 / 400.0
 PM_TOL, GM_TOL, TC_TOL = 1.0, 0.3, 1.1
 W = np.logspace(-3, 3, 20000)
@@ -85,10 +88,11 @@ def test_loop_shaped_meets_targets_on_reference(roll_reference, design, axis, no
     assert r.slowest <= 5.0 * TC_TOL, r
 
 
-def test_today_pid_misses_targets_on_reference(roll_reference):
-    """Today's pole placement, measured on the same reference (true plant, estimator in the loop):
-    roll phase margin ~7 deg, downward gain margin ~1.5 dB, slowest mode tens of seconds."""
-    r = _reference_margins(roll_reference, P, "phi", P.pid, nominal_lag=False)
+def test_pole_placement_misses_targets_on_reference(roll_reference):
+    """The first release's pole placement, measured on the same reference (true plant, estimator
+    in the loop): roll phase margin ~7 deg, downward gain margin ~1.5 dB, slowest mode tens of
+    seconds."""
+    r = _reference_margins(roll_reference, P, "phi", PP, nominal_lag=False)
     assert r.stable
     assert r.pm < 15.0, r
     assert r.gm_low < 6.0, r
@@ -105,9 +109,23 @@ def test_design_model_agrees_with_reference(roll_reference, design):
         # derivative and hold (design model) and d + T (reference) differ most: within 1 dB
         assert r.gm_up == pytest.approx(mine.gain_margin_db, abs=1.0)
         assert r.slowest == pytest.approx(mine.slowest_time_constant, rel=0.05)
-    old = D.design_margins(P)["phi"]
-    r = _reference_margins(roll_reference, P, "phi", P.pid, nominal_lag=True)
+    old = D.design_margins(P, PP)["phi"]
+    r = _reference_margins(roll_reference, P, "phi", PP, nominal_lag=True)
     assert r.pm == pytest.approx(old.phase_margin, abs=1.0)
+
+
+def test_gyro_derivative_model_agrees_with_reference(roll_reference, design):
+    """The derivative from the gyro (measured_rate = 1), same gains: the design model's margins
+    and slowest mode are the reference's (nominal lag), and the design model's explanation holds
+    there too: the phase margin falls (the estimate's lead is lost) and a slow mode appears."""
+    gyro = design.pid._replace(phi=design.pid.phi._replace(measured_rate=1.0))
+    mine = D.design_margins(P, gyro)["phi"]
+    r = _reference_margins(roll_reference, P, "phi", gyro, nominal_lag=True)
+    assert r.pm == pytest.approx(mine.phase_margin, abs=1.0)
+    assert r.gm_up == pytest.approx(mine.gain_margin_db, abs=1.0)
+    assert r.slowest == pytest.approx(mine.slowest_time_constant, rel=0.05)
+    assert mine.phase_margin < design.margins["phi"].phase_margin - 10.0
+    assert mine.slowest_time_constant > 2 * design.margins["phi"].slowest_time_constant
 
 
 def test_design_targets_and_altitude(design):
@@ -119,10 +137,47 @@ def test_design_targets_and_altitude(design):
     assert design.targets == {"phase_margin": 45.0, "gain_margin_db": 6.0, "max_time_constant": 5.0}
 
 
-def test_additive_defaults_unchanged():
-    """The default stays the pole placement; the new design is only a named variant."""
-    assert P.pid == pid_design(P.model)
-    assert D.loop_shaped_pid(P, channels=("psi",)).phi == P.pid.phi
+def test_default_gains_are_the_loop_shaped_design(design):
+    """The stored DEFAULT_PID is what the design computes today on default_params()."""
+    assert P.pid == DEFAULT_PID
+    for name in D.CHANNELS:
+        got, want = getattr(DEFAULT_PID, name), getattr(design.pid, name)
+        np.testing.assert_allclose(got, want, rtol=1e-9, err_msg=name)
+        assert got.rate_weight == 1.0
+
+
+def test_pole_placement_variant_places_four_poles():
+    """The first release's design: tau s^4 + s^3 + b kd s^2 + b kp s + b ki has a fourfold root
+    at -1/(4 tau) (a fourfold root is ill-conditioned: 1e-3 relative), derivative on the estimate
+    only; other channels keep it when only some are loop-shaped."""
+    m = P.model._replace(tau=0.4)
+    pp = D.pole_placement_pid(m)
+    for name, b in (("z", 1 / m.mass), ("phi", 1 / m.Ix), ("theta", 1 / m.Iy), ("psi", 1 / m.Iz)):
+        g = getattr(pp, name)
+        roots = np.roots([m.tau, 1.0, b * g.kd, b * g.kp, b * g.ki])
+        np.testing.assert_allclose(roots, -1.0 / (4 * m.tau), rtol=1e-3)
+        assert g.rate_weight == 0.0 and g.tau_d == 0.01
+    assert D.loop_shaped_pid(P, channels=("psi",)).phi == D.pole_placement_pid(P.model).phi
+
+
+def test_scenario_names_a_design():
+    """pid.design computes the gains on the scenario's final nominal model (in either order with
+    the model keys), explicit gains win over it, and a wrong name is one clear error."""
+    params, _ = S.scenario_from_table({"pid": {"design": "pole_placement"}, "model": {"tau": 0.4}})
+    assert params.pid == D.pole_placement_pid(P.model._replace(tau=0.4))
+    params, _ = S.scenario_from_table(
+        {"pid": {"phi": {"kp": 0.5}}}, ["pid.design=pole_placement", "model.tau=0.4"]
+    )
+    assert params.pid.phi.kp == 0.5 and params.pid.psi == D.pole_placement_pid(params.model).psi
+    params, _ = S.scenario_from_table({})
+    assert params.pid == DEFAULT_PID
+    with pytest.raises(
+        ConfigError,
+        match=r'pid.design = "pole_place": unknown PID design.*allowed: loop_shaped, pole_placement',
+    ):
+        S.scenario_from_table({}, ["pid.design=pole_place"])
+    with pytest.raises(ConfigError, match=r"pid.design = 3: wrong type"):
+        S.scenario_from_table({"pid": {"design": 3}})
 
 
 def test_estimator_zero_pair_is_the_structural_limit():

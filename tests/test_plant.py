@@ -398,8 +398,12 @@ def test_one_substep_is_enough_at_400_hz(default_flight, x64):
     ref = _replay_fine(s0, cmds, params.delay.input, 64, P, ACT)
     err = {f: float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) for f, a, b in zip(names, one, ref)}
 
-    # the replay is the flown manoeuvre (closed-loop float32 trace against the float64 replay)
-    assert np.max(np.abs(np.asarray(ref.phi[:-1]) - cols["phi"][1:n])) < 1e-3 * np.ptp(cols["phi"])
+    # the replay is the flown manoeuvre (closed-loop float32 trace against the float64 replay),
+    # within 3e-3 of the roll's range: the open-loop float64 replay of the float32 commands
+    # drifts, 4.1e-4 rad by 5 s with the loop-shaped PID (range 0.30 rad), where the bound was
+    # 1e-3 for the pole-placement PID's flight (changed after it failed on the new flight)
+    flown, replay = cols["phi"][: n + 1], np.asarray(ref.phi)
+    assert np.max(np.abs(replay[:-1] - flown[1:n])) < 3e-3 * np.ptp(cols["phi"])
 
     sp = SensorParams()
     acc_err = max(

@@ -88,9 +88,11 @@ CHANGES_F64 = (("delay.input", 1e-4), ("sensors.gyro_bias_theta", 1e-4))
 
 def _stressed(p):
     """Roll PID gains x300 (rotors clipped most of the time) and a 0.1 m altitude-error bound
-    (crossed during the climb): exercises saturation, divergence and the freeze."""
-    phi = p.pid.phi._replace(kp=300 * p.pid.phi.kp, kd=300 * p.pid.phi.kd)
-    return p._replace(pid=p.pid._replace(phi=phi), metrics=p.metrics._replace(z_error_limit=0.1))
+    (crossed during the climb): exercises saturation, divergence and the freeze; and the PID's
+    derivative from the gyro (roll) and half from it (pitch), the paths the default leaves out."""
+    phi = p.pid.phi._replace(kp=300 * p.pid.phi.kp, kd=300 * p.pid.phi.kd, measured_rate=1.0)
+    theta = p.pid.theta._replace(measured_rate=0.5)
+    return p._replace(pid=p.pid._replace(phi=phi, theta=theta), metrics=p.metrics._replace(z_error_limit=0.1))
 
 
 @pytest.fixture(scope="module")
@@ -153,14 +155,15 @@ def test_metrics_agree_float32(f32, case):
 
 
 def test_float32_comparison_has_teeth(f32):
-    """One period more delay in the NumPy flights: z, psi and U4 then miss the tolerance by >2x."""
+    """One period more delay in the NumPy flights: z, psi, U1 and U4 then miss the tolerance
+    (measured with the loop-shaped default PID: 1.5x, 5.1x, 3.4x, 2.9x, against <= 0.07x with
+    the same delay; with the first release's pole-placement PID z missed by > 2x)."""
     jax_runs, _, noise = f32
     later = np.array([d for _, d in CASES]) + PERIOD
     ref = simulate_numpy(_params(later), noise, CONFIG, trace=True)
     for case, (seed, delay) in enumerate(CASES):
         worst = _worst(jax_runs[case][0], ref["trace"], case, TOL_F32)
-        assert min(worst["z"], worst["psi"]) > 2.0, (seed, delay, worst)
-        assert worst["U4"] > 1.0, (seed, delay, worst)
+        assert min(worst["z"], worst["psi"], worst["U1"], worst["U4"]) > 1.2, (seed, delay, worst)
 
 
 @pytest.mark.parametrize("which, b", [("flight", 0), ("stressed", 1 + len(CHANGES_F64))])
@@ -176,7 +179,7 @@ def test_float64_jax_agrees_to_roundoff(f64, which, b):
     assert max(worst.values()) <= 1.0, worst
     for name in METRIC_NAMES:  # measured: 1e-13 relative; osc_theta is 1e-18 against 0
         np.testing.assert_allclose(mets[name], ref[name][b], rtol=1e-9, atol=1e-13, err_msg=name)
-    if which == "stressed":  # it did what it is there for (measured: 2.2125 s, 0.68)
+    if which == "stressed":  # it did what it is there for (measured: 1.1675 s, 0.87)
         assert mets["diverged"] and 1.0 < mets["t_fail"] < 3.0 and mets["sat_frac"] > 0.1
 
 

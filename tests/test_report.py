@@ -179,7 +179,33 @@ seeds = 8
 seed = 10
 chunk_size = {CHUNK}
 """,
+    "pid_vs_mfsmc:pole_placement": f"""
+[scenario]
+duration = {DURATION}
+[scenario.pid]
+design = "pole_placement"
+[sweep]
+controllers = ["pid"]
+seeds = 8
+seed = 10
+chunk_size = {CHUNK}
+""",
 }
+# A tiny tune run for claim (f)'s tuning table: batches of 8 flights (population 4 x 2 seeds, and
+# 2 gain sets x 4 held-out seeds), the sweeps' kernel size; held-out seed 10 = pid_vs_mfsmc's.
+TUNE = f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+seeds = 2
+seed = 3
+[tune]
+gains = ["pid.phi.kp", "pid.phi.kd"]
+population = 4
+holdout_seeds = 4
+holdout_seed = 10
+"""
+TUNE_BUDGET = 4 * 2 * 3
 
 
 @pytest.fixture(scope="module")
@@ -193,6 +219,15 @@ def dirs(tmp_path_factory) -> dict[str, Path]:
         folder = root / f"run{i:02d}"
         sweep.run_sweep(sweep.load_sweep(cfg), folder, progress=False, source=cfg)
         out[role] = folder
+    from mfsmc_jax.config import tune as tcfg
+    from mfsmc_jax.engine import tune as tune_engine
+
+    cfg = root / "tune.toml"
+    cfg.write_text(f"# paper-claim: pid_vs_mfsmc:tune\n{TUNE}")
+    t = tcfg.load_tune(cfg, "pid", TUNE_BUDGET)
+    folder = root / "tuned_pid"
+    tune_engine.write_outputs(tune_engine.run(t), folder, {"mfsmc_jax": "test", "jax": "test"}, source=cfg)
+    out["pid_vs_mfsmc:tune-pid"] = folder
     return out
 
 
@@ -267,8 +302,9 @@ def test_report_starts_with_the_commands_that_regenerate_it(rep, dirs):
     block = head.split("```sh\n")[1].split("```")[0].splitlines()
     sweeps_, last = block[:-1], block[-1]
     assert len(sweeps_) == len(dirs)
-    for folder in dirs.values():
-        assert any(f"--out {folder}" in line and line.startswith("mfsmc-jax sweep ") for line in sweeps_)
+    for role, folder in dirs.items():
+        command = "mfsmc-jax tune " if ":tune-" in role else "mfsmc-jax sweep "
+        assert any(f"--out {folder}" in line and line.startswith(command) for line in sweeps_)
     assert last.startswith("mfsmc-jax report ") and "--out" in last and "--no-figures" in last
     for folder in dirs.values():
         assert str(folder) in last
@@ -286,14 +322,22 @@ def test_verdicts_from_partial_inputs_are_marked(rep, dirs):
     claim with every sweep given is not marked."""
     for c in rep.claims:
         names = {r.name for r in c.missing}
-        expected = {r.name for r in report.ROLES.values() if r.claim == c.claim.key} - set(dirs)
+        roles = [r for r in report.ROLES.values() if r.claim == c.claim.key]
+        expected = {r.name for r in roles} - set(dirs)
         assert names == expected
+        in_verdict = {r.name for r in roles if r.verdict} - set(dirs)
         marked = "partial inputs" in c.shown_verdict
-        assert marked == bool(expected), c.claim.key
-        if expected:
-            assert f"{len(expected)} of its sweeps missing" in c.shown_verdict
-            assert all(f"`{n}`" in rep.markdown for n in expected)
-    assert {c.claim.key for c in rep.claims if not c.missing} >= {"mfsmc_pair", "pid_vs_mfsmc"}
+        assert marked == bool(in_verdict), c.claim.key
+        if in_verdict:
+            assert f"{len(in_verdict)} of its sweeps missing" in c.shown_verdict
+        assert all(f"`{n}`" in rep.markdown for n in expected)
+    assert {c.claim.key for c in rep.claims if "partial" not in c.shown_verdict} >= {
+        "mfsmc_pair",
+        "pid_vs_mfsmc",
+    }
+    # claim (f) lacks only the tune folders of the MFSMC laws, which no check reads
+    f = next(c for c in rep.claims if c.claim.key == "pid_vs_mfsmc")
+    assert {r.name for r in f.missing} == {"pid_vs_mfsmc:tune-mfsmc_input", "pid_vs_mfsmc:tune-mfsmc_state"}
 
 
 def test_folder_name_identifies_a_folder_without_marker(dirs, tmp_path):
@@ -434,6 +478,46 @@ def test_table_f2_ratios_match_results(rep, dirs):
         assert float(row["CI low"]) <= float(row["ratio"]) <= float(row["CI high"])
         ok = float(row["CI high"]) <= APPROACH_RATIO
         assert row["approaches or exceeds"] == ("yes" if ok else "no")
+
+
+def test_claim_f_second_pid_row_and_its_ratios_match_results(rep, dirs):
+    t = results(dirs["pid_vs_mfsmc"])
+    pp = results(dirs["pid_vs_mfsmc:pole_placement"]).set_index("flight")
+    rows = {(r["law"], r["DOF"]): r for r in md_table(rep.markdown, "f1")}
+    sym = {"z": "z", "φ": "phi", "θ": "theta", "ψ": "psi"}
+    for s_, d in sym.items():
+        row = rows[("pid (pole placement)", s_)]
+        assert close(row["mean"], pp.loc[~pp["diverged"], f"rms_{d}"].mean())
+    rows = md_table(rep.markdown, "f3")
+    assert len(rows) == 2 * 4
+    for row in rows:
+        m = t[t.controller == row["law"]].set_index("flight")
+        keep = ~pp["diverged"] & ~m["diverged"]
+        d = sym[row["DOF"]]
+        assert close(row["ratio"], m.loc[keep, f"rms_{d}"].mean() / pp.loc[keep, f"rms_{d}"].mean())
+    assert "pole-placement PID (Table f3) to the loop-shaped PID" in rep.markdown or (
+        "the same conclusions hold in every DOF" in rep.markdown
+    )
+
+
+def test_claim_f_tuning_table_matches_the_tune_folder(rep, dirs):
+    import json
+
+    folder = dirs["pid_vs_mfsmc:tune-pid"]
+    m = json.loads((folder / "manifest.json").read_text())
+    held = pd.read_parquet(folder / "holdout.parquet")
+    (row,) = md_table(rep.markdown, "f4")
+    assert row["law"] == "pid" and int(row["flights used"]) == TUNE_BUDGET == m["flights_used"]
+    assert int(row["flights to 90%"]) == m["effort"]["90"] and int(row["held-out flights"]) == 4
+    start, tuned = (float(x) for x in row["cost (held out)"].split(" -> "))
+    assert close(str(start), held[held.gains == "start"]["cost"].mean())
+    assert close(str(tuned), held[held.gains == "tuned"]["cost"].mean())
+    # the held-out flights are pid_vs_mfsmc's flights 0-3 (same seed, same scenario): the start
+    # gains (the defaults) fly them to the same numbers, bit for bit, in another engine
+    main_pid = results(dirs["pid_vs_mfsmc"]).query("controller == 'pid' and flight < 4").set_index("flight")
+    own = held[held.gains == "start"].set_index("flight")
+    for col in ("rms_z", "rms_phi", "max_theta", "final_psi"):
+        np.testing.assert_array_equal(own[col].to_numpy(), main_pid.loc[own.index, col].to_numpy())
 
 
 def test_summary_counts_match_the_checks(rep):

@@ -2,7 +2,7 @@
 
 python-control and numpy only (no simulation code). Every check compares the hand-assembled
 state space with something derived independently: the pole-placement design of
-``params.pid_design``, closed-form characteristic polynomials of the sliding laws with a perfect
+``controllers.pid_design.pole_placement_pid``, closed-form characteristic polynomials of the sliding laws with a perfect
 actuator model, the exact (Pade-free) transfer functions, ``control.pade`` itself, and the
 classical delay margin (phase margin / crossover frequency).
 """
@@ -17,9 +17,11 @@ import numpy as np
 import pytest
 import roll_loop_reference as R
 
+from mfsmc_jax.controllers.pid_design import pole_placement_pid
 from mfsmc_jax.params import default_params
 
 P = default_params()
+PP = P._replace(pid=pole_placement_pid(P.model))  # the first release's PID, the figures below
 T = 1.0 / R.CONTROL_RATE
 
 
@@ -108,15 +110,16 @@ def test_no_spurious_pole_at_zero_and_integral_action(law):
 
 def test_pid_poles_are_the_pole_placement_design():
     """Perfect feedback, exact derivative, plant lag = model lag, no delay: the characteristic
-    polynomial is tau s^4 + s^3 + b kd s^2 + b kp s + b ki = tau (s + a)^4, a = 1/(4 tau)."""
-    p = P._replace(actuator=P.actuator._replace(tau=P.model.tau))
+    polynomial is tau s^4 + s^3 + b kd s^2 + b kp s + b ki = tau (s + a)^4, a = 1/(4 tau), for
+    the pole-placement gains."""
+    p = PP._replace(actuator=PP.actuator._replace(tau=P.model.tau))
     ev = R.closed_loop_poles("pid", 0.0, params=p, estimator=False, derivative_filter=False)
     a = 1.0 / (4.0 * P.model.tau)
     assert len(ev) == 4
     np.testing.assert_allclose(np.poly(ev).real, np.poly([-a] * 4), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(ev, -a, atol=1e-3)  # a 4-fold root: eigvals scatter ~ eps^(1/4)
     # with the plant's own 0.25 s lag the design no longer holds: the check can fail
-    ev = R.closed_loop_poles("pid", 0.0, estimator=False, derivative_filter=False)
+    ev = R.closed_loop_poles("pid", 0.0, params=PP, estimator=False, derivative_filter=False)
     assert np.max(np.abs(ev + a)) > 0.05
     # the derivative filter only adds its fast pole near -1/tau_d
     ev = R.closed_loop_poles("pid", 0.0, params=p, estimator=False)
@@ -126,8 +129,9 @@ def test_pid_poles_are_the_pole_placement_design():
 
 def test_pid_slow_ringing_is_the_one_of_test_closed_loop():
     """The drag-lag / complementary-filter ringing that tests/test_closed_loop.py measures in the
-    simulator (its own linear model: -0.024 +- 0.584j rad/s) is this model's dominant pair."""
-    ev = R.closed_loop_poles("pid", 0.0)
+    simulator with the pole-placement PID (its own linear model: -0.024 +- 0.584j rad/s) is this
+    model's dominant pair."""
+    ev = R.closed_loop_poles("pid", 0.0, params=PP)
     slow = ev[np.argmax(ev.real)]
     assert slow.real == pytest.approx(-0.0238, abs=5e-4)
     assert abs(slow.imag) == pytest.approx(0.5845, abs=5e-4)
@@ -233,14 +237,22 @@ def test_margin_is_phase_margin_over_crossover(law, lam):
 
 def test_expected_figures():
     """The earlier independent analysis: mfsmc_state (lam = 1) loses stability between 0.19 and
-    0.21 s near 0.68 Hz; the PID's slowest mode past its margin grows at 0.001-0.006/s."""
+    0.21 s near 0.68 Hz; the pole-placement PID's slowest mode past its margin grows at
+    0.001-0.006/s; the loop-shaped default's margin is about PM / w_c (47.7 deg at 3.9 rad/s:
+    0.21 s, less the 3 ms delay) and past it the mode that grows is the crossover mode, not a
+    slow one (first guessed 0.1-0.2 s; measured 0.204 s, 0.66 Hz)."""
     d = R.delay_margin("mfsmc_state", 1.0)
     assert 0.19 < d < 0.21
     assert R.dominant_mode("mfsmc_state", 0.19)[0] < 0 < R.dominant_mode("mfsmc_state", 0.21)[0]
     assert R.dominant_mode("mfsmc_state", d + 1e-3)[1] == pytest.approx(0.68, abs=0.02)
-    d_pid = R.delay_margin("pid")
-    growth, hz = R.dominant_mode("pid", min(d_pid + 0.05, 0.5))
+    d_pid = R.delay_margin("pid", params=PP)
+    growth, hz = R.dominant_mode("pid", min(d_pid + 0.05, 0.5), params=PP)
     assert 0.001 < growth < 0.006 and hz == pytest.approx(0.096, abs=0.002)
+    d_new = R.delay_margin("pid")
+    growth, hz = R.dominant_mode("pid", d_new + 0.01)
+    print(f"loop-shaped PID: delay margin {d_new:.4f} s, then {growth:.3f}/s at {hz:.3f} Hz")
+    wc = R.gain_crossovers("pid")[-1].w
+    assert 0.18 < d_new < 0.23 and growth > 0 and hz == pytest.approx(wc / (2 * math.pi), rel=0.1)
     # a larger lam is faster and less robust to delay
     margins = [R.delay_margin("mfsmc_state", lam) for lam in (0.5, 1.0, 2.0, 3.0)]
     assert all(a > b for a, b in itertools.pairwise(margins))

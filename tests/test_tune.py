@@ -1,7 +1,7 @@
 """`mfsmc-jax tune`: CMA-ES gain tuning (mfsmc_jax/config/tune.py, mfsmc_jax/engine/tune.py).
 
 * the optimiser loop finds the known minimum of an analytic function (no flights);
-* a roll PID tuned on a short roll step beats the pole-placement PID (params.pid_design) on the
+* a roll PID tuned on a short roll step beats the pole-placement PID (controllers.pid_design) on the
   same flights, and on flights it was not tuned on;
 * tuned.toml is a complete scenario that loads back with exactly the tuned gains;
 * bad input: one ConfigError naming the key (one `error:` line and exit 2 from the CLI);
@@ -23,13 +23,15 @@ from mfsmc_jax import cli
 from mfsmc_jax.config import ConfigError, load_scenario, scenario_dict
 from mfsmc_jax.config import tune as tcfg
 from mfsmc_jax.config.scenario import read_toml
+from mfsmc_jax.controllers.pid_design import pole_placement_pid
 from mfsmc_jax.engine import tune as eng
-from mfsmc_jax.params import get_path, pid_design
+from mfsmc_jax.params import DEFAULT_PID, get_path
 
 EXAMPLE = "sweeps/tune_pid_roll.toml"
 # A smaller run of the example: 2 flights per candidate, population 6, 12 generations.
 SMALL = ["sweep.seeds=2", "tune.population=6"]
 SMALL_BUDGET = 6 * 2 * 12
+HOLDOUT = ["tune.holdout_seeds=2", "tune.holdout_seed=1"]  # the fixture's held-out flights
 
 
 def small_tune(*extra: str, budget: int = SMALL_BUDGET):
@@ -50,7 +52,7 @@ def tuned(tmp_path_factory):
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         argv = ["tune", EXAMPLE, "--controller", "pid", "--out", str(out), "--budget", str(SMALL_BUDGET)]
-        rc = cli.main([*argv, "--devices", "1", "--quiet", "--set", *SMALL])
+        rc = cli.main([*argv, "--devices", "1", "--quiet", "--set", *SMALL, *HOLDOUT])
     mp.undo()
     assert rc == 0
     return out, buf.getvalue()
@@ -130,7 +132,7 @@ def test_defaults_gains_population_bounds():
     t = tcfg.tune_from_table({}, "pid")
     assert len(t.gains) == 12 and all(p.split(".")[-1] in ("kp", "ki", "kd") for p in t.gains)
     assert t.population == 4 + math.floor(3 * math.log(12)) == 11
-    x0 = pid_design().phi.kp
+    x0 = DEFAULT_PID.phi.kp
     i = t.gains.index("pid.phi.kp")
     assert (t.lo[i], t.hi[i], t.start[i]) == pytest.approx((x0 / 10, 10 * x0, x0))
     assert t.generations == tcfg.DEFAULT_GENERATIONS and t.flights_per_candidate == 1
@@ -168,6 +170,9 @@ BAD = [
     (_roll(cost={"unstable": -1}), "pid", None, "tune.cost.unstable = -1"),
     (_roll(colour="red"), "pid", None, "tune.colour"),
     (_roll(), "nosuchlaw", None, "--controller = \"nosuchlaw\""),
+    (_roll(holdout_seeds=-1), "pid", None, "tune.holdout_seeds = -1"),
+    (_roll(holdout_seeds="8"), "pid", None, "tune.holdout_seeds = \"8\""),
+    (_roll(holdout_seeds=4, holdout_seed=0), "pid", None, "tune.holdout_seed = 0: the tuning flights' seed"),
 ]  # fmt: skip
 
 
@@ -176,6 +181,21 @@ def test_bad_input_is_one_config_error_naming_the_key(raw, law, budget, message)
     with pytest.raises(ConfigError) as e:
         tcfg.tune_from_table(raw, law, budget)
     assert message in str(e.value)
+
+
+def test_holdout_flights_are_the_sweep_with_other_seeds():
+    t = tcfg.tune_from_table(_roll(holdout_seeds=5), "pid")
+    assert t.holdout is not None and (t.holdout.seeds, t.holdout.seed) == (5, t.sweep.seed + 1)
+    assert t.holdout.controllers == ("pid",) and t.holdout.params == t.sweep.params
+    assert tcfg.tune_from_table(_roll(), "pid").holdout is None
+
+
+def test_flights_to_a_fraction_of_the_improvement():
+    h = pd.DataFrame({"flights": [10, 20, 30, 40], "best_cost": [1.0, 0.6, 0.52, 0.5]})
+    assert eng.flights_to_fraction(h, 1.0, 0.5, 0.5) == 20  # 0.6 <= 1 - 0.5 * 0.5 = 0.75
+    assert eng.flights_to_fraction(h, 1.0, 0.5, 0.9) == 30  # 0.52 <= 0.55
+    assert eng.flights_to_fraction(h, 1.0, 0.5, 1.0) == 40
+    assert eng.flights_to_fraction(h, 0.5, 0.5, 0.9) == 0  # no improvement to make
 
 
 def test_a_swept_gain_and_a_zero_start_without_bounds_are_errors():
@@ -259,14 +279,30 @@ def test_cli_ctrl_c_writes_what_it_kept_and_says_how_to_restart(tmp_path, monkey
 @pytest.mark.slow
 def test_tune_writes_history_manifest_figure_and_a_summary(tuned):
     out, stdout = tuned
-    for name in ("tuned.toml", "history.parquet", "manifest.json", "convergence.png"):
+    for name in (
+        "tuned.toml",
+        "tune.toml",
+        "history.parquet",
+        "holdout.parquet",
+        "manifest.json",
+        "convergence.png",
+    ):
         assert (out / name).is_file()
+    assert (out / "tune.toml").read_text() == open(EXAMPLE).read()
     h = pd.read_parquet(out / "history.parquet")
     m = json.loads((out / "manifest.json").read_text())
     assert len(h) == 12 and h["flights"].iloc[-1] == SMALL_BUDGET == m["flights_used"]
     assert m["best_cost"] == h["best_cost"].iloc[-1] < m["start_cost"] and m["finished"]
     assert m["budget"] == SMALL_BUDGET and m["seed"] == 0 and "jax" in m["versions"]
     assert "tuning effort: 144 flights" in stdout and "pid.phi.kd" in stdout
+    assert m["effort"]["90"] == eng.flights_to_fraction(h, m["start_cost"], m["best_cost"], 0.9) > 0
+    held = pd.read_parquet(out / "holdout.parquet")
+    assert list(held["gains"]) == ["start", "start", "tuned", "tuned"] and set(held["controller"]) == {"pid"}
+    for which in ("start", "tuned"):
+        part = held[held["gains"] == which]
+        assert m["holdout"][f"{which}_cost"] == pytest.approx(part["cost"].mean(), rel=1e-12)
+        assert m["holdout"][f"{which}_rms_phi"] == pytest.approx(part["rms_phi"].mean(), rel=1e-12)
+    assert "held-out flights (2 per gain set" in stdout
 
 
 @pytest.mark.slow
@@ -276,8 +312,8 @@ def test_tuned_pid_beats_the_pole_placement_pid_on_the_same_flights(tuned):
     gains = list(m["gains"])
     start = np.array([m["gains"][p]["start"] for p in gains])
     best = np.array([m["gains"][p]["tuned"] for p in gains])
-    design = pid_design().phi
-    np.testing.assert_allclose(start, [design.kp, design.ki, design.kd])  # today's default PID
+    design = pole_placement_pid().phi
+    np.testing.assert_allclose(start, [design.kp, design.ki, design.kd])  # the example's start
     for seed in (0, 1):  # the flights it was tuned on, then 2 flights it never saw
         t = small_tune(f"sweep.seed={seed}")
         ev = eng.FlightEvaluator(t, 1)
@@ -285,6 +321,10 @@ def test_tuned_pid_beats_the_pole_placement_pid_on_the_same_flights(tuned):
         costs = eng.candidate_costs(ev.flights(np.array([start, best, *pad])))[:2]
         if seed == 0:  # reproduces the run's costs (same flights, same batch)
             np.testing.assert_allclose(costs, [m["start_cost"], m["best_cost"]], rtol=1e-6)
+        else:  # the run's held-out flights are these (tune.holdout_seed = 1), in another batch
+            held = m["holdout"]
+            assert (held["seeds"], held["seed"], held["flights"]) == (2, 1, 2)
+            np.testing.assert_allclose(costs, [held["start_cost"], held["tuned_cost"]], rtol=1e-6)
         print(
             f"seed {seed}: pole placement {costs[0]:.5f}, tuned {costs[1]:.5f} ({1 - costs[1] / costs[0]:.0%} lower)"
         )

@@ -18,7 +18,13 @@ name them::
     steps = [{ t0 = 1.0, duration = 2.0, amp = 0.5 }]   # replaces the whole tuple of steps
 
 Anything not written keeps its package default (:func:`~mfsmc_jax.params.default_params`); the
-PID gains are not redesigned when ``[model]`` changes. Overrides are ``key=value`` strings with
+PID gains are not redesigned when ``[model]`` changes, unless the scenario names a design::
+
+    [pid]
+    design = "pole_placement"      # or "loop_shaped" (controllers.pid_design.DESIGNS)
+
+which computes the gains on the scenario's final nominal model, estimator, sensors and control
+rate; gains written explicitly (``[pid.phi] kp = ...``) replace the designed ones, in any order. Overrides are ``key=value`` strings with
 dotted keys (``delay.input=0.005``, ``duration=5``, ``controller=pid``,
 ``trajectory.z.steps.0.amp=0.3``); the value is read as a TOML value, and a bare word that is not
 one is taken as a string.
@@ -93,6 +99,15 @@ def _check_choice(path: str, value: Any, choices: tuple[str, ...], what: str) ->
     if value not in choices:
         raise fail(path, value, f"unknown {what}{did_you_mean(value, choices)}", allowed)
     return value
+
+
+PID_DESIGN_KEY = "pid.design"  # a scenario key that is no parameter: the gains' design, by name
+
+
+def _pid_design_names() -> tuple[str, ...]:
+    from mfsmc_jax.controllers.pid_design import DESIGNS
+
+    return tuple(DESIGNS)
 
 
 def _controller_names() -> tuple[str, ...]:
@@ -253,9 +268,19 @@ class _Scenario:
     def __init__(self) -> None:
         self.params = default_params()
         self.settings = dataclasses.asdict(SimConfig())
+        self.pid_design: str | None = None  # PID_DESIGN_KEY, applied by finish()
+        self.pid_gains: list[tuple[str, Any]] = []  # explicit pid.* assignments, kept over it
 
     def assign(self, path: str, value: Any) -> None:
         head, _, rest = path.partition(".")
+        if path == PID_DESIGN_KEY:
+            self.pid_design = _check_choice(path, value, _pid_design_names(), "PID design")
+            return
+        if head == "pid" and isinstance(value, Mapping) and (rest == "" and "design" in value):
+            value = dict(value)
+            self.assign(PID_DESIGN_KEY, value.pop("design"))
+        if head == "pid":
+            self.pid_gains.append((path, value))
         if head in self.settings:
             if rest:
                 raise fail(
@@ -271,6 +296,20 @@ class _Scenario:
     def assign_table(self, table: Mapping[str, Any]) -> None:
         for key, value in table.items():
             self.assign(key, value)
+
+    def finish(self) -> tuple[Params, SimConfig]:
+        """The assembled scenario; a named PID design is computed here, on the final values."""
+        config = SimConfig(**self.settings)
+        if self.pid_design is not None:
+            from mfsmc_jax.controllers.pid_design import design_pid
+
+            self.params = self.params._replace(
+                pid=design_pid(self.pid_design, self.params, config.control_rate)
+            )
+            gains, self.pid_gains = self.pid_gains, []
+            for path, value in gains:
+                self.assign(path, value)
+        return self.params, config
 
 
 # --------------------------------------------------------------------------------------------
@@ -419,9 +458,12 @@ def scenario_from_table(
             scenario.assign(key, value)
         except ConfigError as e:
             raise ConfigError(f"--set {e}") from None
-    config = SimConfig(**scenario.settings)
-    check_consistency(scenario.params, config)
-    return scenario.params, config
+    try:
+        params, config = scenario.finish()
+    except ValueError as e:  # a design that no PID meets (controllers.pid_design)
+        raise ConfigError(f"{PID_DESIGN_KEY} = {scenario.pid_design}: {e}") from None
+    check_consistency(params, config)
+    return params, config
 
 
 def load_scenario(path: str | Path | None = None, overrides: Iterable[str] = ()) -> tuple[Params, SimConfig]:

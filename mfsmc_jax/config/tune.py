@@ -28,7 +28,9 @@ differ only through their gains.
 reads (``controllers.LAWS[NAME].groups``) and not an axis of the sweep. Default: every float leaf of
 the law's own gain groups (not the shared nominal ``model``, which is what a designer measured,
 not a gain), without the derivative filter constants ``pid.*.tau_d`` and the boundary-layer floor
-``*.phi_min``, which are numerical safeguards rather than tuning knobs: PID 12 gains (kp, ki, kd of
+``*.phi_min``, which are numerical safeguards rather than tuning knobs, and the PID's derivative
+set-point weights ``pid.*.rate_weight`` and derivative sources ``pid.*.measured_rate`` (choices of
+structure; list them, with bounds, to tune them): PID 12 gains (kp, ki, kd of
 z, phi, theta, psi), mfsmc_* and smc 3 (lam, sigma, eta), hosm 3 (alpha_z, alpha_att, beta).
 Paths of ``model`` may be listed explicitly for the laws that read it.
 
@@ -75,6 +77,12 @@ its flight is counted unstable. At the default weights, chattering costs the MFS
 fifth of their RMS terms on a default flight and PID almost nothing; set the weights to 0 to
 ignore it.
 
+**Held-out flights.** ``holdout_seeds = N`` (default 0: none) flies the starting and the tuned
+gains once more, after the search, on ``N`` seeds of other noise (``holdout_seed``, default
+``sweep.seed + 1``; it must differ from ``sweep.seed``) with the same random table: the tuned
+gains' cost on flights they were not fitted to. Not counted in the budget (the tuning effort is
+the search's flights).
+
 ``--budget FLIGHTS`` bounds the flights flown: ``generations = budget // (population x flights per
 candidate)``, at least one. ``--set`` takes ``tune.<key>=``, ``tune.cost.<key>=`` and
 ``tune.bounds.<path>=[lo, hi]`` besides the sweep's and the scenario's keys.
@@ -95,7 +103,7 @@ from mfsmc_jax.config.errors import ConfigError, fail, require_new_folder, unkno
 from mfsmc_jax.config.sweep import Sweep, sweep_from_table
 from mfsmc_jax.params import get_path, leaf_paths, limits_for
 
-TUNE_KEYS = ("gains", "bounds", "population", "sigma0", "cost")
+TUNE_KEYS = ("gains", "bounds", "population", "sigma0", "cost", "holdout_seeds", "holdout_seed")
 COST_DEFAULTS: dict[str, float] = {
     "rms_z": 1.0,
     "rms_phi": 1.0,
@@ -113,8 +121,9 @@ COST_DEFAULTS: dict[str, float] = {
 COST_METRICS = tuple(k for k in COST_DEFAULTS if k not in ("unstable", "marginal"))
 DEFAULT_SIGMA0 = 0.2  # normalised units: a fifth of the box, 0.4 decades for the default bounds
 DEFAULT_GENERATIONS = 30  # the budget when --budget is not given: this many generations
-# Float leaves of a law's gain groups that are not tuned by default (numerical safeguards).
-NOT_TUNED_BY_DEFAULT = ("tau_d", "phi_min")
+# Float leaves of a law's gain groups that are not tuned by default (numerical safeguards and the
+# PID's structure weight).
+NOT_TUNED_BY_DEFAULT = ("tau_d", "phi_min", "rate_weight", "measured_rate")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,6 +142,7 @@ class Tune:
     budget: int
     seed: int  # the optimiser's seed (the flights' noise follows sweep.seed)
     raw: Mapping[str, Any]  # the config as read, with the --set overrides applied
+    holdout: Sweep | None = None  # the held-out flights (other noise), None without them
 
     @property
     def n_gains(self) -> int:
@@ -195,7 +205,10 @@ def apply_tune_overrides(
         elif head in TUNE_KEYS and not tail and head not in ("cost", "bounds"):
             table[head] = value
         else:
-            allowed = "tune.gains, tune.population, tune.sigma0, tune.cost.<term>, tune.bounds.<path>"
+            allowed = (
+                "tune.gains, tune.population, tune.sigma0, tune.holdout_seeds, tune.holdout_seed, "
+                "tune.cost.<term>, tune.bounds.<path>"
+            )
             raise ConfigError(f"--set {key}: unknown tune key {name!r}; allowed: {allowed}")
     return out, tuple(rest)
 
@@ -347,6 +360,7 @@ def tune_from_table(
         )
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise fail("--seed", seed, None, "an integer >= 0")
+    holdout = _holdout(tune, sweep, sweep_raw, rest)
     return Tune(
         sweep=sweep,
         controller=controller,
@@ -360,7 +374,29 @@ def tune_from_table(
         budget=budget,
         seed=seed,
         raw=raw,
+        holdout=holdout,
     )
+
+
+def _holdout(tune: Mapping[str, Any], sweep: Sweep, sweep_raw: Mapping[str, Any], rest) -> Sweep | None:
+    """The held-out flights: the same sweep with ``holdout_seeds`` seeds from ``holdout_seed``."""
+    n = tune.get("holdout_seeds", 0)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise fail("tune.holdout_seeds", n, None, "an integer >= 0 (0: no held-out flights)")
+    default_seed = sweep.seed + 1
+    seed = tune.get("holdout_seed", default_seed)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise fail("tune.holdout_seed", seed, None, "an integer >= 0")
+    if seed == sweep.seed:
+        raise fail(
+            "tune.holdout_seed",
+            seed,
+            "the tuning flights' seed (sweep.seed): held-out flights would repeat them",
+            f"another seed, e.g. {default_seed}",
+        )
+    if n == 0:
+        return None
+    return sweep_from_table(sweep_raw, (*rest, f"sweep.seeds={n}", f"sweep.seed={seed}"))
 
 
 def load_tune(

@@ -1,16 +1,20 @@
 """Four discrete PID controllers at the control rate (paper 4.2), one per z, phi, theta, psi.
 
-For each channel, with ``e = r - y`` (reference minus estimate)::
+For each channel, with ``e = r - y`` (reference minus estimate) and ``y'`` the estimator's rate
+output for the DOF (the gyro for phi, theta, psi; the sliding-mode differentiator for z)::
 
-    D_k = alpha D_{k-1} + (y_k - y_{k-1}) / (tau_d + T)        filtered derivative of y,
-                                                                 alpha = tau_d / (tau_d + T)
-    u_k = kp e_k + I_k - kd D_k
+    D_k = alpha D_{k-1} + [(1 - w) (y_k - y_{k-1}) + w T y'_k] / (tau_d + T)
+                                          filtered rate, alpha = tau_d / (tau_d + T)
+    u_k = kp e_k + I_k + kd (c r'_k - D_k)       r'_k the reference's analytic rate
     I_{k+1} = I_k + ki T e_k   unless that pushes a saturated u further out (anti-windup)
 
-The derivative acts on the measurement (no kick on reference steps). The altitude integrator
-starts at the nominal hover thrust ``m_hat g`` (paper 4.3), so the vehicle holds hover from the
-first tick. The output of each channel is clipped to what the rotors can deliver
-(:func:`~mfsmc_jax.controllers.common.channel_bounds`). Default gains: :func:`~mfsmc_jax.params.pid_design`.
+``w = measured_rate`` blends the difference of the estimate (0) with the measured rate (1), both
+through the same first-order filter; ``c = rate_weight`` is the derivative's set-point weight
+(0: derivative on the measurement only; the trajectories are smooth, so ``c = 1`` gives no
+kick). The altitude integrator starts at the nominal hover thrust ``m_hat g`` (paper 4.3), so the
+vehicle holds hover from the first tick. The output of each channel is clipped to what the rotors
+can deliver (:func:`~mfsmc_jax.controllers.common.channel_bounds`). Default gains and weights:
+:data:`~mfsmc_jax.params.DEFAULT_PID` (designed in :mod:`~mfsmc_jax.controllers.pid_design`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from mfsmc_jax.controllers.common import (
 )
 from mfsmc_jax.flight.estimator import Estimate
 from mfsmc_jax.flight.plant import Inputs
+from mfsmc_jax.flight.trajectory import Ref
 from mfsmc_jax.params import Params, PIDAxis, SimConfig
 
 
@@ -56,12 +61,16 @@ def init(est0: Estimate, params: Params, config: SimConfig) -> PIDState:
     )
 
 
-def axis_step(st: AxisState, r, y, g: PIDAxis, lo, hi, dt: float):
-    """One PID channel: returns the clipped output and the new state."""
-    e = r - y
+def axis_step(st: AxisState, ref: Ref, y, rate, g: PIDAxis, lo, hi, dt: float):
+    """One PID channel (estimate ``y``, measured rate ``rate``): the clipped output and the new state."""
+    e = ref.x - y
     alpha = g.tau_d / (g.tau_d + dt)
-    deriv = alpha * st.deriv + (y - st.y_prev) / (g.tau_d + dt)
-    u = g.kp * e + st.integral - g.kd * deriv
+    w = g.measured_rate
+    # where, not a product: with w = 0 the law does not read the rate at all (its derivatives
+    # stay finite where the rate's are not: the sliding-mode differentiator at zero error)
+    measured = jnp.where(w > 0.0, w * dt * rate, 0.0)
+    deriv = alpha * st.deriv + ((1.0 - w) * (y - st.y_prev) + measured) / (g.tau_d + dt)
+    u = g.kp * e + st.integral + g.kd * (g.rate_weight * ref.xd - deriv)
     winding_up = ((u >= hi) & (e > 0.0)) | ((u <= lo) & (e < 0.0))
     integral = jnp.where(winding_up, st.integral, st.integral + g.ki * dt * e)
     return jnp.clip(u, lo, hi), AxisState(integral, deriv, y)
@@ -72,10 +81,10 @@ def step(st: PIDState, inputs: ControlInputs, params: Params, config: SimConfig)
     dt = config.dt
     (l1, h1), (l2, h2), (l3, h3), (l4, h4) = channel_bounds(params.plant)
     g = params.pid
-    u1, z = axis_step(st.z, ref.z.x, est.z, g.z, l1, h1, dt)
-    u2, phi = axis_step(st.phi, ref.phi.x, est.phi, g.phi, l2, h2, dt)
-    u3, theta = axis_step(st.theta, ref.theta.x, est.theta, g.theta, l3, h3, dt)
-    u4, psi = axis_step(st.psi, ref.psi.x, est.psi, g.psi, l4, h4, dt)
+    u1, z = axis_step(st.z, ref.z, est.z, est.zd, g.z, l1, h1, dt)
+    u2, phi = axis_step(st.phi, ref.phi, est.phi, est.phid, g.phi, l2, h2, dt)
+    u3, theta = axis_step(st.theta, ref.theta, est.theta, est.thetad, g.theta, l3, h3, dt)
+    u4, psi = axis_step(st.psi, ref.psi, est.psi, est.psid, g.psi, l4, h4, dt)
     return Inputs(u1, u2, u3, u4), PIDState(z, phi, theta, psi)
 
 

@@ -346,20 +346,52 @@ def candidate_costs(rows: pd.DataFrame) -> np.ndarray:
 
 @dataclasses.dataclass
 class TuneRun:
-    """A finished (or interrupted) tuning run: the search result and how long it took."""
+    """A finished (or interrupted) tuning run: the search result and how long it took, and the
+    held-out rows (:func:`holdout_rows`) when the tune has held-out flights."""
 
     tune: Tune
     result: SearchResult
     seconds: float
     n_devices: int
+    holdout: pd.DataFrame | None = None
 
     @property
     def flights_used(self) -> int:
         return self.result.evaluations * self.tune.flights_per_candidate
 
+    def effort(self, fraction: float) -> int:
+        """Flights the search had flown when its best cost first came within ``1 - fraction`` of
+        the whole improvement (``start - best <= fraction (start - final)``); 0 without one."""
+        return flights_to_fraction(
+            self.result.history, self.result.start_cost, self.result.best_cost, fraction
+        )
+
     def gains(self, which: str) -> dict[str, float]:
         values = self.tune.start if which == "start" else self.result.best
         return {p: float(v) for p, v in zip(self.tune.gains, values)}
+
+
+def flights_to_fraction(history: pd.DataFrame, start: float, final: float, fraction: float) -> int:
+    """The ``flights`` of the first history row whose ``best_cost`` has made ``fraction`` of the
+    improvement from ``start`` to ``final`` (0 when there was none to make)."""
+    gain = start - final
+    if not gain > 0 or history.empty:
+        return 0
+    reached = history["best_cost"].to_numpy(dtype=np.float64) <= start - fraction * gain * (1 - 1e-12)
+    return int(history["flights"].to_numpy()[int(np.argmax(reached))])
+
+
+def holdout_rows(
+    tune: Tune, best: Sequence[float] | np.ndarray, n_devices: int = 1, engine: Any = None
+) -> pd.DataFrame:
+    """The starting and the tuned gains flown on the held-out flights (``tune.holdout``): one row
+    per flight and gain set, column ``gains`` = ``start`` | ``tuned``, the metrics, status, cost."""
+    assert tune.holdout is not None
+    ev = FlightEvaluator(dataclasses.replace(tune, sweep=tune.holdout), n_devices, engine=engine)
+    rows = ev.flights(np.array([tune.start, best], dtype=np.float64))
+    rows.insert(0, "gains", np.where(rows["candidate"].to_numpy() == 0, "start", "tuned"))
+    rows.insert(0, "controller", tune.controller)
+    return rows.drop(columns=["candidate"])
 
 
 def run(
@@ -408,7 +440,13 @@ def run(
         per_candidate=tune.flights_per_candidate,
         on_generation=saved,
     )
-    return TuneRun(tune, result, time.perf_counter() - started, n_devices)
+    seconds = time.perf_counter() - started
+    held = None
+    if tune.holdout is not None and not result.interrupted and result.generations:
+        if log is not None:
+            log(f"held-out flights: start and tuned gains on {tune.holdout.flights_per_controller} flights")
+        held = holdout_rows(tune, result.best, n_devices, engine)
+    return TuneRun(tune, result, seconds, n_devices, held)
 
 
 def tuned_scenario(tune: Tune, gains: Sequence[float] | np.ndarray) -> tuple[Any, Any]:
@@ -441,17 +479,46 @@ def summary(run: TuneRun) -> str:
         f"cost: start {r.start_cost:.6g} -> tuned {r.best_cost:.6g}"
         + (f" ({100 * (1 - r.best_cost / r.start_cost):.1f}% lower)" if r.start_cost > 0 else ""),
         f"tuning effort: {run.flights_used} flights in {r.generations} generation(s) "
-        f"(budget {t.budget}; stopped: {r.stop}), {run.seconds:.1f} s on {run.n_devices} device(s)",
+        f"(budget {t.budget}; stopped: {r.stop}), {run.seconds:.1f} s on {run.n_devices} device(s); "
+        f"90% of the improvement after {run.effort(0.9)} flights, 99% after {run.effort(0.99)}",
         "",
         f"{'gain':<24}{'start':>14}{'tuned':>14}{'bounds':>28}",
     ]
     for path, x0, x1, lo, hi in zip(t.gains, t.start, r.best, t.lo, t.hi):
         lines.append(f"{path:<24}{x0:>14.6g}{x1:>14.6g}{f'[{lo:.4g}, {hi:.4g}]':>28}")
+    if run.holdout is not None:
+        h = holdout_summary(run.holdout)
+        lines += [
+            "",
+            f"held-out flights ({h['flights']} per gain set, other noise): cost start {h['start_cost']:.6g} "
+            f"-> tuned {h['tuned_cost']:.6g}; unstable {h['start_unstable']} -> {h['tuned_unstable']}",
+        ]
     return "\n".join(lines)
 
 
-def write_outputs(run: TuneRun, out: str | Path, versions: dict[str, str]) -> list[Path]:
-    """``tuned.toml``, ``history.parquet``, ``manifest.json`` and ``convergence.png`` in ``out``."""
+def holdout_summary(rows: pd.DataFrame) -> dict[str, Any]:
+    """Mean cost and metrics of the start and tuned gains on the held-out flights."""
+    out: dict[str, Any] = {}
+    for which in ("start", "tuned"):
+        part = cast(pd.DataFrame, rows[rows["gains"].to_numpy() == which])
+        out["flights"] = len(part)
+        out[f"{which}_cost"] = float(np.mean(part["cost"].to_numpy(dtype=np.float64)))
+        out[f"{which}_unstable"] = int(np.sum(part["status"].to_numpy() == "unstable"))
+        for d in ("z", "phi", "theta", "psi"):
+            out[f"{which}_rms_{d}"] = float(np.mean(part[f"rms_{d}"].to_numpy(dtype=np.float64)))
+    return out
+
+
+def write_outputs(
+    run: TuneRun,
+    out: str | Path,
+    versions: dict[str, str],
+    source: str | Path | None = None,
+    device: str | None = None,
+) -> list[Path]:
+    """``tuned.toml``, ``history.parquet``, ``manifest.json``, ``convergence.png`` in ``out``; with
+    held-out flights ``holdout.parquet``; with ``source`` (the config file) its copy ``tune.toml``.
+    ``device``: the engine's description (default: the local devices)."""
     from mfsmc_jax.engine import results
     from mfsmc_jax.plotting.tune import convergence_figure
 
@@ -468,6 +535,14 @@ def write_outputs(run: TuneRun, out: str | Path, versions: dict[str, str]) -> li
     toml_path = folder / "tuned.toml"
     results.write_atomic(toml_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     results.write_table(folder / "history.parquet", r.history)
+    written = [toml_path, folder / "history.parquet"]
+    if source is not None:  # the config as given, comments included (a report reads its role)
+        config_text = Path(source).read_text(encoding="utf-8")
+        results.write_atomic(folder / "tune.toml", lambda tmp: tmp.write_text(config_text, encoding="utf-8"))
+        written.append(folder / "tune.toml")
+    if run.holdout is not None:
+        results.write_table(folder / "holdout.parquet", run.holdout)
+        written.append(folder / "holdout.parquet")
     manifest = {
         "config": t.raw,
         "controller": t.controller,
@@ -487,11 +562,27 @@ def write_outputs(run: TuneRun, out: str | Path, versions: dict[str, str]) -> li
             for p, x0, x1, lo, hi in zip(t.gains, t.start, r.best, t.lo, t.hi)
         },
         "cost_weights": dict(t.cost),
+        "effort": {"90": run.effort(0.9), "99": run.effort(0.99)},
+        "holdout": (
+            None
+            if t.holdout is None
+            else {
+                "seeds": t.holdout.seeds,
+                "seed": t.holdout.seed,
+                **(holdout_summary(run.holdout) if run.holdout is not None else {}),
+            }
+        ),
+        "source": str(source) if source is not None else None,
+        "config_hash": t.sweep.digest(),
         "seconds": round(run.seconds, 3),
+        "seconds_this_run": round(run.seconds, 3),
         "n_devices": run.n_devices,
+        "device": device or f"{run.n_devices} local device(s)",
+        "package_version": versions.get("mfsmc_jax"),
+        "jax_version": versions.get("jax"),
         "versions": versions,
     }
     results.write_json(folder / "manifest.json", results.json_safe(manifest))
     fig = convergence_figure(r.history, t.gains, t.lo, t.hi, title=f"{t.controller}: {folder.name}")
     fig.savefig(folder / "convergence.png", dpi=110)
-    return [toml_path, folder / "history.parquet", folder / "manifest.json", folder / "convergence.png"]
+    return [*written, folder / "manifest.json", folder / "convergence.png"]

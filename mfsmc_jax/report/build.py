@@ -60,7 +60,7 @@ def build_report(
     dirs: Sequence[str | Path],
     out: str | Path | None = None,
     figure_dir: str | Path | None = None,
-    sweep_dirs: Sequence[str | Path] = ("sweeps/paper",),
+    sweep_dirs: Sequence[str | Path] = ("sweeps/paper", "sweeps/paper/tune"),
 ) -> Report:
     """Read the results folders and build the report (writes figures when ``figure_dir``)."""
     runs = load_runs(dirs)

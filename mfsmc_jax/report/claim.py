@@ -73,11 +73,13 @@ class ClaimResult:
 
     @property
     def shown_verdict(self) -> str:
-        """The verdict, marked when some of the claim's sweeps were not given: it then rests on
-        part of its inputs only (a check without data is left out, which can flip the verdict)."""
-        if not self.missing or self.verdict == NOT_EVALUATED:
+        """The verdict, marked when some of the sweeps its checks read were not given: it then
+        rests on part of its inputs only (a check without data is left out, which can flip the
+        verdict). Folders no check reads (``Role.verdict`` False) do not mark it."""
+        lacking = [r for r in self.missing if getattr(r, "verdict", True)]
+        if not lacking or self.verdict == NOT_EVALUATED:
             return self.verdict
-        return f"{self.verdict} (partial inputs: {len(self.missing)} of its sweeps missing)"
+        return f"{self.verdict} (partial inputs: {len(lacking)} of its sweeps missing)"
 
 
 def missing(claim: Claim, role: str) -> ClaimResult:

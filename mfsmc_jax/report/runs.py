@@ -9,8 +9,15 @@ explanation test of it). The role is read, in this order, from
 
 1. a comment line ``# paper-claim: ROLE`` in ``DIR/sweep.toml``, the copy of the sweep config
    that ``mfsmc-jax sweep`` stores with its results (comments are not part of the sweep schema,
-   so the line does not change the config or its hash, and it travels with the folder);
+   so the line does not change the config or its hash, and it travels with the folder), or in
+   ``DIR/tune.toml``, the copy ``mfsmc-jax tune`` stores; a tune config serves every law, so its
+   role is the marker plus ``-<controller>`` of the run (``pid_vs_mfsmc:tune`` tuned for ``pid``
+   plays ``pid_vs_mfsmc:tune-pid``);
 2. the folder's name, with the colon written as a dash (``out/paper/pid_offset-trajectory``).
+
+A *tune* role (``Role.kind``) reads a ``mfsmc-jax tune --out DIR`` folder instead of a sweep's:
+its table is the held-out flights (``holdout.parquet``: the starting and the tuned gains, column
+``gains``), its ``history`` the search's.
 
 The role then states what the folder must contain (controllers, grid axes, static settings such
 as ``feedback = "true"``, a hover or a manoeuvring trajectory); a folder that does not is an
@@ -24,6 +31,7 @@ The stability classes of the flights are recomputed on reading (:func:`load_run`
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 import shlex
 from collections.abc import Iterable, Mapping, Sequence
@@ -50,6 +58,8 @@ class Role:
     settings: tuple[tuple[str, Any], ...] = ()  # SimConfig fields that must have these values
     hover: bool | None = None  # True: constant-hover trajectory required; False: manoeuvres
     one_of: tuple[str, tuple[str, ...]] | None = None  # (what, controllers): at least one of them
+    kind: str = "sweep"  # "sweep": a `mfsmc-jax sweep` folder; "tune": a `mfsmc-jax tune` folder
+    verdict: bool = True  # False: shown beside the claim, no check reads it (missing: no mark)
 
     @property
     def claim(self) -> str:
@@ -73,6 +83,7 @@ class Run:
     found_by: str  # "marker" or "folder name"
     reclassified: int = 0  # flights whose stored status differs from the classification used
     growth_changes: pd.DataFrame | None = None  # flights whose class the growth rules changed
+    history: pd.DataFrame | None = None  # a tune run's search history (history.parquet)
 
     def value(self, path: str) -> np.ndarray:
         """Per-row value of a parameter: its column if it is a sweep axis, else the base value."""
@@ -116,13 +127,19 @@ def identify(path: Path, roles: Mapping[str, Role] | None = None) -> tuple[Role,
     """The role of a results folder: its ``# paper-claim:`` line, else its name. ``roles``: the
     roles to recognise (default: every claim's, :data:`mfsmc_jax.report.claims.ROLES`)."""
     roles = _roles(roles)
-    toml = path / "sweep.toml"
-    if toml.is_file():
+    for toml in (path / "sweep.toml", path / "tune.toml"):
+        if not toml.is_file():
+            continue
         found = MARKER.findall(toml.read_text(encoding="utf-8"))
         if len(set(found)) > 1:
             raise ConfigError(f"{toml}: several '# paper-claim:' lines ({', '.join(found)})")
         if found:
             name = found[0]
+            if toml.name == "tune.toml" and (path / "manifest.json").is_file():
+                controller = json.loads((path / "manifest.json").read_text(encoding="utf-8")).get(
+                    "controller"
+                )
+                name = f"{name}-{controller}"
             if name not in roles:
                 raise ConfigError(
                     f"{toml}: '# paper-claim: {name}': unknown role; allowed: " + ", ".join(roles)
@@ -138,18 +155,26 @@ def identify(path: Path, roles: Mapping[str, Role] | None = None) -> tuple[Role,
 
 
 def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
-    """Read, identify and check one results folder."""
+    """Read, identify and check one results folder (a sweep's, or a tune's for a tune role)."""
     from mfsmc_jax.analysis.stability import classify_causes
     from mfsmc_jax.engine import results
     from mfsmc_jax.engine.sweep import sweep_from_manifest
 
     path = Path(text)
+    if (path / "history.parquet").is_file() and (path / "manifest.json").is_file():
+        role, found_by = identify(path, roles)
+        if role.kind == "tune":
+            return _load_tune_run(path, str(text), role, found_by)
     if not (path / "results.parquet").is_file() or not (path / "manifest.json").is_file():
         raise ConfigError(
             f"{text}: no results.parquet and manifest.json there; allowed: a folder "
             "written by `mfsmc-jax sweep --out DIR` (after the sweep has finished)"
         )
     role, found_by = identify(path, roles)
+    if role.kind != "sweep":
+        raise ConfigError(
+            f"{text}: found by its {found_by} to be '{role.name}', a `mfsmc-jax tune` folder; it is not one"
+        )
     manifest = results.load_manifest(path)
     sweep = sweep_from_manifest(manifest)
     table = results.load_results(path)
@@ -201,6 +226,53 @@ def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
     )
 
 
+def _load_tune_run(path: Path, text: str, role: Role, found_by: str) -> Run:
+    """A tune folder: its held-out flights as the table, the held-out sweep as the sweep."""
+    from mfsmc_jax.analysis.stability import classify_causes
+    from mfsmc_jax.config import tune as tcfg
+    from mfsmc_jax.engine import results
+
+    manifest = results.load_manifest(path)
+    holdout = path / "holdout.parquet"
+    if not holdout.is_file():
+        raise ConfigError(
+            f"{text}: found by its {found_by} to be '{role.name}' ({role.purpose}), but it has no "
+            "holdout.parquet; allowed: a tune run with held-out flights (tune.holdout_seeds > 0)"
+        )
+    law = str(manifest.get("controller"))
+    problems = (
+        [f"controller {law!r} (needs one of {', '.join(role.controllers)})"]
+        if law not in role.controllers
+        else []
+    )
+    if not manifest.get("finished", False):
+        problems.append("the search was interrupted")
+    if problems:
+        raise ConfigError(
+            f"{text}: found by its {found_by} to be '{role.name}' ({role.purpose}), but: {'; '.join(problems)}"
+        )
+    tune = tcfg.tune_from_table(manifest["config"], law, int(manifest["budget"]), int(manifest["seed"]))
+    assert tune.holdout is not None
+    table = pd.read_parquet(holdout)
+    stored = table["status"].astype(str).to_numpy()
+    status, cause = classify_causes(table, tune.holdout.classify)
+    table = table.assign(status=status.astype(str).to_numpy(), cause=cause.astype(str).to_numpy())
+    changed = int((stored != table["status"].to_numpy()).sum())
+    history = pd.read_parquet(path / "history.parquet")
+    return Run(
+        role,
+        path,
+        text,
+        table,
+        manifest,
+        tune.holdout,
+        found_by,
+        changed,
+        growth_changes(table, tune.holdout.classify),
+        history,
+    )
+
+
 def growth_changes(table: pd.DataFrame, classify) -> pd.DataFrame:
     """Flights whose class differs between the oscillation-only rules (divergence, oscillation
     index: the classes before growth and drift were measured) and the current ones, counted by
@@ -231,7 +303,7 @@ def load_runs(dirs: Iterable[str | Path], roles: Mapping[str, Role] | None = Non
 def sweep_command(run: Run, sweep_dirs: Sequence[Path]) -> str:
     """The shell command that regenerates a run: its config is looked up, by content, among the
     ``*.toml`` files of ``sweep_dirs`` (else named CONFIG.toml, with a note where it is stored)."""
-    stored = run.path / "sweep.toml"
+    stored = run.path / ("tune.toml" if run.role.kind == "tune" else "sweep.toml")
     source = None
     if stored.is_file():
         text = stored.read_text(encoding="utf-8")
@@ -242,9 +314,14 @@ def sweep_command(run: Run, sweep_dirs: Sequence[Path]) -> str:
                     break
             if source:
                 break
-    cmd = ["mfsmc-jax", "sweep", source or "CONFIG.toml", "--out", run.label, "--quiet"]
+    if run.role.kind == "tune":
+        m = run.manifest
+        cmd = ["mfsmc-jax", "tune", source or "CONFIG.toml", "--controller", str(m.get("controller"))]
+        cmd += ["--out", run.label, "--budget", str(m.get("budget")), "--seed", str(m.get("seed")), "--quiet"]
+    else:
+        cmd = ["mfsmc-jax", "sweep", source or "CONFIG.toml", "--out", run.label, "--quiet"]
     sets = list(run.manifest.get("overrides", []))
     if sets:
         cmd += ["--set", *sets]
     line = " ".join(shlex.quote(c) for c in cmd)
-    return line if source else line + f"   # CONFIG.toml: the config stored in {run.label}/sweep.toml"
+    return line if source else line + f"   # CONFIG.toml: the config stored in {run.label}/{stored.name}"

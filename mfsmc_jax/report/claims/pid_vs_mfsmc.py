@@ -1,11 +1,21 @@
-"""Claim (f): MFSMC can approach or exceed PID, in RMS tracking errors.
+"""Claim (f): MFSMC can approach or exceed PID, in RMS tracking errors, without the tuning.
 
 Reading: under the paper's conditions (role ``pid_vs_mfsmc``, every law on the same noise), the
 mean RMS true tracking error of each MFSMC law is at most :data:`APPROACH_RATIO` times PID's (the
 upper bound of the 95% paired bootstrap interval of the ratio of means, over the flight ids where
 neither law diverged) in every controlled DOF, and the law diverges in at most
-:data:`DIVERGED_MAX` of its flights. The same section's hardware observation (MFSMC better in
+:data:`DIVERGED_MAX` of its flights. The PID is the package default (loop-shaped on the loop it
+closes, ``controllers.pid_design``). The same section's hardware observation (MFSMC better in
 altitude, PID better in roll and pitch) is shown for comparison, not in the verdict.
+
+Not in the verdict, shown where their folders are given:
+
+* ``pid_vs_mfsmc:pole_placement``: the first release's pole-placement PID on the same flights
+  (a second PID row and its ratios), and which of the ratio conclusions change between the two
+  PIDs;
+* ``pid_vs_mfsmc:tune-<law>``: each law tuned by ``mfsmc-jax tune`` with the same budget and
+  cost (``sweeps/paper/tune/pid_vs_mfsmc.toml``): the tuning effort (flights to 90% of the
+  improvement) and the starting and tuned gains' cost and RMS on held-out flights.
 
 Figure: the empirical distribution (ECDF) of each DOF's RMS error per law, from the evaluator's
 values.
@@ -46,7 +56,32 @@ CLAIM = Claim(
     f"'approach or exceed' = upper 95% bound of MFSMC/PID <= {APPROACH_RATIO:g}",
 )
 
-ROLES = (Role("pid_vs_mfsmc", "PID and both MFSMC laws, paper conditions", ("pid",), (), ESTIMATED),)
+POLE_PLACEMENT = "pid (pole placement)"  # the second PID row's label
+TUNED_LAWS = ("pid", "mfsmc_input", "mfsmc_state")
+
+ROLES = (
+    Role("pid_vs_mfsmc", "PID and both MFSMC laws, paper conditions", ("pid",), (), ESTIMATED),
+    Role(
+        "pid_vs_mfsmc:pole_placement",
+        "the first release's pole-placement PID on the same flights",
+        ("pid",),
+        (),
+        ESTIMATED,
+        verdict=False,
+    ),
+    *(
+        Role(
+            f"pid_vs_mfsmc:tune-{law}",
+            f"{law} tuned by CMA-ES on the paper's conditions (tuning effort, held-out flights)",
+            (law,),
+            (),
+            ESTIMATED,
+            kind="tune",
+            verdict=False,
+        )
+        for law in TUNED_LAWS
+    ),
+)
 
 
 def evaluate(runs: dict[str, Run]) -> ClaimResult:
@@ -56,14 +91,17 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         return missing(claim, "pid_vs_mfsmc")
     s, x = Section(), Section()
     laws = run.laws()
+    pp_run, pp_note = _pole_placement(runs, run)
+    tables = {law: run.law(law) for law in laws}
+    if pp_run is not None:
+        tables[POLE_PLACEMENT] = pp_run.law("pid")
     s.text(
         f"Data: {sources([run])}; the paper's conditions, every law on the same noise (flight "
         f"ids). RMS of the true tracking errors over the whole flight; the flights that did not "
         f"diverge."
     )
     rows, rms = [], {}
-    for law in laws:
-        t = run.law(law)
+    for law, t in tables.items():
         ok = not_diverged(t)
         for d in DOFS:
             v = ok[f"rms_{d}"].to_numpy()
@@ -88,9 +126,9 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         ["law", "DOF", "not diverged", "mean", "±", "median", "p5", "p95"],
         rows,
     )
-    checks, rrows, ratios = [], [], {}
-    pid = run.law("pid")
-    for law in [l for l in laws if l != "pid"]:
+    checks = []
+    mfsmc = [l for l in laws if l != "pid"]
+    for law in mfsmc:
         t = run.law(law)
         diverged = cast(pd.Series, t["diverged"]).astype(bool)
         fr = float(diverged.mean())
@@ -101,13 +139,12 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                 fr <= DIVERGED_MAX,
             )
         )
-        pr = pid.merge(t, on="flight", suffixes=("_p", "_m"))
-        pr = pr[~pr["diverged_p"].astype(bool) & ~pr["diverged_m"].astype(bool)]
+    found = _ratios(run.law("pid"), {law: run.law(law) for law in mfsmc})
+    rrows = [[law, DOF_SYMBOL[d], *_ratio_cells(found[(law, d)])] for law in mfsmc for d in DOFS]
+    ratios = {k: v[1] for k, v in found.items()}
+    for law in mfsmc:
         for d in DOFS:
-            r, lo, hi = ratio_ci(pr[f"rms_{d}_m"], pr[f"rms_{d}_p"])
-            ratios[(law, d)] = r
-            ok = bool(np.isfinite(hi) and hi <= APPROACH_RATIO) if len(pr) > 1 else None
-            rrows.append([law, DOF_SYMBOL[d], len(pr), num(r), num(lo), num(hi), mark(ok)])
+            _, r, lo, hi, ok = found[(law, d)]
             checks.append(
                 Check(
                     f"{law} RMS {DOF_SYMBOL[d]} / PID: {num(r, 3)} [{num(lo, 3)}, {num(hi, 3)}] "
@@ -122,6 +159,19 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         ["law", "DOF", "pairs", "ratio", "CI low", "CI high", "approaches or exceeds"],
         rrows,
     )
+    if pp_note:
+        s.text(pp_note)
+    if pp_run is not None:
+        old_found = _ratios(pp_run.law("pid"), {law: run.law(law) for law in mfsmc})
+        s.table(
+            "f3",
+            "the same ratios against the first release's pole-placement PID (same flights; not in "
+            "the verdict)",
+            ["law", "DOF", "pairs", "ratio", "CI low", "CI high", "approaches or exceeds"],
+            [[law, DOF_SYMBOL[d], *_ratio_cells(old_found[(law, d)])] for law in mfsmc for d in DOFS],
+        )
+        s.text(_what_changed(found, old_found, mfsmc))
+    _tuning(runs, s)
     hw = []
     for law in [l for l in laws if l != "pid"]:
         if all((law, d) in ratios for d in ("z", "phi", "theta")):
@@ -137,16 +187,147 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             "better in altitude and PID better in roll and pitch. Simulated here: " + "; ".join(hw) + "."
         )
     x.text(
-        "Caveat: the PID gains are the package's pole-placement design (params.pid_design: all "
-        "four closed-loop poles at -1/(4 τ̂) = -0.83 rad/s), not the paper's unpublished, "
-        "hand-tuned gains; a faster PID would shrink its RMS errors, so the ratios measure this "
-        "PID, not PID in general."
+        "Caveat: the PID gains are the package's loop-shaped design (controllers.pid_design: the "
+        "fastest crossover with phase margin >= 45 deg, gain margins >= 6 dB both ways and no mode "
+        "slower than 5 s on the loop the PID closes, estimator included), not the paper's "
+        "unpublished, hand-tuned gains. Margins are not RMS: the tuned rows above show how much "
+        "each law gains from tuning on these flights."
     )
     key = ", ".join(
         f"{DOF_SYMBOL[d]} {num(ratios[('mfsmc_state', d)], 2)}" for d in DOFS if ("mfsmc_state", d) in ratios
     )
     key = f"mfsmc_state/PID RMS ratio: {key}" if key else ""
-    return ClaimResult(claim, checks, s.blocks, x.blocks, [run], key, data={"laws": laws, "rms": rms})
+    used = (
+        [run]
+        + ([pp_run] if pp_run is not None else [])
+        + [runs[f"pid_vs_mfsmc:tune-{law}"] for law in TUNED_LAWS if f"pid_vs_mfsmc:tune-{law}" in runs]
+    )
+    return ClaimResult(claim, checks, s.blocks, x.blocks, used, key, data={"laws": list(tables), "rms": rms})
+
+
+def _pole_placement(runs: dict[str, Run], main: Run) -> tuple[Run | None, str]:
+    """The pole-placement run when it is given and flies the same flights as the main sweep."""
+    from mfsmc_jax.controllers.pid_design import pole_placement_pid
+
+    pp = runs.get("pid_vs_mfsmc:pole_placement")
+    if pp is None:
+        return None, ""
+    problems = []
+    if pp.sweep.params.pid != pole_placement_pid(pp.sweep.params.model):
+        problems.append('its PID gains are not the pole placement (set pid.design = "pole_placement")')
+    if (pp.sweep.seed, pp.sweep.seeds) != (main.sweep.seed, main.sweep.seeds):
+        problems.append(f"its seeds ({pp.sweep.seeds} from {pp.sweep.seed}) are not the main sweep's")
+    if problems:
+        return None, f"`{pp.label}` is not used: " + "; ".join(problems) + "."
+    return pp, (
+        f"Second PID row: `{pp.label}`, the first release's pole-placement PID on the same flights "
+        f"(same seeds and noise)."
+    )
+
+
+def _ratios(pid: pd.DataFrame, others: dict[str, pd.DataFrame]) -> dict:
+    """(law, dof) -> (pairs, ratio, lo, hi, approaches) of mean RMS law / PID over the flight ids
+    where neither diverged (95% paired bootstrap)."""
+    out = {}
+    for law, t in others.items():
+        pr = pid.merge(t, on="flight", suffixes=("_p", "_m"))
+        pr = pr[~pr["diverged_p"].astype(bool) & ~pr["diverged_m"].astype(bool)]
+        for d in DOFS:
+            r, lo, hi = ratio_ci(pr[f"rms_{d}_m"], pr[f"rms_{d}_p"])
+            ok = bool(np.isfinite(hi) and hi <= APPROACH_RATIO) if len(pr) > 1 else None
+            out[(law, d)] = (len(pr), r, lo, hi, ok)
+    return out
+
+
+def _ratio_cells(v) -> list:
+    n, r, lo, hi, ok = v
+    return [n, num(r), num(lo), num(hi), mark(ok)]
+
+
+def _what_changed(new: dict, old: dict, laws) -> str:
+    """Which (law, DOF) conclusions differ between the two PIDs: "approaches or exceeds" and
+    "better than PID" (ratio below 1)."""
+    flips = []
+    for law in laws:
+        for d in DOFS:
+            a, b = old[(law, d)], new[(law, d)]
+            if a[4] != b[4]:
+                flips.append(
+                    f"{law} {DOF_SYMBOL[d]}: approaches or exceeds PID {mark(a[4])} -> {mark(b[4])} "
+                    f"(ratio {num(a[1], 3)} -> {num(b[1], 3)})"
+                )
+            elif (a[1] < 1) != (b[1] < 1):
+                word = lambda r: "lower" if r < 1 else "higher"  # noqa: E731
+                flips.append(
+                    f"{law} {DOF_SYMBOL[d]}: RMS {word(a[1])} than PID -> {word(b[1])} "
+                    f"(ratio {num(a[1], 3)} -> {num(b[1], 3)})"
+                )
+    if not flips:
+        return "Against the pole-placement PID the same conclusions hold in every DOF (Table f3 against f2)."
+    return (
+        "What changed from the pole-placement PID (Table f3) to the loop-shaped PID (Table f2): "
+        + "; ".join(flips)
+        + "."
+    )
+
+
+def _mean(t: pd.DataFrame, column: str) -> float:
+    return float(np.mean(t[column].to_numpy(dtype=np.float64))) if len(t) else math.nan
+
+
+def _tuning(runs: dict[str, Run], s: Section) -> None:
+    """The tuning-effort table, from the tune folders given."""
+    given = [
+        (law, runs[f"pid_vs_mfsmc:tune-{law}"]) for law in TUNED_LAWS if f"pid_vs_mfsmc:tune-{law}" in runs
+    ]
+    if not given:
+        return
+    rows = []
+    budgets = set()
+    for law, r in given:
+        m = r.manifest
+        budgets.add((m.get("budget"), m.get("flights_per_candidate")))
+        h = r.table
+        start = cast(pd.DataFrame, h[h["gains"].to_numpy() == "start"])
+        tuned = cast(pd.DataFrame, h[h["gains"].to_numpy() == "tuned"])
+        rows.append(
+            [
+                law,
+                len(m.get("gains", {})),
+                m.get("flights_per_candidate"),
+                m.get("flights_used"),
+                (m.get("effort") or {}).get("90", "n/a"),
+                f"{num(m.get('start_cost', math.nan))} -> {num(m.get('best_cost', math.nan))}",
+                len(tuned),
+                f"{num(_mean(start, 'cost'))} -> {num(_mean(tuned, 'cost'))}",
+                *(f"{num(_mean(start, f'rms_{d}'), 3)} -> {num(_mean(tuned, f'rms_{d}'), 3)}" for d in DOFS),
+            ]
+        )
+    same = "the same budget and flights per candidate" if len(budgets) == 1 else "DIFFERENT budgets"
+    s.text(
+        f"Tuning effort: each law's own gains tuned by `mfsmc-jax tune` (CMA-ES, {same}, the same "
+        f"cost: weighted true RMS, saturation, chattering, instability penalties), on flights of "
+        f"the paper's conditions; then the starting and the tuned gains flown on held-out flights "
+        f"(other noise). 'flights to 90%': flights flown when the best cost had made 90% of the "
+        f"search's whole improvement."
+    )
+    s.table(
+        "f4",
+        "tuning with the same budget and cost: effort, cost on the tuning flights, and the starting "
+        "-> tuned gains on held-out flights (mean cost, mean RMS per DOF)",
+        [
+            "law",
+            "gains",
+            "flights/candidate",
+            "flights used",
+            "flights to 90%",
+            "cost (tuning)",
+            "held-out flights",
+            "cost (held out)",
+            *(f"RMS {DOF_SYMBOL[d]} [{DOF_UNIT[d]}]" for d in DOFS),
+        ],
+        rows,
+    )
 
 
 def figure(result: ClaimResult, folder: Path) -> Path | None:

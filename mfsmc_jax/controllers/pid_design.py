@@ -1,16 +1,36 @@
-"""A loop-aware PID design: gains chosen on the loop the controller actually closes.
+"""How the PID's gains are designed: on the loop the controller actually closes.
 
-:func:`mfsmc_jax.params.pid_design` (the default, kept unchanged) places four poles on
-``b / (s^2 (tau s + 1))`` and ignores everything between the plant and the PID's input. Here each
-channel is modelled *as the controller sees it* (``docs/model.md`` §1-5), from the controllers'
-nominal model (:class:`~mfsmc_jax.params.ModelParams`) plus the estimator and sensor settings, and
-the three gains are chosen for the fastest loop that meets stated frequency-domain targets.
+Two designs, selected by name (:data:`DESIGNS`; in a scenario ``pid.design = "NAME"``):
+
+* ``loop_shaped`` (the default gains, :data:`mfsmc_jax.params.DEFAULT_PID`): each channel modelled
+  *as the controller sees it* (``docs/model.md`` §1-5), from the controllers' nominal model
+  (:class:`~mfsmc_jax.params.ModelParams`) plus the estimator and sensor settings, and the three
+  gains chosen for the fastest loop that meets stated frequency-domain targets (below). Its
+  structure: the derivative's set-point weight is 1 (``PIDAxis.rate_weight``: the error is
+  differentiated, with the reference's analytic rate, as the sliding laws read it), and the
+  derivative is the filtered difference of the estimate (``PIDAxis.measured_rate = 0``).
+
+  Why not the gyro for the attitude derivatives (``measured_rate = 1``, the rate the sliding
+  laws read), measured on this design model: the complementary-filter estimate leads the true
+  roll by about 14 deg near the 4 rad/s crossover, so the same gains on the gyro lose that lead
+  (phase margin 45.0 -> 30.3 deg) and gain a lightly damped 0.05 Hz mode (time constant 14 s);
+  with the gyro no PID meets 45 deg and 6 dB with every mode faster than 7 s (the design search
+  finds none at 5.5, 6 and 7 s; at 8 s: crossover 2.8 rad/s, slowest mode 6.6 s). The option is
+  kept (``loop_shaped_design(measured_rate=...)``, a tunable weight); on the default flight the
+  unmatched combination (default gains, gyro) has roll RMS 0.021 rad against 0.070, the
+  matched 8 s design 0.038 (and pitch, yaw and final errors worse): fast tracking that the
+  margin targets do not reward, which is what ``mfsmc-jax tune`` measures.
+* ``pole_placement`` (the first release's default, kept so old results can be reproduced): four
+  poles on ``b / (s^2 (tau s + 1))``, ignoring everything between the plant and the PID's input,
+  and the derivative on the estimate only (``rate_weight = 0``); :func:`pole_placement_pid`.
+
 NumPy only (no JAX, no python-control); the independent check is ``tests/test_pid_design.py``
 against the python-control roll reference.
 
 Channel model (units SI, angles rad, moments N m, thrust N)
 -----------------------------------------------------------
-Loop cut at the controller output ``u``; ``L(s) = C(s) H(s) G(s) E(s) e^{-s d_eff}`` with:
+Loop cut at the controller output ``u``;
+``L(s) = [C_PI(s) E(s) + kd D_f(s) ((1 - w) E(s) + w R(s))] H(s) G(s) e^{-s d_eff}`` with:
 
 * ``G(s) = b / ((tau s + 1) s (s + c_p))``: nominal input gain ``b = 1/m, 1/Ix, 1/Iy, 1/Iz``
   (``model.*``), the controllers' rotor lag ``tau = model.tau`` (0.3 s), the rigid body. The
@@ -24,14 +44,18 @@ Loop cut at the controller output ``u``; ``L(s) = C(s) H(s) G(s) E(s) e^{-s d_ef
   ``E = 1``; altitude, the ultrasonic range through the low-pass ``E = 1/(alt_tau s + 1)``
   (range = altitude at level hover).
   **Structural limit:** ``E`` of roll and pitch has the zero pair ``cf s^2 + cf c s + c = 0``
-  (``-0.29 +- 0.71j`` rad/s at the defaults, time constant ``2/c`` = 3.4 s). As the loop gain
-  grows two closed-loop poles go to these zeros, so no PID on the estimate can make the true
-  roll settle faster than about ``2/c`` after the estimate has; the slow-pole bound below is set
-  above it.
-* ``C(s)``: the discrete PID of ``controllers/pid.py`` evaluated exactly at ``z = e^{j w T}``
-  (``T = 1/control_rate``): ``C = kp + ki T z^-1/(1 - z^-1) + kd (1 - z^-1)/((tau_d + T)(1 -
-  alpha z^-1))``, ``alpha = tau_d/(tau_d + T)`` (derivative on the measurement; for the loop gain
-  the sign is that of the error path).
+  (``-0.29 +- 0.71j`` rad/s at the defaults, time constant ``2/c`` = 3.4 s). With the derivative
+  on the estimate (``w = 0``) the whole controller acts through ``E``: as the loop gain grows two
+  closed-loop poles go to these zeros, so such a PID cannot make the true roll settle faster than
+  about ``2/c`` after the estimate has. The gyro path (``w = 1``) does not pass through ``E``.
+* ``R(s)``, the measured rate over the true value: the gyro measures the rate, ``R = s``; the
+  altitude's rate estimate differentiates the altitude estimate, ``R = s E``.
+* The discrete PID of ``controllers/pid.py`` evaluated exactly at ``z = e^{j w T}``
+  (``T = 1/control_rate``): ``C_PI = kp + ki T z^-1/(1 - z^-1)`` on the estimate, and the
+  derivative ``kd`` through the filter ``(1 - z^-1)/((tau_d + T)(1 - alpha z^-1))`` on the
+  estimate (weight ``1 - w``) or ``T/((tau_d + T)(1 - alpha z^-1))`` on the measured rate
+  (weight ``w``), ``alpha = tau_d/(tau_d + T)``; ``D_f`` above stands for either. The set-point
+  weight ``c`` is not in the loop.
 * ``H(s) = (1 - e^{-sT})/(sT)``: the zero-order hold of the command.
 * ``d_eff = model.delay + (T_s - T)/2``: the nominal transport delay plus the mean extra age of a
   sensor sample held at its own period ``T_s`` on the control ticks (200 Hz gyro/accelerometer/
@@ -54,6 +78,7 @@ Targets (defaults) and how they are checked
 * no slow closed-loop pole: every pole has a time constant ``-1/Re p <= max_time_constant`` [s]
   (5 s: above the 3.4 s of the estimator's zeros, far below the tens of seconds of today's
   design). Poles come from the continuous equivalent (``C`` with its exact derivative filter,
+  ``s/(tau_d s + 1)`` on either path,
   ``H e^{-s d_eff}`` as the delay ``d_eff + T/2`` through a second-order Pade), the roots of
   ``den(L) + num(L)``; the closed loop must be stable.
 
@@ -62,19 +87,58 @@ written ``kp (1 + 1/(Ti s) + Td s)`` and ``(Td w_c, Ti w_c)`` scanned on a log g
 set by ``|L(j w_c)| = 1``; the largest ``w_c`` with a feasible candidate is found by a scan from
 above and bisection, and among the feasible candidates there the one with the largest ``ki``
 (best rejection of a constant disturbance) is kept. ``tau_d`` is a fixed input (0.01 s, as
-``pid_design``).
+``pole_placement``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from mfsmc_jax.params import ModelParams, Params, PIDAxis, PIDParams, default_params, pid_design
+from mfsmc_jax.params import ModelParams, Params, PIDAxis, PIDParams, default_params
 
 CHANNELS = ("z", "phi", "theta", "psi")
+# The derivative's source (PIDAxis.measured_rate) of the loop-shaped design, per channel: the
+# difference of the estimate everywhere (module docstring: why not the gyro).
+MEASURED_RATE = {"z": 0.0, "phi": 0.0, "theta": 0.0, "psi": 0.0}
+
+
+def pole_placement_pid(model: ModelParams = ModelParams(), tau_d: float = 0.01) -> PIDParams:
+    """The first release's gains: pole placement on the controllers' nominal linear model.
+
+    Each channel is modelled as ``b / (s^2 (tau s + 1))`` (double integrator behind the assumed
+    first-order actuator, ``b = 1/m, 1/Ix, 1/Iy, 1/Iz``). With ``u = kp e + ki/s e + kd s e`` the
+    closed loop has the characteristic polynomial ``tau s^4 + s^3 + b kd s^2 + b kp s + b ki``;
+    its s^3 coefficient is fixed by the actuator, so the procedure puts all four poles at
+    ``-a`` with ``a = 1/(4 tau)``, the fastest repeated-pole placement the actuator allows:
+    ``kd = 6 a^2 tau / b``, ``kp = 4 a^3 tau / b``, ``ki = a^4 tau / b``. Delay, the estimator
+    and the derivative filter are neglected, and the derivative acts on the estimate only
+    (``rate_weight = 0``, ``measured_rate = 0``). On the loop with the estimator the roll and pitch phase margin is
+    about 7 degrees and the slowest mode has a time constant of about 50 s
+    (:func:`design_margins`).
+    """
+    a = 1.0 / (4.0 * model.tau)
+
+    def axis(b: float) -> PIDAxis:
+        t = model.tau
+        return PIDAxis(
+            kp=4 * a**3 * t / b,
+            ki=a**4 * t / b,
+            kd=6 * a**2 * t / b,
+            tau_d=tau_d,
+            rate_weight=0.0,
+            measured_rate=0.0,
+        )
+
+    return PIDParams(
+        z=axis(1.0 / model.mass),
+        phi=axis(1.0 / model.Ix),
+        theta=axis(1.0 / model.Iy),
+        psi=axis(1.0 / model.Iz),
+    )
 
 
 class ChannelModel(NamedTuple):
@@ -86,6 +150,8 @@ class ChannelModel(NamedTuple):
     drag: float  # 1/s, plant velocity drag rate c_p (z only)
     est_num: tuple[float, ...]  # E(s) numerator, highest power first
     est_den: tuple[float, ...]  # E(s) denominator
+    rate_num: tuple[float, ...]  # R(s) / s numerator: the measured rate over the true rate
+    rate_den: tuple[float, ...]  # R(s) / s denominator
     delay: float  # s, d_eff: nominal delay + mean sensor-hold age
     dt: float  # s, control period T
 
@@ -128,14 +194,24 @@ def channel_models(params: Params | None = None, control_rate: float = 400.0) ->
     else:  # no drag: the accelerometer angle is 0, E = cf s / (cf s + 1)
         tilt_num, tilt_den = (cf, 0.0), (cf, 1.0)
     att_hold = hold(min(s.gyro_rate, s.acc_rate))
+    alt = (1.0,), (p.estimator.alt_tau, 1.0)
+    gyro = (1.0,), (1.0,)
     return {
-        "z": ChannelModel(
-            "z", 1.0 / m.mass, m.tau, c, (1.0,), (p.estimator.alt_tau, 1.0), m.delay + hold(s.sonar_rate), T
+        "z": ChannelModel("z", 1.0 / m.mass, m.tau, c, *alt, *alt, m.delay + hold(s.sonar_rate), T),
+        "phi": ChannelModel("phi", 1.0 / m.Ix, m.tau, 0.0, tilt_num, tilt_den, *gyro, m.delay + att_hold, T),
+        "theta": ChannelModel(
+            "theta", 1.0 / m.Iy, m.tau, 0.0, tilt_num, tilt_den, *gyro, m.delay + att_hold, T
         ),
-        "phi": ChannelModel("phi", 1.0 / m.Ix, m.tau, 0.0, tilt_num, tilt_den, m.delay + att_hold, T),
-        "theta": ChannelModel("theta", 1.0 / m.Iy, m.tau, 0.0, tilt_num, tilt_den, m.delay + att_hold, T),
         "psi": ChannelModel(
-            "psi", 1.0 / m.Iz, m.tau, 0.0, (1.0,), (1.0,), m.delay + hold(min(s.gyro_rate, s.mag_rate)), T
+            "psi",
+            1.0 / m.Iz,
+            m.tau,
+            0.0,
+            (1.0,),
+            (1.0,),
+            *gyro,
+            m.delay + hold(min(s.gyro_rate, s.mag_rate)),
+            T,
         ),
     }
 
@@ -145,40 +221,59 @@ def channel_models(params: Params | None = None, control_rate: float = 400.0) ->
 
 
 def _plant_response(ch: ChannelModel, w: np.ndarray) -> np.ndarray:
-    """``H G E e^{-s d_eff}`` at ``s = j w`` (everything but the controller)."""
+    """``H G e^{-s d_eff}`` at ``s = j w`` (the path from the controller output to the true value)."""
     s = 1j * w
     hold = (1.0 - np.exp(-s * ch.dt)) / (s * ch.dt)
     G = ch.b / ((ch.tau * s + 1.0) * s * (s + ch.drag))
+    return hold * G * np.exp(-s * ch.delay)
+
+
+def _paths(ch: ChannelModel, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``E(jw)`` and ``R(jw) / (jw)`` (module docstring)."""
+    s = 1j * w
     E = np.polyval(ch.est_num, s) / np.polyval(ch.est_den, s)
-    return hold * G * E * np.exp(-s * ch.delay)
+    R = np.polyval(ch.rate_num, s) / np.polyval(ch.rate_den, s)
+    return E, R
 
 
-def _pid_response(kp, ki, kd, tau_d: float, w: np.ndarray, dt: float) -> np.ndarray:
-    """The discrete PID at ``z = e^{j w T}``; kp, ki, kd broadcast against ``w``."""
+def _pid_response(kp, ki, kd, tau_d: float, measured_rate, ch: ChannelModel, w: np.ndarray) -> np.ndarray:
+    """The discrete PID from the true value to the output, at ``z = e^{j w T}``, the estimator's
+    paths included (``[C_PI E + kd D_f ((1 - w) E + w R)]``); kp, ki, kd broadcast against ``w``."""
+    dt = ch.dt
     zi = np.exp(-1j * w * dt)
     alpha = tau_d / (tau_d + dt)
-    return kp + ki * dt * zi / (1.0 - zi) + kd * (1.0 - zi) / ((tau_d + dt) * (1.0 - alpha * zi))
+    E, R = _paths(ch, w)
+    lowpass = 1.0 / ((tau_d + dt) * (1.0 - alpha * zi))
+    d_est = (1.0 - zi) * lowpass * E  # the difference of the estimate
+    d_rate = dt * lowpass * 1j * w * R  # the measured rate, sampled
+    pi = (kp + ki * dt * zi / (1.0 - zi)) * E
+    return pi + kd * ((1.0 - measured_rate) * d_est + measured_rate * d_rate)
 
 
 def loop_response(ch: ChannelModel, axis: PIDAxis, w) -> np.ndarray:
     """``L(j w)`` of the channel with the PID ``axis``, for real ``w`` [rad/s]."""
     w = np.asarray(w, float)
-    return _pid_response(axis.kp, axis.ki, axis.kd, axis.tau_d, w, ch.dt) * _plant_response(ch, w)
+    pid = _pid_response(axis.kp, axis.ki, axis.kd, axis.tau_d, axis.measured_rate, ch, w)
+    return pid * _plant_response(ch, w)
 
 
 def closed_loop_poles(ch: ChannelModel, axis: PIDAxis) -> np.ndarray:
     """Closed-loop poles [1/s] of the continuous equivalent (module docstring)."""
-    kp, ki, kd, td = axis
+    kp, ki, kd, td, wr = axis.kp, axis.ki, axis.kd, axis.tau_d, axis.measured_rate
     d = ch.delay + ch.dt / 2.0
     pade_num = [d * d / 12.0, -d / 2.0, 1.0]
     pade_den = [d * d / 12.0, d / 2.0, 1.0]
-    c_num = np.polyadd(
-        np.polymul([kp, 0.0], [td, 1.0]), np.polyadd(np.polymul([ki], [td, 1.0]), [kd, 0.0, 0.0])
-    )
-    c_den = [td, 1.0, 0.0]
+    # L = [n1/d1 E + n2/d1 R/s] b/g_den Pade, d1 = s (td s + 1)
+    n1 = np.polyadd(np.polymul([kp, ki], [td, 1.0]), [(1.0 - wr) * kd, 0.0, 0.0])
+    n2 = [wr * kd, 0.0, 0.0]
+    d1 = [td, 1.0, 0.0]
     g_den = np.polymul(np.polymul([ch.tau, 1.0], [1.0, 0.0]), [1.0, ch.drag])
-    num = np.polymul(np.polymul(np.polymul(c_num, [ch.b]), ch.est_num), pade_num)
-    den = np.polymul(np.polymul(np.polymul(c_den, g_den), ch.est_den), pade_den)
+    ctrl = np.polyadd(
+        np.polymul(np.polymul(n1, ch.est_num), ch.rate_den),
+        np.polymul(np.polymul(n2, ch.rate_num), ch.est_den),
+    )
+    num = np.polymul(np.polymul(ctrl, [ch.b]), pade_num)
+    den = np.polymul(np.polymul(np.polymul(np.polymul(d1, ch.est_den), ch.rate_den), g_den), pade_den)
     return np.roots(np.polyadd(den, num))
 
 
@@ -253,28 +348,28 @@ _TD = np.logspace(-1.5, 1.5, 25)  # Td * w_c
 _TI = np.logspace(-0.3, 2.0, 18)  # Ti * w_c
 
 
-def _feasible(ch, wc, tau_d, pm, gm, tmax):
+def _feasible(ch, wc, tau_d, wr, pm, gm, tmax):
     """The feasible candidate with the largest ki at crossover ``wc``, or None."""
     td, ti = np.meshgrid(_TD / wc, _TI / wc, indexing="ij")
     td, ti = td.ravel(), ti.ravel()
     at = np.array([wc])
-    kp = 1.0 / np.abs(_pid_response(1.0, 1.0 / ti, td, tau_d, at, ch.dt) * _plant_response(ch, at)[0])
+    kp = 1.0 / np.abs(_pid_response(1.0, 1.0 / ti, td, tau_d, wr, ch, at) * _plant_response(ch, at)[0])
     w = _grid(ch)
-    L = _pid_response(kp[:, None], (kp / ti)[:, None], (kp * td)[:, None], tau_d, w[None, :], ch.dt)
+    L = _pid_response(kp[:, None], (kp / ti)[:, None], (kp * td)[:, None], tau_d, wr, ch, w[None, :])
     c = _crossings(L * _plant_response(ch, w)[None, :], w)
     ok = (c.pm >= math.radians(pm)) & (c.wc <= wc * 1.02) & (c.gm_up >= gm) & (c.gm_low >= gm)
     for k in sorted(np.nonzero(ok)[0], key=lambda j: -kp[j] / ti[j]):
-        axis = PIDAxis(float(kp[k]), float(kp[k] / ti[k]), float(kp[k] * td[k]), tau_d)
+        axis = PIDAxis(float(kp[k]), float(kp[k] / ti[k]), float(kp[k] * td[k]), tau_d, measured_rate=wr)
         re = np.real(closed_loop_poles(ch, axis))
         if np.all(re < 0) and np.max(-1.0 / re) <= tmax:
             return axis
     return None
 
 
-def _design_channel(ch, tau_d, pm, gm, tmax):
+def _design_channel(ch, tau_d, wr, pm, gm, tmax):
     grid = np.logspace(math.log10(30.0), -2, 36)  # rad/s, from fast to slow
     for j, wc in enumerate(grid):
-        found = _feasible(ch, wc, tau_d, pm, gm, tmax)
+        found = _feasible(ch, wc, tau_d, wr, pm, gm, tmax)
         if found is None:
             continue
         if j == 0:
@@ -282,7 +377,7 @@ def _design_channel(ch, tau_d, pm, gm, tmax):
         lo, hi = math.log(wc), math.log(grid[j - 1])
         for _ in range(9):
             mid = 0.5 * (lo + hi)
-            f = _feasible(ch, math.exp(mid), tau_d, pm, gm, tmax)
+            f = _feasible(ch, math.exp(mid), tau_d, wr, pm, gm, tmax)
             if f is None:
                 hi = mid
             else:
@@ -299,6 +394,8 @@ def loop_shaped_design(
     max_time_constant: float = 5.0,
     tau_d: float = 0.01,
     control_rate: float = 400.0,
+    rate_weight: float = 1.0,
+    measured_rate: Mapping[str, float] | None = None,
     channels: tuple[str, ...] = CHANNELS,
 ) -> Design:
     """Loop-shaped gains and their achieved margins (module docstring for the maths).
@@ -312,14 +409,21 @@ def loop_shaped_design(
         max_time_constant: bound on every closed-loop pole's time constant [s].
         tau_d: derivative filter time constant of every channel [s].
         control_rate: the PID's rate [Hz] (``SimConfig.control_rate``).
-        channels: the channels to design; the others keep :func:`~mfsmc_jax.params.pid_design`.
+        rate_weight: the derivative's set-point weight ``c`` of every designed channel (it does
+            not enter the loop, so not the margins either).
+        measured_rate: the derivative's source weight ``w`` per channel (default
+            :data:`MEASURED_RATE`: 0, the estimate's difference); channels left out take 0.
+        channels: the channels to design; the others keep :func:`pole_placement_pid`.
     """
     p = default_params() if params is None else params
     models = channel_models(p, control_rate)
-    base = pid_design(p.model, tau_d)
+    base = pole_placement_pid(p.model, tau_d)
+    source = dict(MEASURED_RATE if measured_rate is None else measured_rate)
     gains = {
         name: (
-            _design_channel(models[name], tau_d, phase_margin, gain_margin_db, max_time_constant)
+            _design_channel(
+                models[name], tau_d, source.get(name, 0.0), phase_margin, gain_margin_db, max_time_constant
+            )._replace(rate_weight=rate_weight)
             if name in channels
             else getattr(base, name)
         )
@@ -335,7 +439,22 @@ def loop_shaped_design(
 
 
 def loop_shaped_pid(params: Params | None = None, **options: Any) -> PIDParams:
-    """The gains of :func:`loop_shaped_design` (same keyword arguments): a named alternative to
-    :func:`mfsmc_jax.params.pid_design`, which stays the default. Use it as
-    ``params._replace(pid=loop_shaped_pid(params))``."""
+    """The gains of :func:`loop_shaped_design` (same keyword arguments). With the defaults on
+    ``default_params()`` these are :data:`mfsmc_jax.params.DEFAULT_PID` (a test regenerates them);
+    on another nominal model use ``params._replace(pid=loop_shaped_pid(params))``."""
     return loop_shaped_design(params, **options).pid
+
+
+DESIGNS: dict[str, Callable[[Params, float], PIDParams]] = {
+    "loop_shaped": lambda params, control_rate: loop_shaped_pid(params, control_rate=control_rate),
+    "pole_placement": lambda params, control_rate: pole_placement_pid(params.model),
+}
+"""The PID designs by name: each maps a scenario's parameters and control rate [Hz] to gains."""
+
+
+def design_pid(name: str, params: Params, control_rate: float = 400.0) -> PIDParams:
+    """The gains of design ``name`` (:data:`DESIGNS`) on ``params`` (nominal model, estimator and
+    sensor settings); a KeyError lists the designs that exist."""
+    if name not in DESIGNS:
+        raise KeyError(f"unknown PID design {name!r} (allowed: {', '.join(DESIGNS)})")
+    return DESIGNS[name](params, control_rate)

@@ -266,7 +266,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                 + ", ".join(f"{DOF_SYMBOL[a]} {num(zero[a])}" for a in ANGLES)
                 + f" rad (largest {num(lag)} rad, {num(lag / abs(pred), 2)} times the predicted "
                 f"offset)"
-                + (": tracking error of the slow PID left from the manoeuvres" if lag > abs(pred) else "")
+                + (": tracking error of the PID left from the manoeuvres" if lag > abs(pred) else "")
                 + ". The part due "
                 "to the bias (bias scale 1 minus 0, Welch 95% CI) is "
                 + ", ".join(f"{DOF_SYMBOL[a]} {num(effect[a].mean)} ± {half(effect[a])}" for a in ANGLES)
@@ -288,8 +288,8 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             "estimates come from the accelerometer, whose angles lag the true tilt by the "
             "translational-drag dynamics (plant.kt, time constant m/kt; docs/model.md §1 chose "
             "kt = 0.25 kg/s, the paper gives no drag); with a short filter τ the complementary "
-            "filter trusts that lagging signal more, and the slow PID loop through it rings or "
-            "grows. Yaw (magnetometer) has no such loop."
+            "filter trusts that lagging signal more, and a PID loop through it with little margin "
+            "rings or grows. Yaw (magnetometer) has no such loop."
         )
     dr = runs.get("pid_offset:drag")
     if dr is not None:
@@ -338,6 +338,11 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                 "The explanation holds: at every τ the offset appears exactly from some drag "
                 "coefficient on, so whether -τ·b is reached depends on the drag/accelerometer loop."
                 if upward and mixed
+                else "Every point settles to -τ·b, whatever the drag: with this PID the "
+                "drag/accelerometer loop does not decide it (with the first release's "
+                "pole-placement PID, phase margin 8 deg on that loop, the short filter τ = 0.5 s "
+                "did not settle at kt <= 0.25 kg/s)."
+                if all(g["match"] for g in dg)
                 else "The explanation is not confirmed by this sweep: the settling does not follow the drag "
                 "coefficient monotonically."
             )

@@ -284,12 +284,15 @@ def _tuning(runs: dict[str, Run], s: Section) -> None:
         return
     rows = []
     budgets = set()
+    held: dict[tuple[str, str], pd.DataFrame] = {}
     for law, r in given:
         m = r.manifest
         budgets.add((m.get("budget"), m.get("flights_per_candidate")))
         h = r.table
         start = cast(pd.DataFrame, h[h["gains"].to_numpy() == "start"])
         tuned = cast(pd.DataFrame, h[h["gains"].to_numpy() == "tuned"])
+        held[(law, "start")], held[(law, "tuned")] = start, tuned
+        unstable = [int(np.sum(t["status"].to_numpy() == "unstable")) for t in (start, tuned)]
         rows.append(
             [
                 law,
@@ -300,7 +303,9 @@ def _tuning(runs: dict[str, Run], s: Section) -> None:
                 f"{num(m.get('start_cost', math.nan))} -> {num(m.get('best_cost', math.nan))}",
                 len(tuned),
                 f"{num(_mean(start, 'cost'))} -> {num(_mean(tuned, 'cost'))}",
+                f"{unstable[0]} -> {unstable[1]}",
                 *(f"{num(_mean(start, f'rms_{d}'), 3)} -> {num(_mean(tuned, f'rms_{d}'), 3)}" for d in DOFS),
+                _margins(r) if law == "pid" else "",
             ]
         )
     same = "the same budget and flights per candidate" if len(budgets) == 1 else "DIFFERENT budgets"
@@ -324,10 +329,52 @@ def _tuning(runs: dict[str, Run], s: Section) -> None:
             "cost (tuning)",
             "held-out flights",
             "cost (held out)",
+            "unstable (held out)",
             *(f"RMS {DOF_SYMBOL[d]} [{DOF_UNIT[d]}]" for d in DOFS),
+            "PID phase margin z / φ / ψ [deg]",
         ],
         rows,
     )
+    s.text(
+        "The phase margins are those of the PID's design model (controllers.pid_design, estimator "
+        "and delays included; 'unstable' where that linear loop is): a cost of RMS on nominal "
+        "flights does not ask for margins."
+    )
+    tuned_pid, laws = held.get(("pid", "tuned")), [law for law, _ in given if law != "pid"]
+    seeds = {(r.sweep.seed, r.sweep.seeds) for _, r in given}
+    if tuned_pid is not None and laws and len(seeds) == 1:
+        parts = []
+        for law in laws:
+            base = held[(law, "start")]
+            lower = [DOF_SYMBOL[d] for d in DOFS if _mean(tuned_pid, f"rms_{d}") < _mean(base, f"rms_{d}")]
+            higher = [DOF_SYMBOL[d] for d in DOFS if DOF_SYMBOL[d] not in lower]
+            parts.append(
+                f"against {law} at its default gains, the tuned PID has lower RMS in "
+                f"{', '.join(lower) or 'no DOF'} and higher in {', '.join(higher) or 'no DOF'}"
+            )
+        s.text(
+            "On the held-out flights (the same flights for every law: same seeds and noise): "
+            + "; ".join(parts)
+            + "."
+        )
+
+
+def _margins(run: Run) -> str:
+    """Phase margins z / phi / psi of the PID's starting and tuned gains on its design model."""
+    from mfsmc_jax.controllers.pid_design import design_margins
+    from mfsmc_jax.params import replace_path
+
+    params = run.sweep.params
+    out = []
+    for which in ("start", "tuned"):
+        p = params
+        for path, g in (run.manifest.get("gains") or {}).items():
+            p = replace_path(p, path, float(g[which]))
+        m = design_margins(p, control_rate=run.sweep.config.control_rate)
+        out.append(
+            " / ".join(num(m[d].phase_margin, 2) if m[d].stable else "unstable" for d in ("z", "phi", "psi"))
+        )
+    return " -> ".join(out)
 
 
 def figure(result: ClaimResult, folder: Path) -> Path | None:

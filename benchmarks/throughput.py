@@ -1,6 +1,6 @@
 """Closed-loop throughput: JAX (lax.scan + vmap, sharded over CPU cores) against a NumPy loop.
 
-    python benchmarks/throughput.py [--controller pid] [--duration 2] [--batches 1 256 4096 16384]
+    python benchmarks/throughput.py [--controller pid] [--duration 2] [--batches 1 256 4096 16384 65536]
                                     [--numpy-batch 4096] [--numpy-duration 0.5] [--devices N]
                                     [--max-delays 0.02 0.5] [--delay-controller mfsmc_state]
 
@@ -11,6 +11,11 @@ the same flights with the vectorised NumPy implementation of the same loop
 ratio from the same run. The JAX flights draw their noise inside the loop, and so does the NumPy
 baseline of the ratio (``numpy.random.Generator.standard_normal`` each tick, as a hand-written
 loop would); the NumPy loop fed precomputed noise is timed too, for reference.
+
+Batches wider than ``parallel.sub_batch`` flights per device run as several calls of one kernel
+of that size (the flights' state then fits the L2 cache); the line ``throughput <largest> /
+4096`` is the cliff check (goal: >= 1). The XLA cost analysis of one vmapped control tick (1024
+flights, per flight-tick: flops, transcendentals, bytes accessed) is printed for the law.
 
 Delay-line cost: the same flight of ``--delay-controller`` (a law with a delay line of its own
 in the actuator model) at batch ``--numpy-batch`` is compiled and run with each ``--max-delays``
@@ -26,11 +31,35 @@ import os
 import time
 
 
+def tick_cost(base, cfg, batch: int = 1024) -> dict:
+    """XLA's cost analysis of one control tick vmapped over ``batch`` flights, per flight."""
+    import jax
+    import numpy as np
+
+    from mfsmc_jax.flight.closed_loop import initial_carry, make_tick
+
+    params = jax.tree.map(lambda x: np.full((batch,), x, np.float32), base)
+    keys = jax.vmap(jax.random.key)(np.arange(batch))
+    carry = jax.vmap(lambda p: initial_carry(p, cfg))(params)
+
+    def ticks(p, c, key):
+        return make_tick(p, key, cfg)(c, 7)[0]
+
+    compiled = jax.jit(jax.vmap(ticks)).lower(params, carry, keys).compile()
+    analysis = compiled.cost_analysis()
+    if isinstance(analysis, list):
+        analysis = analysis[0]
+    return {
+        k: float(analysis.get(k, float("nan"))) / batch
+        for k in ("flops", "transcendentals", "bytes accessed")
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--controller", default="pid")
     ap.add_argument("--duration", type=float, default=2.0)
-    ap.add_argument("--batches", type=int, nargs="+", default=[1, 256, 4096, 16384])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 256, 4096, 16384, 65536])
     ap.add_argument("--numpy-batch", type=int, default=4096)
     ap.add_argument("--numpy-duration", type=float, default=0.5)
     ap.add_argument("--devices", type=int, default=os.cpu_count())
@@ -73,6 +102,18 @@ def main() -> None:
         run = min(runs)
         best[b] = b * cfg.n_ticks / run
         print(f"{b:>7} {devices:>7} {first - run:>11.2f} {run:>9.3f} {best[b]:>12,.0f}")
+
+    from mfsmc_jax.engine.parallel import sub_batch
+
+    one = jax.tree.map(lambda x: np.full((1,), x, np.float32), base)
+    print(f"sub-batch: {sub_batch(one, cfg)} flights per device per kernel call")
+    if 4096 in best:
+        print(f"throughput {max(args.batches)} / 4096: {best[max(args.batches)] / best[4096]:.2f}")
+    cost = tick_cost(base, cfg)
+    print(
+        f"XLA cost of one vmapped tick, per flight-tick: {cost['flops']:,.0f} flop, "
+        f"{cost['transcendentals']:,.0f} transcendentals, {cost['bytes accessed']:,.0f} bytes accessed"
+    )
 
     nb = args.numpy_batch
     ncfg = mj.SimConfig(controller="pid", duration=args.numpy_duration)

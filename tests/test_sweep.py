@@ -82,6 +82,46 @@ def test_same_table_for_other_chunk_size(small, reference_run, tmp_path):
     pd.testing.assert_frame_equal(reference_run, other)
 
 
+def test_same_table_when_a_batch_runs_as_several_kernel_calls(small, reference_run, tmp_path, monkeypatch):
+    """A chunk wider than parallel.sub_batch runs as several calls of one smaller kernel (the
+    last padded): 6 flights per law in one chunk, calls of 5 -> 5 + 1 (padded to 5)."""
+    from mfsmc_jax.engine import parallel
+
+    sw, _ = small
+    monkeypatch.setattr(parallel, "sub_batch", lambda params, config: 5)
+    calls = []
+    compiled = parallel._COMPILED
+
+    class Counting(dict):
+        def __getitem__(self, key):
+            calls.append(key[2])
+            return compiled[key]
+
+        def __contains__(self, key):
+            return key in compiled
+
+        def __setitem__(self, key, value):
+            compiled[key] = value
+
+    monkeypatch.setattr(parallel, "_COMPILED", Counting())
+    other = sweep.run_sweep(sw, tmp_path / "split", chunk_size=12, progress=False)
+    pd.testing.assert_frame_equal(reference_run, other)
+    assert calls == [5, 5] * 2  # two calls of the 5-flight kernel per law
+
+
+def test_sub_batch_fits_the_cache():
+    from mfsmc_jax import default_params
+    from mfsmc_jax.engine import parallel
+    from mfsmc_jax.params import SimConfig
+
+    p = default_params()
+    n = parallel.sub_batch(p, SimConfig())
+    nbytes = parallel.flight_bytes(p, SimConfig())
+    assert 1000 < nbytes < 2000  # the pid flight's carry and parameters, float32
+    assert n & (n - 1) == 0 and 512 <= n <= 16384
+    assert n == 512 or n * nbytes <= parallel.cache_bytes() < 2 * n * nbytes
+
+
 def test_interrupted_then_resumed_equals_uninterrupted(small, reference_run, tmp_path):
     sw, _ = small
     out = tmp_path / "resumed"

@@ -14,13 +14,14 @@ from __future__ import annotations
 import functools
 import os
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from mfsmc_jax.flight.closed_loop import simulate
+from mfsmc_jax.flight.closed_loop import initial_carry, simulate
 from mfsmc_jax.params import Params, SimConfig
 
 # XLA compiles a batch of one flight per device to other code (its size-1 axis is squeezed away)
@@ -71,29 +72,83 @@ def flight_kernel(config: SimConfig, n_devices: int):
     )
 
 
+def cache_bytes() -> int:
+    """The per-core L2 cache of this machine [bytes] (Linux sysfs; 1 MiB where it cannot be read)."""
+    try:
+        for index in sorted(Path("/sys/devices/system/cpu/cpu0/cache").glob("index*")):
+            if (index / "level").read_text().strip() == "2":
+                text = (index / "size").read_text().strip().upper()
+                scale = {"K": 1024, "M": 1024 * 1024}.get(text[-1], 1)
+                return int(text.rstrip("KM")) * scale
+    except (OSError, ValueError):
+        pass
+    return 1024 * 1024
+
+
+def flight_bytes(params: Params, config: SimConfig) -> int:
+    """Bytes of one flight's state that every tick reads and writes: its scan carry and its
+    parameters (float32 leaves)."""
+    one = jax.tree.map(lambda x: np.asarray(x)[0] if np.ndim(x) else np.asarray(x), params)
+    carry = jax.eval_shape(lambda p: initial_carry(p, config), one)
+    leaves = jax.tree.leaves(carry) + jax.tree.leaves(one)
+    return sum(4 * max(1, int(np.prod(np.shape(x)))) for x in leaves)
+
+
+@functools.cache
+def _sub_batch(config: SimConfig, nbytes: int) -> int:
+    """Flights per device per kernel call: the largest power of two whose flights' state fits the
+    L2 cache, between 512 and 16384 (CPU); no limit on other platforms.
+
+    Measured (pid, 1 s flights, 2 devices, per-device sub-batch against the whole batch; M ticks/s
+    at 4096 / 16384 / 65536 flights): 256: 1.5 / 2.3 / 2.6 (calls too small), 512: 3.8 / 3.8 / 3.4,
+    1024: 4.1-4.6 / 4.3-4.5 / 3.5-4.1, 2048: 4.3 / 4.3-4.4 / 3.6-3.9, whole: 4.4 / 4.2 / 3.0; the
+    rule gives 1024 there (1.2 kB of state per flight, 2 MiB of L2)."""
+    if jax.default_backend() != "cpu":
+        return 1 << 30
+    n = max(1, cache_bytes() // max(nbytes, 1))
+    return int(min(16384, max(512, 1 << (n.bit_length() - 1))))
+
+
+def sub_batch(params: Params, config: SimConfig) -> int:
+    """Flights per device in one kernel call of :func:`run_batch` (:func:`_sub_batch`)."""
+    return _sub_batch(config, flight_bytes(params, config))
+
+
 def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n_devices: int = 1):
     """Metrics (NumPy arrays, one entry per flight) of a batch, sharded over ``n_devices``.
 
     The batch is padded to a multiple of ``n_devices``, and to at least ``MIN_PER_DEVICE`` flights
     per device, with copies of its last flight; the padding is dropped again, so any batch size
-    works.
+    works. A batch larger than :func:`sub_batch` flights per device runs as several calls of one
+    kernel of that size (the last one padded): the flights' state then stays in the cache, where
+    one wide call would stream it through memory every tick. A flight's metrics do not depend on
+    the batch it is in, so neither do the results.
     """
     ids = np.asarray(flight_ids, dtype=np.int32)
     n = ids.shape[0]
-    pad = max(n, MIN_PER_DEVICE * n_devices) - n
-    pad += (-(n + pad)) % n_devices
-    if pad:
-        ids = np.concatenate([ids, np.repeat(ids[-1:], pad)])
-        params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad)]), params)
-    args = (params, jnp.asarray(ids), jnp.asarray(master_seed, dtype=jnp.uint32))
+    per_call = sub_batch(params, config) * n_devices
+    size = n if n <= per_call else per_call
+    pad = max(size, MIN_PER_DEVICE * n_devices) - size
+    pad += (-(size + pad)) % n_devices
+    size += pad
+    total = -(-n // size) * size
+    if total > n:  # copies of the last flight
+        ids = np.concatenate([ids, np.repeat(ids[-1:], total - n)])
+        params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], total - n)]), params)
+    seed = jnp.asarray(master_seed, dtype=jnp.uint32)
     # The tree's structure is part of the key: trajectories with other numbers of steps, ramps or
     # sines are other programs under one SimConfig.
-    key = (config, n_devices, ids.shape[0], jax.tree.structure(params))
-    if key not in _COMPILED:  # compiled ahead of time, so that the compile can be timed apart
-        started = time.perf_counter()
-        _COMPILED[key] = flight_kernel(config, n_devices).lower(*args).compile()
-        COMPILE_SECONDS[key] = time.perf_counter() - started
-    out = _COMPILED[key](*args)
+    key = (config, n_devices, size, jax.tree.structure(params))
+    outs = []
+    for a in range(0, total, size):
+        part = jax.tree.map(lambda x, a=a: x[a : a + size], params)
+        args = (part, jnp.asarray(ids[a : a + size]), seed)
+        if key not in _COMPILED:  # compiled ahead of time, so that the compile can be timed apart
+            started = time.perf_counter()
+            _COMPILED[key] = flight_kernel(config, n_devices).lower(*args).compile()
+            COMPILE_SECONDS[key] = time.perf_counter() - started
+        outs.append(_COMPILED[key](*args))  # dispatched asynchronously: the calls queue up
+    out = outs[0] if len(outs) == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *outs)
     return jax.tree.map(lambda x: np.asarray(x)[:n], out)
 
 
@@ -104,4 +159,9 @@ def compile_seconds(config: SimConfig, n_devices: int, batch: int) -> float | No
     padded = max(batch, MIN_PER_DEVICE * n_devices)
     padded += (-padded) % n_devices
     times = [t for k, t in COMPILE_SECONDS.items() if k[:3] == (config, n_devices, padded)]
+    if not times:  # a batch split into calls of a smaller kernel (sub_batch)
+        smaller = [
+            (k[2], t) for k, t in COMPILE_SECONDS.items() if k[:2] == (config, n_devices) and k[2] < padded
+        ]
+        times = [t for _, t in sorted(smaller, key=lambda kt: kt[0])]
     return times[-1] if times else None

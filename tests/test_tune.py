@@ -258,6 +258,20 @@ def test_ctrl_c_keeps_the_history_of_the_finished_generations(tmp_path, after, k
     assert on_disk["flights"].iloc[-1] == kept * t.flights_per_generation
 
 
+def test_ctrl_c_during_the_held_out_flights_keeps_the_search(tmp_path, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(eng, "holdout_rows", interrupted)
+    t = small_tune(*HOLDOUT)
+    r = eng.run(t, tmp_path, evaluate=Interrupting(0, False))  # never interrupts the search
+    assert r.holdout is None and r.result.interrupted and r.result.generations == t.generations
+    written = eng.write_outputs(r, tmp_path, {"mfsmc_jax": "test", "jax": "test"})
+    assert not (tmp_path / "holdout.parquet").exists() and tmp_path / "tuned.toml" in written
+    m = json.loads((tmp_path / "manifest.json").read_text())
+    assert m["finished"] is False and m["holdout"] == {"seeds": 2, "seed": 1}
+
+
 def test_cli_ctrl_c_writes_what_it_kept_and_says_how_to_restart(tmp_path, monkeypatch, capsys):
     from mfsmc_jax.engine import parallel
 

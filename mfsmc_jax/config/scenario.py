@@ -24,10 +24,10 @@ PID gains are not redesigned when ``[model]`` changes, unless the scenario names
     design = "pole_placement"      # or "loop_shaped" (controllers.pid_design.DESIGNS)
 
 which computes the gains on the scenario's final nominal model, estimator, sensors and control
-rate; gains written explicitly (``[pid.phi] kp = ...``) replace the designed ones, in any order. Overrides are ``key=value`` strings with
-dotted keys (``delay.input=0.005``, ``duration=5``, ``controller=pid``,
-``trajectory.z.steps.0.amp=0.3``); the value is read as a TOML value, and a bare word that is not
-one is taken as a string.
+rate; gains written explicitly (``[pid.phi] kp = ...``) replace the designed ones, in any order.
+Overrides are ``key=value`` strings with dotted keys (``delay.input=0.005``, ``duration=5``,
+``controller=pid``, ``trajectory.z.steps.0.amp=0.3``, ``pid.design=pole_placement``); the value
+is read as a TOML value, and a bare word that is not one is taken as a string.
 
 Every mistake raises :class:`ConfigError` before anything compiles, with a message that names the
 key, the value and what is allowed. :func:`validate_value` checks one ``(path, value)`` pair and

@@ -445,7 +445,12 @@ def run(
     if tune.holdout is not None and not result.interrupted and result.generations:
         if log is not None:
             log(f"held-out flights: start and tuned gains on {tune.holdout.flights_per_controller} flights")
-        held = holdout_rows(tune, result.best, n_devices, engine)
+        try:
+            held = holdout_rows(tune, result.best, n_devices, engine)
+        except KeyboardInterrupt:  # the search is done: keep it, without the held-out flights
+            if log is not None:
+                log("interrupted during the held-out flights: they are left out")
+            result = dataclasses.replace(result, interrupted=True)
     return TuneRun(tune, result, seconds, n_devices, held)
 
 

@@ -1006,10 +1006,12 @@ def _add_tune(subparsers) -> None:
         help="optimise a law's gains by CMA-ES over a sweep config's flights",
         description="Tune the gains of one control law by CMA-ES (the cma package) over the flights "
         "of a tune config (a sweep config plus a [tune] table: gains, bounds, population, sigma0, "
-        "[tune.cost]; see mfsmc_jax/config/tune.py and sweeps/tune_pid_roll.toml). Every candidate "
-        "flies the same flights (common noise); each generation is one batch. Writes DIR/tuned.toml "
-        "(a complete scenario: `mfsmc-jax simulate DIR/tuned.toml` flies the tuned law), "
-        "DIR/history.parquet (after every generation), DIR/manifest.json and DIR/convergence.png.",
+        "holdout_seeds, holdout_seed, [tune.cost]; see mfsmc_jax/config/tune.py and "
+        "sweeps/tune_pid_roll.toml). Every candidate flies the same flights (common noise); each "
+        "generation is one batch. Writes DIR/tuned.toml (a complete scenario: `mfsmc-jax simulate "
+        "DIR/tuned.toml` flies the tuned law), DIR/history.parquet (after every generation), "
+        "DIR/manifest.json (with the tuning effort), DIR/convergence.png, DIR/tune.toml (the config) "
+        "and, with held-out flights, DIR/holdout.parquet (start and tuned gains on other noise).",
     )
     p.add_argument("config", metavar="CONFIG.toml", help="tune config (see sweeps/tune_pid_roll.toml)")
     _add_search_options(

@@ -136,8 +136,8 @@ def test_worst_toml_reflies_the_worst_flight_to_round_off(found):
 # Cost, Ctrl-C (no flights)
 
 
-def fake_rows(X: np.ndarray, per: int = 1) -> pd.DataFrame:
-    """Rows of a batch without flying: metrics 0.01, roll errors = delay, unstable where delay > 0.7."""
+def fake_rows(X: np.ndarray, per: int = 1, above: float = 0.7) -> pd.DataFrame:
+    """Rows of a batch without flying: metrics 0.01, roll errors = delay, unstable where delay > above."""
     n = len(X) * per
     rows = pd.DataFrame(
         {"candidate": np.repeat(np.arange(len(X)), per), "flight": np.tile(np.arange(per), len(X))}
@@ -146,7 +146,7 @@ def fake_rows(X: np.ndarray, per: int = 1) -> pd.DataFrame:
         rows[name] = 0.01
     rows["max_phi"] = rows["rms_phi"] = np.repeat(X[:, 0], per)  # worse with the delay
     rows["diverged"] = False
-    bad = np.repeat(X[:, 0] > 0.7, per)
+    bad = np.repeat(X[:, 0] > above, per)
     rows["status"] = np.where(bad, "unstable", "stable")
     rows["cause"] = np.where(bad, "growing phi", "")
     assert len(rows) == n
@@ -194,10 +194,11 @@ def test_ctrl_c_keeps_the_history_of_the_finished_generations(tmp_path, after, k
 
 def test_stop_at_unstable_and_the_random_baseline_count_the_same_flights(tmp_path):
     f = load(budget=60)
+    edge = 0.875 * f.hi[0]  # the last eighth of the example's delay range is "unstable"
     for method in eng.METHODS:
-        r = eng.run(f, fly=fake_rows, method=method)
+        r = eng.run(f, fly=lambda X, per=1: fake_rows(X, per, above=edge), method=method)
         u = r.first_unstable
-        assert u is not None and r.result.stop == eng.STOP_UNSTABLE and u["params"]["delay.input"] > 0.7
+        assert u is not None and r.result.stop == eng.STOP_UNSTABLE and u["params"]["delay.input"] > edge
         assert r.flights_used == r.result.generations * f.flights_per_generation
         assert u["flights"] > r.flights_used - f.flights_per_generation  # found in the last generation
 
@@ -224,10 +225,10 @@ def test_cli_ctrl_c_says_what_it_kept(tmp_path, monkeypatch, capsys, no_cpu_spli
 def test_the_example_config_validates():
     f = load()
     assert f.paths == ("delay.input", "plant.inertia_scale") and f.stop_at_unstable
-    assert f.lo == (0.0, 0.5) and f.hi == (0.8, 2.0) and f.population == 6 and f.objective == "rms"
+    assert f.lo == (0.0, 0.5) and f.hi == (0.16, 2.0) and f.population == 6 and f.objective == "rms"
     assert f.generations == 30 and f.flights_per_candidate == 1
     t = f.as_tune()
-    assert t.gains == f.paths and t.start == pytest.approx((0.4, 1.0))  # the box's centre
+    assert t.gains == f.paths and t.start == pytest.approx((0.08, 1.0))  # the box's centre
 
 
 @pytest.mark.parametrize(

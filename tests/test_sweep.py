@@ -84,11 +84,12 @@ def test_same_table_for_other_chunk_size(small, reference_run, tmp_path):
 
 def test_same_table_when_a_batch_runs_as_several_kernel_calls(small, reference_run, tmp_path, monkeypatch):
     """A chunk wider than parallel.sub_batch runs as several calls of one smaller kernel (the
-    last padded): 6 flights per law in one chunk, calls of 5 -> 5 + 1 (padded to 5)."""
+    last padded): 6 flights per law in one chunk, calls of 4 -> 4 + 2 (padded to 4; the
+    reference run's chunk size, so its kernels are reused: no compile here)."""
     from mfsmc_jax.engine import parallel
 
     sw, _ = small
-    monkeypatch.setattr(parallel, "sub_batch", lambda params, config: 5)
+    monkeypatch.setattr(parallel, "sub_batch", lambda params, config: 4)
     calls = []
     compiled = parallel._COMPILED
 
@@ -106,7 +107,7 @@ def test_same_table_when_a_batch_runs_as_several_kernel_calls(small, reference_r
     monkeypatch.setattr(parallel, "_COMPILED", Counting())
     other = sweep.run_sweep(sw, tmp_path / "split", chunk_size=12, progress=False)
     pd.testing.assert_frame_equal(reference_run, other)
-    assert calls == [5, 5] * 2  # two calls of the 5-flight kernel per law
+    assert calls == [4, 4] * 2  # two calls of the 4-flight kernel per law
 
 
 def test_sub_batch_fits_the_cache():

@@ -31,7 +31,9 @@ EXAMPLE = "sweeps/tune_pid_roll.toml"
 # A smaller run of the example: 2 flights per candidate, population 6, 12 generations.
 SMALL = ["sweep.seeds=2", "tune.population=6"]
 SMALL_BUDGET = 6 * 2 * 12
-HOLDOUT = ["tune.holdout_seeds=2", "tune.holdout_seed=1"]  # the fixture's held-out flights
+# The fixture's held-out flights: 6 seeds from seed 1, so 2 x 6 = 12 flights, the tuning batch's
+# size (6 candidates x 2 flights): the same kernel, no compile of its own.
+HOLDOUT = ["tune.holdout_seeds=6", "tune.holdout_seed=1"]
 
 
 def small_tune(*extra: str, budget: int = SMALL_BUDGET):
@@ -269,7 +271,7 @@ def test_ctrl_c_during_the_held_out_flights_keeps_the_search(tmp_path, monkeypat
     written = eng.write_outputs(r, tmp_path, {"mfsmc_jax": "test", "jax": "test"})
     assert not (tmp_path / "holdout.parquet").exists() and tmp_path / "tuned.toml" in written
     m = json.loads((tmp_path / "manifest.json").read_text())
-    assert m["finished"] is False and m["holdout"] == {"seeds": 2, "seed": 1}
+    assert m["finished"] is False and m["holdout"] == {"seeds": 6, "seed": 1}
 
 
 def test_cli_ctrl_c_writes_what_it_kept_and_says_how_to_restart(tmp_path, monkeypatch, capsys):
@@ -311,12 +313,12 @@ def test_tune_writes_history_manifest_figure_and_a_summary(tuned):
     assert "tuning effort: 144 flights" in stdout and "pid.phi.kd" in stdout
     assert m["effort"]["90"] == eng.flights_to_fraction(h, m["start_cost"], m["best_cost"], 0.9) > 0
     held = pd.read_parquet(out / "holdout.parquet")
-    assert list(held["gains"]) == ["start", "start", "tuned", "tuned"] and set(held["controller"]) == {"pid"}
+    assert list(held["gains"]) == ["start"] * 6 + ["tuned"] * 6 and set(held["controller"]) == {"pid"}
     for which in ("start", "tuned"):
         part = held[held["gains"] == which]
         assert m["holdout"][f"{which}_cost"] == pytest.approx(part["cost"].mean(), rel=1e-12)
         assert m["holdout"][f"{which}_rms_phi"] == pytest.approx(part["rms_phi"].mean(), rel=1e-12)
-    assert "held-out flights (2 per gain set" in stdout
+    assert "held-out flights (6 per gain set" in stdout
 
 
 @pytest.mark.slow
@@ -335,10 +337,11 @@ def test_tuned_pid_beats_the_pole_placement_pid_on_the_same_flights(tuned):
         costs = eng.candidate_costs(ev.flights(np.array([start, best, *pad])))[:2]
         if seed == 0:  # reproduces the run's costs (same flights, same batch)
             np.testing.assert_allclose(costs, [m["start_cost"], m["best_cost"]], rtol=1e-6)
-        else:  # the run's held-out flights are these (tune.holdout_seed = 1), in another batch
-            held = m["holdout"]
-            assert (held["seeds"], held["seed"], held["flights"]) == (2, 1, 2)
-            np.testing.assert_allclose(costs, [held["start_cost"], held["tuned_cost"]], rtol=1e-6)
+        else:  # the run's held-out flights 0 and 1 are these (tune.holdout_seed = 1)
+            assert (m["holdout"]["seeds"], m["holdout"]["seed"], m["holdout"]["flights"]) == (6, 1, 6)
+            held = pd.read_parquet(out / "holdout.parquet")
+            first = held[held["flight"] < 2].groupby("gains", sort=True)["cost"].mean()
+            np.testing.assert_allclose(costs, [first["start"], first["tuned"]], rtol=1e-6)
         print(
             f"seed {seed}: pole placement {costs[0]:.5f}, tuned {costs[1]:.5f} ({1 - costs[1] / costs[0]:.0%} lower)"
         )

@@ -90,6 +90,7 @@ def test_same_table_when_a_batch_runs_as_several_kernel_calls(small, reference_r
 
     sw, _ = small
     monkeypatch.setattr(parallel, "sub_batch", lambda params, config: 4)
+    monkeypatch.setattr(parallel, "MIN_SUB_BATCH", 2)  # else batches this small are never split
     calls = []
     compiled = parallel._COMPILED
 

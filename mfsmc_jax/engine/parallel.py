@@ -28,6 +28,9 @@ from mfsmc_jax.params import Params, SimConfig
 # whose float32 results differ from the same flight in a wider batch (seen: max_phi 5.3918e-4 vs
 # 5.3915e-4 for chunks of 2 on 2 devices); two or more per device agree bit for bit.
 MIN_PER_DEVICE = 2
+# The fewest flights per device in one kernel call when a batch is split (smaller calls cost more
+# than the cache saves: 256 per device ran at 1.5-2.6 M ticks/s against 3.4-4.3 M at 512-2048).
+MIN_SUB_BATCH = 512
 
 # The kernels run_batch compiled ahead of time in this process, by (config, devices, batch size,
 # parameter tree structure), and how long each compile took [s].
@@ -85,13 +88,20 @@ def cache_bytes() -> int:
     return 1024 * 1024
 
 
+_FLIGHT_BYTES: dict = {}  # (config, parameter tree structure) -> bytes
+
+
 def flight_bytes(params: Params, config: SimConfig) -> int:
     """Bytes of one flight's state that every tick reads and writes: its scan carry and its
-    parameters (float32 leaves)."""
-    one = jax.tree.map(lambda x: np.asarray(x)[0] if np.ndim(x) else np.asarray(x), params)
-    carry = jax.eval_shape(lambda p: initial_carry(p, config), one)
-    leaves = jax.tree.leaves(carry) + jax.tree.leaves(one)
-    return sum(4 * max(1, int(np.prod(np.shape(x)))) for x in leaves)
+    parameters (float32 leaves). Depends on the config and the tree's structure only (cached:
+    tracing the carry's shape costs tens of milliseconds)."""
+    key = (config, jax.tree.structure(params))
+    if key not in _FLIGHT_BYTES:
+        one = jax.tree.map(lambda x: np.asarray(x)[0] if np.ndim(x) else np.asarray(x), params)
+        carry = jax.eval_shape(lambda p: initial_carry(p, config), one)
+        leaves = jax.tree.leaves(carry) + jax.tree.leaves(one)
+        _FLIGHT_BYTES[key] = sum(4 * max(1, int(np.prod(np.shape(x)))) for x in leaves)
+    return _FLIGHT_BYTES[key]
 
 
 @functools.cache
@@ -106,7 +116,7 @@ def _sub_batch(config: SimConfig, nbytes: int) -> int:
     if jax.default_backend() != "cpu":
         return 1 << 30
     n = max(1, cache_bytes() // max(nbytes, 1))
-    return int(min(16384, max(512, 1 << (n.bit_length() - 1))))
+    return int(min(16384, max(MIN_SUB_BATCH, 1 << (n.bit_length() - 1))))
 
 
 def sub_batch(params: Params, config: SimConfig) -> int:
@@ -126,7 +136,8 @@ def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n
     """
     ids = np.asarray(flight_ids, dtype=np.int32)
     n = ids.shape[0]
-    per_call = sub_batch(params, config) * n_devices
+    # a sub-batch holds at least MIN_SUB_BATCH flights per device: smaller batches need no look
+    per_call = n if n <= MIN_SUB_BATCH * n_devices else sub_batch(params, config) * n_devices
     size = n if n <= per_call else per_call
     pad = max(size, MIN_PER_DEVICE * n_devices) - size
     pad += (-(size + pad)) % n_devices

@@ -64,7 +64,6 @@ one (default 30 generations). ``--set`` takes ``falsify.<key>=``, ``falsify.cost
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
@@ -148,32 +147,8 @@ def apply_falsify_overrides(
     raw: Mapping[str, Any], overrides: Sequence[str]
 ) -> tuple[dict[str, Any], tuple[str, ...]]:
     """The config with the ``falsify.*`` overrides written into its [falsify] table, and the others."""
-    out = copy.deepcopy(dict(raw))
-    rest = []
-    for text in overrides:
-        key, value = cfgmod.parse_override(text)
-        if not key.startswith("falsify."):
-            rest.append(text)
-            continue
-        table = out.setdefault("falsify", {})
-        if not isinstance(table, dict):
-            raise fail("falsify", table, None, "a table [falsify]")
-        name = key[len("falsify.") :]
-        head, _, tail = name.partition(".")
-        if head in ("cost", "box") and tail:
-            sub = table.setdefault(head, {})
-            if not isinstance(sub, dict):
-                raise fail(f"falsify.{head}", sub, None, f"a table [falsify.{head}]")
-            sub[tail] = value
-        elif head in FALSIFY_KEYS and not tail and head not in ("cost", "box"):
-            table[head] = value
-        else:
-            allowed = (
-                "falsify.objective, falsify.stop_at_unstable, falsify.population, falsify.sigma0, "
-                "falsify.cost.<term>, falsify.box.<path>"
-            )
-            raise ConfigError(f"--set {key}: unknown falsify key {name!r}; allowed: {allowed}")
-    return out, tuple(rest)
+    subs = {"cost": "<term>", "box": "<path>"}
+    return cfgmod.apply_table_overrides(raw, overrides, "falsify", FALSIFY_KEYS, subs)
 
 
 def _number(key: str, value: Any) -> float:

@@ -36,11 +36,12 @@ key, the value and what is allowed. :func:`validate_value` checks one ``(path, v
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import re
 import tomllib
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -276,7 +277,7 @@ class _Scenario:
         if path == PID_DESIGN_KEY:
             self.pid_design = _check_choice(path, value, _pid_design_names(), "PID design")
             return
-        if head == "pid" and isinstance(value, Mapping) and (rest == "" and "design" in value):
+        if path == "pid" and isinstance(value, Mapping) and "design" in value:  # [pid] design = ...
             value = dict(value)
             self.assign(PID_DESIGN_KEY, value.pop("design"))
         if head == "pid":
@@ -431,6 +432,47 @@ def parse_override(text: str) -> tuple[str, Any]:
     except tomllib.TOMLDecodeError:
         value = raw  # a bare word such as controller=pid
     return key, value
+
+
+def apply_table_overrides(
+    raw: Mapping[str, Any],
+    overrides: Iterable[str],
+    table: str,
+    keys: Sequence[str],
+    sub_tables: Mapping[str, str],
+) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """The config with the ``<table>.*`` overrides written into its ``[table]``, and the other
+    overrides, in order.
+
+    ``<table>.<key>=value`` sets a plain key of ``keys``; ``<table>.<sub>.<rest>=value`` sets
+    ``rest`` (which may itself hold dots, e.g. a parameter path) in the sub-table ``sub``, one of
+    ``sub_tables``, which maps each to what ``rest`` names in the error message (``"<path>"``).
+    The input is not modified. A key that fits neither is a ConfigError listing what is allowed.
+    """
+    out = copy.deepcopy(dict(raw))
+    rest = []
+    for text in overrides:
+        key, value = parse_override(text)
+        if not key.startswith(f"{table}."):
+            rest.append(text)
+            continue
+        target = out.setdefault(table, {})
+        if not isinstance(target, dict):
+            raise fail(table, target, None, f"a table [{table}]")
+        name = key[len(table) + 1 :]
+        head, _, tail = name.partition(".")
+        if head in sub_tables and tail:
+            sub = target.setdefault(head, {})
+            if not isinstance(sub, dict):
+                raise fail(f"{table}.{head}", sub, None, f"a table [{table}.{head}]")
+            sub[tail] = value
+        elif head in keys and head not in sub_tables and not tail:
+            target[head] = value
+        else:
+            allowed = [f"{table}.{k}" for k in keys if k not in sub_tables]
+            allowed += [f"{table}.{k}.{what}" for k, what in sub_tables.items()]
+            raise ConfigError(f"--set {key}: unknown {table} key {name!r}; allowed: {', '.join(allowed)}")
+    return out, tuple(rest)
 
 
 def scenario_from_table(

@@ -30,7 +30,6 @@ depends on the chunk size or the device count.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 import json
@@ -216,33 +215,8 @@ def apply_sweep_overrides(
     dotted parameter path is everything after ``sweep.grid.``. The remaining overrides are the
     [scenario] keys', returned in order.
     """
-    out = copy.deepcopy(dict(raw))
-    rest = []
-    for text in overrides:
-        key, value = cfgmod.parse_override(text)
-        if not key.startswith("sweep."):
-            rest.append(text)
-            continue
-        table = out.setdefault("sweep", {})
-        if not isinstance(table, dict):
-            raise fail("sweep", table, None, "a table [sweep]")
-        name = key[len("sweep.") :]
-        head, _, tail = name.partition(".")
-        if head in ("grid", "random", "classify") and tail:
-            sub = table.setdefault(head, {})
-            if not isinstance(sub, dict):
-                raise fail(f"sweep.{head}", sub, None, f"a table [sweep.{head}]")
-            sub[tail] = value
-        elif head in SWEEP_KEYS and not tail and head not in ("grid", "random", "classify"):
-            table[head] = value
-        else:
-            keys = [k for k in SWEEP_KEYS if k not in ("grid", "random", "classify")]
-            allowed = (
-                ", ".join(f"sweep.{k}" for k in keys)
-                + ", sweep.grid.<path>, sweep.random.<path>, sweep.classify.<threshold>"
-            )
-            raise ConfigError(f"--set {key}: unknown sweep key {name!r}; allowed: {allowed}")
-    return out, tuple(rest)
+    subs = {"grid": "<path>", "random": "<path>", "classify": "<threshold>"}
+    return cfgmod.apply_table_overrides(raw, overrides, "sweep", SWEEP_KEYS, subs)
 
 
 def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) -> Sweep:

@@ -90,7 +90,6 @@ candidate)``, at least one. ``--set`` takes ``tune.<key>=``, ``tune.cost.<key>=`
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
@@ -185,32 +184,8 @@ def apply_tune_overrides(
     raw: Mapping[str, Any], overrides: Sequence[str]
 ) -> tuple[dict[str, Any], tuple[str, ...]]:
     """The config with the ``tune.*`` overrides written into its [tune] table, and the others."""
-    out = copy.deepcopy(dict(raw))
-    rest = []
-    for text in overrides:
-        key, value = cfgmod.parse_override(text)
-        if not key.startswith("tune."):
-            rest.append(text)
-            continue
-        table = out.setdefault("tune", {})
-        if not isinstance(table, dict):
-            raise fail("tune", table, None, "a table [tune]")
-        name = key[len("tune.") :]
-        head, _, tail = name.partition(".")
-        if head in ("cost", "bounds") and tail:
-            sub = table.setdefault(head, {})
-            if not isinstance(sub, dict):
-                raise fail(f"tune.{head}", sub, None, f"a table [tune.{head}]")
-            sub[tail] = value
-        elif head in TUNE_KEYS and not tail and head not in ("cost", "bounds"):
-            table[head] = value
-        else:
-            allowed = (
-                "tune.gains, tune.population, tune.sigma0, tune.holdout_seeds, tune.holdout_seed, "
-                "tune.cost.<term>, tune.bounds.<path>"
-            )
-            raise ConfigError(f"--set {key}: unknown tune key {name!r}; allowed: {allowed}")
-    return out, tuple(rest)
+    subs = {"cost": "<term>", "bounds": "<path>"}
+    return cfgmod.apply_table_overrides(raw, overrides, "tune", TUNE_KEYS, subs)
 
 
 def _check_gain(params: Any, path: Any, controller: str, sweep: Sweep) -> str:

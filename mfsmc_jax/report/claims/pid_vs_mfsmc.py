@@ -59,6 +59,11 @@ CLAIM = Claim(
 POLE_PLACEMENT = "pid (pole placement)"  # the second PID row's label
 TUNED_LAWS = ("pid", "mfsmc_input", "mfsmc_state")
 
+
+def _tune_role(law: str) -> str:
+    return f"pid_vs_mfsmc:tune-{law}"
+
+
 ROLES = (
     Role("pid_vs_mfsmc", "PID and both MFSMC laws, paper conditions", ("pid",), (), ESTIMATED),
     Role(
@@ -71,7 +76,7 @@ ROLES = (
     ),
     *(
         Role(
-            f"pid_vs_mfsmc:tune-{law}",
+            _tune_role(law),
             f"{law} tuned by CMA-ES on the paper's conditions (tuning effort, held-out flights)",
             (law,),
             (),
@@ -197,12 +202,13 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         f"{DOF_SYMBOL[d]} {num(ratios[('mfsmc_state', d)], 2)}" for d in DOFS if ("mfsmc_state", d) in ratios
     )
     key = f"mfsmc_state/PID RMS ratio: {key}" if key else ""
-    used = (
-        [run]
-        + ([pp_run] if pp_run is not None else [])
-        + [runs[f"pid_vs_mfsmc:tune-{law}"] for law in TUNED_LAWS if f"pid_vs_mfsmc:tune-{law}" in runs]
-    )
+    used = [run] + ([pp_run] if pp_run is not None else []) + [r for _, r in _tuned(runs)]
     return ClaimResult(claim, checks, s.blocks, x.blocks, used, key, data={"laws": list(tables), "rms": rms})
+
+
+def _tuned(runs: dict[str, Run]) -> list[tuple[str, Run]]:
+    """(law, run) of the tune folders given, in TUNED_LAWS order."""
+    return [(law, runs[_tune_role(law)]) for law in TUNED_LAWS if _tune_role(law) in runs]
 
 
 def _pole_placement(runs: dict[str, Run], main: Run) -> tuple[Run | None, str]:
@@ -277,9 +283,7 @@ def _mean(t: pd.DataFrame, column: str) -> float:
 
 def _tuning(runs: dict[str, Run], s: Section) -> None:
     """The tuning-effort table, from the tune folders given."""
-    given = [
-        (law, runs[f"pid_vs_mfsmc:tune-{law}"]) for law in TUNED_LAWS if f"pid_vs_mfsmc:tune-{law}" in runs
-    ]
+    given = _tuned(runs)
     if not given:
         return
     rows = []

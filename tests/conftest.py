@@ -23,6 +23,15 @@ SEED = 20180112  # the seed of every random draw in these tests (numpy and jax)
 FLIGHT_CONFIG = mj.SimConfig(duration=15.0)
 
 
+def pytest_collection_modifyitems(config, items):
+    """Files holding slow tests run first, each file's tests in their order: pytest-xdist hands
+    out whole files in collection order (``--dist loadfile --no-loadscope-reorder``, see
+    pyproject.toml), and a long file handed out late kept one worker busy alone at the end
+    of the suite (notebooks: 50 s after the other worker had finished)."""
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow_files)  # stable: files stay together
+
+
 @pytest.fixture(scope="session", autouse=True)
 def private_cache(tmp_path_factory):
     """Sweeps record this machine's speed in the cache folder: keep the tests' records out of the

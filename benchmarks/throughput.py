@@ -51,6 +51,38 @@ kernels compiled side by side and run alternately (best of 6-8 runs, pid, 2048 f
 * Not kept: JAX's Threefry unrolled (the same bits, 4.68 -> 4.44); the noise carried from block
   to block (3.9 M: its layout); the noise as one array per channel (3.5-4.0 M).
 * Left: noise (zeros instead: +30%), the other metric accumulators (~10%), and the compile time.
+
+Second round, on compile time and memory traffic (separate processes, one or two runs each, so
+only large differences count; pid unless named, 2048 flights of 2 s on 2 devices):
+
+* Where a compile goes (JAX profiler, pid, 5.0 s): HLO passes 1.3 s (the SPMD partitioner and
+  Shardy 0.9 s of it), the fusion emitters 2.4 s of CPU on 2 threads for 215 kernels, LLVM 1.6 s
+  on one thread, thunk emission 0.7 s; tracing and lowering 1.2 s before that. All of it grows
+  with the program: 454 fusions, 207 of them the metric accumulators', 192 in the code that runs
+  once (initial carry, finalize).
+* The floor: the loop without the metric accumulators and without noise (plant, sensors,
+  estimator and law only: 229 fusions) compiles in 3.7-4.0 s (``mfsmc_state`` 4.1-4.3 s) against
+  5.5-6.7 s (5.8-6.1 s) for the whole loop, and XLA counts 5.8 kB per flight-tick (7.5 kB). A
+  third of the compile time (1.6 s, of 4.9 s at d4153c8) and half of the traffic (5.2 kB, of
+  10.4 kB counted the same way before issue 11's first round) are below what the bare loop costs
+  on this XLA (jaxlib 0.10.2, CPU).
+* Not kept: the per-DOF metrics as (4,) arrays instead of 4 scalars (one kernel for four DOFs):
+  fusions 454 -> 363, XLA's traffic 7.99 -> 7.21 kB (``mfsmc_state`` 9.45 -> 8.77), compile
+  unchanged (6.3 against 5.8 s), flights slower, 8.1 -> 5.7 M (8.1 -> 5.0 M): under ``vmap`` the
+  arrays are (flights, 4), and kernels over a minor axis of 4 vectorise badly.
+* Not kept: the tick loop unrolled by 2 (``lax.scan(unroll=2)``): compile 5.7 -> 7.7 s, 8.2 ->
+  3.2 M (XLA fuses across the two ticks and recomputes); the metrics returned as one stacked
+  array (no change in compile, 5.8-6.3 against 5.6-6.0 s); ``shard_map`` instead of the SPMD
+  partitioner, or one device: no clear change (5.8, 6.1 against 6.5 s in a loaded run).
+* XLA options (``XLA_FLAGS``): ``xla_cpu_opt_preset=CPU_OPT_PRESET_FAST_COMPILE`` -4% compile;
+  ``xla_cpu_use_fusion_emitters=false`` -25% compile but 8.4 -> 4.8 M; ``xla_backend_optimization_level``
+  1: 5.2 s, 7.1 M, 0: 4.5 s, 1.3 M (loaded run); ``xla_cpu_prefer_vector_width=512``: no clear
+  change; ``xla_cpu_copy_insertion_use_region_analysis``: +25% compile, 61 instead of 66 copies.
+* The tick body holds 66 copy kernels beside its 170 fusions: XLA copies a carry leaf when its old
+  value is still read after its new value is written (the growth window stash, the plant state
+  read by the metrics). They are 632 of the standalone tick's 7,624 bytes per flight; left.
+* Compiling the three laws of ``sweeps/quick.toml`` in three threads: 18.5 s against 17.7-18.9 s
+  one after the other (XLA already uses both cores).
 """
 
 from __future__ import annotations

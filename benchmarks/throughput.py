@@ -44,7 +44,8 @@ kernels compiled side by side and run alternately (best of 6-8 runs, pid, 2048 f
   against 6.82 M for 8 (16 ticks of inputs no longer fit the cache beside the carry). The key
   words not broadcast to the counters' shape inside the loop: 7.4 -> 7.8 M.
 * Kept: a growth window's statistics (a log and square roots per DOF) entered into the fit once
-  per block instead of at every tick: 7.1 -> 7.4 M (``metrics.flush``; windows at least 0.1 s).
+  per block instead of at every tick: 7.1 -> 7.4 M (then ``metrics.flush`` of a window stashed at
+  the tick it closed; now windows open on the block grid, below; windows at least 0.1 s).
 * Kept: float32 ``atan2`` by a polynomial (XLA's runs element by element: 9.3 against 0.8 ns per
   value) and the differentiator's ``|e|^(2/3)`` as ``exp(2/3 log|e|)`` (6.1 against 1.4 ns):
   7.8 -> 8.4-8.8 M.
@@ -52,8 +53,19 @@ kernels compiled side by side and run alternately (best of 6-8 runs, pid, 2048 f
   to block (3.9 M: its layout); the noise as one array per channel (3.5-4.0 M).
 * Left: noise (zeros instead: +30%), the other metric accumulators (~10%), and the compile time.
 
-Second round, on compile time and memory traffic (separate processes, one or two runs each, so
-only large differences count; pid unless named, 2048 flights of 2 s on 2 devices):
+Second round, on compile time and memory traffic (separate processes, one to three runs each,
+so only large differences count; pid unless named, 2048 flights of 2 s on 2 devices):
+
+* Kept: growth windows open at the first tick of a block (``metrics.open_window``, once per
+  block) instead of closing at any tick with the closed window's 18 sums stashed per tick for
+  the block's end: the stash and its 18 selects go, and the tick body's copies fall from 66 to
+  49 (170 -> 149 fusions). 8.7 -> 9.2 M ticks/s (``mfsmc_state`` 8.4 -> 8.6, 8.6 -> 9.1 M),
+  compile 5.0 -> 4.6 s (5.4 -> 5.1 s), XLA's traffic 7.99 -> 7.38 kB per flight-tick (9.45 ->
+  8.84). Flights that do not diverge are bit for bit as before where windows are whole blocks
+  (all shipped configs: 2048 flights of 2 s, 512 of 12 s with 0.5 s windows; tested on a signal
+  in tests/test_growth.py). Without the stash at all (growth wrong, an upper bound): +5-9%.
+  Found on the way: a diverged flight's last window was emptied at the next window boundary
+  (the 2 of the 512 that diverged changed; now tested against the NumPy reference).
 
 * Where a compile goes (JAX profiler, pid, 5.0 s): HLO passes 1.3 s (the SPMD partitioner and
   Shardy 0.9 s of it), the fusion emitters 2.4 s of CPU on 2 threads for 215 kernels, LLVM 1.6 s
@@ -112,7 +124,7 @@ def tick_cost(base, cfg, batch: int = 1024) -> dict:
         analysis = jax.jit(jax.vmap(fn)).lower(*args).compile().cost_analysis()
         return analysis[0] if isinstance(analysis, list) else analysis
 
-    step = analyse(lambda p, c, x: make_step(p, cfg, flush_window=False)(c, x)[0], params, carry, one)
+    step = analyse(lambda p, c, x: make_step(p, cfg, open_windows=False)(c, x)[0], params, carry, one)
     draw = analyse(lambda p, k: tick_inputs(p, k, np.arange(block), cfg), params, keys)
     return {
         k: (float(step.get(k, float("nan"))) + float(draw.get(k, float("nan"))) / block) / batch

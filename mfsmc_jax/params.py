@@ -511,8 +511,9 @@ class Interval(NamedTuple):
         return f"{kind} in {left}{lo}, {hi}{right}"
 
 
-# The shortest growth window [s]: the closed loop enters a closed window into the growth fit
-# once per block of ticks, and its blocks are no longer than this (flight/closed_loop.block_len).
+# The shortest growth window [s]: the closed loop opens growth windows at the first tick of its
+# blocks of ticks, which are no longer than this (flight/closed_loop.block_len), so that every
+# window spans at least one block.
 MIN_GROWTH_WINDOW = 0.1
 
 POSITIVE = Interval(0.0, open_lo=True)

@@ -665,7 +665,10 @@ def simulate_numpy(
     window = np.minimum(mp.final_window, config.duration)
     for i, d in enumerate(DOFS):
         out["osc_" + d] = np.maximum(fin_tv[i] - np.abs(last_true[i] - fin_first[i]), 0.0) / window
-    out.update(_growth(errors, alive_at, np.broadcast_to(moving, (n_ticks, 4, B)), T, mp, config.duration))
+    from mfsmc_jax.flight.closed_loop import block_len  # the grid windows open on (a definition)
+
+    moving = np.broadcast_to(moving, (n_ticks, 4, B))
+    out.update(_growth(errors, alive_at, moving, T, mp, config.duration, block_len(config)))
     out["diverged"] = diverged
     out["t_fail"] = t_fail
     if trace:
@@ -673,11 +676,12 @@ def simulate_numpy(
     return out
 
 
-def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, np.ndarray]:
+def _growth(errors, alive, moving, T: float, mp, duration: float, grid: int) -> dict[str, np.ndarray]:
     """growth_*, tail_std_*, t_limit_* and tail_frac_* from the whole error history, after the flight.
 
     The same definitions as mfsmc_jax/flight/metrics.py, computed the direct way: windows of
-    ``growth_window`` seconds by tick time, each window's standard deviation (two-pass) and RMS of
+    ``growth_window`` seconds by the time of the first tick of each block of ``grid`` ticks (the
+    closed loop's blocks: a window begins at a block's start), each window's standard deviation (two-pass) and RMS of
     the error over its ticks before divergence, a least-squares line (``numpy.polyfit``) through
     the log standard deviations of the windows that start in the fit span and whose reference is
     constant, the last window (the flight's last alive one) counted when it holds half a window of
@@ -688,13 +692,13 @@ def _growth(errors, alive, moving, T: float, mp, duration: float) -> dict[str, n
     per = lambda v: np.broadcast_to(np.asarray(v, np.float64), (B,))  # noqa: E731 - per flight
     Ws, spans, needs = per(mp.growth_window), per(mp.growth_span), per(mp.growth_min_windows)
     lims = (per(mp.z_error_limit), per(mp.tilt_limit), per(mp.tilt_limit), per(math.inf))
-    t = np.arange(n_ticks) * T
     names = ("growth", "tail_std", "t_limit", "tail_frac")
     out = {f"{m}_{d}": np.full(B, np.nan) for m in names for d in DOFS}
     for b in range(B):
         W, fit_start = float(Ws[b]), duration * (1.0 - float(spans[b]))
         need = max(float(needs[b]), 3.0)
-        win = np.floor((t + 0.5 * T) / W).astype(int)
+        t_block = (np.arange(n_ticks) // grid) * grid * T
+        win = np.floor((t_block + 0.5 * T) / W).astype(int)
         # the final window is the last one the flight was alive in (a diverged flight's
         # metrics stop at its divergence), so it may be partial for either reason
         final = int(win[alive[:, b]].max()) if alive[:, b].any() else -1

@@ -38,7 +38,8 @@ def _estimator(duration: float):
             sig = metrics.TickSignals(
                 t, errs, errs, (z,) * 4, (z,) * 4, jnp.zeros((), bool), (z,) * 4, (z,) * 4, moving
             )
-            return metrics.update(acc, sig, jnp.zeros((), bool), mp, duration, DT), None
+            acc = metrics.open_window(acc, t, mp, duration, DT)
+            return metrics.update(acc, sig, jnp.zeros((), bool), mp, duration), None
 
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
         g, tail, t_lim, _ = metrics.growth_results(acc.growth, mp, DT, duration)
@@ -107,7 +108,8 @@ def test_t_limit_of_a_drift():
                 (z,) * 4,
                 (jnp.zeros((), bool),) * 4,
             )
-            return metrics.update(acc, sig, jnp.zeros((), bool), mp, 20.0, DT), None
+            acc = metrics.open_window(acc, t, mp, 20.0, DT)
+            return metrics.update(acc, sig, jnp.zeros((), bool), mp, 20.0), None
 
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
         return metrics.growth_results(acc.growth, mp, DT, 20.0)
@@ -267,10 +269,11 @@ def test_streaming_growth_equals_the_direct_numpy_computation():
     assert math.isfinite(g) and math.isfinite(t_lim)  # the comparison has something to compare
 
 
-def test_a_window_entered_once_per_block_is_entered_as_at_every_tick():
-    """The closed loop enters a closed growth window into the fit once per block of ticks
-    (``update(flush_window=False)`` then ``flush``): bit for bit the accumulators of a flush at
-    every tick, for blocks of 8 ticks and windows of 0.1 s (the shortest allowed: 40 ticks)."""
+def test_windows_opened_once_per_block_are_the_windows_opened_at_every_tick():
+    """The closed loop opens growth windows at the first tick of each block only
+    (``metrics.open_window`` once per block of 8 ticks): for windows of whole blocks (0.1 s = 40
+    ticks, the shortest allowed) bit for bit the accumulators of checking at every tick, with a
+    divergence 1.53 s into the 2 s flight (after which no window opens)."""
     mp = MetricParams(growth_window=0.1, growth_min_windows=3.0)
     duration, n = 2.0, 800
 
@@ -290,11 +293,14 @@ def test_a_window_entered_once_per_block_is_entered_as_at_every_tick():
                 (z,) * 4,
                 (t < 0.3,) * 4,
             )
-            return metrics.update(acc, sig, jnp.zeros((), bool), mp, duration, DT, not per_block)
+            if not per_block:
+                acc = metrics.open_window(acc, t, mp, duration, DT)
+            return metrics.update(acc, sig, t >= 1.53, mp, duration)
 
         def block(acc, j):
-            acc = jax.lax.fori_loop(0, 8, lambda i, a: tick(a, j * 8 + i), acc)
-            return (metrics.flush(acc, mp, duration) if per_block else acc), None
+            if per_block:
+                acc = metrics.open_window(acc, j * 8 * DT, mp, duration, DT)
+            return jax.lax.fori_loop(0, 8, lambda i, a: tick(a, j * 8 + i), acc), None
 
         acc, _ = jax.lax.scan(block, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n // 8))
         return acc, metrics.growth_results(acc.growth, mp, DT, duration)
@@ -302,5 +308,6 @@ def test_a_window_entered_once_per_block_is_entered_as_at_every_tick():
     every_tick, per_block = jax.jit(run, static_argnums=0)(False), jax.jit(run, static_argnums=0)(True)
     for a, b in zip(jax.tree.leaves(every_tick), jax.tree.leaves(per_block)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert float(every_tick[0].growth.fit_n[0]) >= 9  # windows were entered at all
+    # the fit span's windows before the divergence, 1.0 .. 1.5 s (the 12 ticks after 1.5 s: not half a window)
+    assert float(every_tick[0].growth.fit_n[0]) == 5
     assert np.isfinite(float(every_tick[1][0][0]))

@@ -189,3 +189,58 @@ def test_float64_comparison_has_teeth(f64, i):
     cols, _ = f64[0]["flight"]
     worst = _worst(cols, f64[1]["trace"], 1 + i, dict.fromkeys(SIGNALS, TOL_F64))
     assert max(worst.values()) > 1e3, (CHANGES_F64[i], worst)
+
+
+@pytest.mark.parametrize("z_limit", [0.05, 0.07])
+def test_a_diverged_flights_last_window_is_the_one_it_diverged_in(z_limit):
+    """The stressed flight with 0.5 s growth windows and a tighter altitude bound diverges over
+    half a window into a window that is not the flight's last (measured: t_fail 0.81 s and
+    0.94 s): that window is its last one (metrics' docstring: the final, possibly partial, window
+    counts with half a window of ticks), so the tail metrics agree with the NumPy reference to
+    round-off, like the flights above. Until issue 11's second round the JAX window was emptied
+    at the next window boundary after divergence, and tail_std, t_limit and tail_frac came from
+    the window before it (this test failed for both bounds)."""
+    seed, delay = CASES[1]
+    p = _stressed(_params(delay))
+    p = p._replace(metrics=p.metrics._replace(z_error_limit=z_limit, growth_window=0.5))
+    with jax.enable_x64(True):
+        res = mj.simulate_jit(p, jax.random.key(seed), CONFIG, trace_every=1)
+        drawn = noise_for(jax.random.key(seed), CONFIG.n_ticks)
+    ref = simulate_numpy(p, drawn, CONFIG)
+    t_fail = float(res.metrics.t_fail)
+    assert 0.25 <= t_fail % 0.5 and t_fail < CONFIG.duration - 0.5  # the case it is there for
+    for name in METRIC_NAMES:
+        got = np.asarray(getattr(res.metrics, name), np.float64)
+        np.testing.assert_allclose(got, ref[name][0], rtol=1e-9, atol=1e-13, err_msg=name)
+
+
+def test_windows_of_part_blocks_open_on_the_block_grid():
+    """Growth windows of 0.3025 s (121 ticks, not a whole number of 8-tick blocks) begin at the
+    first tick of a block, in JAX (metrics.open_window) as in the NumPy reference: the metrics
+    agree to round-off. Teeth: the reference's windows by tick time (a grid of 1) give other
+    tail metrics."""
+    from mfsmc_jax import reference_numpy
+
+    seed, delay = CASES[1]
+    p = _params(delay)
+    p = p._replace(metrics=p.metrics._replace(growth_window=0.3025, growth_min_windows=3.0))
+    with jax.enable_x64(True):
+        res = mj.simulate_jit(p, jax.random.key(seed), CONFIG, trace_every=1)
+        drawn = noise_for(jax.random.key(seed), CONFIG.n_ticks)
+    ref = simulate_numpy(p, drawn, CONFIG, trace=True)
+    for name in METRIC_NAMES:
+        got = np.asarray(getattr(res.metrics, name), np.float64)
+        np.testing.assert_allclose(got, ref[name][0], rtol=1e-9, atol=1e-13, err_msg=name)
+    assert float(res.metrics.tail_std_phi) > 0.0  # windows closed (the reference moves: no fit in 3 s)
+    tr = ref["trace"]
+    errors = np.stack([tr[d] - tr[f"{d}_ref"] for d in ("z", "phi", "theta", "psi")], axis=1)
+    alive = np.ones((CONFIG.n_ticks, 1), bool)
+    moving = np.zeros((CONFIG.n_ticks, 4, 1), bool)
+    by_grid = {
+        g: reference_numpy._growth(errors, alive, moving, CONFIG.dt, p.metrics, CONFIG.duration, g)
+        for g in (8, 1)
+    }
+    assert by_grid[8]["tail_std_phi"][0] == pytest.approx(
+        ref["tail_std_phi"][0], rel=1e-12
+    )  # the same errors
+    assert abs(by_grid[1]["tail_std_phi"][0] / ref["tail_std_phi"][0] - 1.0) > 1e-6

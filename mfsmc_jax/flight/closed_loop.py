@@ -147,15 +147,18 @@ def initial_carry(params: Params, config: SimConfig) -> Carry:
     )
 
 
-def make_step(params: Params, config: SimConfig, differentiator=None, flush_window: bool = True):
+def make_step(params: Params, config: SimConfig, differentiator=None, open_windows: bool = True):
     """The body of the scan for one flight: ``step(carry, inputs: TickInputs) -> (carry, TraceRow)``.
 
     ``differentiator``: replaces the estimator's altitude differentiator (see
-    :func:`mfsmc_jax.flight.estimator.step`); ``None`` for the flight's own. ``flush_window=False``
-    leaves a growth window that closes at a tick pending (:func:`mfsmc_jax.flight.metrics.flush`).
+    :func:`mfsmc_jax.flight.estimator.step`); ``None`` for the flight's own. ``open_windows``: the
+    tick opens the metrics' growth windows itself where it is the first of a block
+    (:func:`block_len`, :func:`mfsmc_jax.flight.metrics.open_window`); ``False`` for a caller that
+    does that once per block.
     """
     law = controllers.get(config.controller)
     dt = config.dt
+    grid = block_len(config)
     m_delay, switch = plant.delay_split(params.delay.input, dt)
 
     def step(c: Carry, inputs: TickInputs):
@@ -180,7 +183,10 @@ def make_step(params: Params, config: SimConfig, differentiator=None, flush_wind
         diag = law.diagnostics(ctrl)
         moving = tuple((jnp.abs(d.xd) + jnp.abs(d.xdd)) > 1e-9 for d in (ref.z, ref.phi, ref.theta, ref.psi))
         signals = metrics.TickSignals(t, true_err, est_err, effort, U, saturated, diag.S, diag.phi, moving)
-        acc = metrics.update(c.acc, signals, bad, params.metrics, config.duration, dt, flush_window)
+        acc = c.acc
+        if open_windows:
+            acc = metrics.open_window(acc, t, params.metrics, config.duration, dt, when=k % grid == 0)
+        acc = metrics.update(acc, signals, bad, params.metrics, config.duration)
 
         nxt = plant.advance_control_period(
             s,
@@ -220,8 +226,9 @@ def make_tick(params: Params, key, config: SimConfig, differentiator=None, noise
 
 def block_len(config: SimConfig) -> int:
     """Ticks per block of :func:`simulate`: the largest divisor of ``n_ticks`` up to MAX_BLOCK and
-    to ``MIN_GROWTH_WINDOW`` seconds (so at most one growth window closes in a block, and
-    every block has the same length: the loop body is compiled once)."""
+    to ``MIN_GROWTH_WINDOW`` seconds (so that every growth window spans at least one block, and
+    every block has the same length: the loop body is compiled once). Growth windows begin on
+    this grid (:mod:`mfsmc_jax.flight.metrics`), in traced and untraced flights alike."""
     longest = max(1, min(MAX_BLOCK, int(MIN_GROWTH_WINDOW * config.control_rate + 1e-9)))
     n = config.n_ticks
     return max(b for b in range(1, min(n, longest) + 1) if n % b == 0)
@@ -252,11 +259,12 @@ def simulate(params: Params, key, config: SimConfig, trace_every: int = 0) -> Fl
     window = jnp.minimum(params.metrics.final_window, config.duration)
     if trace_every <= 0:
         size = block_len(config)
-        step = make_step(params, config, flush_window=False)
+        step = make_step(params, config, open_windows=False)
 
         def block(c, j):
-            c = _run_ticks(step, c, params, key, j * size + jnp.arange(size), config)
-            return c._replace(acc=metrics.flush(c.acc, params.metrics, config.duration)), None
+            k0 = j * size
+            acc = metrics.open_window(c.acc, k0 * config.dt, params.metrics, config.duration, config.dt)
+            return _run_ticks(step, c._replace(acc=acc), params, key, k0 + jnp.arange(size), config), None
 
         carry, _ = jax.lax.scan(block, carry, jnp.arange(n // size))
         return FlightResult(

@@ -19,7 +19,10 @@ seconds of the flight, the excess total variation of the true tracking error per
 chattering and noise-driven jitter score what they add to the path length.
 
 For growth (:mod:`mfsmc_jax.analysis.stability` turns these into classes): the flight is cut into windows
-of ``growth_window`` seconds (``W``, at least 0.1 s); at the end of each window the log of the
+of ``growth_window`` seconds (``W``, at least 0.1 s; a window begins at the first tick of the
+closed loop's block of ticks at or after ``j W``, :func:`open_window`: the tick ``j W`` itself when
+W is a whole number of blocks, as the defaults are, e.g. 1 s = 50 blocks of 8 ticks at 400 Hz,
+otherwise up to a block minus one tick later); at the end of each window the log of the
 standard deviation of each DOF's true error over it, ``y_j = log std_j``, is taken, and the windows that start in
 the last ``growth_span`` (a fraction) of the flight enter a least-squares line
 ``y = a + sigma t`` through the window centres. Its slope ``growth_<dof> = sigma`` [1/s] is the
@@ -35,7 +38,8 @@ at least ``growth_min_windows`` of them (default 8, i.e. 8 s), because a mode wh
 against the fit cannot be told from growth (a decaying 0.09 Hz ringing fitted over 4 s reads as
 +0.65/s). With fewer the DOF has no growth estimate (NaN): the default 10 s scenario, whose
 references move until 8.5 s, has none; stability maps fly hovers of 20-30 s. The final,
-possibly partial, window counts when it holds at least half a window of ticks. ``tail_std_<dof>`` is that
+possibly partial, window counts when it holds at least half a window of ticks (for a flight that
+diverged, the window it diverged in, with its ticks before divergence). ``tail_std_<dof>`` is that
 standard deviation in the last window (compared with the noise floor), and ``t_limit_<dof>`` [s]
 the time the error's level would take to reach its divergence limit at the trend of the RMS of
 the last two windows, ``(limit - rms_last) / ((rms_last - rms_prev) / W)``, inf when it is not
@@ -47,9 +51,8 @@ about the window's first error, so a large offset costs no float32 precision in 
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from mfsmc_jax.names import DOFS  # noqa: F401 - closed_loop reads metrics.DOFS
@@ -93,9 +96,6 @@ class GrowthAccumulators(NamedTuple):
     last_std: tuple  # standard deviation in the last closed window, per DOF
     last_rms: tuple  # RMS of the last closed window, per DOF
     prev_rms: tuple  # RMS of the window before it, per DOF
-    # A window closed but not yet entered in the fit (:func:`flush`): its sums as they were.
-    pending: jnp.ndarray  # bool
-    closed: tuple  # (win, win_e0, win_s, win_sq, win_n, win_busy) of that window
 
 
 class FlightMetrics(NamedTuple):
@@ -162,8 +162,8 @@ def init(u0: tuple) -> Accumulators:
     """Empty accumulators; ``u0`` is the trim input (U1..U4) before the first tick."""
     z = jnp.zeros_like(u0[0])
     four = (z, z, z, z)
-    scalars = {"win": z, "win_n": z, "pending": jnp.zeros((), bool), "closed": (z, four, four, four, z, four)}
-    growth = GrowthAccumulators(**{f: scalars.get(f, four) for f in GrowthAccumulators._fields})
+    fields: dict[str, Any] = {f: four for f in GrowthAccumulators._fields}
+    growth = GrowthAccumulators(**{**fields, "win": z, "win_n": z})
     return Accumulators(
         z,
         four,
@@ -217,34 +217,41 @@ def _current_window(g: GrowthAccumulators) -> tuple:
     return (g.win, g.win_e0, g.win_s, g.win_sq, g.win_n, g.win_busy)
 
 
-def flush(acc: Accumulators, mp: MetricParams, t_end: float) -> Accumulators:
-    """Enter a closed window that :func:`update` (``flush_window=False``) left pending into the fit.
+def open_window(
+    acc: Accumulators, t, mp: MetricParams, t_end: float, dt: float, when: Any = True
+) -> Accumulators:
+    """Before the tick at time ``t`` [s]: where that tick begins a new growth window (and
+    ``when`` holds), close the current one (its log spread enters the fit, module docstring)
+    and start an empty one.
 
-    A window's statistics (square roots and a logarithm per DOF) are needed once per window, not
-    per tick: the closed loop calls this once per block of ticks (at most one window closes in
-    a block: ``metrics.growth_window`` is at least ``params.MIN_GROWTH_WINDOW``, a block at most that
-    long); the result is the same as flushing at every tick.
+    The closed loop calls this at the first tick of each block of ticks only
+    (:func:`mfsmc_jax.flight.closed_loop.block_len`), so a window's statistics (square roots and a
+    logarithm per DOF) cost once per block, not per tick, and no window's sums need to be kept
+    aside while the next one fills: windows begin on the block grid (module docstring).
     """
     g = acc.growth
-    g = _close_window(g, g.pending, g.closed, mp, t_end)._replace(pending=jnp.zeros_like(g.pending))
+    win = jnp.floor((t + 0.5 * dt) / mp.growth_window)
+    new = when & ~acc.diverged & (win > g.win)
+    g = _close_window(g, new & (g.win_n > 0), _current_window(g), mp, t_end)
+    empty = lambda x: jnp.where(new, jnp.zeros_like(x), x)  # noqa: E731
+    g = g._replace(
+        win=jnp.where(new, win, g.win),
+        win_s=tuple(map(empty, g.win_s)),
+        win_sq=tuple(map(empty, g.win_sq)),
+        win_n=empty(g.win_n),
+        win_busy=tuple(map(empty, g.win_busy)),
+    )
     return acc._replace(growth=g)
 
 
-def _growth_update(
-    g: GrowthAccumulators, t, true_err, moving, alive, mp: MetricParams, dt: float
-) -> GrowthAccumulators:
-    win = jnp.floor((t + 0.5 * dt) / mp.growth_window)
-    close = alive & (win > g.win) & (g.win_n > 0)
-    stash = lambda new, old: jnp.where(close, new, old)  # noqa: E731
-    closed = jax.tree.map(stash, _current_window(g), g.closed)
-    g = g._replace(pending=g.pending | close, closed=closed)
-    fresh = (win > g.win) | (g.win_n == 0)
+def _growth_update(g: GrowthAccumulators, true_err, moving, alive) -> GrowthAccumulators:
+    """Add one tick to the current growth window (opened by :func:`open_window`)."""
+    fresh = g.win_n == 0  # the window's first tick: its errors are taken about this one's
     w = alive.astype(g.win_n.dtype)
     keep = jnp.where(fresh, 0.0, 1.0)
     e = tuple(jnp.where(alive, v, 0.0) for v in true_err)
     e0 = tuple(jnp.where(fresh & alive, v, a) for v, a in zip(e, g.win_e0))
     return g._replace(
-        win=jnp.where(alive, jnp.maximum(win, g.win), g.win),
         win_e0=e0,
         win_s=tuple(keep * a + w * (v - b) for a, v, b in zip(g.win_s, e, e0)),
         win_sq=tuple(keep * a + w * (v - b) ** 2 for a, v, b in zip(g.win_sq, e, e0)),
@@ -280,20 +287,10 @@ class TickSignals(NamedTuple):
     moving: tuple  # bool per DOF: its reference is not constant at this tick
 
 
-def update(
-    acc: Accumulators,
-    sig: TickSignals,
-    diverged_now,
-    mp: MetricParams,
-    t_end: float,
-    dt: float,
-    flush_window: bool = True,
-):
+def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, t_end: float):
     """Add one tick. ``diverged_now`` is this tick's check; ticks after divergence add nothing.
-
-    ``t_end``: the flight's duration [s]; ``dt``: the control period [s]. ``flush_window=False``
-    leaves a window that closes at this tick pending, for a later :func:`flush`.
-    """
+    ``t_end``: the flight's duration [s]. The growth window the tick belongs to is opened before,
+    by :func:`open_window`."""
     t, true_err, est_err, effort = sig.t, sig.true_err, sig.est_err, sig.effort
     alive = ~(acc.diverged | diverged_now)
     inside = alive & (t >= mp.eval_start) & (t <= mp.eval_end)
@@ -302,7 +299,7 @@ def update(
     step_in_final = (in_final & acc.fin_started).astype(w.dtype)
     safe = lambda v: jnp.where(alive, v, 0.0)  # noqa: E731 - keeps NaNs out of the sums
     in_layer = tuple((jnp.abs(s) <= p).astype(w.dtype) for s, p in zip(sig.S, sig.layer))
-    new = Accumulators(
+    return Accumulators(
         n_eval=acc.n_eval + w,
         sq_true=tuple(a + w * safe(e) ** 2 for a, e in zip(acc.sq_true, true_err)),
         sq_est=tuple(a + w * safe(e) ** 2 for a, e in zip(acc.sq_est, est_err)),
@@ -325,15 +322,13 @@ def update(
         ),
         diverged=acc.diverged | diverged_now,
         t_fail=jnp.where(~acc.diverged & diverged_now, t, acc.t_fail),
-        growth=_growth_update(acc.growth, t, true_err, sig.moving, alive, mp, dt),
+        growth=_growth_update(acc.growth, true_err, sig.moving, alive),
     )
-    return flush(new, mp, t_end) if flush_window else new
 
 
 def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: float):
     """``(growth, tail_std, t_limit, tail_frac)``, each a tuple over z, phi, theta, psi (module
     docstring)."""
-    g = _close_window(g, g.pending, g.closed, mp, t_end)  # a window closed at the last tick
     half = g.win_n * dt >= 0.5 * mp.growth_window
     g = _close_window(g, half, _current_window(g), mp, t_end)
     growth = []

@@ -694,10 +694,10 @@ def _growth(errors, alive, moving, T: float, mp, duration: float, grid: int) -> 
     lims = (per(mp.z_error_limit), per(mp.tilt_limit), per(mp.tilt_limit), per(math.inf))
     names = ("growth", "tail_std", "t_limit", "tail_frac")
     out = {f"{m}_{d}": np.full(B, np.nan) for m in names for d in DOFS}
+    t_block = (np.arange(n_ticks) // grid) * grid * T  # each tick's block start
     for b in range(B):
         W, fit_start = float(Ws[b]), duration * (1.0 - float(spans[b]))
         need = max(float(needs[b]), 3.0)
-        t_block = (np.arange(n_ticks) // grid) * grid * T
         win = np.floor((t_block + 0.5 * T) / W).astype(int)
         # the final window is the last one the flight was alive in (a diverged flight's
         # metrics stop at its divergence), so it may be partial for either reason

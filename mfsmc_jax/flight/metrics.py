@@ -185,20 +185,18 @@ def init(u0: tuple) -> Accumulators:
     )
 
 
-def _close_window(g: GrowthAccumulators, close, window: tuple, mp: MetricParams, t_end: float):
-    """``g`` with the window ``window = (win, win_e0, win_s, win_sq, win_n, win_busy)`` closed
-    where ``close`` (a bool) holds: the window's log spread enters the fit if the window starts in
-    the fit span; the level trend moves on."""
-    win, win_e0, win_s, win_sq, win_n, win_busy = window
+def _close_window(g: GrowthAccumulators, close, mp: MetricParams, t_end: float):
+    """``g`` with its current window closed where ``close`` (a bool) holds: the window's log
+    spread enters the fit if the window starts in the fit span; the level trend moves on."""
     W = mp.growth_window
     fit_start = t_end * (1.0 - mp.growth_span)
-    n = jnp.maximum(win_n, 1.0)
-    mean = tuple(s / n for s in win_s)  # of e - e0
-    std = tuple(jnp.sqrt(jnp.maximum(sq / n - m * m, 0.0)) for sq, m in zip(win_sq, mean))
-    rms = tuple(jnp.sqrt((e0 + m) ** 2 + d * d) for e0, m, d in zip(win_e0, mean, std))
-    use = close & (win * W >= fit_start - 1e-6)
-    w = tuple(use.astype(n.dtype) * (1.0 - b) for b in win_busy)  # quiet windows only
-    tc = (win + 0.5) * W - fit_start
+    n = jnp.maximum(g.win_n, 1.0)
+    mean = tuple(s / n for s in g.win_s)  # of e - e0
+    std = tuple(jnp.sqrt(jnp.maximum(sq / n - m * m, 0.0)) for sq, m in zip(g.win_sq, mean))
+    rms = tuple(jnp.sqrt((e0 + m) ** 2 + d * d) for e0, m, d in zip(g.win_e0, mean, std))
+    use = close & (g.win * W >= fit_start - 1e-6)
+    w = tuple(use.astype(n.dtype) * (1.0 - b) for b in g.win_busy)  # quiet windows only
+    tc = (g.win + 0.5) * W - fit_start
     y = tuple(jnp.log(d + 1e-30) for d in std)
     pick = lambda new, old: jnp.where(close, new, old)  # noqa: E731
     return g._replace(
@@ -211,10 +209,6 @@ def _close_window(g: GrowthAccumulators, close, window: tuple, mp: MetricParams,
         last_rms=tuple(pick(r, a) for r, a in zip(rms, g.last_rms)),
         prev_rms=tuple(pick(a, b) for a, b in zip(g.last_rms, g.prev_rms)),
     )
-
-
-def _current_window(g: GrowthAccumulators) -> tuple:
-    return (g.win, g.win_e0, g.win_s, g.win_sq, g.win_n, g.win_busy)
 
 
 def open_window(
@@ -232,7 +226,7 @@ def open_window(
     g = acc.growth
     win = jnp.floor((t + 0.5 * dt) / mp.growth_window)
     new = when & ~acc.diverged & (win > g.win)
-    g = _close_window(g, new & (g.win_n > 0), _current_window(g), mp, t_end)
+    g = _close_window(g, new & (g.win_n > 0), mp, t_end)
     empty = lambda x: jnp.where(new, jnp.zeros_like(x), x)  # noqa: E731
     g = g._replace(
         win=jnp.where(new, win, g.win),
@@ -330,7 +324,7 @@ def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: fl
     """``(growth, tail_std, t_limit, tail_frac)``, each a tuple over z, phi, theta, psi (module
     docstring)."""
     half = g.win_n * dt >= 0.5 * mp.growth_window
-    g = _close_window(g, half, _current_window(g), mp, t_end)
+    g = _close_window(g, half, mp, t_end)
     growth = []
     for n, st, stt, y, ty in zip(g.fit_n, g.fit_t, g.fit_tt, g.fit_y, g.fit_ty):
         den = n * stt - st**2

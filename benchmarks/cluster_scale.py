@@ -33,7 +33,8 @@ from sweep_scale import sweep_toml  # the same random sweep (benchmarks/ is on s
 
 def warm_up(engine, sw, chunk_size: int) -> float:
     """Compile the chunk size's kernel on every worker (one pinned task each); returns seconds."""
-    from mfsmc_jax.engine.cluster import compute_chunk, versions
+    from mfsmc_jax.engine.cluster import compute_chunk
+    from mfsmc_jax.runtime import build_versions
 
     t0 = time.perf_counter()
     client = engine.client
@@ -49,7 +50,7 @@ def warm_up(engine, sw, chunk_size: int) -> float:
             digest=sw.digest(),
             chunk_size=chunk_size,
             n_devices=engine.n_devices,
-            expected=versions(),
+            expected=build_versions(),
             workers=[address],
             allow_other_workers=False,
             pure=False,

@@ -191,15 +191,16 @@ def study(law: str, steps: int, duration: float) -> None:
         return u, j, evals, done, time.perf_counter() - t0
 
     # CMA-ES (the tune loop; its kernel compiled by a first call) for 30 generations.
+    from mfsmc_jax.analysis.search import Box, minimise
     from mfsmc_jax.engine import tune as eng
 
     ev = eng.FlightEvaluator(tune, 1)
     ev(np.array([tune.start] * tune.population))
     started = time.perf_counter()
-    res = eng.minimise(
+    res = minimise(
         ev,
         tune.start,
-        eng.Box.of(tune.lo, tune.hi),
+        Box.of(tune.lo, tune.hi),
         sigma0=tune.sigma0,
         population=tune.population,
         generations=30,

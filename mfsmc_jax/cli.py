@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, cast
 from mfsmc_jax.config import ConfigError, load_scenario, scenario_dict, validate_value
 from mfsmc_jax.engine.flights import DEFAULT_TRACE_EVERY, run_flight
 from mfsmc_jax.names import CHANNELS, DOFS, metric_unit
+from mfsmc_jax.runtime import enable_compilation_cache, versions
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -211,45 +212,6 @@ def _is_nan(value: float | bool) -> bool:
 
 # --------------------------------------------------------------------------------------------
 # Environment and outputs
-
-
-def enable_compilation_cache() -> Path | None:
-    """Turn on JAX's persistent compilation cache; returns its folder, None when disabled.
-
-    The folder is ``$MFSMC_JAX_CACHE`` or ``~/.cache/mfsmc_jax``; ``MFSMC_JAX_CACHE=off``
-    disables it. Every compile is cached, however short.
-    """
-    import jax
-
-    from mfsmc_jax.engine.timing import cache_dir
-
-    folder = cache_dir()
-    if folder is None:
-        return None
-    jax.config.update("jax_compilation_cache_dir", str(folder))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return folder
-
-
-def versions() -> dict[str, str]:
-    """Versions of Python, this package and its numerical dependencies, and the JAX device."""
-    import platform
-
-    import jax
-    import jaxlib
-    import numpy as np
-
-    from mfsmc_jax import __version__
-
-    return {
-        "mfsmc_jax": __version__,
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "jaxlib": jaxlib.version.__version__,
-        "numpy": np.__version__,
-        "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
-    }
 
 
 def _output_dir(text: str) -> Path:

@@ -41,8 +41,8 @@ import pandas as pd
 
 import mfsmc_jax
 from mfsmc_jax import plotting as plots
-from mfsmc_jax.cli import enable_compilation_cache
 from mfsmc_jax.engine import results, sweep
+from mfsmc_jax.runtime import enable_compilation_cache
 
 
 def repo_root() -> Path:

@@ -35,8 +35,8 @@ from pathlib import Path
 
 import mfsmc_jax
 from mfsmc_jax import plotting as plots
-from mfsmc_jax.cli import enable_compilation_cache
 from mfsmc_jax.engine import results, sweep
+from mfsmc_jax.runtime import enable_compilation_cache
 
 
 def repo_root() -> Path:

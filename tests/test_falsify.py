@@ -27,6 +27,7 @@ from mfsmc_jax.config import falsify as fcfg
 from mfsmc_jax.engine import falsify as eng
 from mfsmc_jax.flight.metrics import FlightMetrics
 from mfsmc_jax.params import get_path
+from mfsmc_jax.runtime import Interrupted
 
 EXAMPLE = "sweeps/falsify_pid_delay.toml"
 UNSTABLE_BOX = ["falsify.box.delay.input=[0.5, 0.8]", "falsify.box.plant.inertia_scale=[0.5, 0.7]"]
@@ -174,11 +175,7 @@ class Interrupting:
         self.calls += 1
         rows = fake_rows(np.minimum(X, 0.6))  # never unstable: the search would run on
         if self.calls == self.at:
-            e = KeyboardInterrupt()
-            if self.after:
-                e.after_chunk = True  # type: ignore[attr-defined]
-                e.value = rows  # type: ignore[attr-defined]
-            raise e
+            raise Interrupted(finished=True, value=rows) if self.after else KeyboardInterrupt()
         return rows
 
 

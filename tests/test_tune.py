@@ -20,12 +20,14 @@ import pandas as pd
 import pytest
 
 from mfsmc_jax import cli
+from mfsmc_jax.analysis import search
 from mfsmc_jax.config import ConfigError, load_scenario, scenario_dict
 from mfsmc_jax.config import tune as tcfg
 from mfsmc_jax.config.scenario import read_toml
 from mfsmc_jax.controllers.pid_design import pole_placement_pid
 from mfsmc_jax.engine import tune as eng
 from mfsmc_jax.params import DEFAULT_PID, get_path
+from mfsmc_jax.runtime import Interrupted
 
 EXAMPLE = "sweeps/tune_pid_roll.toml"
 # A smaller run of the example: 2 flights per candidate, population 6, 12 generations.
@@ -65,7 +67,7 @@ def tuned(tmp_path_factory):
 
 
 def test_box_maps_log_and_linear_gains_to_the_unit_box():
-    box = eng.Box.of([1e-3, -1.0, 0.0], [1e-1, 1.0, 4.0])
+    box = search.Box.of([1e-3, -1.0, 0.0], [1e-1, 1.0, 4.0])
     x = np.array([[1e-2, 0.0, 1.0], [1e-3, -1.0, 0.0], [1e-1, 1.0, 4.0]])
     u = box.to_unit(x)
     np.testing.assert_allclose(u, [[0.5, 0.5, 0.25], [0, 0, 0], [1, 1, 1]], atol=1e-12)
@@ -75,14 +77,14 @@ def test_box_maps_log_and_linear_gains_to_the_unit_box():
 
 def test_minimise_finds_the_minimum_of_a_shifted_quadratic_in_log_gain_space():
     optimum = np.array([0.02, 3.0, 0.5])
-    box = eng.Box.of([1e-3, 0.1, 0.01], [1.0, 100.0, 10.0])
+    box = search.Box.of([1e-3, 0.1, 0.01], [1.0, 100.0, 10.0])
 
     def f(x: np.ndarray) -> np.ndarray:
         return np.sum((np.log10(x) - np.log10(optimum)) ** 2, axis=1)
 
     start = [0.2, 0.3, 0.05]  # a decade off in each gain
     seen = []
-    res = eng.minimise(
+    res = search.minimise(
         f, start, box, sigma0=0.2, population=8, generations=60, seed=3, names=["a", "b", "c"],
         per_candidate=5, on_generation=seen.append,
     )  # fmt: skip
@@ -90,20 +92,20 @@ def test_minimise_finds_the_minimum_of_a_shifted_quadratic_in_log_gain_space():
     np.testing.assert_allclose(np.log10(res.best), np.log10(optimum), atol=0.01)
     assert res.best_cost < 1e-4
     h = res.history
-    assert list(h.columns[:7]) == list(eng.HISTORY_COLUMNS) and list(h.columns[7:]) == ["a", "b", "c"]
+    assert list(h.columns[:7]) == list(search.HISTORY_COLUMNS) and list(h.columns[7:]) == ["a", "b", "c"]
     assert (np.diff(h["best_cost"]) <= 0).all() and (h["pop_min"] >= h["best_cost"] - 1e-15).all()
     assert h["flights"].iloc[0] == 8 * 5 and h["flights"].iloc[-1] == res.evaluations * 5
     assert len(seen) == len(h) and res.generations == len(h) and not res.interrupted
 
 
 def test_minimise_is_reproducible_for_a_seed():
-    box = eng.Box.of([0.1, 0.1], [10.0, 10.0])
+    box = search.Box.of([0.1, 0.1], [10.0, 10.0])
 
     def f(x):
         return np.sum(np.log(x) ** 2, axis=1)
 
-    a = eng.minimise(f, [2.0, 5.0], box, sigma0=0.3, population=6, generations=5, seed=7)
-    b = eng.minimise(f, [2.0, 5.0], box, sigma0=0.3, population=6, generations=5, seed=7)
+    a = search.minimise(f, [2.0, 5.0], box, sigma0=0.3, population=6, generations=5, seed=7)
+    b = search.minimise(f, [2.0, 5.0], box, sigma0=0.3, population=6, generations=5, seed=7)
     pd.testing.assert_frame_equal(a.history, b.history)
 
 
@@ -242,11 +244,7 @@ class Interrupting:
         self.calls += 1
         costs = np.sum(np.log(x) ** 2, axis=1)
         if self.calls == self.at:
-            e = KeyboardInterrupt()
-            if self.after:
-                e.after_chunk = True  # type: ignore[attr-defined]
-                e.value = costs  # type: ignore[attr-defined]
-            raise e
+            raise Interrupted(finished=True, value=costs) if self.after else KeyboardInterrupt()
         return costs
 
 

@@ -34,7 +34,7 @@ of the box must pass the scenario's consistency rules
 <= control rate ...). A path must be read by the law (the sweep's rule for axes,
 :func:`mfsmc_jax.config.sweep.check_axis_applies`), must not be an axis of the sweep, and may not
 be a ``metrics.*`` setting (those change how a flight is scored, not the flight). The search runs
-in the normalised coordinates of :class:`mfsmc_jax.engine.tune.Box` (log scale where ``lo > 0``)
+in the normalised coordinates of :class:`mfsmc_jax.analysis.search.Box` (log scale where ``lo > 0``)
 and starts at the box's centre in those coordinates.
 
 **Objectives** (the cost of a flight; the weights of ``[falsify.cost]``, every one >= 0):

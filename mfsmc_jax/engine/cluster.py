@@ -21,7 +21,7 @@ between two local runs on those machines).
 device, or the first GPU it sees), so a cluster has one worker process per CPU core or per GPU,
 with one thread each. Each worker compiles each law's kernel on its first chunk of that law, or
 loads it from JAX's persistent compilation cache: workers turn that cache on in the folder
-:func:`mfsmc_jax.engine.timing.cache_dir` names on the worker (``$MFSMC_JAX_CACHE``, else
+:func:`mfsmc_jax.runtime.cache_dir` names on the worker (``$MFSMC_JAX_CACHE``, else
 ``~/.cache/mfsmc_jax``), which is one folder for all workers that share a home directory.
 
 **Failures.** A worker that dies costs only the chunks it had not returned: the scheduler hands
@@ -45,6 +45,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, cast
 
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.runtime import build_versions, enable_compilation_cache
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -72,16 +73,6 @@ _worker_sweeps: dict[str, Sweep] = {}  # digest -> the sweep rebuilt on this wor
 _worker_cache_on = False
 
 
-def versions() -> dict[str, str]:
-    """The versions that must agree between the client and every worker for identical tables."""
-    import jax
-    import jaxlib
-
-    import mfsmc_jax
-
-    return {"mfsmc-jax": mfsmc_jax.__version__, "jax": jax.__version__, "jaxlib": jaxlib.version.__version__}
-
-
 def _worker_name() -> str:
     from distributed import get_worker
 
@@ -95,7 +86,7 @@ def _prepare_worker(expected: Mapping[str, str]) -> None:
     """Check the versions and turn on the persistent compilation cache, once per worker process."""
     global _worker_cache_on
 
-    mine = versions()
+    mine = build_versions()
     if dict(mine) != dict(expected):
         theirs = ", ".join(f"{k} {v}" for k, v in mine.items())
         wanted = ", ".join(f"{k} {v}" for k, v in expected.items())
@@ -105,8 +96,6 @@ def _prepare_worker(expected: Mapping[str, str]) -> None:
         )
     with _worker_lock:
         if not _worker_cache_on:
-            from mfsmc_jax.cli import enable_compilation_cache  # the CLI's settings, in one place
-
             enable_compilation_cache()
             _worker_cache_on = True
 
@@ -328,7 +317,7 @@ class DaskEngine:
             digest=sweep.digest(),
             chunk_size=chunk_size,
             n_devices=self.n_devices,
-            expected=versions(),
+            expected=build_versions(),
         )
         pending = {f.key: f for f in futures}
         finished = as_completed(futures, loop=self.client.loop)
@@ -388,7 +377,7 @@ def map_batches(engine: DaskEngine, jobs: Sequence[tuple[Any, Any, int, Any]]) -
             pure=False,
             retries=engine.retries,
             n_devices=engine.n_devices,
-            expected=versions(),
+            expected=build_versions(),
         )
         for i, (params, ids, seed, config) in enumerate(jobs)
     ]

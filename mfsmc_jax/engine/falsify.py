@@ -3,7 +3,7 @@ worst flight found in a box of uncertain parameters.
 
 The machinery is tune's (:mod:`mfsmc_jax.engine.tune`), the other way round: :func:`minimise`
 (CMA-ES, ``cma``) on the NEGATED candidate costs in the box's normalised coordinates
-(:class:`~mfsmc_jax.engine.tune.Box`), each generation flown as ONE batch of ``population x
+(:class:`~mfsmc_jax.analysis.search.Box`), each generation flown as ONE batch of ``population x
 flights`` by tune's :class:`~mfsmc_jax.engine.tune.FlightEvaluator` (the box paths in the place of
 the gains). A candidate's cost is its worst flight's (:mod:`mfsmc_jax.config.falsify`). The search
 starts at the box's centre. ``stop_at_unstable`` ends the search after the generation that flew
@@ -39,8 +39,10 @@ from typing import Any, cast
 import numpy as np
 import pandas as pd
 
+from mfsmc_jax.analysis.search import Box, SearchResult, minimise
 from mfsmc_jax.config.falsify import PENALTIES, Falsify
-from mfsmc_jax.engine.tune import Box, SearchResult, flight_costs, minimise
+from mfsmc_jax.engine.tune import flight_costs
+from mfsmc_jax.runtime import Interrupted, finished_value
 
 Fly = Callable[[np.ndarray], pd.DataFrame]  # (population, n) box points -> per-flight rows
 METHODS = ("cmaes", "random")
@@ -182,9 +184,9 @@ class FalsifyEvaluator:
     def __call__(self, X: np.ndarray) -> np.ndarray:
         try:
             rows = self.fly(X)
-        except KeyboardInterrupt as e:
-            if getattr(e, "after_chunk", False):  # the batch finished: record it, hand its costs on
-                e.value = -self._record(X, e.value)  # type: ignore[attr-defined]
+        except Interrupted as e:
+            if e.finished:  # the batch finished: record it, hand its costs on
+                e.value = -self._record(X, e.value)
             raise
         return -self._record(X, rows)
 
@@ -209,10 +211,11 @@ def random_search(
         try:
             costs = np.asarray(evaluate(X), dtype=np.float64)
         except KeyboardInterrupt as e:
-            if not getattr(e, "after_chunk", False):
-                stop, interrupted = "interrupted", True
+            stop, interrupted = "interrupted", True
+            finished, value = finished_value(e)
+            if not finished:
                 break
-            costs, stop, interrupted = np.asarray(e.value, dtype=np.float64), "interrupted", True  # type: ignore[attr-defined]
+            costs = np.asarray(value, dtype=np.float64)
         if g == 1:
             start_cost = float(costs[0])
         i = int(np.argmin(costs))

@@ -15,7 +15,7 @@ import itertools
 import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Protocol, cast
+from typing import Protocol, cast
 
 import jax
 import jax.numpy as jnp
@@ -32,6 +32,7 @@ from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for call
     sweep_from_table,
 )
 from mfsmc_jax.params import Params, replace_path
+from mfsmc_jax.runtime import Interrupted, finished_value, run_interruptibly
 
 # --------------------------------------------------------------------------------------------
 # Flight table
@@ -258,53 +259,11 @@ class SweepInterrupted(KeyboardInterrupt):
         self.out, self.flights_done, self.n_flights, self.abandoned = out, flights_done, n_flights, abandoned
 
 
-def _run_in_thread(fn, describe, log) -> Any:
-    """``fn()`` in a worker thread while the main thread stays responsive to Ctrl-C.
-
-    The first Ctrl-C says what it is waiting for (``describe()``) and lets ``fn`` finish, then
-    raises :class:`KeyboardInterrupt` with ``.after_chunk = True`` carrying ``fn``'s result; a
-    second one gives up at once (``.after_chunk = False``).
-    """
-    import threading
-
-    box: dict[str, Any] = {}
-    finished = threading.Event()  # not Thread.join: a Ctrl-C inside join() can corrupt is_alive()
-
-    def work():
-        try:
-            box["value"] = fn()
-        except BaseException as e:  # re-raised in the main thread
-            box["error"] = e
-        finally:
-            finished.set()
-
-    threading.Thread(target=work, name="mfsmc-chunk", daemon=True).start()
-    stopping = False
-    while not finished.is_set():
-        try:
-            finished.wait(0.2)
-        except KeyboardInterrupt:
-            if stopping:
-                e = KeyboardInterrupt()
-                e.after_chunk = False  # type: ignore[attr-defined]
-                raise e from None
-            stopping = True
-            log(f"\nstopping: waiting for {describe()} to finish and be saved; Ctrl-C again to stop now")
-    if "error" in box:
-        raise box["error"]
-    if stopping:
-        e = KeyboardInterrupt()
-        e.after_chunk = True  # type: ignore[attr-defined]
-        e.value = box["value"]  # type: ignore[attr-defined]
-        raise e
-    return box["value"]
-
-
 class ChunkEngine(Protocol):
     """What carries a sweep's chunks: ``run`` yields ``((law, start, stop), rows)`` as each chunk
-    finishes, in any order; :func:`run_sweep` writes them. A KeyboardInterrupt raised by ``run``
-    with ``after_chunk = True`` means the chunks yielded so far are all there is (stop cleanly);
-    without it, work in flight was given up."""
+    finishes, in any order; :func:`run_sweep` writes them. An :class:`~mfsmc_jax.runtime.Interrupted`
+    raised by ``run`` whose call finished means the chunks yielded so far are all there is (stop
+    cleanly); any other Ctrl-C means work in flight was given up."""
 
     def run(
         self,
@@ -365,10 +324,10 @@ class LocalEngine:
                     return run_chunk(sweep, law, a, b, chunk_size, n_devices)
 
                 try:
-                    rows = _run_in_thread(compute, describe, log)
-                except KeyboardInterrupt as e:
-                    if getattr(e, "after_chunk", False):
-                        yield (law, a, b), e.value  # type: ignore[attr-defined]
+                    rows = run_interruptibly(compute, describe, log)
+                except Interrupted as e:
+                    if e.finished:
+                        yield (law, a, b), e.value
                     raise
                 seconds = time.perf_counter() - started
                 if law not in first:
@@ -479,7 +438,7 @@ def run_sweep(
             results.write_table(results.chunk_path(out, law, a, b), rows)
             bar.update(b - a, law)
     except KeyboardInterrupt as e:
-        abandoned = not getattr(e, "after_chunk", False)
+        abandoned = not finished_value(e)[0]
         interrupted = SweepInterrupted(out, bar.done, sweep.n_flights, abandoned=abandoned)
     bar.close()
     if interrupted is not None and interrupted.abandoned:

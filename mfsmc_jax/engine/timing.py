@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
-CACHE_ENV = "MFSMC_JAX_CACHE"
-DEFAULT_CACHE_DIR = "~/.cache/mfsmc_jax"
+from mfsmc_jax.runtime import cache_dir
+
 # Without a measurement: a laptop-class core's PID figure of benchmarks/throughput.py, and a
 # compile of ~15 s per law (the development machine took 9-20 s).
 FALLBACK_TICKS_PER_S = 1.0e6
@@ -34,14 +34,6 @@ class Rate(NamedTuple):
     when: str  # ISO date of the measurement
     devices: int  # devices of that run
     chunk_size: int  # flights per kernel call of that run (small batches run far slower per tick)
-
-
-def cache_dir() -> Path | None:
-    """The cache folder, None when ``MFSMC_JAX_CACHE=off``."""
-    setting = os.environ.get(CACHE_ENV, "").strip()
-    if setting.lower() == "off":
-        return None
-    return Path(setting or DEFAULT_CACHE_DIR).expanduser()
 
 
 def _path() -> Path | None:

@@ -17,6 +17,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from mfsmc_jax.analysis.search import Box
 from mfsmc_jax.plotting.common import attach
 
 
@@ -28,8 +29,6 @@ def convergence_figure(
     title: str = "",
 ) -> Figure:
     """Cost and best gains per generation against the flights used (module docstring)."""
-    from mfsmc_jax.engine.tune import Box
-
     fig = Figure(figsize=(8.0, 6.0), layout="constrained")
     FigureCanvasAgg(fig)
     ax_cost, ax_gain = fig.subplots(2, 1, sharex=True)

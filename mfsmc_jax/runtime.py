@@ -1,0 +1,135 @@
+"""The process around the numbers: JAX's compilation cache, the versions a result records, Ctrl-C.
+
+* :func:`enable_compilation_cache`: JAX's persistent compilation cache in :func:`cache_dir`
+  (``$MFSMC_JAX_CACHE``, default ``~/.cache/mfsmc_jax``; ``off`` disables it), so a second run of
+  the same static configuration loads its kernels instead of compiling them.
+* :func:`versions`: what a results folder records (Python, this package, JAX, jaxlib, NumPy, the
+  device); :func:`build_versions`: the part of it that must agree for identical numbers.
+* :func:`run_interruptibly` and :class:`Interrupted`: the one Ctrl-C protocol. A long call runs in
+  a worker thread; the first Ctrl-C lets it finish and raises :class:`Interrupted` carrying its
+  result (``finished``), a second gives it up (``finished`` false, no value).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+CACHE_ENV = "MFSMC_JAX_CACHE"
+DEFAULT_CACHE_DIR = "~/.cache/mfsmc_jax"
+
+
+def cache_dir() -> Path | None:
+    """The cache folder (``$MFSMC_JAX_CACHE`` or ``~/.cache/mfsmc_jax``), None when set to ``off``."""
+    setting = os.environ.get(CACHE_ENV, "").strip()
+    if setting.lower() == "off":
+        return None
+    return Path(setting or DEFAULT_CACHE_DIR).expanduser()
+
+
+def enable_compilation_cache() -> Path | None:
+    """Turn on JAX's persistent compilation cache in :func:`cache_dir`; returns the folder, or None
+    when disabled. Every compile is cached, however short or small."""
+    import jax
+
+    folder = cache_dir()
+    if folder is None:
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return folder
+
+
+def build_versions() -> dict[str, str]:
+    """The versions that must agree between two processes for bit-identical flights:
+    ``{"mfsmc-jax", "jax", "jaxlib"}``."""
+    import jax
+    import jaxlib
+
+    import mfsmc_jax
+
+    return {"mfsmc-jax": mfsmc_jax.__version__, "jax": jax.__version__, "jaxlib": jaxlib.version.__version__}
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python, this package and its numerical dependencies, and the JAX device
+    (``{"mfsmc_jax", "python", "jax", "jaxlib", "numpy", "device"}``), as results record them."""
+    import platform
+
+    import jax
+    import jaxlib
+    import numpy as np
+
+    from mfsmc_jax import __version__
+
+    return {
+        "mfsmc_jax": __version__,
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.version.__version__,
+        "numpy": np.__version__,
+        "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
+    }
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`run_interruptibly` (or a loop of such calls).
+
+    ``finished``: the call in flight completed after the first Ctrl-C and ``value`` is its result
+    (a caller may save it, or replace ``value`` by what it made of it before re-raising); false:
+    it was given up by a second Ctrl-C and ``value`` is None.
+    """
+
+    def __init__(self, finished: bool, value: Any = None):
+        super().__init__("finished the call in flight" if finished else "gave up the call in flight")
+        self.finished = finished
+        self.value = value
+
+
+def finished_value(error: BaseException) -> tuple[bool, Any]:
+    """``(True, value)`` for an :class:`Interrupted` whose call finished, ``(False, None)`` for any
+    other Ctrl-C."""
+    if isinstance(error, Interrupted) and error.finished:
+        return True, error.value
+    return False, None
+
+
+def run_interruptibly(fn: Callable[[], T], describe: Callable[[], str], log: Callable[[str], None]) -> T:
+    """``fn()`` in a worker thread while the main thread stays responsive to Ctrl-C.
+
+    The first Ctrl-C logs what it waits for (``describe()``) and lets ``fn`` finish, then raises
+    ``Interrupted(finished=True, value=fn())``; a second raises ``Interrupted(finished=False)`` at
+    once (the thread is a daemon and is abandoned). An exception of ``fn`` is re-raised here.
+    """
+    box: dict[str, Any] = {}
+    done = threading.Event()  # not Thread.join: a Ctrl-C inside join() can corrupt is_alive()
+
+    def work():
+        try:
+            box["value"] = fn()
+        except BaseException as e:  # re-raised in the main thread
+            box["error"] = e
+        finally:
+            done.set()
+
+    threading.Thread(target=work, name="mfsmc-work", daemon=True).start()
+    stopping = False
+    while not done.is_set():
+        try:
+            done.wait(0.2)
+        except KeyboardInterrupt:
+            if stopping:
+                raise Interrupted(finished=False) from None
+            stopping = True
+            log(f"\nstopping: waiting for {describe()} to finish and be saved; Ctrl-C again to stop now")
+    if "error" in box:
+        raise box["error"]
+    if stopping:
+        raise Interrupted(finished=True, value=box["value"])
+    return box["value"]

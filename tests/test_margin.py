@@ -21,6 +21,7 @@ import pandas as pd
 import pytest
 
 from mfsmc_jax import cli
+from mfsmc_jax.analysis import stability
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.engine import margin
 
@@ -90,7 +91,7 @@ def test_bisection_finds_known_crossings_of_many_points_at_once():
         x, _ = _true_crossing(thresholds[p])
         assert res.lo[p] <= x <= res.hi[p], (p, x, res.lo[p], res.hi[p])
         assert res.critical[p] == pytest.approx(0.5 * (res.lo[p] + res.hi[p]))
-    assert np.all(margin.on_stable_side(res.f_lo)) and not np.any(margin.on_stable_side(res.f_hi))
+    assert np.all(stability.on_stable_side(res.f_lo)) and not np.any(margin.on_stable_side(res.f_hi))
     np.testing.assert_array_equal(res.evaluations, 2 + res.steps)
 
 
@@ -185,7 +186,7 @@ def test_real_search_brackets_the_dense_crossing(real):
     dense = np.linspace(LO, HI, 17)
     runner = margin.Runner(search, plan)
     frac = runner(np.zeros(len(dense), dtype=int), dense)
-    stable = margin.on_stable_side(frac)
+    stable = stability.on_stable_side(frac)
     assert stable[0] and not stable[-1], frac  # the dense grid shows the crossing too
     k = int(np.argmin(stable))  # first dense value on the unstable side
     assert stable[:k].all() and not stable[k:].any(), frac  # one crossing on this grid

@@ -139,10 +139,26 @@ def status_counts(statuses: Iterable[str]) -> dict[str, int]:
     return {s: int(cast(int, counts.get(s, 0))) for s in STATUSES}
 
 
+STABLE_SIDE = 0.5  # a group of flights is on the stable side when MORE than this fraction is stable
+
+
 def stable_fraction(statuses: Iterable[str]) -> float:
     """Fraction of flights classed ``stable`` (NaN for none)."""
     s = list(statuses)
     return sum(x == "stable" for x in s) / len(s) if s else math.nan
+
+
+def stable_fractions(table: pd.DataFrame, by: str | list[str]) -> pd.Series:
+    """Fraction of the flights classed ``stable`` in each group of ``table`` by ``by`` (a column
+    or a list of columns): a Series indexed by the groups, in sorted order."""
+    stable = (table["status"] == "stable").astype(np.float64)
+    return cast(pd.Series, stable.groupby([table[c] for c in ([by] if isinstance(by, str) else by)]).mean())
+
+
+def on_stable_side(fraction: np.ndarray | float, threshold: float = STABLE_SIDE) -> np.ndarray:
+    """True where more than ``threshold`` of a group's flights are stable (an even split is not;
+    NaN, a group of no flights, is not)."""
+    return np.nan_to_num(np.asarray(fraction, dtype=np.float64), nan=0.0) > threshold
 
 
 def classify_from_mapping(values: Mapping[str, float], c: Classify = Classify()) -> tuple[str, str]:

@@ -79,6 +79,7 @@ import numpy as np
 import pandas as pd
 
 from mfsmc_jax.analysis import stability
+from mfsmc_jax.analysis.stability import STABLE_SIDE, on_stable_side
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.margin import (  # noqa: F401 - the search's names, for callers of the engine
     LawPlan,
@@ -90,7 +91,7 @@ from mfsmc_jax.config.margin import (  # noqa: F401 - the search's names, for ca
 )
 
 CROSSINGS = ("found", "stable throughout", "unstable throughout")
-THRESHOLD = 0.5  # the stable side: a fraction of stable seeds above this
+THRESHOLD = STABLE_SIDE  # the stable side: a fraction of stable seeds above this
 
 MARGIN_COLUMNS = ("critical", "critical_lo", "critical_hi", "crossing", "stable_lo", "stable_hi", "flights")
 LINEAR_COLUMNS = ("lin_critical", "lin_crossing")
@@ -125,11 +126,6 @@ class Bisection:
         """Midpoint of the final bracket; NaN where there is no crossing."""
         mid = 0.5 * (self.lo + self.hi)
         return np.where(self.crossing == "found", mid, np.nan)
-
-
-def on_stable_side(fraction: np.ndarray, threshold: float = THRESHOLD) -> np.ndarray:
-    """True where more than ``threshold`` of the seeds are stable (a tie is not stable)."""
-    return np.nan_to_num(np.asarray(fraction, dtype=np.float64), nan=0.0) > threshold
 
 
 def bisect(

@@ -52,9 +52,9 @@ def build_versions() -> dict[str, str]:
     import jax
     import jaxlib
 
-    import mfsmc_jax
+    from mfsmc_jax import __version__
 
-    return {"mfsmc-jax": mfsmc_jax.__version__, "jax": jax.__version__, "jaxlib": jaxlib.version.__version__}
+    return {"mfsmc-jax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.version.__version__}
 
 
 def versions() -> dict[str, str]:

@@ -41,7 +41,12 @@ from typing import Any, cast
 import numpy as np
 import pandas as pd
 
+from mfsmc_jax.analysis.stability import classify_causes
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.config import tune as tcfg
+from mfsmc_jax.engine import results
+from mfsmc_jax.engine.sweep import sweep_from_manifest
+from mfsmc_jax.params import get_path
 
 MARKER = re.compile(r"^[ \t]*#[ \t]*paper-claim:[ \t]*(\S+)[ \t]*$", re.MULTILINE)
 GROWTH_COLUMNS = ("growth_", "tail_std_", "t_limit_", "tail_frac_")
@@ -89,8 +94,6 @@ class Run:
         """Per-row value of a parameter: its column if it is a sweep axis, else the base value."""
         if path in self.table.columns:
             return self.table[path].to_numpy(dtype=np.float64)
-        from mfsmc_jax.params import get_path
-
         return np.full(len(self.table), float(get_path(self.sweep.params, path)))
 
     def law(self, name: str) -> pd.DataFrame:
@@ -156,9 +159,6 @@ def identify(path: Path, roles: Mapping[str, Role] | None = None) -> tuple[Role,
 
 def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
     """Read, identify and check one results folder (a sweep's, or a tune's for a tune role)."""
-    from mfsmc_jax.analysis.stability import classify_causes
-    from mfsmc_jax.engine import results
-    from mfsmc_jax.engine.sweep import sweep_from_manifest
 
     path = Path(text)
     if (path / "history.parquet").is_file() and (path / "manifest.json").is_file():
@@ -228,9 +228,6 @@ def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
 
 def _load_tune_run(path: Path, text: str, role: Role, found_by: str) -> Run:
     """A tune folder: its held-out flights as the table, the held-out sweep as the sweep."""
-    from mfsmc_jax.analysis.stability import classify_causes
-    from mfsmc_jax.config import tune as tcfg
-    from mfsmc_jax.engine import results
 
     manifest = results.load_manifest(path)
     holdout = path / "holdout.parquet"
@@ -277,7 +274,6 @@ def growth_changes(table: pd.DataFrame, classify) -> pd.DataFrame:
     """Flights whose class differs between the oscillation-only rules (divergence, oscillation
     index: the classes before growth and drift were measured) and the current ones, counted by
     (controller, old class, new class, cause)."""
-    from mfsmc_jax.analysis.stability import classify_causes
 
     legacy = cast(pd.DataFrame, table[[c for c in table.columns if not c.startswith(GROWTH_COLUMNS)]])
     old, _ = classify_causes(legacy, classify)

@@ -30,7 +30,9 @@ from typing import cast
 import numpy as np
 import pandas as pd
 
+from mfsmc_jax.controllers.pid_design import design_margins, pole_placement_pid
 from mfsmc_jax.names import DOF_SYMBOL, DOF_UNIT, DOFS
+from mfsmc_jax.params import replace_path
 from mfsmc_jax.report.claim import Check, Claim, ClaimResult, missing
 from mfsmc_jax.report.markdown import Section, frac, half, mark, num, sources
 from mfsmc_jax.report.paper import ESTIMATED
@@ -213,8 +215,6 @@ def _tuned(runs: dict[str, Run]) -> list[tuple[str, Run]]:
 
 def _pole_placement(runs: dict[str, Run], main: Run) -> tuple[Run | None, str]:
     """The pole-placement run when it is given and flies the same flights as the main sweep."""
-    from mfsmc_jax.controllers.pid_design import pole_placement_pid
-
     pp = runs.get("pid_vs_mfsmc:pole_placement")
     if pp is None:
         return None, ""
@@ -365,8 +365,6 @@ def _tuning(runs: dict[str, Run], s: Section) -> None:
 
 def _margins(run: Run) -> str:
     """Phase margins z / phi / psi of the PID's starting and tuned gains on its design model."""
-    from mfsmc_jax.controllers.pid_design import design_margins
-    from mfsmc_jax.params import replace_path
 
     params = run.sweep.params
     out = []

@@ -365,7 +365,6 @@ def _tuning(runs: dict[str, Run], s: Section) -> None:
 
 def _margins(run: Run) -> str:
     """Phase margins z / phi / psi of the PID's starting and tuned gains on its design model."""
-
     params = run.sweep.params
     out = []
     for which in ("start", "tuned"):

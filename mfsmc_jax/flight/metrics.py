@@ -55,7 +55,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.names import DOFS  # noqa: F401 - closed_loop reads metrics.DOFS
+from mfsmc_jax.names import CHANNELS, DOFS, METRIC_NAMES
 from mfsmc_jax.params import MetricParams
 
 
@@ -99,7 +99,10 @@ class GrowthAccumulators(NamedTuple):
 
 
 class FlightMetrics(NamedTuple):
-    """Per-flight results. Errors in m (z) and rad (angles); effort in N (U1) and N m."""
+    """Per-flight results, one scalar per field (a leading batch axis under ``vmap``): the
+    fields of the metric schema :data:`mfsmc_jax.names.METRIC_FAMILIES`, in its order, with its
+    units (:func:`mfsmc_jax.names.metric_unit`): errors in m (z) and rad (angles), effort in N
+    (U1) and N m (U2..U4)."""
 
     rms_z: jnp.ndarray
     rms_phi: jnp.ndarray
@@ -158,6 +161,10 @@ class FlightMetrics(NamedTuple):
     t_fail: jnp.ndarray
 
 
+if FlightMetrics._fields != METRIC_NAMES:
+    raise ImportError("FlightMetrics' fields are not the metric schema's (mfsmc_jax.names.METRIC_FAMILIES)")
+
+
 def init(u0: tuple) -> Accumulators:
     """Empty accumulators; ``u0`` is the trim input (U1..U4) before the first tick."""
     z = jnp.zeros_like(u0[0])
@@ -165,23 +172,23 @@ def init(u0: tuple) -> Accumulators:
     fields: dict[str, Any] = {f: four for f in GrowthAccumulators._fields}
     growth = GrowthAccumulators(**{**fields, "win": z, "win_n": z})
     return Accumulators(
-        z,
-        four,
-        four,
-        four,
-        four,
-        four,
-        z,
-        tuple(u0),
-        four,
-        four,
-        four,
-        jnp.zeros((), bool),
-        four,
-        four,
-        jnp.zeros((), bool),
-        z + jnp.inf,
-        growth,
+        n_eval=z,
+        sq_true=four,
+        sq_est=four,
+        max_true=four,
+        last_true=four,
+        sq_effort=four,
+        n_sat=z,
+        u_prev=tuple(u0),
+        tv=four,
+        bl_sum=four,
+        n_in_layer=four,
+        fin_started=jnp.zeros((), bool),
+        fin_first=four,
+        fin_tv=four,
+        diverged=jnp.zeros((), bool),
+        t_fail=z + jnp.inf,
+        growth=growth,
     )
 
 
@@ -341,6 +348,9 @@ def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: fl
 
 
 def finalize(acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end: float) -> FlightMetrics:
+    """The flight's metrics from its accumulators after the last tick (module docstring).
+    ``dt``: the control period [s]; ``final_window``: the oscillation index's window [s] (at most
+    the flight's duration); ``t_end``: the duration [s]."""
     growth, tail, t_limit, tail_frac = growth_results(acc.growth, mp, dt, t_end)
     n = jnp.maximum(acc.n_eval, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
@@ -351,23 +361,22 @@ def finalize(acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end
         jnp.maximum(tv - jnp.abs(last - first), 0.0) / final_window
         for tv, first, last in zip(acc.fin_tv, acc.fin_first, acc.last_true)
     )
-    return FlightMetrics._make(
-        (
-            *rms(acc.sq_true),
-            *rms(acc.sq_est),
-            *acc.max_true,
-            *acc.last_true,
-            *rms(acc.sq_effort),
-            acc.n_sat / n,
-            *(v / (n * dt) for v in acc.tv),
-            *layer,
-            *frac_in,
-            *osc,
-            *growth,
-            *tail,
-            *t_limit,
-            *tail_frac,
-            acc.diverged,
-            acc.t_fail,
-        )
-    )
+    per_dof = {
+        "rms": rms(acc.sq_true),
+        "rms_est": rms(acc.sq_est),
+        "max": acc.max_true,
+        "final": acc.last_true,
+        "bl_width": layer,
+        "in_layer": frac_in,
+        "osc": osc,
+        "growth": growth,
+        "tail_std": tail,
+        "t_limit": t_limit,
+        "tail_frac": tail_frac,
+    }
+    per_channel = {"effort": rms(acc.sq_effort), "chatter": tuple(v / (n * dt) for v in acc.tv)}
+    fields = {f"{p}_{d}": v for p, values in per_dof.items() for d, v in zip(DOFS, values, strict=True)}
+    fields |= {
+        f"{p}_{c}": v for p, values in per_channel.items() for c, v in zip(CHANNELS, values, strict=True)
+    }
+    return FlightMetrics(**fields, sat_frac=acc.n_sat / n, diverged=acc.diverged, t_fail=acc.t_fail)

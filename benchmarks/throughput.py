@@ -7,7 +7,7 @@
 Measures closed-loop ticks per second (flights x ticks / wall time) of the default flight for
 each batch size, compile time apart, with the batch split over all CPU cores as JAX devices; then
 the same flights with the vectorised NumPy implementation of the same loop
-(:mod:`mfsmc_jax.reference_numpy`: batch over flights, Python loop over ticks), and prints the
+(``tests/reference_numpy.py``: batch over flights, Python loop over ticks), and prints the
 ratio from the same run. The JAX flights draw their noise inside the loop, and so does the NumPy
 baseline of the ratio (``numpy.random.Generator.standard_normal`` each tick, as a hand-written
 loop would); the NumPy loop fed precomputed noise is timed too, for reference.
@@ -101,7 +101,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
+
+TESTS = Path(__file__).resolve().parents[1] / "tests"  # the NumPy reference lives with the tests
 
 
 def tick_cost(base, cfg, batch: int = 1024) -> dict:
@@ -153,7 +157,10 @@ def main() -> None:
 
     import mfsmc_jax as mj
     from mfsmc_jax.engine.parallel import run_batch
-    from mfsmc_jax.reference_numpy import noise_for, simulate_numpy
+
+    sys.path.insert(0, str(TESTS))
+    from jax_noise import noise_for
+    from reference_numpy import simulate_numpy
 
     base = mj.default_params()
     cfg = mj.SimConfig(controller=args.controller, duration=args.duration)

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import pytest
+from reference_numpy import _growth
 
 from mfsmc_jax.analysis import stability
 from mfsmc_jax.flight import metrics
@@ -252,9 +253,8 @@ def test_no_false_alarm_on_noisy_hovers(law):
 
 
 def test_streaming_growth_equals_the_direct_numpy_computation():
-    """The scan-carry accumulators against reference_numpy's two-pass, polyfit version, on a
+    """The scan-carry accumulators against the NumPy reference's (tests/reference_numpy.py) two-pass, polyfit version, on a
     growing oscillation about an offset with a reference that moves for the first 12 s."""
-    from mfsmc_jax.reference_numpy import _growth
 
     sigma, f, c, amp, ph, until, T = 0.12, 0.4, 0.2, 0.01, 0.7, 12.0, 30.0
     g, tail, t_lim = growth_of(sigma, freq=f, offset=c, amp=amp, phase=ph, moving_until=until, duration=T)

@@ -1,4 +1,4 @@
-"""The JAX flight against the independent NumPy float64 loop (mfsmc_jax.reference_numpy).
+"""The JAX flight against the independent NumPy float64 loop (tests/reference_numpy.py).
 
 Both run the default PID flight (noise, gyro bias, delay) fed the same standard normals. Two
 comparisons:
@@ -15,11 +15,14 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
+import reference_numpy
+from jax_noise import noise_for
+from reference_numpy import METRIC_NAMES, simulate_numpy
 
 import mfsmc_jax as mj
 from mfsmc_jax.flight import noise
+from mfsmc_jax.flight.closed_loop import block_len
 from mfsmc_jax.flight.metrics import FlightMetrics
-from mfsmc_jax.reference_numpy import METRIC_NAMES, noise_for, simulate_numpy
 
 CONFIG = mj.SimConfig(duration=3.0)  # 1200 ticks at 400 Hz
 PERIOD = CONFIG.dt
@@ -116,6 +119,13 @@ def f64():
 
 def test_metric_names_match_flight_metrics():
     assert METRIC_NAMES == FlightMetrics._fields
+
+
+@pytest.mark.parametrize("duration", [3.0, 0.5, 0.0125, 0.3025, 1.0 / 400, 7 / 400])
+def test_the_references_block_grid_is_the_closed_loops(duration):
+    """Growth windows begin on the JAX loop's block grid, which the reference computes itself."""
+    config = mj.SimConfig(duration=duration)
+    assert reference_numpy.block_grid(config) == block_len(config)
 
 
 def test_noise_for_is_the_flights_noise(f32):
@@ -219,8 +229,6 @@ def test_windows_of_part_blocks_open_on_the_block_grid():
     first tick of a block, in JAX (metrics.open_window) as in the NumPy reference: the metrics
     agree to round-off. Teeth: the reference's windows by tick time (a grid of 1) give other
     tail metrics."""
-    from mfsmc_jax import reference_numpy
-
     seed, delay = CASES[1]
     p = _params(delay)
     p = p._replace(metrics=p.metrics._replace(growth_window=0.3025, growth_min_windows=3.0))

@@ -1,8 +1,10 @@
 """Independent NumPy float64 reference of the closed-loop PID flight (tests and benchmark baseline).
 
 Written from ``docs/model.md`` sections 1-5 and the module docstrings, not from the JAX
-functions; it imports nothing from :mod:`mfsmc_jax` except the parameter types. A batch of B
-flights runs together: every signal is a float64 array whose last axis is the flight (shape
+functions; it imports nothing from :mod:`mfsmc_jax` but the parameter types
+(:mod:`mfsmc_jax.params`) and the names of the DOFs and metrics (:mod:`mfsmc_jax.names`), and
+takes the sensors' standard normals as input (``tests/jax_noise.py`` draws the JAX flights'
+own). A batch of B flights runs together: every signal is a float64 array whose last axis is the flight (shape
 ``(B,)``, or ``(n, B)`` for n stacked signals), and a Python ``for`` loop walks the ticks.
 
 One tick k, ``t_k = k T`` with ``T = 1 / control_rate``:
@@ -43,72 +45,16 @@ One tick k, ``t_k = k T`` with ``T = 1 / control_rate``:
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 from typing import Any, cast
 
 import numpy as np
 
-from mfsmc_jax.params import Params, SimConfig
+from mfsmc_jax.names import DOFS, METRIC_NAMES
+from mfsmc_jax.params import MIN_GROWTH_WINDOW, Params, SimConfig
 
-METRIC_NAMES = (
-    "rms_z",
-    "rms_phi",
-    "rms_theta",
-    "rms_psi",
-    "rms_est_z",
-    "rms_est_phi",
-    "rms_est_theta",
-    "rms_est_psi",
-    "max_z",
-    "max_phi",
-    "max_theta",
-    "max_psi",
-    "final_z",
-    "final_phi",
-    "final_theta",
-    "final_psi",
-    "effort_U1",
-    "effort_U2",
-    "effort_U3",
-    "effort_U4",
-    "sat_frac",
-    "chatter_U1",
-    "chatter_U2",
-    "chatter_U3",
-    "chatter_U4",
-    "bl_width_z",
-    "bl_width_phi",
-    "bl_width_theta",
-    "bl_width_psi",
-    "in_layer_z",
-    "in_layer_phi",
-    "in_layer_theta",
-    "in_layer_psi",
-    "osc_z",
-    "osc_phi",
-    "osc_theta",
-    "osc_psi",
-    "growth_z",
-    "growth_phi",
-    "growth_theta",
-    "growth_psi",
-    "tail_std_z",
-    "tail_std_phi",
-    "tail_std_theta",
-    "tail_std_psi",
-    "t_limit_z",
-    "t_limit_phi",
-    "t_limit_theta",
-    "t_limit_psi",
-    "tail_frac_z",
-    "tail_frac_phi",
-    "tail_frac_theta",
-    "tail_frac_psi",
-    "diverged",
-    "t_fail",
-)
+__all__ = ["METRIC_NAMES", "block_grid", "simulate_numpy"]
 
 STATE_NAMES = (
     "x",
@@ -142,7 +88,6 @@ EST_NAMES = (
     "psid",
     "psidd",
 )
-DOFS = ("z", "phi", "theta", "psi")
 
 # Sign pattern of the X mixing (plant.py): U = diag(1, a, a, k) SIGNS T, a = L/sqrt 2, k = Ct/Cf.
 SIGNS = np.array(
@@ -361,34 +306,15 @@ def _levant(zs: np.ndarray, f, L, T: float) -> np.ndarray:
 # Closed loop
 
 
-@functools.cache
-def _noise_fn(n_ticks: int):
-    """Jitted keys (B,) -> normals (B, n_ticks, 8), one compile per n_ticks and batch size."""
-    import jax
-    import jax.numpy as jnp
-
-    from mfsmc_jax.flight.noise import block_noise
-
-    return jax.jit(jax.vmap(lambda key: block_noise(key, jnp.arange(n_ticks))))
+MAX_BLOCK = 8  # the JAX loop's longest block of ticks (flight/closed_loop.py)
 
 
-def noise_for(keys, n_ticks: int) -> np.ndarray:
-    """The JAX flights' standard normals, shape (n_ticks, 8, B).
-
-    Row k of flight b is tick k's noise of ``keys[b]`` (:func:`mfsmc_jax.flight.noise.block_noise`): gyro
-    phi, theta, psi; accelerometer x, y, z; magnetometer; ultrasonic. ``keys``: typed keys of
-    shape (B,) or raw uint32 keys of shape (B, 2); a single key gives B = 1. The dtype is JAX's
-    default float (float32, or float64 under ``jax.enable_x64``).
-    """
-    import jax
-    import jax.numpy as jnp
-
-    keys = jnp.asarray(keys)
-    typed = jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)
-    if keys.ndim == (0 if typed else 1):
-        keys = keys[None]
-    out = np.asarray(_noise_fn(int(n_ticks))(keys))  # (B, n_ticks, 8)
-    return np.ascontiguousarray(np.transpose(out, (1, 2, 0)))
+def block_grid(config: SimConfig) -> int:
+    """Ticks per block of the JAX loop, whose first ticks growth windows begin at: the largest
+    divisor of ``n_ticks`` up to MAX_BLOCK and to ``MIN_GROWTH_WINDOW`` seconds of ticks."""
+    longest = max(1, min(MAX_BLOCK, int(MIN_GROWTH_WINDOW * config.control_rate + 1e-9)))
+    n = config.n_ticks
+    return max(b for b in range(1, min(n, longest) + 1) if n % b == 0)
 
 
 def simulate_numpy(
@@ -401,8 +327,10 @@ def simulate_numpy(
 
     Args:
         params: one :class:`Params` whose leaves are floats or (B,) arrays, or a list of B Params.
-        noise: standard normals, shape (n_ticks, 8, B) (see :func:`noise_for`), or a function of
-            the tick k returning its (8, B) normals.
+        noise: the sensors' standard normals, shape (n_ticks, 8, B): row k for tick k, in the
+            order gyro phi, theta, psi; accelerometer x, y, z; magnetometer; ultrasonic (the JAX
+            flights' own: ``tests/jax_noise.py``), or a function of the tick k returning its
+            (8, B) normals.
         config: static settings (controller must be "pid"; control_rate, duration, substeps,
             smd_order and feedback, "estimated" or "true", are used; the delay history is sized
             from the delays themselves).
@@ -411,7 +339,8 @@ def simulate_numpy(
             ``<dof>_ref``, U1..U4).
 
     Returns:
-        dict of the :class:`~mfsmc_jax.flight.metrics.FlightMetrics` names, each of shape (B,).
+        dict of the metrics (:data:`METRIC_NAMES`, the schema's, in its order), each of shape
+        (B,), and ``"trace"`` on request.
     """
     if config.controller != "pid":
         raise ValueError(f"the NumPy reference runs the PID only, not {config.controller!r}")
@@ -665,12 +594,13 @@ def simulate_numpy(
     window = np.minimum(mp.final_window, config.duration)
     for i, d in enumerate(DOFS):
         out["osc_" + d] = np.maximum(fin_tv[i] - np.abs(last_true[i] - fin_first[i]), 0.0) / window
-    from mfsmc_jax.flight.closed_loop import block_len  # the grid windows open on (a definition)
-
     moving = np.broadcast_to(moving, (n_ticks, 4, B))
-    out.update(_growth(errors, alive_at, moving, T, mp, config.duration, block_len(config)))
+    out.update(_growth(errors, alive_at, moving, T, mp, config.duration, block_grid(config)))
     out["diverged"] = diverged
     out["t_fail"] = t_fail
+    if set(out) != set(METRIC_NAMES):
+        raise AssertionError(f"metrics {sorted(set(out) ^ set(METRIC_NAMES))}: not the schema's")
+    out = {name: out[name] for name in METRIC_NAMES}
     if trace:
         out["trace"] = rec
     return out

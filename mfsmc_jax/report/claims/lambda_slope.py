@@ -21,7 +21,7 @@ from typing import cast
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax.analysis.stability import majority, status_counts
+from mfsmc_jax.analysis.stability import majority, stable_fractions, status_counts
 from mfsmc_jax.report.claim import (
     REPRODUCED,
     Check,
@@ -89,11 +89,6 @@ def _paper_rows(run: Run) -> np.ndarray:
         & close_to(run.value("sensors.noise_scale"), 1.0)
         & close_to(run.value("sensors.gyro_bias_scale") * run.value("sensors.gyro_bias_phi"), PAPER_BIAS)
     )
-
-
-def _stable_fraction(g: pd.DataFrame) -> pd.Series:
-    """Fraction of stable flights per λ (index: λ)."""
-    return cast(pd.Series, g.groupby("mfsmc.lam")["status"].apply(lambda st: float((st == "stable").mean())))
 
 
 def evaluate(runs: dict[str, Run]) -> ClaimResult:
@@ -181,7 +176,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             for v in sorted(set(vals[p])):
                 g = cast(pd.DataFrame, t[vals[p] == v])
                 if role in MAINS:
-                    curves.setdefault((role, law), []).append((v, _stable_fraction(g)))
+                    curves.setdefault((role, law), []).append((v, stable_fractions(g, "mfsmc.lam")))
                 cls = {float(cast(float, l)): majority(gg["status"]) for l, gg in g.groupby("mfsmc.lam")}
                 ns = [l for l in sorted(cls) if cls[l] != "stable"]
                 un = [l for l in sorted(cls) if cls[l] == "unstable"]

@@ -34,7 +34,8 @@ from mfsmc_jax.params import LEVANT_GAINS, Params, SimConfig
 
 
 class Estimate(NamedTuple):
-    """What the controllers see: each controlled DOF with its first two derivatives."""
+    """What the controllers see: each controlled DOF with its first two derivatives, z [m, m/s,
+    m/s^2] and the Euler angles [rad, rad/s, rad/s^2]."""
 
     z: jnp.ndarray
     zd: jnp.ndarray
@@ -88,9 +89,8 @@ def filtered_derivative(y_prev, u, u_prev, tau, dt: float):
 
 
 def _signed_power(e, p: float):
-    """``|e|^p sign(e)``; ``exp(p log|e|)`` for p other than 1/2, a quarter of ``power``'s cost
-    on CPU (1.4 against 6.1 ns per float32, relative error 1.8e-6 against 5.7e-7 over
-    ``|e|`` in [1e-8, 100]; 0 at e = 0 either way)."""
+    """``|e|^p sign(e)`` for ``0 < p < 1``: ``sqrt`` for p = 1/2, else ``exp(p log|e|)``, which
+    costs less than ``power`` on CPU (docs/performance.md); 0 at e = 0 either way."""
     a = jnp.abs(e)
     if p == 0.5:
         return jnp.sign(e) * jnp.sqrt(a)
@@ -180,10 +180,9 @@ def _atan(t):
 
 
 def atan2(y, x):
-    """``arctan2(y, x)`` [rad]. In float32 by :func:`_atan` with the quadrant restored: XLA's
-    ``atan2`` runs element by element on CPU (9.3 against 0.8 ns per value); error measured up to
-    3.3e-7 rad over all quadrants and six decades of scale (XLA's own 2.4e-7), tested to 2 float32
-    ulps of pi (``tests/test_estimator.py``). In float64 XLA's ``atan2``."""
+    """``arctan2(y, x)`` [rad], in ``[-pi, pi]``. In float32 by :func:`_atan` with the quadrant
+    restored, to 2 float32 ulps of pi over all quadrants (``tests/test_estimator.py``), as XLA's
+    ``atan2`` runs element by element on CPU (docs/performance.md); in float64 XLA's ``atan2``."""
     if jnp.result_type(y, x) != jnp.float32:
         return jnp.arctan2(y, x)
     r = _atan(y / jnp.where(x == 0.0, 1.0, x))

@@ -33,20 +33,20 @@ it is ``A sigma W e^{sigma t} / sqrt 12``: either way the slope is sigma
 (``tests/test_growth.py`` checks known rates). The standard deviation, not the RMS, so that an
 error that settles onto a constant offset (the attitude offsets of a gyro bias) does not count as
 growth: its within-window spread decays. Only windows in which the DOF's reference stays constant
-enter its fit, so that a manoeuvre's tracking transient is not taken for growth; and a fit needs
-at least ``growth_min_windows`` of them (default 8, i.e. 8 s), because a mode whose period is long
-against the fit cannot be told from growth (a decaying 0.09 Hz ringing fitted over 4 s reads as
-+0.65/s). With fewer the DOF has no growth estimate (NaN): the default 10 s scenario, whose
-references move until 8.5 s, has none; stability maps fly hovers of 20-30 s. The final,
-possibly partial, window counts when it holds at least half a window of ticks (for a flight that
-diverged, the window it diverged in, with its ticks before divergence). ``tail_std_<dof>`` is that
-standard deviation in the last window (compared with the noise floor), and ``t_limit_<dof>`` [s]
-the time the error's level would take to reach its divergence limit at the trend of the RMS of
-the last two windows, ``(limit - rms_last) / ((rms_last - rms_prev) / W)``, inf when it is not
-rising, and ``tail_frac_<dof>`` that last window's RMS error as a fraction of the limit (0 for
-yaw): the limit is ``z_error_limit`` for z, ``tilt_limit`` for roll and pitch (the error stands
-for the angle, as the references are small) and none for yaw. Sums inside a window are taken
-about the window's first error, so a large offset costs no float32 precision in the spread.
+enter its fit, so that a manoeuvre's tracking transient is not taken for growth; and a fit needs at
+least ``growth_min_windows`` of them (default 8, i.e. 8 s), because a mode whose period is long
+against the fit cannot be told from growth (a decaying ringing fitted over less than about one
+period can read as a positive slope). With fewer the DOF has no growth estimate (NaN): the default
+10 s scenario, whose references move until 8.5 s, has none; stability maps fly hovers of 20-30 s.
+The final, possibly partial, window counts when it holds at least half a window of ticks (for a
+flight that diverged, the window it diverged in, with its ticks before divergence).
+``tail_std_<dof>`` is that standard deviation in the last window (compared with the noise floor),
+and ``t_limit_<dof>`` [s] the time the error's level would take to reach its divergence limit at
+the trend of the RMS of the last two windows, ``(limit - rms_last) / ((rms_last - rms_prev) / W)``,
+inf when it is not rising, and ``tail_frac_<dof>`` that last window's RMS error as a fraction of
+the limit (0 for yaw): the limit is ``z_error_limit`` for z, ``tilt_limit`` for roll and pitch (the
+error stands for the angle, as the references are small) and none for yaw. Sums inside a window are
+taken about the window's first error, so a large offset costs no float32 precision in the spread.
 """
 
 from __future__ import annotations

@@ -11,9 +11,9 @@ word ``b`` becomes a uniform ``u`` on ``(-1, 1)`` from its top 23 bits (``u = 2 
 mantissa fraction ``m in [0, 1)``, clamped above -1) and a normal ``sqrt 2 erfinv(u)``, the
 transform of ``jax.random.normal``.
 
-Why not ``jax.random.normal(fold_in(key, k), (8,))`` per tick: that is 9 hashes (one for the
-fold-in, one per normal, whose two words are XORed into one); here the noise of a block of ticks
-is drawn as one array before the block runs (:func:`block_noise`).
+Against ``jax.random.normal(fold_in(key, k), (8,))`` per tick, 9 hashes (one for the fold-in,
+one per normal, whose two words are XORed into one), a tick costs 4; and the noise of a block of
+ticks is drawn as one array before the block runs (:func:`block_noise`).
 """
 
 from __future__ import annotations
@@ -37,12 +37,14 @@ def _rotate_left_any(x, group, j: int):
 
 def threefry2x32(k1, k2, x1, x2):
     """Threefry-2x32-20 of the counter ``(x1, x2)`` under the key ``(k1, k2)`` (uint32 arrays,
-    broadcast together); returns the two cipher words.
+    broadcast together); returns the two cipher words, the bits of ``jax.random``'s threefry.
 
-    The five groups of four rounds run as a loop, as in ``jax.random`` on CPU. Unrolled, the hash
-    alone is 6x faster, but in the closed loop XLA fuses the whole chain into the kernel that
-    lays the block out for the tick loop, and the flights ran at 3.3-3.8 M closed-loop ticks/s
-    against 7.1-8.1 M with the loop (``benchmarks/throughput.py``).
+    Five groups of four rounds ``x1 += x2; x2 = x1 ^ rotl(x2, r)`` (r: 13, 15, 26, 6 in even
+    groups, 17, 29, 16, 24 in odd ones). The key schedule ``ks = (k1, k2, k1 ^ k2 ^ 0x1BD11BDA)``
+    is added to the counter before the first group and after group i (i = 0 .. 4), there rotated
+    by i + 1 places and with ``i + 1`` added to the second word. The groups run as a
+    loop (``lax.fori_loop``), as in ``jax.random`` on CPU: unrolled, XLA fuses the whole chain
+    into the kernel that lays the block of ticks out for the tick loop (docs/performance.md).
     """
     x1, x2 = jnp.broadcast_arrays(x1, x2)
     k1, k2 = jnp.broadcast_arrays(k1, k2)  # not to the counters' shape: the loop carries the key

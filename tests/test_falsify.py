@@ -26,6 +26,7 @@ from mfsmc_jax.config import ConfigError, load_scenario
 from mfsmc_jax.config import falsify as fcfg
 from mfsmc_jax.engine import falsify as eng
 from mfsmc_jax.flight.metrics import FlightMetrics
+from mfsmc_jax.outputs import falsify as outputs
 from mfsmc_jax.params import get_path
 from mfsmc_jax.runtime import Interrupted
 
@@ -207,7 +208,7 @@ def test_cli_ctrl_c_says_what_it_kept(tmp_path, monkeypatch, capsys, no_cpu_spli
         return real(f, n, log, threaded, Interrupting(3, False), engine)
 
     monkeypatch.setattr(eng, "FalsifyEvaluator", patched)
-    monkeypatch.setattr(eng, "write_outputs", lambda run, out, v: [])  # no re-flight of a fake
+    monkeypatch.setattr(outputs, "write_outputs", lambda run, out, v: [])  # no re-flight of a fake
     out = tmp_path / "run"
     rc = cli.main(["falsify", EXAMPLE, "--controller", "pid", "--out", str(out), "--budget", "60", "--quiet"])
     err = capsys.readouterr().err

@@ -22,6 +22,7 @@ import pytest
 
 from mfsmc_jax import cli
 from mfsmc_jax.analysis import stability
+from mfsmc_jax.cli import margin as margin_command
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.engine import margin
 
@@ -245,7 +246,7 @@ def cli_run(real_config, tmp_path_factory):
     ]
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(parallel, "use_cpu_devices", lambda n=None: None)
-        mp.setattr(cli, "enable_compilation_cache", lambda: None)
+        mp.setattr(margin_command, "enable_compilation_cache", lambda: None)
         import contextlib
         import io
 
@@ -284,7 +285,7 @@ def test_ctrl_c_exits_130_with_one_line(real_config, tmp_path, monkeypatch, caps
         raise KeyboardInterrupt
 
     monkeypatch.setattr(parallel, "use_cpu_devices", lambda n=None: None)
-    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
+    monkeypatch.setattr(margin_command, "enable_compilation_cache", lambda: None)
     monkeypatch.setattr(margin, "run", interrupt)
     out = tmp_path / "out"
     status = cli.main(

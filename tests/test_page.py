@@ -1,4 +1,4 @@
-"""The results folder's page (mfsmc_jax.plotting.page): what it links, counts and escapes.
+"""The results folder's page (mfsmc_jax.outputs.page): what it links, counts and escapes.
 
 A synthetic sweep (three laws, a 2 x 2 grid and one random axis, three seeds, statuses with
 diverged flights) and tiny real png files. Without a browser the page is parsed with the
@@ -25,7 +25,7 @@ import pandas as pd
 import pytest
 
 from mfsmc_jax.analysis.stability import STATUSES
-from mfsmc_jax.plotting import page
+from mfsmc_jax.outputs import page
 
 SEED = 20180112
 NASTY = 'law<&>"x"'  # a controller name that must come out escaped

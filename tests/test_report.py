@@ -221,12 +221,13 @@ def dirs(tmp_path_factory) -> dict[str, Path]:
         out[role] = folder
     from mfsmc_jax.config import tune as tcfg
     from mfsmc_jax.engine import tune as tune_engine
+    from mfsmc_jax.outputs.tune import write_outputs
 
     cfg = root / "tune.toml"
     cfg.write_text(f"# paper-claim: pid_vs_mfsmc:tune\n{TUNE}")
     t = tcfg.load_tune(cfg, "pid", TUNE_BUDGET)
     folder = root / "tuned_pid"
-    tune_engine.write_outputs(tune_engine.run(t), folder, {"mfsmc_jax": "test", "jax": "test"}, source=cfg)
+    write_outputs(tune_engine.run(t), folder, {"mfsmc_jax": "test", "jax": "test"}, source=cfg)
     out["pid_vs_mfsmc:tune-pid"] = folder
     return out
 

@@ -26,6 +26,7 @@ from mfsmc_jax.config import tune as tcfg
 from mfsmc_jax.config.scenario import read_toml
 from mfsmc_jax.controllers.pid_design import pole_placement_pid
 from mfsmc_jax.engine import tune as eng
+from mfsmc_jax.outputs import tune as outputs
 from mfsmc_jax.params import DEFAULT_PID, get_path
 from mfsmc_jax.runtime import Interrupted
 
@@ -266,7 +267,7 @@ def test_ctrl_c_during_the_held_out_flights_keeps_the_search(tmp_path, monkeypat
     t = small_tune(*HOLDOUT)
     r = eng.run(t, tmp_path, evaluate=Interrupting(0, False))  # never interrupts the search
     assert r.holdout is None and r.result.interrupted and r.result.generations == t.generations
-    written = eng.write_outputs(r, tmp_path, {"mfsmc_jax": "test", "jax": "test"})
+    written = outputs.write_outputs(r, tmp_path, {"mfsmc_jax": "test", "jax": "test"})
     assert not (tmp_path / "holdout.parquet").exists() and tmp_path / "tuned.toml" in written
     m = json.loads((tmp_path / "manifest.json").read_text())
     assert m["finished"] is False and m["holdout"] == {"seeds": 6, "seed": 1}

@@ -37,14 +37,19 @@ number of workers until they outnumber the chunks (``benchmarks/cluster_scale.py
 
 from __future__ import annotations
 
+import gc
 import os
 import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import CancelledError
 from typing import TYPE_CHECKING, Any, cast
 
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.config.sweep import sweep_from_table
+from mfsmc_jax.engine.parallel import run_batch
+from mfsmc_jax.engine.sweep import run_chunk
 from mfsmc_jax.runtime import build_versions, enable_compilation_cache
 
 if TYPE_CHECKING:
@@ -102,8 +107,6 @@ def _prepare_worker(expected: Mapping[str, str]) -> None:
 
 def _worker_sweep(raw: Mapping[str, Any], overrides: Sequence[str], digest: str) -> Sweep:
     """The sweep rebuilt from its config on this worker, memoised by digest."""
-    from mfsmc_jax.config.sweep import sweep_from_table
-
     with _worker_lock:
         sw = _worker_sweeps.get(digest)
         if sw is None:
@@ -131,8 +134,6 @@ def compute_chunk(
     expected: Mapping[str, str],
 ) -> pd.DataFrame:
     """One Dask task: the rows of flights ``start..stop-1`` of ``law`` (see ``run_chunk``)."""
-    from mfsmc_jax.engine.sweep import run_chunk
-
     _prepare_worker(expected)
     sw = _worker_sweep(raw, overrides, digest)
     return run_chunk(sw, law, start, stop, chunk_size, n_devices)
@@ -148,8 +149,6 @@ def compute_batch(
     expected: Mapping[str, str],
 ) -> Any:
     """One Dask task of a margin search: the metrics of one padded batch (``run_batch``)."""
-    from mfsmc_jax.engine.parallel import run_batch
-
     _prepare_worker(expected)
     return run_batch(params, flight_ids, master_seed, config, n_devices)
 
@@ -171,8 +170,6 @@ def _distributed():
 
 def connect(address: str, timeout: float = DEFAULT_CONNECT_TIMEOUT) -> Client:
     """A client of the running scheduler at ``address``, or a ConfigError within ``timeout`` s."""
-    import gc
-
     distributed = _distributed()
     allowed = (
         "the address of a running Dask scheduler, e.g. tcp://HOST:8786 (start one with `dask scheduler`)"
@@ -287,8 +284,6 @@ class DaskEngine:
         bar: Progress,
     ) -> Iterator[tuple[tuple[str, int, int], pd.DataFrame]]:
         """Submit every chunk of ``todo`` as one task; yield ``(chunk, rows)`` as tasks finish."""
-        from concurrent.futures import CancelledError
-
         from distributed import KilledWorker, as_completed
 
         if not todo:
@@ -359,8 +354,6 @@ class DaskEngine:
 def map_batches(engine: DaskEngine, jobs: Sequence[tuple[Any, Any, int, Any]]) -> list[Any]:
     """Metrics of each ``(params, flight_ids, master_seed, config)`` batch, one task per batch,
     in the order given (a margin search's bisection step: every batch of a law's step at once)."""
-    from concurrent.futures import CancelledError
-
     from distributed import KilledWorker
 
     if not jobs:

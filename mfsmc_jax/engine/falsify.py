@@ -23,8 +23,9 @@ a sweep flight: key ``fold_in(key(sweep.seed), flight_id)``
 (:func:`~mfsmc_jax.engine.parallel.flight_key`), NOT ``mfsmc-jax simulate --seed N``'s
 ``key(N)``; the manifest's ``worst.noise`` records ``sweep_seed`` and ``flight_id``, and
 :func:`refly` flies ``worst.toml`` with that key and rescores it: the same cost to float32
-round-off (the batched kernel against the one-flight kernel). ``write_outputs`` does it once and
-records the difference in the manifest.
+round-off (the batched kernel against the one-flight kernel).
+:func:`mfsmc_jax.outputs.falsify.write_outputs` does it once and records the difference in the
+manifest.
 """
 
 from __future__ import annotations
@@ -38,10 +39,18 @@ from typing import Any, cast
 
 import numpy as np
 import pandas as pd
+import tomli_w
 
 from mfsmc_jax.analysis.search import Box, SearchResult, minimise
+from mfsmc_jax.analysis.stability import Classify, classify_causes
+from mfsmc_jax.config import load_scenario, scenario_dict
 from mfsmc_jax.config.falsify import PENALTIES, Falsify
-from mfsmc_jax.engine.tune import flight_costs
+from mfsmc_jax.engine import results
+from mfsmc_jax.engine.flights import fly as fly_one
+from mfsmc_jax.engine.parallel import flight_key
+from mfsmc_jax.engine.sweep import flight_setup
+from mfsmc_jax.engine.tune import FlightEvaluator, flight_costs
+from mfsmc_jax.params import replace_path
 from mfsmc_jax.runtime import Interrupted, finished_value
 
 Fly = Callable[[np.ndarray], pd.DataFrame]  # (population, n) box points -> per-flight rows
@@ -121,8 +130,6 @@ class FalsifyEvaluator:
         engine: Any = None,
     ):
         if fly is None:
-            from mfsmc_jax.engine.tune import FlightEvaluator
-
             fly = FlightEvaluator(falsify.as_tune(), n_devices, log, threaded, engine).flights
         self.f, self.fly = falsify, fly
         self.rows: list[pd.DataFrame] = []
@@ -281,8 +288,6 @@ def run(
     ``engine``: a :class:`~mfsmc_jax.engine.cluster.DaskEngine`, one task per worker per
     generation (as for tune).
     """
-    from mfsmc_jax.engine import results
-
     if method not in METHODS:
         raise ValueError(f"method {method!r}: allowed {', '.join(METHODS)}")
     f = falsify
@@ -351,9 +356,6 @@ def _worst_points(evaluator: FalsifyEvaluator, paths: Sequence[str]) -> np.ndarr
 
 def worst_scenario(falsify: Falsify, worst: Mapping[str, Any]) -> tuple[Any, Any, Any]:
     """``(params, config, key)`` of the worst flight: the sweep flight's setup with the box values."""
-    from mfsmc_jax.engine.sweep import flight_setup
-    from mfsmc_jax.params import replace_path
-
     params, config, key = flight_setup(falsify.sweep, falsify.controller, int(worst["flight_id"]))
     for path, value in worst["params"].items():
         params = replace_path(params, path, float(value))
@@ -362,10 +364,6 @@ def worst_scenario(falsify: Falsify, worst: Mapping[str, Any]) -> tuple[Any, Any
 
 def worst_toml(falsify: Falsify, worst: Mapping[str, Any], header: str = "") -> str:
     """A complete scenario file (TOML) of the worst flight (its noise key: see the module docstring)."""
-    import tomli_w
-
-    from mfsmc_jax.config import scenario_dict
-
     params, config, _ = worst_scenario(falsify, worst)
     lines = "".join(f"# {line}\n" for line in header.splitlines())
     return lines + tomli_w.dumps(scenario_dict(params, config))
@@ -376,18 +374,12 @@ def refly(folder: str | Path, trace_every: int | None = None) -> dict[str, Any]:
 
     Returns ``{"cost", "status", "cause", "metrics", "trace"}``; ``trace`` only with ``trace_every``.
     """
-    from mfsmc_jax.analysis.stability import Classify, classify_causes
-    from mfsmc_jax.config import load_scenario
-    from mfsmc_jax.engine import results
-    from mfsmc_jax.engine.flights import fly
-    from mfsmc_jax.engine.parallel import flight_key
-
     folder = Path(folder)
     manifest = results.load_manifest(folder)
     noise = manifest["worst"]["noise"]
     params, config = load_scenario(folder / "worst.toml")
     key = flight_key(int(noise["sweep_seed"]), int(noise["flight_id"]))
-    flown = fly(params, config, key, trace_every or config.n_ticks)
+    flown = fly_one(params, config, key, trace_every or config.n_ticks)
     row = pd.DataFrame([flown.metrics])
     status, cause = classify_causes(row, Classify(**manifest["classify"]))
     row["status"] = status
@@ -423,80 +415,3 @@ def summary(run: FalsifyRun) -> str:
         ),
     ]
     return "\n".join(lines)
-
-
-def write_outputs(run: FalsifyRun, out: str | Path, versions: dict[str, str]) -> list[Path]:
-    """``worst.toml``, ``history.parquet``, ``flights.parquet``, ``manifest.json`` and
-    ``worst_flight.png`` in ``out``; re-flies ``worst.toml`` and records the cost it gives."""
-    from mfsmc_jax.engine import results
-    from mfsmc_jax.engine.flights import DEFAULT_TRACE_EVERY
-    from mfsmc_jax.plotting.flights import flight_figure
-
-    f, r, w = run.falsify, run.result, run.worst
-    folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
-    toml_path = folder / "worst.toml"
-    header = (
-        f"Worst flight found by `mfsmc-jax falsify` ({f.controller}, objective {f.objective}): cost "
-        f"{w['cost']:.9g}, {w['status']}{' (' + w['cause'] + ')' if w['cause'] else ''}, "
-        f"{run.flights_used} flights used{' (interrupted)' if r.interrupted else ''}.\n"
-        f"Its noise key is that of sweep flight {w['flight_id']} of master seed {f.sweep.seed}: "
-        f"fold_in(key({f.sweep.seed}), {w['flight_id']}),\n"
-        f"not `mfsmc-jax simulate --seed N`'s key(N) (that flies these parameters on other noise).\n"
-        f'Re-fly it exactly: python -c "from mfsmc_jax.engine.falsify import refly; '
-        f"print(refly('{folder}')['cost'])\""
-    )
-    text = worst_toml(f, w, header)
-    results.write_atomic(toml_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
-    results.write_table(folder / "history.parquet", run.history)
-    table = run.evaluator.table()
-    results.write_table(folder / "flights.parquet", table)
-    manifest: dict[str, Any] = {
-        "config": f.raw,
-        "controller": f.controller,
-        "method": run.method,
-        "objective": f.objective,
-        "cost_weights": dict(f.cost),
-        "classify": f.sweep.classify.as_dict(),
-        "box": {p: [lo, hi] for p, lo, hi in zip(f.paths, f.lo, f.hi)},
-        "stop_at_unstable": f.stop_at_unstable,
-        "budget": f.budget,
-        "seed": f.seed,
-        "population": f.population,
-        "sigma0": f.sigma0,
-        "flights_per_candidate": f.flights_per_candidate,
-        "flights_used": run.flights_used,
-        "generations": r.generations,
-        "stop": r.stop,
-        "finished": not r.interrupted,
-        "worst": {
-            **w,
-            "noise": {
-                "sweep_seed": f.sweep.seed,
-                "flight_id": w["flight_id"],
-                "key": f"fold_in(key({f.sweep.seed}), {w['flight_id']})",
-            },
-        },
-        "first_unstable": run.first_unstable,
-        "seconds": round(run.seconds, 3),
-        "n_devices": run.n_devices,
-        "versions": versions,
-    }
-    results.write_json(folder / "manifest.json", results.json_safe(manifest))
-    again = refly(folder, trace_every=DEFAULT_TRACE_EVERY)
-    manifest["worst"]["refly"] = {
-        "cost": again["cost"],
-        "status": again["status"],
-        "abs_diff": abs(again["cost"] - w["cost"]),
-    }
-    results.write_json(folder / "manifest.json", results.json_safe(manifest))
-    title = f"{f.controller}: worst flight, cost {w['cost']:.4g} ({w['status']})"
-    fig = flight_figure({f.controller: again["trace"]}, title=title)
-    fig.savefig(folder / "worst_flight.png", dpi=110)
-    return [
-        toml_path,
-        folder / "history.parquet",
-        folder / "flights.parquet",
-        folder / "manifest.json",
-        folder / "worst_flight.png",
-    ]

@@ -58,13 +58,14 @@ dominant growth rate of the linearised loop from :func:`mfsmc_jax.analysis.linea
 the stable side when ``lin_growth < 0`` (for more than half its seeds when random axes make the
 seeds' parameters differ; otherwise it is analysed once per point, noise-free as the linear
 analysis is). Laws the linear analysis cannot serve (``hosm``) are refused before anything runs.
-The linear analysis is taken one parameter set per call (see :class:`LinearRunner`). It
+The linear analysis takes padded batches of parameter sets (:class:`LinearRunner`). It
 linearises about the trimmed hover with zero initial offsets, so it sees the search axis only
 where the linear loop does (a delay, a gain), not e.g. ``initial.phi``.
 
-Outputs (:func:`write_outputs`): ``margins.parquet`` (one row per law and grid point),
+:func:`run` returns a :class:`MarginResult` and writes nothing; :func:`mfsmc_jax.outputs.margin.write_outputs`
+writes it: ``margins.parquet`` (one row per law and grid point, :attr:`MarginResult.table`),
 ``flights.parquet`` (every flight flown, with its value of ``PATH``, the bisection step and its
-class), ``manifest.json`` and ``margins.png`` (:mod:`mfsmc_jax.plotting.margin`).
+class), ``manifest.json`` (:func:`manifest`) and ``margins.png``.
 """
 
 from __future__ import annotations
@@ -72,12 +73,12 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+import mfsmc_jax
 from mfsmc_jax.analysis import stability
 from mfsmc_jax.analysis.stability import STABLE_SIDE, on_stable_side
 from mfsmc_jax.config import ConfigError
@@ -89,6 +90,11 @@ from mfsmc_jax.config.margin import (  # noqa: F401 - the search's names, for ca
     n_steps,
     prepare,
 )
+from mfsmc_jax.engine import cluster
+from mfsmc_jax.engine import sweep as sweepmod
+from mfsmc_jax.engine.batches import add_metrics, add_status, pad_table
+from mfsmc_jax.engine.parallel import run_batch
+from mfsmc_jax.params import replace_path
 
 CROSSINGS = ("found", "stable throughout", "unstable throughout")
 THRESHOLD = STABLE_SIDE  # the stable side: a fraction of stable seeds above this
@@ -217,8 +223,6 @@ def flight_rows(
     Flight ids are the sweep engine's (``point * seeds + seed``), so a point's seeds are the same
     flights at every value; ``seeds`` (default all) takes the first few only.
     """
-    from mfsmc_jax.engine import sweep as sweepmod
-
     sw = plan.sweep
     per = sw.seeds if seeds is None else seeds
     ids = (np.asarray(points, dtype=np.int64)[:, None] * sw.seeds + np.arange(per)[None, :]).ravel()
@@ -229,11 +233,7 @@ def flight_rows(
 
 def _padded_params(plan: LawPlan, axis: str, table: pd.DataFrame, size: int):
     """Batched params of ``table`` padded to ``size`` rows with copies of its last row."""
-    from mfsmc_jax.engine import sweep as sweepmod
-    from mfsmc_jax.params import replace_path
-
-    if len(table) < size:
-        table = pd.concat([table, table.iloc[[-1] * (size - len(table))]], ignore_index=True)
+    table = pad_table(table, size)
     p = sweepmod.batched_params(plan.sweep, table)
     p = replace_path(p, axis, table[axis].to_numpy(dtype=np.float32))
     return p, table["flight"].to_numpy()
@@ -263,8 +263,6 @@ class Runner:
     def metrics(self, table: pd.DataFrame) -> pd.DataFrame:
         """``table`` with the metric columns and ``status`` of its flights, in padded batches of
         one size (one kernel per law), all of them handed to ``map_batches`` at once."""
-        from mfsmc_jax.flight.metrics import FlightMetrics
-
         sw = self.plan.sweep
         cfg = sw.config_for(self.plan.law)
         parts, jobs = [], []
@@ -277,25 +275,14 @@ class Runner:
         for part, m in zip(parts, self.map_batches(jobs)):
             self.calls += 1
             self.padding += self.size - len(part)
-            rows = part.copy()
-            for name in FlightMetrics._fields:
-                rows[name] = np.asarray(getattr(m, name))[: len(part)].astype(np.float64)
-            rows["diverged"] = rows["diverged"].astype(bool)
-            status, cause = stability.classify_causes(rows, self.classify)
-            rows.insert(list(rows.columns).index("diverged"), "status", status)
-            rows.insert(list(rows.columns).index("diverged"), "cause", cause)
-            out.append(rows)
+            out.append(add_status(add_metrics(part.copy(), m), self.classify))
         return pd.concat(out, ignore_index=True)
 
     def map_batches(self, jobs: list[tuple[Any, Any, int, Any]]) -> list[Any]:
         """Metrics of each ``(params, ids, seed, config)`` batch: on this process's devices, or
         one task per batch on the Dask engine given to :func:`run`."""
-        from mfsmc_jax.engine.parallel import run_batch
-
         if self.engine is not None:
-            from mfsmc_jax.engine.cluster import map_batches
-
-            return map_batches(self.engine, jobs)
+            return cluster.map_batches(self.engine, jobs)
         return [run_batch(p, ids, seed, cfg, self.n_devices) for p, ids, seed, cfg in jobs]
 
     def __call__(self, points: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -307,28 +294,32 @@ class Runner:
         rows.insert(2, "point", np.repeat(np.asarray(points, dtype=np.int64), self.plan.sweep.seeds))
         self.tables.append(rows)
         self.flights += len(rows)
-        stable = (rows["status"] == "stable").to_numpy().reshape(len(points), self.plan.sweep.seeds)
+        # one group per (point, value) asked for: a point may be asked at two values at once
+        asked = pd.DataFrame(
+            {"status": rows["status"], "asked": np.repeat(np.arange(len(points)), self.plan.sweep.seeds)}
+        )
+        fractions = stability.stable_fractions(asked, "asked").to_numpy(dtype=np.float64)
         if self.log:
             self.log(
                 f"{self.plan.law}: step {self.step}, {len(rows)} flights at "
                 f"{len(points)} value(s) in {time.perf_counter() - t0:.1f} s"
             )
         self.step += 1
-        return stable.mean(axis=1)
+        return fractions
 
 
 class LinearRunner:
     """Fraction of a point's (distinct) parameter sets whose linearised loop has lin_growth < 0.
 
     ``batch`` parameter sets per :func:`mfsmc_jax.analysis.linear.analyse` call, the last call padded, so
-    one kernel serves a whole search. (An early version of the linear analysis hung in batched
-    calls on CPU; the calls were one set each then.)
+    one kernel serves a whole search.
     """
 
     batch = 16
 
     def __init__(self, search: MarginSearch, plan: LawPlan):
-        from mfsmc_jax.analysis import linear  # lazily: only the --linear path needs it
+        # looked up when a search asks for it: the linear analysis is optional (probe_linear)
+        from mfsmc_jax.analysis import linear
 
         self.linear = linear
         self.search, self.plan = search, plan
@@ -404,8 +395,6 @@ class MarginResult:
 
 
 def _point_columns(plan: LawPlan, others: Sequence[str]) -> dict[str, np.ndarray]:
-    from mfsmc_jax.engine import sweep as sweepmod
-
     pts = np.array(sweepmod.grid_points(plan.sweep), dtype=np.float64).reshape(plan.n_points, -1)
     cols = {}
     read = [a.path for a in plan.sweep.grid]
@@ -467,7 +456,7 @@ def run(
 
 
 # --------------------------------------------------------------------------------------------
-# Outputs
+# Summary and manifest
 
 
 def _fmt(v: float) -> str:
@@ -514,9 +503,8 @@ def summary(result: MarginResult) -> str:
 
 
 def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """The search's ``manifest.json``: the config, the search, the flights it took, ``versions``."""
     s = result.search
-    import mfsmc_jax
-
     return {
         "config": s.raw,
         "source": s.source,
@@ -549,26 +537,4 @@ def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) ->
     }
 
 
-def write_outputs(
-    result: MarginResult, out: str | Path, versions: Mapping[str, str] | None = None
-) -> list[Path]:
-    """Write margins.parquet, flights.parquet, manifest.json and margins.png into ``out``."""
-    from mfsmc_jax.engine import results
-    from mfsmc_jax.plotting.margin import margin_figure
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [out / "margins.parquet", out / "flights.parquet", out / "manifest.json", out / "margins.png"]
-    results.write_table(files[0], result.table)
-    results.write_table(files[1], result.flights)
-    results.write_json(files[2], results.json_safe(manifest(result, versions)))
-    s = result.search
-    name = Path(s.source).stem if s.source else "margin"
-    fig = margin_figure(
-        result.table, s.axis, lo=s.lo, hi=s.hi, title=f"{name}: where {s.seeds} seeds stop flying stable"
-    )
-    results.write_atomic(files[3], lambda tmp: fig.savefig(tmp, dpi=130, format="png"))
-    return files
-
-
-__all__ = ["Bisection", "MarginResult", "bisect", "run", "summary", "write_outputs"]
+__all__ = ["Bisection", "MarginResult", "bisect", "manifest", "run", "summary"]

@@ -21,15 +21,16 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from mfsmc_jax.engine.batches import pad_flights
 from mfsmc_jax.flight.closed_loop import initial_carry, simulate
 from mfsmc_jax.params import Params, SimConfig
 
 # XLA compiles a batch of one flight per device to other code (its size-1 axis is squeezed away)
-# whose float32 results differ from the same flight in a wider batch (seen: max_phi 5.3918e-4 vs
-# 5.3915e-4 for chunks of 2 on 2 devices); two or more per device agree bit for bit.
+# whose float32 results differ from the same flight in a wider batch; two or more per device
+# agree bit for bit.
 MIN_PER_DEVICE = 2
-# The fewest flights per device in one kernel call when a batch is split (smaller calls cost more
-# than the cache saves: 256 per device ran at 1.5-2.6 M ticks/s against 3.4-4.3 M at 512-2048).
+# The fewest flights per device in one kernel call when a batch is split: smaller calls cost more
+# in per-call overhead than keeping their state in the cache saves.
 MIN_SUB_BATCH = 512
 
 # The kernels run_batch compiled ahead of time in this process, by (config, devices, batch size,
@@ -107,12 +108,8 @@ def flight_bytes(params: Params, config: SimConfig) -> int:
 @functools.cache
 def _sub_batch(config: SimConfig, nbytes: int) -> int:
     """Flights per device per kernel call: the largest power of two whose flights' state fits the
-    L2 cache, between 512 and 16384 (CPU); no limit on other platforms.
-
-    Measured (pid, 1 s flights, 2 devices, per-device sub-batch against the whole batch; M ticks/s
-    at 4096 / 16384 / 65536 flights): 256: 1.5 / 2.3 / 2.6 (calls too small), 512: 3.8 / 3.8 / 3.4,
-    1024: 4.1-4.6 / 4.3-4.5 / 3.5-4.1, 2048: 4.3 / 4.3-4.4 / 3.6-3.9, whole: 4.4 / 4.2 / 3.0; the
-    rule gives 1024 there (1.2 kB of state per flight, 2 MiB of L2)."""
+    L2 cache (``cache_bytes() // nbytes`` rounded down to a power of two), clipped to
+    ``[MIN_SUB_BATCH, 16384]`` (CPU); no limit on other platforms."""
     if jax.default_backend() != "cpu":
         return 1 << 30
     n = max(1, cache_bytes() // max(nbytes, 1))
@@ -143,9 +140,8 @@ def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n
     pad += (-(size + pad)) % n_devices
     size += pad
     total = -(-n // size) * size
-    if total > n:  # copies of the last flight
-        ids = np.concatenate([ids, np.repeat(ids[-1:], total - n)])
-        params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], total - n)]), params)
+    if total > n:
+        params, ids = pad_flights(params, ids, total)
     seed = jnp.asarray(master_seed, dtype=jnp.uint32)
     # The tree's structure is part of the key: trajectories with other numbers of steps, ramps or
     # sines are other programs under one SimConfig.

@@ -13,6 +13,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import sys
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Protocol, cast
@@ -22,7 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax.analysis.stability import STATUSES, classify_causes
+import mfsmc_jax
+from mfsmc_jax.analysis import linear
+from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for callers of the engine
     Axis,
@@ -31,6 +35,10 @@ from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for call
     sweep_from_manifest,
     sweep_from_table,
 )
+from mfsmc_jax.engine import results, timing
+from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids
+from mfsmc_jax.engine.parallel import compile_seconds, flight_key, run_batch
+from mfsmc_jax.flight.trajectory import reference
 from mfsmc_jax.params import Params, replace_path
 from mfsmc_jax.runtime import Interrupted, finished_value, run_interruptibly
 
@@ -78,8 +86,6 @@ def flight_setup(sweep: Sweep, controller: str, flight_id: int):
     ``closed_loop.simulate(params, key, config, trace_every=n)`` then gives the same metrics as
     the table's row (to float32 round-off of the batched kernel) plus a trace.
     """
-    from mfsmc_jax.engine.parallel import flight_key
-
     if controller not in sweep.controllers:
         raise ConfigError(f"controller {controller!r}: not in this sweep ({', '.join(sweep.controllers)})")
     if not 0 <= flight_id < sweep.flights_per_controller:
@@ -106,8 +112,6 @@ def batched_params(sweep: Sweep, table: pd.DataFrame) -> Params:
 
 def final_window_warning(sweep: Sweep) -> str | None:
     """A warning when the reference still moves during the oscillation index's final window."""
-    from mfsmc_jax.flight.trajectory import reference
-
     t_end = sweep.config.duration
     t0 = max(0.0, t_end - float(sweep.params.metrics.final_window))
     times = np.linspace(t0, t_end, 41)
@@ -138,29 +142,19 @@ def chunks(sweep: Sweep, chunk_size: int) -> list[tuple[str, int, int]]:
 
 def run_chunk(sweep: Sweep, controller: str, start: int, stop: int, chunk_size: int, n_devices: int):
     """The results rows of flights ``start..stop-1`` of one law (padded to ``chunk_size``)."""
-    from mfsmc_jax.engine.parallel import run_batch
-    from mfsmc_jax.flight.metrics import FlightMetrics
-
     ids = np.arange(start, stop)
     table = flight_table(sweep, ids)
-    padded = np.concatenate([ids, np.full(chunk_size - len(ids), ids[-1])]) if len(ids) < chunk_size else ids
+    padded = pad_ids(ids, chunk_size) if len(ids) < chunk_size else ids
     ptable = flight_table(sweep, padded) if len(padded) != len(ids) else table
     m = run_batch(batched_params(sweep, ptable), padded, sweep.seed, sweep.config_for(controller), n_devices)
     rows = table.copy()
     rows.insert(0, "controller", controller)
-    for name in FlightMetrics._fields:
-        rows[name] = np.asarray(getattr(m, name))[: len(ids)].astype(np.float64)
+    add_metrics(rows, m)
     if sweep.linear:
-        from mfsmc_jax.analysis import linear
-
         lin = linear.analyse(batched_params(sweep, ptable), sweep.config_for(controller))
         for name, values in lin.items():
             rows[name] = np.asarray(values)[: len(ids)].astype(np.float64)
-    rows["diverged"] = rows["diverged"].astype(bool)
-    status, cause = classify_causes(rows, sweep.classify)
-    rows.insert(list(rows.columns).index("diverged"), "status", status)
-    rows.insert(list(rows.columns).index("diverged"), "cause", cause)
-    return rows
+    return add_status(rows, sweep.classify)
 
 
 class Progress:
@@ -170,17 +164,14 @@ class Progress:
     """
 
     def __init__(self, total: int, done: int = 0, enabled: bool = True):
-        import sys
-        import time
-
         self.total, self.done, self.enabled, self.note = total, done, enabled, ""
-        self.start_done, self.t0, self.time, self.out = done, time.perf_counter(), time, sys.stderr
+        self.start_done, self.t0, self.out = done, time.perf_counter(), sys.stderr
 
     def update(self, n: int, label: str) -> None:
         self.done += n
         if not self.enabled:
             return
-        dt = self.time.perf_counter() - self.t0
+        dt = time.perf_counter() - self.t0
         rate = (self.done - self.start_done) / dt if dt > 0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
         eta_s = "--" if math.isnan(eta) else f"{int(eta) // 60}:{int(eta) % 60:02d}"
@@ -209,8 +200,6 @@ def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int) -> str:
     (:mod:`mfsmc_jax.engine.timing`), law by law; a law never run here is estimated from a
     laptop-class figure, and the line says which.
     """
-    from mfsmc_jax.engine import timing
-
     chunk_size = effective_chunk_size(sweep, chunk_size)
     n_chunks = len(chunks(sweep, chunk_size))
     ticks = {law: sweep.flights_per_controller * sweep.config.n_ticks for law in sweep.controllers}
@@ -247,16 +236,34 @@ def _minutes(seconds: float) -> str:
     return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.1f} min"
 
 
-class SweepInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a sweep; the chunks finished before it are on disk.
+@dataclasses.dataclass(frozen=True)
+class SavedFlights:
+    """What an interrupted sweep has on disk: ``flights_done`` of ``n_flights`` in ``out``."""
 
-    ``abandoned``: a chunk was in flight and was given up (a second Ctrl-C); otherwise the sweep
-    stopped after saving the chunk in flight.
+    out: Path
+    flights_done: int
+    n_flights: int
+
+
+class SweepInterrupted(Interrupted):
+    """Ctrl-C during a sweep (the :class:`~mfsmc_jax.runtime.Interrupted` protocol); the chunks
+    finished before it are on disk and ``value`` is their :class:`SavedFlights`.
+
+    ``finished``: the sweep stopped after saving the chunk in flight; false (``abandoned``): a
+    chunk was in flight and was given up (a second Ctrl-C).
     """
 
-    def __init__(self, out: Path, flights_done: int, n_flights: int, abandoned: bool):
-        super().__init__(f"{flights_done} of {n_flights} flights saved in {out}")
-        self.out, self.flights_done, self.n_flights, self.abandoned = out, flights_done, n_flights, abandoned
+    def __init__(self, saved: SavedFlights, finished: bool):
+        super().__init__(finished, saved)
+        self.args = (f"{saved.flights_done} of {saved.n_flights} flights saved in {saved.out}",)
+
+    @property
+    def saved(self) -> SavedFlights:
+        return self.value
+
+    @property
+    def abandoned(self) -> bool:
+        return not self.finished
 
 
 class ChunkEngine(Protocol):
@@ -291,11 +298,6 @@ class LocalEngine:
         return f"{self.n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})"
 
     def run(self, sweep, todo, chunk_size, log, bar):
-        import time
-
-        from mfsmc_jax.engine import timing
-        from mfsmc_jax.engine.parallel import compile_seconds
-
         n_ticks, n_devices = sweep.config.n_ticks, self.n_devices
         first: dict[str, float] = {}  # law -> seconds its kernel took to compile in this run
         steady: dict[str, list[float]] = {}  # law -> ticks/s per device of its chunks (no compile)
@@ -368,11 +370,6 @@ def run_sweep(
     the chunks (default: :class:`LocalEngine` on ``n_devices`` local devices); whatever carries
     them, the chunk files and the table are the same.
     """
-    import sys
-    import time
-
-    import mfsmc_jax
-    from mfsmc_jax.engine import results
 
     def log(text: str) -> None:
         if progress:
@@ -438,8 +435,8 @@ def run_sweep(
             results.write_table(results.chunk_path(out, law, a, b), rows)
             bar.update(b - a, law)
     except KeyboardInterrupt as e:
-        abandoned = not finished_value(e)[0]
-        interrupted = SweepInterrupted(out, bar.done, sweep.n_flights, abandoned=abandoned)
+        finished = finished_value(e)[0]
+        interrupted = SweepInterrupted(SavedFlights(out, bar.done, sweep.n_flights), finished)
     bar.close()
     if interrupted is not None and interrupted.abandoned:
         raise interrupted

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 from mfsmc_jax.runtime import cache_dir
 
 # Without a measurement: a laptop-class core's PID figure of benchmarks/throughput.py, and a
-# compile of ~15 s per law (the development machine took 9-20 s).
+# compile of ~15 s per law.
 FALLBACK_TICKS_PER_S = 1.0e6
 FALLBACK_COMPILE_S = 15.0
 

@@ -16,9 +16,11 @@ deterministic on common noise, so the best is a fair pick on this flight set; a 
 set can rank candidates differently). The search stops when the budget's generations are flown,
 or earlier when CMA-ES's own termination criteria fire (the reason is kept).
 
-:func:`minimise` is the loop with a pluggable evaluator (a function of a candidate matrix), so the
-optimiser can be tested on an analytic function; :class:`FlightEvaluator` flies the candidates;
-:func:`run` ties them together and writes the history after every generation.
+:func:`~mfsmc_jax.analysis.search.minimise` is the loop with a pluggable evaluator (a function of
+a candidate matrix), so the optimiser can be tested on an analytic function;
+:class:`FlightEvaluator` flies the candidates; :func:`run` ties them together and writes the
+history after every generation, and returns a :class:`TuneRun`;
+:func:`mfsmc_jax.outputs.tune.write_outputs` writes its files.
 """
 
 from __future__ import annotations
@@ -29,11 +31,19 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, cast
 
+import jax
 import numpy as np
 import pandas as pd
+import tomli_w
 
 from mfsmc_jax.analysis.search import Box, Evaluate, SearchResult, minimise
+from mfsmc_jax.config import scenario_dict
 from mfsmc_jax.config.tune import COST_METRICS, Tune
+from mfsmc_jax.engine import cluster, results
+from mfsmc_jax.engine.batches import add_metrics, add_status, pad_flights
+from mfsmc_jax.engine.parallel import run_batch
+from mfsmc_jax.engine.sweep import batched_params, flight_table
+from mfsmc_jax.params import replace_path
 from mfsmc_jax.runtime import Interrupted, run_interruptibly
 
 # --------------------------------------------------------------------------------------------
@@ -79,8 +89,6 @@ class FlightEvaluator:
         threaded=False,
         engine: Any = None,
     ):
-        from mfsmc_jax.engine.sweep import batched_params, flight_table
-
         self.tune, self.n_devices, self.log, self.threaded = tune, n_devices, log, threaded
         self.engine = engine  # a DaskEngine: each generation is split into one task per worker
         sw = tune.sweep
@@ -91,13 +99,6 @@ class FlightEvaluator:
         self.batches = 0
 
     def _fly(self, gains: np.ndarray) -> pd.DataFrame:
-        import jax
-
-        from mfsmc_jax.analysis.stability import classify_causes
-        from mfsmc_jax.engine.parallel import run_batch
-        from mfsmc_jax.flight.metrics import FlightMetrics
-        from mfsmc_jax.params import replace_path
-
         gains = np.atleast_2d(np.asarray(gains, dtype=np.float64))
         pop, f = len(gains), len(self.ids)
         p = jax.tree.map(lambda x: np.tile(x, pop), self.base)
@@ -109,28 +110,18 @@ class FlightEvaluator:
         else:
             m = self._fly_on_cluster(p, ids)
         rows = pd.DataFrame({"candidate": np.repeat(np.arange(pop), f), "flight": ids})
-        for name in FlightMetrics._fields:
-            rows[name] = np.asarray(getattr(m, name)).astype(np.float64)
-        rows["diverged"] = rows["diverged"].astype(bool)
-        status, cause = classify_causes(rows, self.tune.sweep.classify)
-        rows["status"], rows["cause"] = status, cause
+        add_status(add_metrics(rows, m), self.tune.sweep.classify, before_diverged=False)
         rows["cost"] = flight_costs(rows, self.tune.cost)
         return rows
 
     def _fly_on_cluster(self, params: Any, ids: np.ndarray) -> Any:
         """The generation's batch as equal parts, one task per worker (equal sizes: each worker
         compiles one kernel); the metrics do not depend on how the flights are batched."""
-        import jax
-
-        from mfsmc_jax.engine.cluster import map_batches
-
         n = len(ids)
         parts = max(1, min(self.engine.n_workers(), n // 2))  # >= 2 flights per part
         size = -(-n // parts)
-        pad = parts * size - n
-        if pad:  # copies of the last flight, dropped again below
-            ids = np.concatenate([ids, np.repeat(ids[-1:], pad)])
-            params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad)]), params)
+        if parts * size > n:  # dropped again below
+            params, ids = pad_flights(params, ids, parts * size)
         jobs = [
             (
                 jax.tree.map(lambda x, i=i: x[i * size : (i + 1) * size], params),
@@ -140,7 +131,7 @@ class FlightEvaluator:
             )
             for i in range(parts)
         ]
-        metrics = map_batches(self.engine, jobs)
+        metrics = cluster.map_batches(self.engine, jobs)
         return jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *metrics)
 
     def flights(self, gains: np.ndarray) -> pd.DataFrame:
@@ -251,8 +242,6 @@ def run(
     :class:`~mfsmc_jax.engine.cluster.DaskEngine` flies each generation as one task per worker
     (the same history as here).
     """
-    from mfsmc_jax.engine import results
-
     evaluate = evaluate or FlightEvaluator(tune, n_devices, log, threaded, engine)
     folder = Path(out) if out is not None else None
     history_tail: list[float] = []
@@ -297,8 +286,6 @@ def run(
 
 def tuned_scenario(tune: Tune, gains: Sequence[float] | np.ndarray) -> tuple[Any, Any]:
     """``(params, config)`` of the base scenario with ``gains`` written in and ``controller`` set."""
-    from mfsmc_jax.params import replace_path
-
     params = tune.sweep.params
     for path, value in zip(tune.gains, gains):
         params = replace_path(params, path, float(value))
@@ -307,10 +294,6 @@ def tuned_scenario(tune: Tune, gains: Sequence[float] | np.ndarray) -> tuple[Any
 
 def tuned_toml(tune: Tune, gains: Sequence[float] | np.ndarray, header: str = "") -> str:
     """A complete scenario file (TOML) of the base scenario with the tuned gains."""
-    import tomli_w
-
-    from mfsmc_jax.config import scenario_dict
-
     params, config = tuned_scenario(tune, gains)
     lines = "".join(f"# {line}\n" for line in header.splitlines())
     return lines + tomli_w.dumps(scenario_dict(params, config))
@@ -353,82 +336,3 @@ def holdout_summary(rows: pd.DataFrame) -> dict[str, Any]:
         for d in ("z", "phi", "theta", "psi"):
             out[f"{which}_rms_{d}"] = float(np.mean(part[f"rms_{d}"].to_numpy(dtype=np.float64)))
     return out
-
-
-def write_outputs(
-    run: TuneRun,
-    out: str | Path,
-    versions: dict[str, str],
-    source: str | Path | None = None,
-    device: str | None = None,
-) -> list[Path]:
-    """``tuned.toml``, ``history.parquet``, ``manifest.json``, ``convergence.png`` in ``out``; with
-    held-out flights ``holdout.parquet``; with ``source`` (the config file) its copy ``tune.toml``.
-    ``device``: the engine's description (default: the local devices)."""
-    from mfsmc_jax.engine import results
-    from mfsmc_jax.plotting.tune import convergence_figure
-
-    t, r = run.tune, run.result
-    folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
-    header = (
-        f"Tuned by `mfsmc-jax tune` ({t.controller}, {len(t.gains)} gains): cost {r.start_cost:.6g} -> "
-        f"{r.best_cost:.6g} over {t.flights_per_candidate} flights per candidate, "
-        f"{run.flights_used} flights used{' (interrupted)' if r.interrupted else ''}.\n"
-        f"A complete scenario: fly it with `mfsmc-jax simulate {folder / 'tuned.toml'}`."
-    )
-    text = tuned_toml(t, r.best, header)
-    toml_path = folder / "tuned.toml"
-    results.write_atomic(toml_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
-    results.write_table(folder / "history.parquet", r.history)
-    written = [toml_path, folder / "history.parquet"]
-    if source is not None:  # the config as given, comments included (a report reads its role)
-        config_text = Path(source).read_text(encoding="utf-8")
-        results.write_atomic(folder / "tune.toml", lambda tmp: tmp.write_text(config_text, encoding="utf-8"))
-        written.append(folder / "tune.toml")
-    if run.holdout is not None:
-        results.write_table(folder / "holdout.parquet", run.holdout)
-        written.append(folder / "holdout.parquet")
-    manifest = {
-        "config": t.raw,
-        "controller": t.controller,
-        "budget": t.budget,
-        "seed": t.seed,
-        "population": t.population,
-        "sigma0": t.sigma0,
-        "flights_per_candidate": t.flights_per_candidate,
-        "flights_used": run.flights_used,
-        "generations": r.generations,
-        "stop": r.stop,
-        "finished": not r.interrupted,
-        "start_cost": r.start_cost,
-        "best_cost": r.best_cost,
-        "gains": {
-            p: {"start": x0, "tuned": float(x1), "bounds": [lo, hi], "log_scale": lo > 0}
-            for p, x0, x1, lo, hi in zip(t.gains, t.start, r.best, t.lo, t.hi)
-        },
-        "cost_weights": dict(t.cost),
-        "effort": {"90": run.effort(0.9), "99": run.effort(0.99)},
-        "holdout": (
-            None
-            if t.holdout is None
-            else {
-                "seeds": t.holdout.seeds,
-                "seed": t.holdout.seed,
-                **(holdout_summary(run.holdout) if run.holdout is not None else {}),
-            }
-        ),
-        "source": str(source) if source is not None else None,
-        "config_hash": t.sweep.digest(),
-        "seconds": round(run.seconds, 3),
-        "seconds_this_run": round(run.seconds, 3),
-        "n_devices": run.n_devices,
-        "device": device or f"{run.n_devices} local device(s)",
-        "package_version": versions.get("mfsmc_jax"),
-        "jax_version": versions.get("jax"),
-        "versions": versions,
-    }
-    results.write_json(folder / "manifest.json", results.json_safe(manifest))
-    fig = convergence_figure(r.history, t.gains, t.lo, t.hi, title=f"{t.controller}: {folder.name}")
-    fig.savefig(folder / "convergence.png", dpi=110)
-    return [*written, folder / "manifest.json", folder / "convergence.png"]

@@ -1,0 +1,96 @@
+"""Command line interface: ``mfsmc-jax simulate [CONFIG.toml] [--set key=value ...] ...``.
+
+Parse, validate, build, run. Each command is a module with an ``add_parser`` function that sets
+its ``run`` callable: :mod:`.simulate`, :mod:`.sweep`, :mod:`.plot`, :mod:`.report`,
+:mod:`.margin`, and :mod:`.search` (``tune`` and ``falsify``, one command path); what they share
+is in :mod:`.options`. The scenario arguments (CONFIG, ``--controller``, ``--set``) are a shared
+parent parser. User mistakes (a :class:`~mfsmc_jax.config.ConfigError`, bad arguments) print
+``error: <message>`` on stderr and exit with status 2, without a traceback; Ctrl-C exits with 130.
+
+Importing this package imports neither JAX nor pandas nor matplotlib: the command modules import
+them when a command runs. The commands turn on JAX's persistent compilation cache
+(:func:`mfsmc_jax.runtime.enable_compilation_cache`), so running the same static configuration
+again does not recompile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from mfsmc_jax.cli import margin, plot, report, search, simulate, sweep
+from mfsmc_jax.cli.options import (
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    MAX_SEED,
+    Parser,
+    UsageError,
+    scenario_arguments,
+    scenario_from_args,
+)
+from mfsmc_jax.cli.simulate import (
+    CELL_WIDTH,
+    LABEL_WIDTH,
+    SCALAR_LABELS,
+    TABLE_BLOCKS,
+    format_compare,
+    format_metrics,
+    metric_rows,
+)
+from mfsmc_jax.config import ConfigError
+
+__all__ = [
+    "CELL_WIDTH",
+    "EXIT_INTERRUPTED",
+    "EXIT_USAGE",
+    "LABEL_WIDTH",
+    "MAX_SEED",
+    "SCALAR_LABELS",
+    "TABLE_BLOCKS",
+    "UsageError",
+    "build_parser",
+    "format_compare",
+    "format_metrics",
+    "main",
+    "metric_rows",
+    "scenario_from_args",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``mfsmc-jax`` parser with every command."""
+    parser = Parser(
+        prog="mfsmc-jax",
+        description="Closed-loop quadrotor simulation: model-free sliding mode control vs PID.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    simulate.add_parser(subparsers, scenario_arguments())
+    sweep.add_parser(subparsers)
+    plot.add_parser(subparsers)
+    report.add_parser(subparsers)
+    margin.add_parser(subparsers)
+    search.add_tune(subparsers)
+    search.add_falsify(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    parser = build_parser()
+    args = None
+    try:
+        args = parser.parse_args(argv)
+        return args.run(args)
+    except (UsageError, ConfigError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        hint = ""
+        out = getattr(args, "out", None)
+        if getattr(args, "command", None) == "sweep" and out:
+            hint = f"; finished chunks are kept: continue with: mfsmc-jax sweep --resume --out {out}"
+        print(f"\ninterrupted{hint}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except SystemExit as e:  # --help, --version
+        return e.code if isinstance(e.code, int) else 0

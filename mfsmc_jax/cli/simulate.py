@@ -1,0 +1,283 @@
+"""``mfsmc-jax simulate``: one flight (or several laws on the same noise), its table and files."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from mfsmc_jax.cli.options import output_dir, positive_int, scenario_from_args, seed
+from mfsmc_jax.config import ConfigError, scenario_dict, validate_value
+from mfsmc_jax.engine.flights import DEFAULT_TRACE_EVERY, Flight, run_flight
+from mfsmc_jax.names import CHANNELS, DOFS, metric_unit
+from mfsmc_jax.runtime import enable_compilation_cache, versions
+
+if TYPE_CHECKING:
+    from mfsmc_jax.params import Params, SimConfig
+
+# The printed table: blocks of rows under a header of four columns. Each row is a family of
+# FlightMetrics fields, ``<prefix>_<column>``; a family not listed here joins the first block
+# whose columns it has, labelled by its prefix; rows whose values are all NaN (the boundary
+# layers of PID) are left out. Single values follow, with the labels of SCALAR_LABELS.
+TABLE_BLOCKS: tuple[tuple[tuple[str, ...], tuple[str, ...], dict[str, str]], ...] = (
+    (
+        DOFS,
+        ("z [m]", "phi [rad]", "theta [rad]", "psi [rad]"),
+        {
+            "rms": "RMS error (true)",
+            "rms_est": "RMS error (estimated)",
+            "max": "max |error| (true)",
+            "final": "final error (true)",
+        },
+    ),
+    (
+        CHANNELS,
+        ("U1 [N]", "U2 [N m]", "U3 [N m]", "U4 [N m]"),
+        {
+            "effort": "RMS effort",
+            "chatter": "chattering [per s]",
+        },
+    ),
+    (
+        DOFS,
+        DOFS,
+        {  # units as defined in mfsmc_jax.flight.metrics
+            "osc": "oscillation index",
+            "bl_width": "boundary layer (mean)",
+            "in_layer": "fraction in layer",
+        },
+    ),
+)
+SCALAR_LABELS = {"sat_frac": "saturated fraction", "t_fail": "t_fail [s]"}
+LABEL_WIDTH = 24
+CELL_WIDTH = 12
+
+
+# --------------------------------------------------------------------------------------------
+# The printed tables
+
+
+def metric_rows(names: Sequence[str]) -> list[tuple[tuple[str, ...], list[tuple[str, tuple]]]]:
+    """The table layout for these metric names: ``[(header, [(label, fields), ...]), ...]``."""
+    placed: set[str] = set()
+
+    def family(prefix: str, columns: tuple[str, ...]) -> tuple[str, ...] | None:
+        fields = tuple(f"{prefix}_{c}" for c in columns)
+        if all(f in names and f not in placed for f in fields):
+            placed.update(fields)
+            return fields
+        return None
+
+    blocks = []
+    for columns, header, labels in TABLE_BLOCKS:
+        rows = [(label, f) for prefix, label in labels.items() if (f := family(prefix, columns))]
+        blocks.append((header, rows))
+    for name in names:  # families this table does not know yet
+        prefix, _, column = name.rpartition("_")
+        for (columns, _, _), (_, rows) in zip(TABLE_BLOCKS, blocks):
+            if column in columns and (fields := family(prefix, columns)):
+                rows.append((prefix, fields))
+                break
+    scalars = [(SCALAR_LABELS.get(n, n), (n,)) for n in names if n not in placed]
+    return blocks + [((), scalars)]
+
+
+def _cell(value: float | bool) -> str:
+    if isinstance(value, bool):
+        return f"{'yes' if value else 'no':>{CELL_WIDTH}}"
+    if not math.isfinite(value):
+        return f"{'-':>{CELL_WIDTH}}"
+    return f"{value:>{CELL_WIDTH}.6g}"
+
+
+def format_metrics(metrics: dict[str, float | bool]) -> str:
+    """The metrics of one flight as a table; non-finite values (t_fail of a stable flight) as -."""
+    lines = []
+    for header, rows in metric_rows(list(metrics)):
+        rows = [(l, f) for l, f in rows if not all(_is_nan(metrics[n]) for n in f)]
+        if not rows:
+            continue
+        if header:
+            lines.append(" " * LABEL_WIDTH + "".join(f"{h:>{CELL_WIDTH}}" for h in header))
+        for label, fields in rows:
+            lines.append(f"{label:<{LABEL_WIDTH}}" + "".join(_cell(metrics[n]) for n in fields))
+    return "\n".join(lines)
+
+
+def format_compare(flights: dict[str, dict[str, float | bool]]) -> str:
+    """Several flights' metrics side by side: one row per metric, labelled with its unit, one
+    column per flight; rows that are NaN for every flight are left out, and a non-finite value
+    (t_fail of a flight that did not diverge) shows as -, as in :func:`format_metrics`."""
+    names = list(next(iter(flights.values())))
+    rows = [n for n in names if not all(_is_nan(m[n]) for m in flights.values())]
+    labels = {n: f"{n} [{u}]" if (u := metric_unit(n)) else n for n in rows}
+    width = max(LABEL_WIDTH, *(len(v) + 2 for v in labels.values()))
+    cell = max(CELL_WIDTH, *(len(law) + 2 for law in flights))
+    lines = [" " * width + "".join(f"{law:>{cell}}" for law in flights)]
+    for n in rows:
+        lines.append(f"{labels[n]:<{width}}" + "".join(_cell(m[n]).rjust(cell) for m in flights.values()))
+    return "\n".join(lines)
+
+
+def _is_nan(value: float | bool) -> bool:
+    return isinstance(value, float) and math.isnan(value)
+
+
+# --------------------------------------------------------------------------------------------
+# The command
+
+
+def add_parser(subparsers, scenario: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        parents=[scenario],
+        help="run one flight; write metrics, trace and figure",
+        description="Run one closed-loop flight and write DIR/metrics.json, DIR/trace.parquet "
+        "and DIR/flight.png. Non-finite numbers in metrics.json are null (t_fail: no "
+        "divergence; metrics.eval_end: end of flight).",
+    )
+    p.add_argument(
+        "--out", default="out/simulate", metavar="DIR", help="output folder (default: out/simulate)"
+    )
+    p.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument(
+        "--trace-every",
+        type=positive_int,
+        default=DEFAULT_TRACE_EVERY,
+        metavar="N",
+        help="record every N-th control tick (default 4: 100 Hz at 400 Hz)",
+    )
+    p.add_argument(
+        "--compare",
+        metavar="LAW,LAW,...",
+        help="fly several control laws on the same noise and overlay them, e.g. "
+        "--compare pid,mfsmc_input,mfsmc_state (as the paper's Fig. 1)",
+    )
+    p.set_defaults(run=run)
+
+
+def _compare_laws(text: str | None) -> list[str]:
+    if text is None:
+        return []
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ConfigError(f"--compare {text!r}: expected a comma-separated list of control laws")
+    for n in names:
+        try:
+            validate_value("controller", n)
+        except ConfigError as e:
+            raise ConfigError(f"--compare: {e}") from None
+    if len(set(names)) != len(names):
+        raise ConfigError(f"--compare {text}: each control law once")
+    return names
+
+
+def run(args: argparse.Namespace) -> int:
+    params, config = scenario_from_args(args)
+    if args.trace_every > config.n_ticks:
+        raise ConfigError(
+            f"--trace-every {args.trace_every}: more than the flight's {config.n_ticks} ticks; "
+            f"allowed: 1..{config.n_ticks}"
+        )
+    laws = _compare_laws(args.compare)
+    out = output_dir(args.out)
+    cache = enable_compilation_cache()
+    if laws:
+        return _simulate_compare(args, params, config, laws, out, cache)
+
+    _announce_compile([config.controller], cache)
+    start = time.perf_counter()
+    flight = run_flight(params, config, args.seed, args.trace_every)
+    wall = time.perf_counter() - start
+
+    source = args.config or "package defaults"
+    print(
+        f"controller {config.controller} | {config.duration:g} s at {config.control_rate:g} Hz "
+        f"({config.n_ticks} ticks) | seed {args.seed} | {source}"
+        + (f" with {len(args.overrides)} override(s)" if args.overrides else "")
+    )
+    cache_note = f"compile cache {cache}" if cache else "compile cache off"
+    print(f"simulated in {wall:.2f} s wall, compile included ({cache_note})\n")
+    print(format_metrics(flight.metrics))
+
+    record = {
+        "metrics": flight.metrics,
+        "run": {
+            "scenario_file": args.config,
+            "overrides": list(args.overrides),
+            "controller_option": args.controller,
+            "seed": args.seed,
+            "trace_every": args.trace_every,
+        },
+        "scenario": scenario_dict(params, config),
+        "versions": versions(),
+    }
+    title = f"{config.controller}, {source}, seed {args.seed}"
+    files = _write({config.controller: flight}, out, record, title, compare=False)
+    print(f"\nwrote {', '.join(str(f) for f in files)}")
+    return 0
+
+
+def _write(flights: dict[str, Flight], out: Path, record: dict, title: str, *, compare: bool) -> list[Path]:
+    from mfsmc_jax.outputs.simulate import write_flights  # matplotlib: only once a flight is flown
+
+    return write_flights(out, flights, record, title, compare=compare)
+
+
+def _announce_compile(laws: Sequence[str], cache: Path | None) -> None:
+    """Say on stderr that the first seconds go into compiling, before any output appears."""
+    where = "or loading it from the compile cache" if cache else "the compile cache is off"
+    print(
+        f"compiling {', '.join(laws)} (one kernel per law, {where}; typically 10-20 s each "
+        f"the first time on a laptop CPU)...",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _simulate_compare(
+    args: argparse.Namespace,
+    params: Params,
+    config: SimConfig,
+    laws: list[str],
+    out: Path,
+    cache: Path | None,
+) -> int:
+    """``simulate --compare``: every law on the same scenario and noise, one table and figure."""
+    flights = {}
+    _announce_compile(laws, cache)
+    start = time.perf_counter()
+    for law in laws:
+        flights[law] = run_flight(
+            params, dataclasses.replace(config, controller=law), args.seed, args.trace_every
+        )
+    wall = time.perf_counter() - start
+    source = args.config or "package defaults"
+    print(
+        f"{', '.join(laws)} | {config.duration:g} s at {config.control_rate:g} Hz | "
+        f"seed {args.seed} (same noise for every law) | {source}"
+    )
+    note = f"compile cache {cache}" if cache else "compile cache off"
+    print(f"simulated in {wall:.2f} s wall, compile included ({note})\n")
+    print(format_compare({law: f.metrics for law, f in flights.items()}))
+    record = {
+        "flights": {law: f.metrics for law, f in flights.items()},
+        "run": {
+            "scenario_file": args.config,
+            "overrides": list(args.overrides),
+            "compare": laws,
+            "seed": args.seed,
+            "trace_every": args.trace_every,
+        },
+        "scenario": scenario_dict(params, config),
+        "versions": versions(),
+    }
+    title = f"{', '.join(laws)}; {source}, seed {args.seed}"
+    metrics, trace, figure = _write(flights, out, record, title, compare=True)
+    print(f"\nwrote {metrics}, {trace} (column controller), {figure}")
+    return 0

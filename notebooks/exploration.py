@@ -35,7 +35,7 @@ import pandas as pd
 
 import mfsmc_jax
 from mfsmc_jax import plotting as plots
-from mfsmc_jax.engine import results, sweep
+from mfsmc_jax.engine import flights, results, sweep
 from mfsmc_jax.runtime import enable_compilation_cache
 
 
@@ -139,31 +139,33 @@ pd.crosstab(pair[f"status {first}"], pair[f"status {second}"])
 # The figure says how many flights were left out (not stable) for each law.
 
 # %%
-fig = plots.rms_distribution(table, "rms_phi", by="controller", kind="violin")
-plots.save(fig, OUT / "figures" / "rms_phi_violin", ["png"])
-fig
+dist = plots.rms_distribution(table, "rms_phi", by="controller", kind="violin")
+plots.save(dist, OUT / "figures" / "rms_phi_violin", ["png"])
+dist.figure
 
 # %%
-fig = plots.rms_distribution(
+dist = plots.rms_distribution(
     table[table.controller == second],
     "rms_z",
     by=y if y != "controller" else x,
     kind="ecdf",
     title=f"{second}: altitude error by {plots.label(y)}",
 )
-plots.save(fig, OUT / "figures" / "rms_z_ecdf", ["png"])
-fig
+plots.save(dist, OUT / "figures" / "rms_z_ecdf", ["png"])
+dist.figure
 
 # %% [markdown]
 # ## Looking at single flights
 #
-# Sweeps store no traces; `plots.time_series` re-simulates chosen flights from the manifest and
-# draws true, estimated and desired z, phi, theta, psi. Here the flight with the largest RMS roll
+# Sweeps store no traces; `flights.trace_sweep_flights` re-simulates chosen flights from the
+# manifest and `plots.flight_figure` draws true, estimated and desired z, phi, theta, psi. Here the flight with the largest RMS roll
 # error of the second law, flown by every law (one law in small mode: each law compiles once).
 
 # %%
 worst = int(table[table.controller == second].sort_values("rms_phi").iloc[-1]["flight"])
 chosen = [(second, worst)] if SMALL else [(law, worst) for law in laws]
-fig = plots.time_series(RESULTS, chosen)
-plots.save(fig, OUT / "figures" / "worst_flight", ["png"])
-fig
+series = plots.flight_figure(
+    flights.trace_sweep_flights(RESULTS, chosen), title=f"re-simulated flights of {RESULTS.name}"
+)
+plots.save(series, OUT / "figures" / "worst_flight", ["png"])
+series.figure

@@ -133,9 +133,9 @@ def load_or_run(name: str) -> tuple[pd.DataFrame, Path]:
 
 # %%
 lam_table, _ = load_or_run("lambda-delay")
-fig = plots.stability_map(lam_table, "mfsmc.lam", "delay.input", title="claim (d): lambda x delay")
-plots.save(fig, FIGURES / "lambda_delay_stability", ["png"])
-fig
+sm = plots.stability_map(lam_table, "mfsmc.lam", "delay.input", title="claim (d): lambda x delay")
+plots.save(sm, FIGURES / "lambda_delay_stability", ["png"])
+sm.figure
 
 # %% [markdown]
 # At 3 ms, per law and lambda: the share of each class next to what the paper reports.
@@ -158,7 +158,7 @@ shares["paper (one run)"] = [paper_says(lam) for _, lam in shares.index]
 shares
 
 # %%
-fig = plots.rms_map(
+rm = plots.rms_map(
     lam_table,
     "mfsmc.lam",
     "delay.input",
@@ -167,8 +167,8 @@ fig = plots.rms_map(
     statuses=("stable", "marginal"),
     title="roll oscillation of the bounded flights",
 )
-plots.save(fig, FIGURES / "lambda_delay_osc_phi", ["png"])
-fig
+plots.save(rm, FIGURES / "lambda_delay_osc_phi", ["png"])
+rm.figure
 
 # %% [markdown]
 # ## Claim (b): the input- and state-based MFSMC laws perform "very similarly"
@@ -190,9 +190,9 @@ print(
 rel.describe().loc[["mean", "50%", "min", "max"]]
 
 # %%
-fig = plots.rms_distribution(pair, "rms_z", kind="ecdf", title="claim (b): the two MFSMC laws")
-plots.save(fig, FIGURES / "mfsmc_pair_rms_z_ecdf", ["png"])
-fig
+dist = plots.rms_distribution(pair, "rms_z", kind="ecdf", title="claim (b): the two MFSMC laws")
+plots.save(dist, FIGURES / "mfsmc_pair_rms_z_ecdf", ["png"])
+dist.figure
 
 # %% [markdown]
 # ## Claim (f): MFSMC performs comparably to PID
@@ -202,18 +202,18 @@ fig
 
 # %%
 base, _ = load_or_run("pid_vs_mfsmc")
-fig = plots.status_bars(base, title="claim (f): status by law")
-plots.save(fig, FIGURES / "pid_vs_mfsmc_status", ["png"])
+bars = plots.status_bars(base, title="claim (f): status by law")
+plots.save(bars, FIGURES / "pid_vs_mfsmc_status", ["png"])
 stable = base[base.status == "stable"]
 stable.groupby("controller", sort=False)[dofs].median()
 
 # %%
 for metric in dofs:
-    fig = plots.rms_distribution(
+    dist = plots.rms_distribution(
         base, metric, by="controller", kind="violin", title=f"claim (f): {plots.label(metric)}"
     )
-    plots.save(fig, FIGURES / f"pid_vs_mfsmc_{metric}_violin", ["png"])
-fig
+    plots.save(dist, FIGURES / f"pid_vs_mfsmc_{metric}_violin", ["png"])
+dist.figure
 
 # %% [markdown]
 # ## Claim (a): the PID's Euler angles settle to -0.01 rad (the gyro bias)
@@ -243,6 +243,6 @@ for path in others:
     print(sweep.summary(table).to_string(float_format=lambda v: f"{v:.4g}"))
     if grid:
         x, y = (grid[0], grid[1]) if len(grid) > 1 else (grid[0], "controller")
-        fig = plots.stability_map(table, x, y, title=path.parent.name)
-        plots.save(fig, FIGURES / f"{path.parent.name}_stability", ["png"])
+        sm = plots.stability_map(table, x, y, title=path.parent.name)
+        plots.save(sm, FIGURES / f"{path.parent.name}_stability", ["png"])
 print(f"{len(others)} other paper sweep(s) in {PAPER_RESULTS}")

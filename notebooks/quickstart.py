@@ -108,18 +108,18 @@ sweep.summary(table)
 #
 # The fraction of seeds that stayed stable per grid point, one panel per law; the white line is
 # the 50 % boundary, hatching marks cells where marginal or unstable flights are the majority.
-# `fig.grids` holds the numbers drawn.
+# `sm.fractions` holds the numbers drawn (law -> fraction per cell), `sm.figure` the figure.
 
 # %%
-fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
-plots.save(fig, OUT / "figures" / "stability", ["png"])
-print(fig.grids[sw.controllers[0]])
-fig
+sm = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+plots.save(sm, OUT / "figures" / "stability", ["png"])
+print(sm.fractions[sw.controllers[0]])
+sm.figure
 
 # %% [markdown]
 # The median RMS roll error over the stable seeds of each cell:
 
 # %%
-fig = plots.rms_map(table, "delay.input", "sensors.noise_scale", metric="rms_phi", stat="median")
-plots.save(fig, OUT / "figures" / "rms_phi_median", ["png"])
-fig
+rm = plots.rms_map(table, "delay.input", "sensors.noise_scale", metric="rms_phi", stat="median")
+plots.save(rm, OUT / "figures" / "rms_phi_median", ["png"])
+rm.figure

@@ -19,6 +19,7 @@ from mfsmc_jax import cli
 from mfsmc_jax import plotting as plots
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.engine import sweep
+from mfsmc_jax.engine.flights import trace_sweep_flights
 from mfsmc_jax.engine.results import load_results
 from mfsmc_jax.plotting.maps import HATCHES
 
@@ -109,7 +110,7 @@ def test_contour_lies_on_the_analytic_50_percent_boundary():
     # Linear in x + y inside the ramp: the stable fraction is 0.5 exactly on x + y = 1, and the
     # contour's linear interpolation between cell centres is then exact.
     table = synthetic(lambda x, y: np.clip(0.5 + (1.0 - x - y), 0.0, 1.0), XS, YS)
-    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale").figure
     verts = contour_vertices(fig)
     assert len(verts) == 2  # one per controller panel
     for v in verts:
@@ -121,14 +122,15 @@ def test_contour_lies_on_the_analytic_50_percent_boundary():
 def test_contour_of_a_sharp_boundary_is_within_half_a_cell():
     c = 0.83  # stable iff x + y < c: 0 or 1 per cell, the contour runs between the cells
     table = synthetic(lambda x, y: float(x + y < c), XS, YS, n=4)
-    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale", controllers=["pid"])
+    sm = plots.stability_map(table, "delay.input", "sensors.noise_scale", controllers=["pid"])
+    fig = sm.figure
     (v,) = contour_vertices(fig)
     assert np.all(np.abs(v[:, 0] + v[:, 1] - c) <= 0.1 + 1e-9)
-    grid = fig.grids["pid"]
+    grid = sm.fractions["pid"]
     expect = np.array([[float(x + y < c) for x in XS] for y in YS])
     np.testing.assert_array_equal(grid.to_numpy(), expect)
     # Unstable cells dominate above the boundary: they are hatched, and the legend says so.
-    assert (fig.dominant["pid"].to_numpy() == np.where(expect == 1, "stable", "unstable")).all()
+    assert (sm.dominant["pid"].to_numpy() == np.where(expect == 1, "stable", "unstable")).all()
     hatched = [p for p in fig.axes[0].patches if p.get_hatch()]
     assert len(hatched) == int((expect == 0).sum())
     assert "mostly unstable" in figure_texts(fig)
@@ -136,26 +138,27 @@ def test_contour_of_a_sharp_boundary_is_within_half_a_cell():
 
 def test_no_contour_when_nothing_crosses_one_half():
     table = synthetic(lambda x, y: 1.0, XS[:3], YS[:3], n=2)
-    assert contour_vertices(plots.stability_map(table, "delay.input", "sensors.noise_scale")) == []
+    assert contour_vertices(plots.stability_map(table, "delay.input", "sensors.noise_scale").figure) == []
 
 
 def test_marginal_cells_are_hatched_as_marginal():
     table = synthetic(lambda x, y: 0.2, XS[:2], YS[:2], n=5, controllers=("pid",), bad="marginal")
-    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
-    assert (fig.dominant["pid"].to_numpy() == "marginal").all()
-    assert {p.get_hatch() for p in fig.axes[0].patches} == {HATCHES["marginal"]}
-    np.testing.assert_allclose(fig.grids["pid"].to_numpy(), 0.2)
+    sm = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    assert (sm.dominant["pid"].to_numpy() == "marginal").all()
+    assert {p.get_hatch() for p in sm.figure.axes[0].patches} == {HATCHES["marginal"]}
+    np.testing.assert_allclose(sm.fractions["pid"].to_numpy(), 0.2)
 
 
 def test_labels_units_and_shared_colour_scale():
     table = synthetic(lambda x, y: np.clip(1.2 - x - y, 0, 1), XS[:4], YS[:4], n=5)
-    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    sm = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    fig = sm.figure
     panels = [ax for ax in fig.axes if ax.get_title()]
     assert len(panels) == 2
     for ax in panels:
         assert ax.get_xlabel() == "input delay [s]"
     assert panels[0].get_ylabel() == "sensor noise [x datasheet sigma]"
-    (cb,) = fig.colorbars
+    cb = sm.colorbar
     assert cb.ax.get_ylabel() == "fraction of seeds stable"
     assert (cb.vmin, cb.vmax) == (0.0, 1.0)
     for m in fig.axes[0].collections:
@@ -168,8 +171,7 @@ def test_labels_units_and_shared_colour_scale():
 def test_log_spaced_axis_is_drawn_in_log_coordinates():
     ys = [0.1, 1.0, 10.0]
     table = synthetic(lambda x, y: float(y < 5), XS[:3], ys, n=2, controllers=("pid",))
-    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
-    ax = fig.axes[0]
+    ax = plots.stability_map(table, "delay.input", "sensors.noise_scale").figure.axes[0]
     np.testing.assert_allclose(ax.get_yticks(), [-1.0, 0.0, 1.0])
     assert [t.get_text() for t in ax.get_yticklabels()] == ["0.1", "1", "10"]
 
@@ -178,16 +180,16 @@ def test_controller_as_a_categorical_axis():
     table = synthetic(lambda x, y: 1.0, XS[:3], [1.0], n=2, controllers=("pid", "mfsmc_state"))
     table.loc[(table.controller == "mfsmc_state") & (table["delay.input"] > 0.15), "status"] = "unstable"
     for x, y in (("delay.input", "controller"), ("controller", "delay.input")):
-        fig = plots.stability_map(table, x, y)
-        (grid,) = fig.grids.values()
+        sm = plots.stability_map(table, x, y)
+        (grid,) = sm.fractions.values()
         g = grid if y == "controller" else grid.T
         assert list(g.index) == ["pid", "mfsmc_state"]
         np.testing.assert_array_equal(g.to_numpy(), [[1, 1, 1], [1, 1, 0]])
-        axis = fig.axes[0].yaxis if y == "controller" else fig.axes[0].xaxis
+        axis = sm.figure.axes[0].yaxis if y == "controller" else sm.figure.axes[0].xaxis
         labels = [t.get_text() for t in axis.get_ticklabels()]
         assert labels == ["pid", "mfsmc_state"]
     only = plots.stability_map(table, "delay.input", "controller", controllers=["mfsmc_state"])
-    assert list(only.grids["all"].index) == ["mfsmc_state"]
+    assert list(only.fractions["all"].index) == ["mfsmc_state"]
 
 
 def test_random_axis_is_binned():
@@ -208,7 +210,7 @@ def test_random_axis_is_binned():
     grid = plots.stability_fraction(table, "plant.mass_scale", "delay.input", bins=4)
     np.testing.assert_allclose(grid.columns, [0.85, 0.95, 1.05, 1.15], atol=0.01)
     np.testing.assert_array_equal(grid.to_numpy(), [[1, 1, 0, 0], [1, 1, 0, 0]])
-    fig = plots.stability_map(table, "plant.mass_scale", "delay.input", bins=4)
+    fig = plots.stability_map(table, "plant.mass_scale", "delay.input", bins=4).figure
     assert fig.axes[0].get_xlabel() == "true / nominal mass [-] (binned)"
 
 
@@ -218,14 +220,14 @@ def test_rms_map_statistics_over_the_stable_seeds():
     )
     stable = table[table.status == "stable"]
     for stat, fn in (("median", np.median), ("p95", lambda v: np.percentile(v, 95))):
-        fig = plots.rms_map(table, "delay.input", "sensors.noise_scale", "rms_phi", stat)
+        rm = plots.rms_map(table, "delay.input", "sensors.noise_scale", "rms_phi", stat)
         for law in ("pid", "mfsmc_state"):
             rows = stable[stable.controller == law]
             cell = lambda x, y: rows[(rows["delay.input"] == x) & (rows["sensors.noise_scale"] == y)]  # noqa: E731
             expect = np.array([[fn(cell(x, y).rms_phi) for x in XS[:3]] for y in YS[:2]])
-            np.testing.assert_allclose(fig.grids[law].to_numpy(), expect, rtol=1e-12)
-        assert fig.colorbars[0].ax.get_ylabel() == f"{stat} of RMS roll error [rad]"
-        np.testing.assert_allclose(meshes(fig)[0], fig.grids["pid"].to_numpy())
+            np.testing.assert_allclose(rm.grids[law].to_numpy(), expect, rtol=1e-12)
+        assert rm.colorbar.ax.get_ylabel() == f"{stat} of RMS roll error [rad]"
+        np.testing.assert_allclose(meshes(rm.figure)[0], rm.grids["pid"].to_numpy())
 
 
 def test_rms_map_leaves_cells_without_stable_flights_empty():
@@ -238,9 +240,10 @@ def test_rms_map_leaves_cells_without_stable_flights_empty():
 def test_distribution_counts_the_excluded_flights(kind):
     table = synthetic(lambda x, y: 0.7, XS[:2], YS[:2], n=10, bad="marginal")
     table.loc[table.controller == "pid", "status"] = "stable"  # pid: 0 excluded; mfsmc: 3 per cell
-    fig = plots.rms_distribution(table, "rms_phi", kind=kind)
-    assert fig.included == {"pid": 40, "mfsmc_state": 28}
-    assert fig.excluded == {"pid": 0, "mfsmc_state": 12}
+    dist = plots.rms_distribution(table, "rms_phi", kind=kind)
+    assert dist.included == {"pid": 40, "mfsmc_state": 28}
+    assert dist.excluded == {"pid": 0, "mfsmc_state": 12}
+    fig = dist.figure
     text = "\n".join(figure_texts(fig))
     assert "12 of 80 flights excluded" in text
     assert ("(12 excluded)" if kind == "violin" else "mfsmc_state: n = 28, 12 excluded") in text
@@ -252,15 +255,15 @@ def test_distribution_counts_the_excluded_flights(kind):
 
 def test_distribution_by_a_numeric_axis():
     table = synthetic(lambda x, y: 1.0, XS[:3], YS[:1], n=4, controllers=("pid",))
-    fig = plots.rms_distribution(table, "rms_z", by="delay.input")
-    assert list(fig.included) == [0.0, 0.1, 0.2]
-    assert fig.axes[0].get_xlabel() == "input delay [s]"
+    dist = plots.rms_distribution(table, "rms_z", by="delay.input")
+    assert list(dist.included) == [0.0, 0.1, 0.2]
+    assert dist.figure.axes[0].get_xlabel() == "input delay [s]"
 
 
 def test_status_bars_fractions():
     table = synthetic(lambda x, y: 0.25, XS[:2], YS[:1], n=4, controllers=("pid",))
-    fig = plots.status_bars(table)
-    np.testing.assert_allclose(fig.fractions.loc["pid"].to_numpy(), [0.25, 0.0, 0.75])
+    bars = plots.status_bars(table)
+    np.testing.assert_allclose(bars.fractions.loc["pid"].to_numpy(), [0.25, 0.0, 0.75])
 
 
 @pytest.mark.parametrize(
@@ -313,9 +316,9 @@ def test_heat_map_equals_the_stable_fraction_of_the_table(tiny):
         i, j = ys.index(y), xs.index(x)
         total[i, j] += 1
         count[i, j] += status == "stable"
-    fig = plots.stability_map(table, "delay.input", "sensors.noise_scale")
-    np.testing.assert_allclose(fig.grids["pid"].to_numpy(), count / total)
-    np.testing.assert_allclose(meshes(fig)[0], count / total)
+    sm = plots.stability_map(table, "delay.input", "sensors.noise_scale")
+    np.testing.assert_allclose(sm.fractions["pid"].to_numpy(), count / total)
+    np.testing.assert_allclose(meshes(sm.figure)[0], count / total)
     np.testing.assert_allclose(
         plots.stability_fraction(table, "delay.input", "sensors.noise_scale"), count / total
     )
@@ -351,16 +354,17 @@ def test_plot_command_writes_the_figures(tiny, tmp_path, monkeypatch, capsys):
         assert f'src="figures/{png.name}"' in page, png.name
 
 
-def test_time_series_traces_the_chosen_flights(tiny):
-    fig = plots.time_series(tiny, [("pid", 3), "pid:4"], trace_every=4)  # the CLI test's kernel
-    labels = list(fig.traces)
+def test_flight_figure_of_re_flown_sweep_flights(tiny):
+    traces = trace_sweep_flights(tiny, [("pid", 3), "pid:4"], trace_every=4)  # the CLI test's kernel
+    series = plots.flight_figure(traces, title=f"re-simulated flights of {tiny.name}")
+    labels = list(series.traces)
     assert labels[0].startswith("pid #3 (") and labels[1].startswith("pid #4 (")
     table = load_results(tiny)
     assert f"delay.input={table.loc[3, 'delay.input']:.3g}" in labels[0]
-    trace = fig.traces[labels[0]]
+    trace = series.traces[labels[0]]
     assert len(trace) == 50 and {"t", "z", "z_est", "z_ref", "phi", "phi_est"} <= set(trace.columns)
     with pytest.raises(ConfigError, match="flight 12"):
-        plots.time_series(tiny, [("pid", 12)])
+        trace_sweep_flights(tiny, [("pid", 12)])
 
 
 @pytest.mark.parametrize(
@@ -435,8 +439,8 @@ def test_stability_map_draws_the_linear_boundary():
         for lam in lams
         for s in range(2)
     ]
-    fig = plots.stability_map(pd.DataFrame(rows), "delay.input", "mfsmc.lam")
-    lin = fig.linear["mfsmc_state"]
+    sm = plots.stability_map(pd.DataFrame(rows), "delay.input", "mfsmc.lam")
+    lin = sm.linear["mfsmc_state"]
     assert lin.shape == (3, 5) and (lin.iloc[0] < 0).sum() == 2
-    labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    labels = [t.get_text() for leg in sm.figure.legends for t in leg.get_texts()]
     assert "linear boundary (lin_growth = 0)" in labels

@@ -38,7 +38,7 @@ def test_readme_python_runs_as_written(tmp_path, monkeypatch, capsys):
     table = namespace["table"]
     assert len(table) == namespace["sweep"].n_flights == 2 * 4 * 5  # 2 seeds x 4 delays x 5 noise levels
     assert (tmp_path / "out" / "python_sweep" / "stability.png").is_file()
-    assert namespace["fig"].grids["pid"].shape == (5, 4)
+    assert namespace["sm"].fractions["pid"].shape == (5, 4)
 
 
 @pytest.mark.parametrize("command", ["simulate", "sweep", "plot", "margin", "report", "tune", "falsify"])

@@ -1,10 +1,11 @@
 """What every results figure shares: labels with units, the columns a table offers, saving.
 
 Figures of sweep results are built on matplotlib's object API with an Agg canvas: no pyplot, no
-global backend change, the same output with or without a display. The numbers behind a figure
-ride on it as attributes (``fig.grids``, ``fig.fractions``...), so a test or a notebook can read
-what was drawn instead of its pixels; each figure also sets ``fig.colorbars``. They are set with
-:func:`attach`.
+global backend change, the same output with or without a display. Every figure function returns a
+:class:`Plot`: a small frozen dataclass holding the ``figure`` and the numbers it draws (one
+subclass per kind of figure, e.g. :class:`~mfsmc_jax.plotting.maps.StabilityMap`), so a test or a
+notebook reads what was drawn instead of its pixels. :func:`save` writes a :class:`Plot` or a bare
+Figure.
 
 Labels come from :data:`LABELS` and :func:`label` (name and unit, falling back to the column
 name). A name that is not a column raises :class:`~mfsmc_jax.config.ConfigError` listing the
@@ -13,9 +14,10 @@ columns that would do.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import cast
 
 import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -96,19 +98,23 @@ def label(name: str) -> str:
 # Columns
 
 
-def axis_columns(table: pd.DataFrame) -> list[str]:
-    """Columns that can serve as a map axis: controller, seed and the sweep axes."""
+def _metric_fields() -> tuple[str, ...]:
+    """The fields of :class:`~mfsmc_jax.flight.metrics.FlightMetrics`, in order."""
+    # Imported here: flight.metrics imports JAX, and `import mfsmc_jax.plotting` stays JAX-free.
     from mfsmc_jax.flight.metrics import FlightMetrics
 
-    metrics = set(FlightMetrics._fields)
+    return FlightMetrics._fields
+
+
+def axis_columns(table: pd.DataFrame) -> list[str]:
+    """Columns that can serve as a map axis: controller, seed and the sweep axes."""
+    metrics = set(_metric_fields())
     return [c for c in table.columns if c not in metrics and c not in ("status", "diverged", "flight")]
 
 
 def metric_columns(table: pd.DataFrame) -> list[str]:
     """Numeric metric columns of the table (the FlightMetrics fields it has, but ``diverged``)."""
-    from mfsmc_jax.flight.metrics import FlightMetrics
-
-    return [c for c in FlightMetrics._fields if c in table.columns and c != "diverged"]
+    return [c for c in _metric_fields() if c in table.columns and c != "diverged"]
 
 
 def require_column(table: pd.DataFrame, name: str, role: str, allowed: Sequence[str] | None = None) -> None:
@@ -121,6 +127,8 @@ def require_column(table: pd.DataFrame, name: str, role: str, allowed: Sequence[
 
 
 def require_controllers(table: pd.DataFrame, controllers: Iterable[str] | None) -> list[str]:
+    """The controllers to show: ``controllers`` (one name or several) checked against the table's
+    ``controller`` column, or all of them in table order when None; ConfigError for one absent."""
     present = list(pd.unique(cast(pd.Series, table["controller"]))) if "controller" in table.columns else []
     if controllers is None:
         return present
@@ -134,29 +142,38 @@ def require_controllers(table: pd.DataFrame, controllers: Iterable[str] | None) 
 
 
 def check_statuses(statuses: Sequence[str]) -> None:
+    """ConfigError unless every one of ``statuses`` is a stability class."""
     for s in statuses:
         if s not in STATUSES:
             raise ConfigError(f"statuses {s!r}: allowed: {', '.join(STATUSES)}")
 
 
-def attach(fig: Figure, **data: Any) -> Figure:
-    """Set each of ``data`` as an attribute of ``fig`` and return it: the numbers behind a figure
-    ride on it as attributes (``attach(fig, grids=..., colorbars=[cb])``), for a test or a notebook
-    to read as ``fig.grids``."""
-    for name, value in data.items():
-        setattr(fig, name, value)
-    return fig
+@dataclasses.dataclass(frozen=True, eq=False)
+class Plot:
+    """A drawn figure; each kind of figure subclasses it with the numbers it draws.
+
+    Attributes:
+        figure: the matplotlib Figure, on an Agg canvas.
+    """
+
+    figure: Figure
 
 
 def new_figure(n_panels: int, width: float = 4.2, height: float = 3.6) -> tuple[Figure, list]:
+    """A figure of ``n_panels`` side by side sharing y, each ``width`` x ``height`` inches, on an
+    Agg canvas with constrained layout; ``(figure, axes)``."""
     fig = Figure(figsize=(0.6 + width * n_panels, height), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, n_panels, sharey=True, squeeze=False)[0]
     return fig, list(axes)
 
 
-def save(fig: Figure, path: str | Path, formats: Sequence[str] = ("png",), dpi: int = 150) -> list[Path]:
-    """Write ``fig`` as ``path`` with each suffix of ``formats``; returns the files written."""
+def save(
+    plot: Plot | Figure, path: str | Path, formats: Sequence[str] = ("png",), dpi: int = 150
+) -> list[Path]:
+    """Write ``plot`` (a :class:`Plot` or a Figure) as ``path`` with each suffix of ``formats``
+    (``png``, ``pdf``, ``svg``...) at ``dpi`` dots per inch; returns the files written."""
+    fig = plot.figure if isinstance(plot, Plot) else plot
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     out = []

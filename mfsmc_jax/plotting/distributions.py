@@ -1,11 +1,14 @@
 """Distributions of a metric over flights (violin, ECDF) and the share of each stability class.
 
-:func:`rms_distribution` sets ``fig.included`` and ``fig.excluded`` (group -> number of flights);
-:func:`status_bars` sets ``fig.fractions`` (group x status).
+Both take a results table (one row per flight) and group its flights by the values of one axis
+column ``by`` (numeric values in ascending order, others in order of first appearance).
+:func:`rms_distribution` returns an :class:`RmsDistribution`, :func:`status_bars` a
+:class:`StatusBars` (see :mod:`mfsmc_jax.plotting.common`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import cast
 
@@ -20,7 +23,7 @@ from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.plotting.common import (
     STATUS_COLOURS,
-    attach,
+    Plot,
     axis_columns,
     check_statuses,
     label,
@@ -34,7 +37,37 @@ MAX_POINTS = 400  # a violin shows its flights as jittered points up to this man
 # Distributions
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class RmsDistribution(Plot):
+    """What :func:`rms_distribution` draws.
+
+    Attributes:
+        figure: the figure.
+        included: group (a value of ``by``) -> number of flights drawn (status counted, metric
+            finite), in the order drawn.
+        excluded: group -> number of its other flights, left out.
+    """
+
+    included: dict
+    excluded: dict
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class StatusBars(Plot):
+    """What :func:`status_bars` draws.
+
+    Attributes:
+        figure: the figure.
+        fractions: fraction [-] of each group's flights per stability class: a DataFrame indexed
+            by the groups (values of ``by``) with one column per class of
+            :data:`~mfsmc_jax.analysis.stability.STATUSES`; rows sum to 1 (0 for a group of none).
+    """
+
+    fractions: pd.DataFrame
+
+
 def _groups(table: pd.DataFrame, by: str) -> list:
+    """The groups of ``by`` (module docstring); ConfigError unless it is an axis column."""
     require_column(table, by, "by", axis_columns(table))
     col = cast(pd.Series, table[by])
     if pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col):
@@ -51,7 +84,7 @@ def rms_distribution(
     statuses: Sequence[str] = ("stable",),
     log: bool | None = None,
     title: str | None = None,
-) -> Figure:
+) -> RmsDistribution:
     """Distribution of ``metric`` over the stable flights of each group of ``by``.
 
     ``kind`` is ``violin`` (one violin per group, median marked) or ``ecdf`` (one empirical CDF
@@ -59,9 +92,6 @@ def rms_distribution(
     out; how many, per group and in all, is written on the figure (in the tick labels or legend
     and in a note at the bottom). The value axis is logarithmic when ``log`` or, by default, when
     the 95th percentile exceeds 30 times the 5th.
-
-    Returns:
-        The figure, with ``fig.included`` and ``fig.excluded`` (group -> number of flights).
     """
     if kind not in ("violin", "ecdf"):
         raise ConfigError(f"kind {kind!r}: allowed: violin, ecdf")
@@ -146,18 +176,14 @@ def rms_distribution(
         fontsize=8,
     )
     cast(ConstrainedLayoutEngine, fig.get_layout_engine()).set(rect=(0, 0.04, 1, 0.96))
-    attach(fig, included=included, excluded=excluded, colorbars=[])
     if title:
         fig.suptitle(title)
-    return fig
+    return RmsDistribution(fig, included, excluded)
 
 
-def status_bars(table: pd.DataFrame, by: str = "controller", *, title: str | None = None) -> Figure:
-    """Stacked bars of the fraction of flights per status in each group of ``by``.
-
-    Returns:
-        The figure, with ``fig.fractions`` (a DataFrame, groups x statuses).
-    """
+def status_bars(table: pd.DataFrame, by: str = "controller", *, title: str | None = None) -> StatusBars:
+    """Stacked bars of the fraction of flights per status in each group of ``by``, each labelled
+    with its number of flights."""
     groups = _groups(table, by)
     counts = cast(pd.DataFrame, table.groupby(by, sort=False)["status"].value_counts().unstack(fill_value=0))
     counts = counts.reindex(index=groups, columns=list(STATUSES), fill_value=0)
@@ -176,7 +202,6 @@ def status_bars(table: pd.DataFrame, by: str = "controller", *, title: str | Non
     ax.set_ylabel("fraction of flights [-]")
     ax.set_ylim(0, 1)
     fig.legend(loc="outside right upper", fontsize=8)
-    attach(fig, fractions=frac, colorbars=[])
     if title:
         fig.suptitle(title)
-    return fig
+    return StatusBars(fig, frac)

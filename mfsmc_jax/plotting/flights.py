@@ -1,13 +1,15 @@
 """Time-series figures of flights, in the manner of the paper's Fig. 1.
 
 Figures are built on matplotlib's object API with an Agg canvas (no pyplot, no global backend
-change), so they render the same with or without a display.
+change), so they render the same with or without a display. The traces are given, already flown:
+a flight's ``trace`` (:func:`mfsmc_jax.engine.flights.run_flight`) or sweep flights re-flown with
+one (:func:`mfsmc_jax.engine.flights.trace_sweep_flights`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from pathlib import Path
+import dataclasses
+from collections.abc import Mapping
 
 import matplotlib
 import pandas as pd
@@ -15,7 +17,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from mfsmc_jax.names import DOF_TEX, DOF_UNIT, DOFS
-from mfsmc_jax.plotting.common import attach
+from mfsmc_jax.plotting.common import Plot
 
 # One flight's look among several: a law hidden exactly under another must still show.
 LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)))
@@ -25,13 +27,26 @@ MARKERS = ("o", "s", "^", "D", "v")
 DOF_LABELS = tuple((d, f"{DOF_TEX[d]} [{DOF_UNIT[d]}]") for d in DOFS)
 
 
-def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) -> Figure:
+@dataclasses.dataclass(frozen=True, eq=False)
+class FlightSeries(Plot):
+    """What :func:`flight_figure` draws.
+
+    Attributes:
+        figure: the figure.
+        traces: label -> trace table, as given, in the order drawn.
+    """
+
+    traces: dict[str, pd.DataFrame]
+
+
+def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) -> FlightSeries:
     """A 4 x 2 grid of z, phi, theta, psi against time for one or more labelled flights.
 
     Left column: the true states; right column: the estimates the controller sees (the
     state-estimation view, where e.g. a gyro bias shows as the estimate on target while the truth
     is off). Each flight has its own colour, dash pattern and marker; the desired trajectory, taken from the first trace,
     is black dashed. Rows share their y scale, so true and estimated values compare directly.
+    Raises ValueError for no traces.
 
     Args:
         traces: label (e.g. the controller name) -> trace table with the columns of
@@ -74,24 +89,4 @@ def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) 
     axes[0, 0].legend(loc="best", fontsize="small")
     if title:
         fig.suptitle(title)
-    return fig
-
-
-# --------------------------------------------------------------------------------------------
-# Re-simulated sweep flights
-
-
-def time_series(
-    results_dir: str | Path, flights: Sequence, trace_every: int = 4, title: str | None = None
-) -> Figure:
-    """True vs desired vs estimated z, phi, theta, psi of re-simulated sweep flights.
-
-    See :func:`mfsmc_jax.engine.flights.trace_sweep_flights` for ``flights``; the figure is
-    :func:`flight_figure` (the paper's Fig. 1 layout), with ``fig.traces``.
-    """
-    from mfsmc_jax.engine.flights import trace_sweep_flights
-
-    traces = trace_sweep_flights(results_dir, flights, trace_every)
-    fig = flight_figure(traces, title=title or f"re-simulated flights of {Path(results_dir).name}")
-    attach(fig, traces=traces, colorbars=[])
-    return fig
+    return FlightSeries(fig, dict(traces))

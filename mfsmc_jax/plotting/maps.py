@@ -1,13 +1,17 @@
 """Heat maps of sweep results: stability fraction and majority class, RMS statistics per cell.
 
 Every function takes a results table (one row per flight, as
-:func:`mfsmc_jax.engine.results.load_results` returns it) and returns a matplotlib figure (see
-:mod:`mfsmc_jax.plotting.common`). The numbers behind a figure ride on it as attributes:
+:func:`mfsmc_jax.engine.results.load_results` returns it). The maps return the figure with the
+numbers they draw (see :mod:`mfsmc_jax.plotting.common`):
 
-* :func:`stability_map`: ``fig.grids`` (controller -> fraction of seeds stable, a DataFrame with
-  the y values as index and the x values as columns, what :func:`stability_fraction` returns),
-  ``fig.dominant`` (controller -> the most frequent status per cell, :func:`dominant_status`);
-* :func:`rms_map`: ``fig.grids`` (controller -> the statistic per cell, :func:`cell_statistic`);
+* :func:`stability_map` -> :class:`StabilityMap`: per panel the fraction of seeds stable
+  (:func:`stability_fraction`), the majority status (:func:`dominant_status`) and the linear
+  analysis' growth rate per cell;
+* :func:`rms_map` -> :class:`RmsMap`: per panel the statistic per cell (:func:`cell_statistic`).
+
+A grid of cells is a DataFrame with the y levels as index and the x levels as columns (NaN where
+a cell has no flight). A map has one panel per controller, keyed by its name, or, when
+``controller`` is one of the axes, one panel keyed ``"all"``.
 
 Axes. A heat-map axis is any column of the table: a sweep axis by its dotted path
 (``delay.input``), ``seed``, or the categorical ``controller``. A numeric axis with at most
@@ -22,6 +26,7 @@ point (and, when neither axis is ``controller``, one map per controller).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Sequence
 from typing import cast
@@ -31,15 +36,15 @@ import matplotlib.colors as mcolors
 import numpy as np
 import pandas as pd
 from matplotlib import patheffects
-from matplotlib.figure import Figure
+from matplotlib.colorbar import Colorbar
 from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
-from mfsmc_jax.analysis.stability import majority
+from mfsmc_jax.analysis.stability import STABLE_SIDE, majority, stable_fractions
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.plotting.common import (
-    attach,
+    Plot,
     axis_columns,
     check_statuses,
     label,
@@ -126,31 +131,48 @@ class _Axis:
         return str(v) if self.categorical else f"{v:.3g}"
 
 
-def _cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis, values: pd.Series, func) -> pd.DataFrame:
-    """``func`` of ``values`` over each (y, x) cell, as a DataFrame (y levels x x levels)."""
-    keys = pd.DataFrame({"y": ax_y.values.loc[table.index], "x": ax_x.values.loc[table.index]})
-    grouped = values.groupby([keys["y"], keys["x"]], sort=False).agg(func)
+def _keys(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis) -> pd.DataFrame:
+    """The cell of each row of ``table``: columns ``y`` and ``x``, the levels of its axis values."""
+    return pd.DataFrame({"y": ax_y.values.loc[table.index], "x": ax_x.values.loc[table.index]})
+
+
+def _grid(grouped: pd.Series, ax_x: _Axis, ax_y: _Axis) -> pd.DataFrame:
+    """A Series indexed by (y, x) cells as a grid (y levels x x levels; NaN for a missing cell)."""
     grid = cast(pd.DataFrame, grouped.unstack("x")) if len(grouped) else pd.DataFrame()
     grid = grid.reindex(index=ax_y.levels, columns=ax_x.levels)
     grid.index.name, grid.columns.name = ax_y.name, ax_x.name
+    return grid
+
+
+def _cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis, values: pd.Series, func) -> pd.DataFrame:
+    """``func`` of ``values`` over each (y, x) cell, as a grid (float, but for :func:`majority`)."""
+    keys = _keys(table, ax_x, ax_y)
+    grouped = cast(pd.Series, values.groupby([keys["y"], keys["x"]], sort=False).agg(func))
+    grid = _grid(grouped, ax_x, ax_y)
     return grid.astype(float) if func != majority else grid
 
 
-def stability_fraction(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
-    """Fraction of the flights of each (x, y) cell whose status is ``stable``.
+def _stable_cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis) -> pd.DataFrame:
+    """Fraction of each cell's flights classed stable
+    (:func:`~mfsmc_jax.analysis.stability.stable_fractions` per cell), as a float grid."""
+    keyed = _keys(table, ax_x, ax_y).assign(status=cast(pd.Series, table["status"]))
+    return _grid(stable_fractions(keyed, ["y", "x"]), ax_x, ax_y).astype(float)
 
-    Returns a DataFrame with the y levels as index and the x levels as columns (NaN where a cell
-    has no flight). Computed over every row given: filter to one controller first, or make
-    ``controller`` one of the axes.
+
+def stability_fraction(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
+    """Fraction [-] of the flights of each (x, y) cell whose status is ``stable``.
+
+    Returns a grid (module docstring). Computed over every row given: filter to one controller
+    first, or make ``controller`` one of the axes.
     """
     ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
     require_column(table, "status", "status")
-    return _cells(table, ax_x, ax_y, (cast(pd.Series, table["status"]) == "stable").astype(float), "mean")
+    return _stable_cells(table, ax_x, ax_y)
 
 
 def dominant_status(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
     """The majority status of each (x, y) cell (:func:`mfsmc_jax.analysis.stability.majority`: ties go to
-    the worse status)."""
+    the worse status), as a grid of strings (NaN where a cell has no flight)."""
     ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
     require_column(table, "status", "status")
     return _cells(table, ax_x, ax_y, cast(pd.Series, table["status"]).astype(object), majority)
@@ -167,7 +189,7 @@ P95_MIN_FLIGHTS = 20  # below this many flights per cell a 95th percentile is ju
 
 
 def cell_counts(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
-    """Number of flights in each (x, y) cell (0 where none), over every row given."""
+    """Number of flights in each (x, y) cell (0.0 where none), over every row given, as a grid."""
     ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
     ones = pd.Series(1.0, index=table.index)
     return _cells(table, ax_x, ax_y, ones, "sum").fillna(0.0)
@@ -176,7 +198,8 @@ def cell_counts(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.Dat
 def cell_statistic(
     table: pd.DataFrame, x: str, y: str, metric: str, stat: str = "median", *, bins: int = 8
 ) -> pd.DataFrame:
-    """``stat`` (median, mean, p95 or max) of ``metric`` over the flights of each (x, y) cell."""
+    """``stat`` (median, mean, p95 or max) of ``metric`` over the flights of each (x, y) cell, as a
+    grid in the metric's unit."""
     if stat not in STATS:
         raise ConfigError(f"stat {stat!r}: allowed: {', '.join(STATS)}")
     require_column(table, metric, "metric", metric_columns(table))
@@ -186,6 +209,40 @@ def cell_statistic(
 
 # --------------------------------------------------------------------------------------------
 # Maps
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class StabilityMap(Plot):
+    """What :func:`stability_map` draws; each mapping goes from panel (module docstring) to grid.
+
+    Attributes:
+        figure: the figure.
+        fractions: fraction [-] of the cell's flights stable, in [0, 1] (:func:`stability_fraction`).
+        dominant: the cell's majority status (:func:`dominant_status`).
+        linear: mean ``lin_growth`` of the cell's flights [1/s], the linearised loop's growth
+            rate; only panels of a table with a ``lin_growth`` column and two numeric axes.
+        colorbar: the colour bar of ``fractions``, shared by the panels.
+    """
+
+    fractions: dict[str, pd.DataFrame]
+    dominant: dict[str, pd.DataFrame]
+    linear: dict[str, pd.DataFrame]
+    colorbar: Colorbar
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RmsMap(Plot):
+    """What :func:`rms_map` draws.
+
+    Attributes:
+        figure: the figure.
+        grids: panel (module docstring) -> :func:`cell_statistic` of the counted flights, in the
+            metric's unit (NaN for a cell without any).
+        colorbar: the colour bar of ``grids``, shared by the panels.
+    """
+
+    grids: dict[str, pd.DataFrame]
+    colorbar: Colorbar
 
 
 def _panels(table: pd.DataFrame, x: str, y: str, controllers) -> list[tuple[str, pd.DataFrame]]:
@@ -231,27 +288,26 @@ def stability_map(
     bins: int = 8,
     cmap: str = "viridis",
     title: str | None = None,
-) -> Figure:
+) -> StabilityMap:
     """Fraction of seeds stable per (x, y) cell, one panel per controller.
 
-    All panels share the colour scale [0, 1] and one labelled colour bar. The 50 % boundary is
-    drawn as a white contour of the cell fractions (linear interpolation between cell centres,
-    in the plot coordinates: log10 of a log-scaled axis); there is none along a categorical
-    axis. Where the table has the linear analysis (``lin_growth``, a sweep with ``linear =
-    true``), the linearised loop's boundary ``lin_growth = 0`` is drawn over it, dashed blue. Cells whose most frequent status is ``marginal`` or ``unstable`` are hatched (``..``
-    and ``//``); cells without flights are grey. Up to :data:`ANNOTATE_MAX_CELLS` cells per
-    panel, each cell shows its percentage.
+    All panels share the colour scale [0, 1] and one labelled colour bar. The boundary of the
+    stable side (a fraction of :data:`~mfsmc_jax.analysis.stability.STABLE_SIDE`, 50 %) is drawn
+    as a white contour of the cell fractions (linear interpolation between cell centres, in the
+    plot coordinates: log10 of a log-scaled axis); there is none along a categorical axis. Where
+    the table has the linear analysis (``lin_growth``, a sweep with ``linear = true``), the
+    linearised loop's boundary ``lin_growth = 0`` is drawn over it, dashed blue. Cells whose most
+    frequent status is ``marginal`` or ``unstable`` are hatched (``..`` and ``//``); cells without
+    flights are grey. Up to :data:`ANNOTATE_MAX_CELLS` cells per panel, each cell shows its
+    percentage.
 
     Args:
         table: results table with ``status``, ``x`` and ``y`` columns.
         x, y: columns for the axes (a sweep axis, ``seed`` or ``controller``).
         controllers: the laws to show, in this order (default: all, in table order).
         bins: bins of a numeric axis with more than :data:`MAX_LEVELS` distinct values.
-
-    Returns:
-        The figure, with ``fig.grids`` and ``fig.dominant`` (panel -> DataFrame, see
-        :func:`stability_fraction` and :func:`dominant_status`; the panel of a map with
-        ``controller`` as an axis is ``"all"``) and ``fig.colorbars``.
+        cmap: matplotlib colour map of the fractions.
+        title: figure title.
     """
     if x == y:
         raise ConfigError(f"y {y!r}: must differ from x")
@@ -261,16 +317,14 @@ def stability_map(
     ax_x, ax_y = _Axis(shown, x, "x", bins), _Axis(shown, y, "y", bins)
     fig, axes = new_figure(len(panels))
     norm = mcolors.Normalize(0.0, 1.0)
-    grids: dict[str, pd.DataFrame] = {}
+    fractions: dict[str, pd.DataFrame] = {}
     dominant: dict[str, pd.DataFrame] = {}
     linear: dict[str, pd.DataFrame] = {}
-    attach(fig, grids=grids, dominant=dominant)
     mesh, contoured, hatched, linear_drawn = None, False, set(), False
     for ax, (name, rows) in zip(axes, panels):
-        status_col = cast(pd.Series, rows["status"])
-        frac = _cells(rows, ax_x, ax_y, (status_col == "stable").astype(float), "mean")
-        dom = _cells(rows, ax_x, ax_y, status_col.astype(object), majority)
-        grids[name or "all"], dominant[name or "all"] = frac, dom
+        frac = _stable_cells(rows, ax_x, ax_y)
+        dom = _cells(rows, ax_x, ax_y, cast(pd.Series, rows["status"]).astype(object), majority)
+        fractions[name or "all"], dominant[name or "all"] = frac, dom
         mesh = _draw_cells(ax, ax_x, ax_y, frac, cmap, norm, first=ax is axes[0])
         xe, ye = ax_x.edges(), ax_y.edges()
         for i in range(len(ax_y.levels)):
@@ -295,13 +349,13 @@ def stability_map(
             not ax_x.categorical
             and not ax_y.categorical
             and min(values.shape) >= 2
-            and np.nanmin(values) < 0.5 < np.nanmax(values)
+            and np.nanmin(values) < STABLE_SIDE < np.nanmax(values)
         ):
             ax.contour(
                 ax_x.coords,
                 ax_y.coords,
                 np.ma.masked_invalid(values),
-                levels=[0.5],
+                levels=[STABLE_SIDE],
                 colors="white",
                 linewidths=2.0,
                 path_effects=_OUTLINE,
@@ -311,7 +365,6 @@ def stability_map(
             lin = _cells(rows, ax_x, ax_y, cast(pd.Series, rows["lin_growth"]).astype(float), "mean")
             lv = lin.to_numpy(dtype=float)
             linear[name or "all"] = lin
-            attach(fig, linear=linear)
             if min(lv.shape) >= 2 and np.nanmin(lv) < 0.0 < np.nanmax(lv):
                 ax.contour(
                     ax_x.coords,
@@ -328,10 +381,10 @@ def stability_map(
         ax.set_title(f"{name + ': ' if name else ''}{per} flights per cell", fontsize=10)
     assert mesh is not None  # one mesh per panel, and there is at least one panel
     cb = fig.colorbar(mesh, ax=axes, label="fraction of seeds stable", shrink=0.9)
-    attach(fig, colorbars=[cb])
     handles = []
     if contoured:
-        handles.append(Line2D([], [], color="white", lw=2, path_effects=_OUTLINE, label="50 % stable"))
+        side = f"{100 * STABLE_SIDE:g} % stable"
+        handles.append(Line2D([], [], color="white", lw=2, path_effects=_OUTLINE, label=side))
     if linear_drawn:
         handles.append(
             Line2D([], [], color=LINEAR_COLOUR, lw=1.8, ls="--", label="linear boundary (lin_growth = 0)")
@@ -345,7 +398,7 @@ def stability_map(
         fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8, frameon=False)
     if title:
         fig.suptitle(title)
-    return fig
+    return StabilityMap(fig, fractions, dominant, linear, cb)
 
 
 def rms_map(
@@ -361,17 +414,14 @@ def rms_map(
     bins: int = 8,
     cmap: str = "magma_r",
     title: str | None = None,
-) -> Figure:
+) -> RmsMap:
     """Heat map of ``stat`` (median or p95, also mean or max) of ``metric`` over the seeds.
 
     Only flights whose status is in ``statuses`` count (default: stable; the errors of a diverged
     flight are accumulated only until it diverged); a cell with none is grey. Panels (one per
     controller) share one colour scale, logarithmic when ``log`` or, by default, when the values
-    span more than a factor of 20.
-
-    Returns:
-        The figure, with ``fig.grids`` (panel -> :func:`cell_statistic` of the counted flights)
-        and ``fig.colorbars``.
+    span more than a factor of 20. Axes, ``controllers``, ``bins`` and ``title`` as for
+    :func:`stability_map`; ``cmap`` is the colour map of the statistic.
     """
     if stat not in STATS:
         raise ConfigError(f"stat {stat!r}: allowed: {', '.join(STATS)}")
@@ -382,7 +432,7 @@ def rms_map(
     panels = _panels(table, x, y, controllers)
     shown = pd.concat([rows for _, rows in panels])
     ax_x, ax_y = _Axis(shown, x, "x", bins), _Axis(shown, y, "y", bins)
-    grids = {}
+    grids: dict[str, pd.DataFrame] = {}
     for name, rows in panels:
         rows = cast(pd.DataFrame, rows[rows["status"].isin(statuses)])
         grids[name or "all"] = _cells(
@@ -410,7 +460,6 @@ def rms_map(
     which = ", ".join(statuses)
     assert mesh is not None  # one mesh per panel, and there is at least one panel
     cb = fig.colorbar(mesh, ax=axes, label=f"{stat} of {label(metric)}", shrink=0.9)
-    attach(fig, colorbars=[cb], grids=grids)
     fig.text(
         0.5,
         0.0,
@@ -422,4 +471,4 @@ def rms_map(
     cast(ConstrainedLayoutEngine, fig.get_layout_engine()).set(rect=(0, 0.04, 1, 0.96))
     if title:
         fig.suptitle(title)
-    return fig
+    return RmsMap(fig, grids, cb)

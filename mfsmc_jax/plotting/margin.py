@@ -11,12 +11,12 @@ axis that destabilises as it grows, as a delay does, the margin is then beyond `
 horizontal line with its bracket as a band. When a table has more than one other axis, each
 combination of the remaining axes gets a panel; with none, each law is one point with its bar.
 
-The figure carries what it drew: ``fig.margins`` (the table), ``fig.x`` (the x column, or
-``"controller"``) and ``fig.colorbars`` (none), as the figures of :mod:`mfsmc_jax.plotting`.
+It returns a :class:`MarginPlot`: the figure, the table it drew and its x axis.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Sequence
@@ -28,7 +28,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from mfsmc_jax.plotting.common import attach, label
+from mfsmc_jax.plotting.common import Plot, label
 
 RESULT_COLUMNS = (
     "critical",
@@ -46,6 +46,21 @@ MARKERS = ("o", "s", "D", "P", "X", "*")
 DODGE = 0.012  # laws are shifted sideways by this fraction of the x range, so that equal
 # margins (the two MFSMC laws) stay visible side by side
 MAX_PANELS = 12
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MarginPlot(Plot):
+    """What :func:`margin_figure` draws.
+
+    Attributes:
+        figure: the figure.
+        margins: the margins table drawn (the one given, one row per law and grid point).
+        x: the column along the x axis, or ``"controller"`` when the table has no other axis
+            (one point per law).
+    """
+
+    margins: pd.DataFrame
+    x: str
 
 
 def other_axes(table: pd.DataFrame) -> list[str]:
@@ -115,7 +130,7 @@ def margin_figure(
     lo: float | None = None,
     hi: float | None = None,
     title: str | None = None,
-) -> Figure:
+) -> MarginPlot:
     """The margin figure of a margins table (module docstring).
 
     Args:
@@ -203,5 +218,4 @@ def margin_figure(
         fig.legend(list(handles.values()), list(handles.keys()), loc="outside right center", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
-    attach(fig, margins=table, x=(xcol or "controller"), colorbars=[])
-    return fig
+    return MarginPlot(fig, table, xcol or "controller")

@@ -5,11 +5,12 @@ Agg canvas, no pyplot), two panels against the flights used: the cost (best so f
 population's mean and minimum of each generation; log scale when every cost is positive), and the
 best gains so far in the search's normalised coordinates (0 and 1 are the bounds; a log scale for
 gains with positive bounds, as the search uses), so gains of different magnitudes share one axis.
-The figure carries the history it drew as ``fig.history`` and ``fig.colorbars`` (none).
+It returns a :class:`ConvergencePlot`: the figure and the history it drew.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -18,7 +19,21 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from mfsmc_jax.analysis.search import Box
-from mfsmc_jax.plotting.common import attach
+from mfsmc_jax.plotting.common import Plot
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ConvergencePlot(Plot):
+    """What :func:`convergence_figure` draws.
+
+    Attributes:
+        figure: the figure.
+        history: the history table drawn (the one given): one row per generation with
+            ``flights`` (flights used so far), ``best_cost``, ``pop_mean``, ``pop_min`` and the
+            best gains so far, one column per gain path.
+    """
+
+    history: pd.DataFrame
 
 
 def convergence_figure(
@@ -27,8 +42,16 @@ def convergence_figure(
     lo: Sequence[float],
     hi: Sequence[float],
     title: str = "",
-) -> Figure:
-    """Cost and best gains per generation against the flights used (module docstring)."""
+) -> ConvergencePlot:
+    """Cost and best gains per generation against the flights used (module docstring).
+
+    Args:
+        history: the tuning history (:attr:`ConvergencePlot.history`).
+        gains: the gain paths tuned, columns of ``history``.
+        lo, hi: their bounds, one per gain: the search box
+            (:class:`~mfsmc_jax.analysis.search.Box`), whose unit coordinates are drawn.
+        title: figure title (none when empty).
+    """
     fig = Figure(figsize=(8.0, 6.0), layout="constrained")
     FigureCanvasAgg(fig)
     ax_cost, ax_gain = fig.subplots(2, 1, sharex=True)
@@ -55,5 +78,4 @@ def convergence_figure(
         ax_gain.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7)
     if title:
         fig.suptitle(title)
-    attach(fig, history=history, colorbars=[])
-    return fig
+    return ConvergencePlot(fig, history)

@@ -6,21 +6,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-DPI = 80
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+DPI = 80  # dots per inch of every report PNG
 
 
-def new_figure(w: float, h: float):
-    """An empty figure of ``w`` x ``h`` inches with constrained layout."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
+def new_figure(w: float, h: float) -> Figure:
+    """An empty figure of ``w`` x ``h`` inches with constrained layout, on an Agg canvas."""
     fig = Figure(figsize=(w, h), layout="constrained")
     FigureCanvasAgg(fig)
     return fig
 
 
-def save(fig, folder: Path, name: str) -> Path:
-    """Write ``fig`` as ``folder/<name>.png``; its path."""
+def save(fig: Figure, folder: Path, name: str) -> Path:
+    """Write ``fig`` as ``folder/<name>.png`` at :data:`DPI`; its path."""
     path = folder / f"{name}.png"
     fig.savefig(path, dpi=DPI)
     return path

@@ -44,14 +44,14 @@ def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) 
 
     Left column: the true states; right column: the estimates the controller sees (the
     state-estimation view, where e.g. a gyro bias shows as the estimate on target while the truth
-    is off). Each flight has its own colour, dash pattern and marker; the desired trajectory, taken from the first trace,
-    is black dashed. Rows share their y scale, so true and estimated values compare directly.
-    Raises ValueError for no traces.
+    is off). Each flight has its own colour, dash pattern and marker; the desired trajectory,
+    taken from the first trace, is black dashed. Rows share their y scale, so true and estimated
+    values compare directly. Raises ValueError for no traces.
 
     Args:
         traces: label (e.g. the controller name) -> trace table with the columns of
-            :func:`mfsmc_jax.flight.closed_loop.trace_columns`: ``t`` [s], ``z``, ``phi``, ``theta``,
-            ``psi``, their ``_est`` and ``_ref`` columns.
+            :func:`mfsmc_jax.flight.closed_loop.trace_columns`: ``t`` [s], ``z`` [m], ``phi``,
+            ``theta``, ``psi`` [rad], their ``_est`` and ``_ref`` columns, one row per sample.
         title: optional figure title.
     """
     if not traces:

@@ -114,7 +114,7 @@ def test_metrics_json_is_finite_and_matches_the_printed_table(flight):
 def test_flight_figure_overlays_labelled_flights(flight):
     _, out, _ = flight
     trace = pd.read_parquet(out / "trace.parquet")
-    fig = flight_figure({"pid": trace, "pid, shifted": trace.assign(z=trace["z"] + 0.1)})
+    fig = flight_figure({"pid": trace, "pid, shifted": trace.assign(z=trace["z"] + 0.1)}).figure
     axes = fig.get_axes()
     assert len(axes) == 8
     assert [ln.get_label() for ln in axes[0].get_lines()] == ["pid", "pid, shifted", "desired"]

@@ -410,10 +410,10 @@ def test_margin_figure_lines_bars_and_unread_axes(tmp_path):
     table = pd.DataFrame(rows).assign(stable_lo=1.0, stable_hi=0.0, flights=16, lin_crossing="found")
     fig = margin_figure(table, "delay.input", lo=0.0, hi=0.4, title="t")
     assert fig.x == "mfsmc.lam" and fig.margins is table
-    ax = fig.get_axes()[0]
+    ax = fig.figure.get_axes()[0]
     assert ax.get_ylabel().startswith("critical input delay")
     assert ax.get_ylim()[0] < 0.0 < 0.4 < ax.get_ylim()[1]
-    fig.savefig(tmp_path / "m.png")
+    fig.figure.savefig(tmp_path / "m.png")
     assert (tmp_path / "m.png").stat().st_size > 0
     # No other axes: one point per law.
     solo = table.drop(columns=["mfsmc.lam"]).iloc[[0, 1]]

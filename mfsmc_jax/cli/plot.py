@@ -115,6 +115,7 @@ def _fewest_per_cell(table: pd.DataFrame, x: str, y: str, controllers: Sequence[
 def run(args: argparse.Namespace) -> int:
     from mfsmc_jax import plotting as plots  # matplotlib and pandas: only once the command runs
     from mfsmc_jax.engine import results
+    from mfsmc_jax.engine.flights import trace_sweep_flights
     from mfsmc_jax.outputs import page
 
     folder = Path(args.dir)
@@ -191,7 +192,8 @@ def run(args: argparse.Namespace) -> int:
             save(plots.rms_distribution(shown, m, "controller", kind, title=title(kind)), f"{m}_{kind}")
     if flights:
         enable_compilation_cache()
-        fig = plots.time_series(folder, flights)
+        traces = trace_sweep_flights(folder, flights)
+        fig = plots.flight_figure(traces, title=f"re-simulated flights of {folder.name}")
         save(fig, "flights_" + "_".join(f"{law}-{fid}" for law, fid in flights))
     pngs = [f for f in written if f.suffix == ".png"]
     index = out.parent / "index.html" if out == folder / "figures" else out / "index.html"

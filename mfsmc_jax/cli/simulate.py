@@ -14,46 +14,18 @@ from typing import TYPE_CHECKING
 from mfsmc_jax.cli.options import output_dir, positive_int, scenario_from_args, seed
 from mfsmc_jax.config import ConfigError, scenario_dict, validate_value
 from mfsmc_jax.engine.flights import DEFAULT_TRACE_EVERY, Flight, run_flight
-from mfsmc_jax.names import CHANNELS, DOFS, metric_unit
+from mfsmc_jax.names import METRIC_SCALAR_ROWS, METRIC_TABLE_BLOCKS, metric_unit
 from mfsmc_jax.runtime import enable_compilation_cache, versions
 
 if TYPE_CHECKING:
     from mfsmc_jax.params import Params, SimConfig
 
-# The printed table: blocks of rows under a header of four columns. Each row is a family of
-# FlightMetrics fields, ``<prefix>_<column>``; a family not listed here joins the first block
-# whose columns it has, labelled by its prefix; rows whose values are all NaN (the boundary
-# layers of PID) are left out. Single values follow, with the labels of SCALAR_LABELS.
-TABLE_BLOCKS: tuple[tuple[tuple[str, ...], tuple[str, ...], dict[str, str]], ...] = (
-    (
-        DOFS,
-        ("z [m]", "phi [rad]", "theta [rad]", "psi [rad]"),
-        {
-            "rms": "RMS error (true)",
-            "rms_est": "RMS error (estimated)",
-            "max": "max |error| (true)",
-            "final": "final error (true)",
-        },
-    ),
-    (
-        CHANNELS,
-        ("U1 [N]", "U2 [N m]", "U3 [N m]", "U4 [N m]"),
-        {
-            "effort": "RMS effort",
-            "chatter": "chattering [per s]",
-        },
-    ),
-    (
-        DOFS,
-        DOFS,
-        {  # units as defined in mfsmc_jax.flight.metrics
-            "osc": "oscillation index",
-            "bl_width": "boundary layer (mean)",
-            "in_layer": "fraction in layer",
-        },
-    ),
-)
-SCALAR_LABELS = {"sat_frac": "saturated fraction", "t_fail": "t_fail [s]"}
+# The printed table: the schema's blocks of rows under a header of four columns (each row a
+# family ``<prefix>_<column>``; a metric family the schema's blocks do not name joins the first
+# block whose columns it has, labelled by its prefix; rows whose values are all NaN, the boundary
+# layers of PID, are left out), then the single values with their row labels.
+TABLE_BLOCKS = METRIC_TABLE_BLOCKS
+SCALAR_LABELS = METRIC_SCALAR_ROWS
 LABEL_WIDTH = 24
 CELL_WIDTH = 12
 

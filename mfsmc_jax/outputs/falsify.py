@@ -75,7 +75,7 @@ def write_outputs(run: FalsifyRun, out: str | Path, versions: dict[str, str]) ->
     results.write_json(folder / "manifest.json", results.json_safe(manifest))
     title = f"{f.controller}: worst flight, cost {w['cost']:.4g} ({w['status']})"
     fig = flight_figure({f.controller: again["trace"]}, title=title)
-    fig.savefig(folder / "worst_flight.png", dpi=110)
+    fig.figure.savefig(folder / "worst_flight.png", dpi=110)
     return [
         toml_path,
         folder / "history.parquet",

@@ -28,5 +28,5 @@ def write_outputs(
     fig = margin_figure(
         result.table, s.axis, lo=s.lo, hi=s.hi, title=f"{name}: where {s.seeds} seeds stop flying stable"
     )
-    results.write_atomic(files[3], lambda tmp: fig.savefig(tmp, dpi=130, format="png"))
+    results.write_atomic(files[3], lambda tmp: fig.figure.savefig(tmp, dpi=130, format="png"))
     return files

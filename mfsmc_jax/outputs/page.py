@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 
 from mfsmc_jax.analysis.stability import STATUSES, classify
-from mfsmc_jax.names import DOF_NAME, DOF_UNIT, DOFS
+from mfsmc_jax.names import DOF_UNIT, DOFS, METRIC_FAMILY, metric_label
 
 
 @dataclass(frozen=True)
@@ -191,17 +191,10 @@ def _href(path: Path, page_dir: Path) -> str:
 
 
 def _metric_label(metric: str) -> str:
-    """``RMS roll error [rad]`` for ``rms_phi`` and the like; the name itself otherwise."""
-    for prefix, words in (
-        ("rms_est_", "RMS estimated {} error"),
-        ("rms_", "RMS {} error"),
-        ("max_", "max |{} error|"),
-        ("final_", "final {} error"),
-    ):
-        dof = metric[len(prefix) :]
-        if metric.startswith(prefix) and dof in DOF_NAME:
-            return f"{words.format(DOF_NAME[dof])} [{DOF_UNIT[dof]}]"
-    return metric
+    """``RMS roll error [rad]`` for ``rms_phi`` and the other tracking-error metrics
+    (:func:`mfsmc_jax.names.metric_label`); the name itself otherwise."""
+    family = METRIC_FAMILY.get(metric)
+    return metric_label(metric) if family is not None and family.group == "error" else metric
 
 
 def _table(header: Sequence[str], rows: Iterable[Sequence[str]], cls: str = "") -> str:

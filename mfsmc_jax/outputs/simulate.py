@@ -33,5 +33,5 @@ def write_flights(
         (flight,) = flights.values()
         flight.trace.to_parquet(files[1], index=False)
     fig = flight_figure({law: f.trace for law, f in flights.items()}, title=title)
-    fig.savefig(files[2], dpi=120)
+    fig.figure.savefig(files[2], dpi=120)
     return files

@@ -82,5 +82,5 @@ def write_outputs(
     }
     results.write_json(folder / "manifest.json", results.json_safe(manifest))
     fig = convergence_figure(r.history, t.gains, t.lo, t.hi, title=f"{t.controller}: {folder.name}")
-    fig.savefig(folder / "convergence.png", dpi=110)
+    fig.figure.savefig(folder / "convergence.png", dpi=110)
     return [*written, folder / "manifest.json", folder / "convergence.png"]

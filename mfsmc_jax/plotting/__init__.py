@@ -5,8 +5,7 @@
 * :mod:`.distributions`: violins and ECDFs of a metric, the share of each stability class;
 * :mod:`.flights`: time series of flights (the paper's Fig. 1 layout);
 * :mod:`.margin`: margin-search figures;
-* :mod:`.tune`: the convergence of a tuning run;
-* :mod:`.page`: one HTML page per results folder (JAX-free).
+* :mod:`.tune`: the convergence of a tuning run.
 
 Plotting takes data (tables, traces) and imports no engine. Each figure function returns a
 :class:`Plot` subclass holding the ``figure`` and the numbers it draws; :func:`save` writes

@@ -25,30 +25,9 @@ from matplotlib.figure import Figure
 
 from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.config import ConfigError
-from mfsmc_jax.names import CHANNEL_NAME, CHANNEL_UNIT, CHANNELS, DOF_NAME, DOF_UNIT
+from mfsmc_jax.names import METRIC_FAMILY, METRIC_NAMES, metric_label
 
 STATUS_COLOURS = {"stable": "#1a9850", "marginal": "#fdae61", "unstable": "#d73027"}
-
-
-_DOF_NAMES, _DOF_UNITS = DOF_NAME, DOF_UNIT
-_CHANNELS = {c: (CHANNEL_NAME[c], CHANNEL_UNIT[c]) for c in CHANNELS}
-
-
-def _metric_labels() -> dict[str, str]:
-    out = {}
-    for d, name in _DOF_NAMES.items():
-        u = _DOF_UNITS[d]
-        out[f"rms_{d}"] = f"RMS {name} error [{u}]"
-        out[f"rms_est_{d}"] = f"RMS estimated {name} error [{u}]"
-        out[f"max_{d}"] = f"max |{name} error| [{u}]"
-        out[f"final_{d}"] = f"final {name} error [{u}]"
-        out[f"osc_{d}"] = f"{name} oscillation index [{u}/s]"
-        out[f"bl_width_{d}"] = f"{name} boundary-layer width (mean)"
-        out[f"in_layer_{d}"] = f"{name}: fraction of ticks in the boundary layer [-]"
-    for c, (name, u) in _CHANNELS.items():
-        out[f"effort_{c}"] = f"RMS effort, {name} [{u}]"
-        out[f"chatter_{c}"] = f"chattering, {name} [{u}/s]"
-    return out
 
 
 #: Axis label (name and unit) of a column: sweep axes by dotted path, metrics by field name.
@@ -83,9 +62,7 @@ LABELS: dict[str, str] = {
     "smc.lam": r"SMC $\lambda$ [1/s]",
     "estimator.cf_tau": "complementary filter tau [s]",
     "estimator.alt_tau": "altitude low-pass tau [s]",
-    "sat_frac": "fraction of ticks saturated [-]",
-    "t_fail": "time of divergence [s]",
-    **_metric_labels(),
+    **{name: metric_label(name) for name in METRIC_NAMES if METRIC_FAMILY[name].label},
 }
 
 
@@ -98,23 +75,15 @@ def label(name: str) -> str:
 # Columns
 
 
-def _metric_fields() -> tuple[str, ...]:
-    """The fields of :class:`~mfsmc_jax.flight.metrics.FlightMetrics`, in order."""
-    # Imported here: flight.metrics imports JAX, and `import mfsmc_jax.plotting` stays JAX-free.
-    from mfsmc_jax.flight.metrics import FlightMetrics
-
-    return FlightMetrics._fields
-
-
 def axis_columns(table: pd.DataFrame) -> list[str]:
     """Columns that can serve as a map axis: controller, seed and the sweep axes."""
-    metrics = set(_metric_fields())
+    metrics = set(METRIC_NAMES)
     return [c for c in table.columns if c not in metrics and c not in ("status", "diverged", "flight")]
 
 
 def metric_columns(table: pd.DataFrame) -> list[str]:
     """Numeric metric columns of the table (the FlightMetrics fields it has, but ``diverged``)."""
-    return [c for c in _metric_fields() if c in table.columns and c != "diverged"]
+    return [c for c in METRIC_NAMES if c in table.columns and c != "diverged"]
 
 
 def require_column(table: pd.DataFrame, name: str, role: str, allowed: Sequence[str] | None = None) -> None:

@@ -8,7 +8,12 @@ in the shape every component of the flight core has (sensors, estimator, laws)::
     diagnostics(state) -> Diagnostics                (S and boundary layer, NaN where n/a)
 
 typed by the protocols :class:`InitFn`, :class:`StepFn` and :class:`DiagnosticsFn` (as optax
-types a ``GradientTransformation``'s ``init`` and ``update``).
+types a ``GradientTransformation``'s ``init`` and ``update``). Beside them a law declares how the
+linear analysis (:mod:`mfsmc_jax.analysis.linear`) reads its state::
+
+    linear(config) -> tags          a tree prefix of the state whose leaves are :class:`Linear`
+
+(:class:`LinearFn`), or, where it has no Jacobian at hover, why not (``ControlLaw.not_linear``).
 
 ``params`` is the whole :class:`~mfsmc_jax.params.Params` tree (a law reads its own group and the
 nominal ``model``), ``estimate`` an :class:`~mfsmc_jax.flight.estimator.Estimate`, ``reference`` a
@@ -19,6 +24,7 @@ nominal ``model``), ``estimate`` an :class:`~mfsmc_jax.flight.estimator.Estimate
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import jax.numpy as jnp
@@ -67,14 +73,75 @@ class DiagnosticsFn(Protocol):
     def __call__(self, state: State, /) -> Diagnostics: ...
 
 
+# Roles of a state leaf in the linear analysis (:class:`Linear`).
+COORDINATE = "coordinate"  # a float scalar: one coordinate of the linear state
+LINE = "line"  # a plant.DelayLine of (U1..U4) rows: rows are coordinates, column c in channel c
+CONSTANT = "constant"  # held at its value in the trim's start state (e.g. a boolean flag)
+OUTPUT = "output"  # written by a step, never read by the next (diagnostics): not propagated
+DERIVED = "derived"  # recomputed from the rest of the state by ``derive(state)``
+
+
+class Linear(NamedTuple):
+    """How the linear analysis treats one leaf (or a whole subtree) of a law's state at hover.
+
+    ``channel`` is the channel of a coordinate, 0..3 for z, phi, theta, psi (the input it
+    belongs to, U1..U4); ``label`` its name in the analysis' layout, default its path in the
+    state (``"act.now.U1"``), prefixed ``ctrl.``. A line's ``delay`` is the path in
+    :class:`~mfsmc_jax.params.Params` of the delay [s] its rows are read at (``"model.delay"``),
+    ``frozen`` that the law never propagates it (its rows keep their values: an identity).
+    ``first_step``: the trim starts the leaf at its value after one step of the law at the initial
+    estimate (as a flight's first tick sets it), not at ``init``'s.
+    """
+
+    role: str
+    channel: int = -1
+    label: str = ""
+    delay: str = ""
+    frozen: bool = False
+    first_step: bool = False
+    derive: Callable[[Any], Any] | None = None
+
+
+def coordinate(channel: int, label: str = "", first_step: bool = False) -> Linear:
+    """A float scalar leaf, one coordinate of the linear state in ``channel`` (0..3)."""
+    return Linear(COORDINATE, channel, label, first_step=first_step)
+
+
+def delay_line(delay: str, frozen: bool = False) -> Linear:
+    """A ``plant.DelayLine`` of U1..U4 rows read at the delay ``delay`` (a Params path)."""
+    return Linear(LINE, delay=delay, frozen=frozen)
+
+
+def constant(first_step: bool = False) -> Linear:
+    """A leaf held at its value in the trim's start state."""
+    return Linear(CONSTANT, first_step=first_step)
+
+
+def derived(derive: Callable[[Any], Any]) -> Linear:
+    """A leaf recomputed as ``derive(state)`` from the state's other leaves."""
+    return Linear(DERIVED, derive=derive)
+
+
+OUTPUT_LEAF = Linear(OUTPUT)
+
+
+class LinearFn(Protocol):
+    """``linear(config) -> tags``: a tree prefix of the law's state with :class:`Linear` leaves."""
+
+    def __call__(self, config: SimConfig, /) -> Any: ...
+
+
 class ControlLaw(NamedTuple):
-    """A controller: its name, its protocol functions, and the parameter groups it reads."""
+    """A controller: its name, its protocol functions, the parameter groups it reads, and how
+    the linear analysis reads its state (``linear``) or why it cannot (``not_linear``)."""
 
     name: str
     init: InitFn
     step: StepFn
     diagnostics: DiagnosticsFn
     groups: tuple[str, ...]  # Params fields holding its gains ("pid", "mfsmc", ...)
+    linear: LinearFn | None = None
+    not_linear: str = ""  # completes "controller NAME is ..." where ``linear`` is None
 
 
 class ChannelLimits(NamedTuple):

@@ -80,4 +80,9 @@ def diagnostics(st: HOSMState) -> Diagnostics:
     return st.diag
 
 
-LAW = ControlLaw("hosm", init, step, diagnostics, ("hosm",))
+NOT_LINEAR = (
+    "not differentiable at its operating point (Levant's quasi-continuous law uses |s|^(1/2) and "
+    "|s'| in a ratio that is 0/0 at s = s' = 0): it has no Jacobian at hover"
+)
+
+LAW = ControlLaw("hosm", init, step, diagnostics, ("hosm",), not_linear=NOT_LINEAR)

@@ -28,6 +28,7 @@ from mfsmc_jax.controllers.common import (
     ControlLaw,
     Diagnostics,
     channel_bounds,
+    coordinate,
     no_diagnostics,
 )
 from mfsmc_jax.flight.estimator import Estimate
@@ -92,4 +93,10 @@ def diagnostics(st: PIDState) -> Diagnostics:
     return no_diagnostics(st.z.integral)
 
 
-LAW = ControlLaw("pid", init, step, diagnostics, ("pid",))
+def linear(config: SimConfig) -> PIDState:
+    """Linear-analysis tags: every float of a channel is a coordinate of that channel."""
+    del config
+    return PIDState._make(AxisState._make((coordinate(c),) * 3) for c in range(4))
+
+
+LAW = ControlLaw("pid", init, step, diagnostics, ("pid",), linear)

@@ -29,10 +29,14 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from mfsmc_jax.controllers.common import (
+    OUTPUT_LEAF,
     ControlInputs,
     ControlLaw,
     Diagnostics,
     channel_bounds,
+    constant,
+    coordinate,
+    delay_line,
     no_diagnostics,
 )
 from mfsmc_jax.flight import plant
@@ -197,4 +201,19 @@ def make_sliding_law(name: str, group: str, channel_terms, uses_actuator_model: 
     def diagnostics(st: SlidingState) -> Diagnostics:
         return st.diag
 
-    return ControlLaw(name, init, step, diagnostics, (group, "model"))
+    def linear(config) -> SlidingState:
+        """Linear-analysis tags (the state's NamedTuples with :class:`Linear` leaves): the
+        actuator model's floats and line per channel, the layer widths started as the first tick
+        sets them, ``started`` True, the diagnostics an output."""
+        del config
+        act = ActuatorModel._make(
+            (
+                Inputs._make(coordinate(c) for c in range(4)),  # now
+                Inputs._make(coordinate(c) for c in range(4)),  # prev
+                delay_line("model.delay", frozen=not uses_actuator_model),  # line
+            )
+        )
+        layer = tuple(coordinate(c, f"layer.{dof}", first_step=True) for c, dof in enumerate(DOFS))
+        return SlidingState._make((act, layer, constant(first_step=True), OUTPUT_LEAF))
+
+    return ControlLaw(name, init, step, diagnostics, (group, "model"), linear)

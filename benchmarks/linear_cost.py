@@ -18,6 +18,13 @@ from __future__ import annotations
 import argparse
 import time
 
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import mfsmc_jax as mj
+from mfsmc_jax.analysis import linear
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -32,13 +39,6 @@ def main() -> None:
         help="compile with XLA's default options instead of linear.COMPILER_OPTIONS",
     )
     args = ap.parse_args()
-
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    import mfsmc_jax as mj
-    from mfsmc_jax.analysis import linear
 
     if args.xla_default:
         linear.COMPILER_OPTIONS.clear()

@@ -1,4 +1,4 @@
-"""The loop's linear stability (mfsmc_jax/analysis/linear.py): the trim, the structure of the Jacobian,
+"""The loop's linear stability (the mfsmc_jax.analysis.linear package): the carry's tags, the trim, the structure of the Jacobian,
 the differentiator's stand-in, and known answers.
 
 Known answers: the PID's attitude poles under ideal conditions against a hand-built discrete
@@ -25,9 +25,12 @@ import pytest
 from scipy.linalg import expm
 
 import mfsmc_jax as mj
+from mfsmc_jax import controllers
 from mfsmc_jax.analysis import linear
+from mfsmc_jax.analysis.linear import state
+from mfsmc_jax.config import sweep as sweep_config
 from mfsmc_jax.controllers.pid_design import pole_placement_pid
-from mfsmc_jax.flight import estimator
+from mfsmc_jax.flight import closed_loop, estimator
 from mfsmc_jax.params import DelayParams
 
 pytestmark = pytest.mark.slow  # compiles several big kernels (see pyproject's markers)
@@ -102,6 +105,27 @@ def test_stand_in_recursion_is_smd_step_and_chains_the_amplitudes(x64):
     a = linear.df_amplitudes(2, 5.0, 0.004)
     assert a[1] == pytest.approx(2.0 * 5.0 ** (1 / 3) * 0.004 ** (2 / 3))
     assert a[2] == pytest.approx(1.5 * 5.0**0.5 * a[1] ** 0.5)
+
+
+def test_the_laws_tags_cover_their_carry_by_path():
+    """SUPPORTED is the laws that declare tags; every leaf of each one's carry lies under a tagged
+    path, and a leaf the tags miss is named."""
+    assert linear.SUPPORTED == tuple(n for n, law in controllers.LAWS.items() if law.linear is not None)
+    assert "hosm" not in linear.SUPPORTED and controllers.get("hosm").not_linear
+    for law in linear.SUPPORTED:
+        cfg = mj.SimConfig(controller=law, max_delay=0.01)
+        lay = linear.layout(cfg)
+        carry = closed_loop.initial_carry(mj.default_params(), cfg)
+        state.check_covered(carry, lay)
+        with pytest.raises(ValueError, match=r"leaf 'ctrl\[0\]\..* has no tag"):
+            state.check_covered(carry._replace(ctrl=(carry.ctrl, jnp.zeros(()))), lay)
+        assert len(set(lay.labels)) == lay.size
+        assert [lay.labels[s.start] for s in lay.slices] == [
+            "plant.z",
+            "plant.phi",
+            "plant.theta",
+            "plant.psi",
+        ]
 
 
 def test_hosm_is_refused_with_the_reason():
@@ -313,6 +337,4 @@ def test_delay_margin_agrees_with_the_python_control_reference(law):
 
 def test_sweep_validation_knows_the_laws_the_analysis_serves():
     """config.sweep.LINEARISABLE (what config validation allows) is linear.SUPPORTED."""
-    from mfsmc_jax.config import sweep as sweep_config
-
     assert sweep_config.LINEARISABLE == linear.SUPPORTED

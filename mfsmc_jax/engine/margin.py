@@ -78,7 +78,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-import mfsmc_jax
+from mfsmc_jax import __version__
 from mfsmc_jax.analysis import stability
 from mfsmc_jax.analysis.stability import STABLE_SIDE, on_stable_side
 from mfsmc_jax.config import ConfigError
@@ -532,7 +532,7 @@ def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) ->
         "seconds": round(result.seconds, 3),
         "crossings": result.table["crossing"].value_counts().to_dict(),
         "notes": list(s.notes),
-        "package_version": mfsmc_jax.__version__,
+        "package_version": __version__,
         "versions": dict(versions or {}),
     }
 

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-import mfsmc_jax
+from mfsmc_jax import __version__
 from mfsmc_jax.analysis import linear
 from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.config import ConfigError
@@ -413,7 +413,7 @@ def run_sweep(
         },
         "linear": sweep.linear,
         "source": str(source) if source is not None else (old or {}).get("source"),
-        "package_version": mfsmc_jax.__version__,
+        "package_version": __version__,
         "jax_version": jax.__version__,
         "device": (engine or LocalEngine(n_devices)).describe(),
         "finished": False,

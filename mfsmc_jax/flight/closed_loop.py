@@ -17,8 +17,7 @@ what a tick reads that depends on k alone (``ref_k``, ``noise_k``: :class:`TickI
 for the whole block as arrays before the block's ticks run, and the carry holds the sines and
 cosines of the plant's angles, made once per tick where the angles are. Both are for speed on
 CPU, where XLA's fusion would otherwise evaluate each sine and cosine again in every fused kernel
-that reads it, and the noise costs less drawn for many ticks at once (measured in
-``benchmarks/throughput.py``'s docstring). A tick's inputs do
+that reads it, and the noise costs less drawn for many ticks at once (docs/performance.md). A tick's inputs do
 not depend on the block they are drawn in (``tests/test_noise.py``), and the block length on
 nothing but the config (:func:`block_len`). The control law, rate, duration, substeps, buffer size
 and differentiator order are static (:class:`~mfsmc_jax.params.SimConfig`); every float in
@@ -45,8 +44,8 @@ from mfsmc_jax.flight.trajectory import Reference, reference
 from mfsmc_jax.names import DOFS, STATE_NAMES
 from mfsmc_jax.params import MIN_GROWTH_WINDOW, Params, SimConfig
 
-# The most ticks whose inputs (TickInputs) are drawn at once: 8 ticks are 640 bytes per flight,
-# little against the 1.2 kB of carry and parameters that the cache must hold (parallel.sub_batch).
+# The most ticks whose inputs (TickInputs) are drawn at once: a block's inputs must stay small
+# against the carry and parameters that the cache holds (parallel.sub_batch).
 MAX_BLOCK = 8
 
 

@@ -315,14 +315,16 @@ def test_ctrl_c_exits_130_with_one_line(real_config, tmp_path, monkeypatch, caps
 
 
 def test_linear_prediction_with_a_stand_in_module(real_config, monkeypatch):
-    """The --linear path on a fake mfsmc_jax.analysis.linear whose lin_growth crosses 0 at 0.3."""
+    """The --linear path on a fake mfsmc_jax.analysis.linear whose attitude rate lin_growth_att
+    crosses 0 at 0.3 and whose altitude stand-in lin_growth_z crosses at 0.7 (its maximum
+    lin_growth would cross at 0.3 too: the runner must read the named column)."""
     fake = types.ModuleType("mfsmc_jax.analysis.linear")
     seen = []
 
     def analyse(params, config, *, batched=True):
         phi = np.asarray(params.initial.phi, dtype=np.float64)
         seen.append(phi.shape)
-        return {"lin_growth": phi - 0.3}
+        return {"lin_growth_att": phi - 0.3, "lin_growth_z": phi - 0.73, "lin_growth": phi - 0.3}
 
     fake.analyse = analyse
     monkeypatch.setitem(sys.modules, "mfsmc_jax.analysis.linear", fake)
@@ -332,8 +334,12 @@ def test_linear_prediction_with_a_stand_in_module(real_config, monkeypatch):
     search = margin.load(real_config, AXIS, LO, HI, TOL, linear=True)
     runner = margin.LinearRunner(search, search.plans[0])
     res = margin.bisect(runner, 1, LO, HI, TOL)
+    assert runner.column == "lin_growth_att"
     assert res.crossing[0] == "found" and res.lo[0] <= 0.3 <= res.hi[0]
     assert set(seen) == {(margin.LinearRunner.batch,)}  # whole padded batches per call
+    z = margin.bisect(margin.LinearRunner(search, search.plans[0], "lin_growth_z"), 1, LO, HI, TOL)
+    assert z.crossing[0] == "found" and z.lo[0] <= 0.73 <= z.hi[0]
+    assert dict(margin.LINEAR_GROWTH) == {"": "lin_growth_att", "_z_stand_in": "lin_growth_z"}
 
 
 def test_linear_with_hosm_fails_before_anything_runs(tmp_path, capsys):
@@ -419,6 +425,18 @@ def test_margin_figure_lines_bars_and_unread_axes(tmp_path):
     solo = table.drop(columns=["mfsmc.lam"]).iloc[[0, 1]]
     fig2 = margin_figure(solo, "delay.input", lo=0.0, hi=0.4)
     assert fig2.x == "controller"
+    # The attitude prediction dashed, the altitude stand-in dotted and labelled as such.
+    both = table.assign(lin_critical_z_stand_in=table["critical"] + 0.05, lin_crossing_z_stand_in="found")
+    fig3 = margin_figure(both, "delay.input", lo=0.0, hi=0.4)
+    legend = {
+        t.get_text(): h for leg in fig3.figure.legends for t, h in zip(leg.get_texts(), leg.legend_handles)
+    }
+    att = "linear prediction (attitude, lin_growth_att = 0)"
+    z = "altitude: describing-function stand-in (lin_growth_z = 0)"
+    assert att in legend and z in legend
+    assert legend[att].get_linestyle() == "--" and legend[z].get_linestyle() == ":"
+    plain = {t.get_text() for leg in fig.figure.legends for t in leg.get_texts()}
+    assert att in plain and z not in plain  # no stand-in column: no stand-in entry
 
 
 # --------------------------------------------------------------------------------------------

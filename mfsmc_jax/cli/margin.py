@@ -43,7 +43,10 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--linear",
         action="store_true",
-        help="also the linear prediction: where lin_growth of mfsmc_jax.analysis.linear crosses 0",
+        help=(
+            "also the linear prediction: where lin_growth_att (attitude) and lin_growth_z (the "
+            "altitude stand-in) of mfsmc_jax.analysis.linear cross 0"
+        ),
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     add_engine_options(p, "batch of a bisection step")

@@ -7,8 +7,8 @@ of ``PATH`` at which the fraction of the point's seeds that fly ``stable``
 (:func:`mfsmc_jax.analysis.stability.classify`) crosses one half, by bracketing and bisection:
 
 1. Evaluate the stable fraction at ``A`` and at ``B``. A point is on the *stable side* at a
-   value when MORE than half of its seeds are stable there (an even split is not stable, as a
-   tie in :func:`mfsmc_jax.analysis.stability.majority` goes to the worse class).
+   value when MORE than half of its seeds are stable there (an even split is not stable): the
+   rule of :func:`mfsmc_jax.analysis.stability.group_class`, whose ``stable`` is this side.
 2. Both ends on the same side: no crossing in ``[A, B]``; the row says ``"stable throughout"``
    or ``"unstable throughout"`` and its critical value is NaN.
 3. Otherwise halve the bracket, keeping the half whose ends are on opposite sides, until it is
@@ -53,11 +53,16 @@ search axis may not be a random axis.
 ``max_delay`` is raised to ``B`` for the run (the delay line is a ring buffer: a longer buffer
 costs nothing per tick), with a note.
 
-**Linear prediction** (``linear=True``): the same bisection on the sign of ``lin_growth``, the
-dominant growth rate of the linearised loop from :func:`mfsmc_jax.analysis.linear.analyse`; a point is on
-the stable side when ``lin_growth < 0`` (for more than half its seeds when random axes make the
-seeds' parameters differ; otherwise it is analysed once per point, noise-free as the linear
-analysis is). Laws the linear analysis cannot serve (``hosm``) are refused before anything runs.
+**Linear prediction** (``linear=True``): the same bisection on the sign of ``lin_growth_att``, the
+attitude channels' dominant growth rate of the linearised loop from
+:func:`mfsmc_jax.analysis.linear.analyse` (exact, and checked against an independent model):
+``lin_critical``, ``lin_crossing``; a point is on the stable side when ``lin_growth_att < 0`` (for
+more than half its seeds when random axes make the seeds' parameters differ; otherwise it is
+analysed once per point, noise-free as the linear analysis is). A second bisection on
+``lin_growth_z``, the altitude channel's rate, gives ``lin_critical_z_stand_in`` and
+``lin_crossing_z_stand_in``: for the sliding laws that rate comes from the describing-function
+stand-in of the differentiator, not checked against an independent model (exact for ``pid``).
+Laws the linear analysis cannot serve (``hosm``) are refused before anything runs.
 The linear analysis takes padded batches of parameter sets (:class:`LinearRunner`). It
 linearises about the trimmed hover with zero initial offsets, so it sees the search axis only
 where the linear loop does (a delay, a gain), not e.g. ``initial.phi``.
@@ -100,7 +105,8 @@ CROSSINGS = ("found", "stable throughout", "unstable throughout")
 THRESHOLD = STABLE_SIDE  # the stable side: a fraction of stable seeds above this
 
 MARGIN_COLUMNS = ("critical", "critical_lo", "critical_hi", "crossing", "stable_lo", "stable_hi", "flights")
-LINEAR_COLUMNS = ("lin_critical", "lin_crossing")
+LINEAR_COLUMNS = ("lin_critical", "lin_crossing", "lin_critical_z_stand_in", "lin_crossing_z_stand_in")
+LINEAR_GROWTH = {"": "lin_growth_att", "_z_stand_in": "lin_growth_z"}  # column suffix -> rate bisected
 
 
 # --------------------------------------------------------------------------------------------
@@ -309,7 +315,8 @@ class Runner:
 
 
 class LinearRunner:
-    """Fraction of a point's (distinct) parameter sets whose linearised loop has lin_growth < 0.
+    """Fraction of a point's (distinct) parameter sets whose linearised loop has ``column < 0``
+    (a growth rate of :func:`mfsmc_jax.analysis.linear.analyse`, default ``lin_growth_att``).
 
     ``batch`` parameter sets per :func:`mfsmc_jax.analysis.linear.analyse` call, the last call padded, so
     one kernel serves a whole search.
@@ -317,7 +324,7 @@ class LinearRunner:
 
     batch = 16
 
-    def __init__(self, search: MarginSearch, plan: LawPlan):
+    def __init__(self, search: MarginSearch, plan: LawPlan, column: str = "lin_growth_att"):
         # looked up when a search asks for it: the linear analysis is optional (probe_linear)
         from mfsmc_jax.analysis import linear
 
@@ -326,9 +333,10 @@ class LinearRunner:
         self.per = plan.sweep.seeds if plan.sweep.random else 1  # seeds differ only by random axes
         self.cfg = plan.sweep.config_for(plan.law)
         self.calls = 0
+        self.column = column
 
     def growth(self, points: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """lin_growth [1/s] of each point's parameter sets, shape (points, sets)."""
+        """``column`` [1/s] of each point's parameter sets, shape (points, sets)."""
         table = flight_rows(self.plan, self.search.axis, points, values, seeds=self.per)
         out = []
         for a in range(0, len(table), self.batch):
@@ -336,7 +344,7 @@ class LinearRunner:
             params, _ = _padded_params(self.plan, self.search.axis, part, self.batch)
             res = self.linear.analyse(params, self.cfg, batched=True)
             self.calls += 1
-            out.append(np.asarray(res["lin_growth"], dtype=np.float64).reshape(-1)[: len(part)])
+            out.append(np.asarray(res[self.column], dtype=np.float64).reshape(-1)[: len(part)])
         return np.concatenate(out).reshape(len(points), self.per)
 
     def __call__(self, points: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -444,11 +452,11 @@ def run(
                 if log
                 else None
             )
-            lin = bisect(
-                LinearRunner(search, plan), plan.n_points, search.lo, search.hi, search.tol, on_step=step_log
-            )
-            part["lin_critical"] = lin.critical
-            part["lin_crossing"] = lin.crossing.astype(str)
+            for suffix, column in LINEAR_GROWTH.items():
+                runner = LinearRunner(search, plan, column)
+                lin = bisect(runner, plan.n_points, search.lo, search.hi, search.tol, on_step=step_log)
+                part[f"lin_critical{suffix}"] = lin.critical
+                part[f"lin_crossing{suffix}"] = lin.crossing.astype(str)
         rows.append(part)
     table = pd.concat(rows, ignore_index=True)
     flown = pd.concat(flights, ignore_index=True) if flights else pd.DataFrame()
@@ -486,12 +494,11 @@ def summary(result: MarginResult) -> str:
             else:
                 text = f"none in [{_fmt(s.lo)}, {_fmt(s.hi)}] ({r['crossing']})"
             if s.linear:
-                lin = r["lin_critical"]
-                text += (
-                    f"; linear: {_fmt(lin)}"
-                    if r["lin_crossing"] == "found"
-                    else f"; linear: none ({r['lin_crossing']})"
-                )
+                for suffix, name in (("", "linear (attitude)"), ("_z_stand_in", "altitude stand-in")):
+                    lin, crossing = r[f"lin_critical{suffix}"], r[f"lin_crossing{suffix}"]
+                    text += (
+                        f"; {name}: {_fmt(lin)}" if crossing == "found" else f"; {name}: none ({crossing})"
+                    )
             if i == 0 and plan.unread:
                 text += f"  (does not read {', '.join(plan.unread)})"
             lines.append(head + text)

@@ -3,7 +3,9 @@
 :func:`margin_figure` draws, as the figures of :mod:`mfsmc_jax.plotting` do (object API, Agg canvas,
 no pyplot), the critical value against one of the other grid axes, one line per law, with error
 bars spanning the final bisection bracket ``[critical_lo, critical_hi]``; the linear prediction
-``lin_critical`` (when the table has it) as a dashed line of the same colour. Points without a
+``lin_critical`` (the attitude channels', when the table has it) as a dashed line of the same
+colour, and the altitude's ``lin_critical_z_stand_in`` (the describing-function stand-in for the
+sliding laws) dotted. Points without a
 crossing in ``[lo, hi]`` are drawn as open markers on the edge of the range: a triangle up at
 ``hi`` for "stable throughout", a triangle down at ``lo`` for "unstable throughout" (for an
 axis that destabilises as it grows, as a delay does, the margin is then beyond ``hi`` or below
@@ -40,7 +42,13 @@ RESULT_COLUMNS = (
     "flights",
     "lin_critical",
     "lin_crossing",
+    "lin_critical_z_stand_in",
+    "lin_crossing_z_stand_in",
 )
+LINEAR_STYLES = {  # column -> (line style, legend label)
+    "lin_critical": ("--", "linear prediction (attitude, lin_growth_att = 0)"),
+    "lin_critical_z_stand_in": (":", "altitude: describing-function stand-in (lin_growth_z = 0)"),
+}
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 MARKERS = ("o", "s", "D", "P", "X", "*")
 DODGE = 0.012  # laws are shifted sideways by this fraction of the x range, so that equal
@@ -115,11 +123,12 @@ def _draw_edges(ax, xs, part: pd.DataFrame, colour: str, lo: float | None, hi: f
 
 
 def _draw_linear(ax, xs, part: pd.DataFrame, colour: str) -> None:
-    if "lin_critical" not in part:
-        return
-    y = part["lin_critical"].to_numpy(float)
-    if np.isfinite(y).any():
-        ax.plot(np.asarray(xs), y, color=colour, ls="--", lw=1.2, marker="x", ms=5)
+    for column, (ls, _) in LINEAR_STYLES.items():
+        if column not in part:
+            continue
+        y = part[column].to_numpy(float)
+        if np.isfinite(y).any():
+            ax.plot(np.asarray(xs), y, color=colour, ls=ls, lw=1.2, marker="x", ms=5)
 
 
 def margin_figure(
@@ -181,8 +190,9 @@ def margin_figure(
                         ax.axhline(edge, color=c, lw=1.0, ls=":")
                         lab = f"{name}: {r['crossing']}"
                         handles.setdefault(lab, Line2D([], [], color=c, lw=1.0, ls=":", label=lab))
-                if "lin_critical" in part and math.isfinite(r["lin_critical"]):
-                    ax.axhline(r["lin_critical"], color=c, lw=1.0, ls="--")
+                for column, (ls, _) in LINEAR_STYLES.items():
+                    if column in part and math.isfinite(r[column]):
+                        ax.axhline(r[column], color=c, lw=1.0, ls=ls)
                 continue
             else:
                 part = cast(pd.DataFrame, part.sort_values(xcol))
@@ -210,10 +220,9 @@ def margin_figure(
             handles.setdefault(
                 name, Line2D([], [], color="0.3", ls="none", marker=marker, mfc="none", label=name)
             )
-    if "lin_critical" in table and np.isfinite(table["lin_critical"].to_numpy(float)).any():
-        handles.setdefault(
-            "linear prediction", Line2D([], [], color="0.3", ls="--", marker="x", label="linear prediction")
-        )
+    for column, (ls, text) in LINEAR_STYLES.items():
+        if column in table and np.isfinite(table[column].to_numpy(float)).any():
+            handles.setdefault(text, Line2D([], [], color="0.3", ls=ls, marker="x", label=text))
     if handles:
         fig.legend(list(handles.values()), list(handles.keys()), loc="outside right center", fontsize=8)
     if title:

@@ -184,20 +184,62 @@ def test_old_tables_without_growth_columns_still_classify():
     assert stability.classify(t).iloc[0] == "marginal"
 
 
-def test_majority_ties_go_to_the_worse_class():
-    assert stability.majority(["stable", "unstable"]) == "unstable"
-    assert stability.majority(["stable", "marginal", "stable"]) == "stable"
-    assert stability.majority(["marginal", "stable"]) == "marginal"
-    assert stability.majority([]) == "n/a"
+def test_the_group_rule_on_hand_made_status_lists():
+    """stable when more than half are stable, else the class more than half have, else mixed."""
+    s, m, u = "stable", "marginal", "unstable"
+    assert stability.group_class([s] * 4 + [m] * 3 + [u] * 3) == "mixed"  # a plurality is not enough
+    assert stability.group_class([s] * 6 + [u] * 4) == "stable"
+    assert stability.group_class([s] * 3 + [u] * 7) == "unstable"
+    assert stability.group_class([s] * 5 + [m] * 5) == "mixed"  # an even split is not stable
+    assert stability.group_class([s, u]) == "mixed"
+    assert stability.group_class([m] * 3 + [s] * 2) == "marginal"
+    assert stability.group_class([]) == "n/a"
 
 
-def test_plots_and_report_use_the_one_tie_rule():
+def test_wilson_interval_against_scipy():
+    from scipy.stats import binomtest
+
+    for k, n in ((0, 8), (3, 8), (7, 8), (8, 8), (1, 1), (40, 100), (255, 256)):
+        ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        lo, hi = stability.wilson(k, n)
+        assert lo == pytest.approx(ref.low, abs=1e-12) and hi == pytest.approx(ref.high, abs=1e-12)
+    assert all(math.isnan(v) for v in stability.wilson(0, 0))
+
+
+def test_group_stability_reads_the_interval():
+    g = stability.group_stability(["stable"] * 7 + ["unstable"])  # 7/8: [0.53, 0.98]
+    assert g.status == "stable" and g.surely("stable") and not g.surely_not_stable()
+    g = stability.group_stability(["stable"] * 6 + ["unstable"] * 2)  # 6/8: [0.41, 0.93]
+    assert g.status == "stable" and not g.surely("stable")
+    g = stability.group_stability(["unstable"] * 6 + ["marginal"] * 2)  # 0/8 stable: hi 0.32
+    assert g.status == "unstable" and g.surely_not_stable() and not g.surely("unstable")
+    assert g.text() == "unstable (0/8 stable [0.00, 0.32])"
+
+
+def test_plots_report_and_margin_use_the_one_rule():
     from mfsmc_jax import plotting as plots
     from mfsmc_jax import report
 
     t = pd.DataFrame({"a": [1.0, 1.0], "b": [0.0, 0.0], "status": ["stable", "unstable"]})
-    assert plots.dominant_status(t, "a", "b").iloc[0, 0] == "unstable"
-    assert report.majority is stability.majority
+    assert plots.dominant_status(t, "a", "b").iloc[0, 0] == "mixed"
+    assert report.group_class is stability.group_class
+    assert report.wilson is stability.wilson
+    # the margin search's stable side is the rule's "stable"
+    for statuses in (
+        ["stable", "unstable"],
+        ["stable"] * 2 + ["marginal"],
+        ["stable"] * 3 + ["unstable"] * 4,
+    ):
+        frac = stability.stable_fraction(statuses)
+        assert bool(stability.on_stable_side(frac)) == (stability.group_class(statuses) == "stable")
+
+
+def test_rms_population_names_its_flights():
+    t = pd.DataFrame({"diverged": [False, True, False, True, False]})
+    pop = stability.rms_population(t)
+    assert pop.mask.tolist() == [True, False, True, False, True]
+    assert pop.label == "RMS over 3 of 5 flights (not diverged; 2 diverged)"
+    assert pop.diverged_fraction == pytest.approx(0.4)
 
 
 # --------------------------------------------------------------------------------------------

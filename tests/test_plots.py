@@ -133,7 +133,7 @@ def test_contour_of_a_sharp_boundary_is_within_half_a_cell():
     assert (sm.dominant["pid"].to_numpy() == np.where(expect == 1, "stable", "unstable")).all()
     hatched = [p for p in fig.axes[0].patches if p.get_hatch()]
     assert len(hatched) == int((expect == 0).sum())
-    assert "mostly unstable" in figure_texts(fig)
+    assert "more than half unstable" in figure_texts(fig)
 
 
 def test_no_contour_when_nothing_crosses_one_half():
@@ -422,9 +422,10 @@ def test_plot_command_picks_the_grid_axes(tmp_path, grid, x, stem, capsys):
     capsys.readouterr()
 
 
-def test_stability_map_draws_the_linear_boundary():
-    """A table with the linear analysis' lin_growth: its zero contour is drawn (dashed) and the
-    cell means are kept on the figure."""
+def test_stability_map_draws_the_attitude_boundary_and_marks_the_stand_in():
+    """A table with the linear analysis: the attitude rate's zero contour is drawn dashed (the
+    checked column, not the maximum over channels), the altitude stand-in's dotted and labelled
+    as the stand-in; the cell means of both are kept on the figure."""
     delays, lams = np.linspace(0.1, 0.3, 5), [0.5, 1.0, 2.0]
     rows = [
         {
@@ -433,14 +434,49 @@ def test_stability_map_draws_the_linear_boundary():
             "mfsmc.lam": lam,
             "seed": s,
             "status": "stable" if d < 0.2 else "unstable",
-            "lin_growth": d - 0.19,
+            "lin_growth_att": d - 0.19,
+            "lin_growth_z": 0.24 - d,
+            "lin_growth": max(d - 0.19, 0.24 - d),  # > 0 everywhere
         }
         for d in delays
         for lam in lams
         for s in range(2)
     ]
     sm = plots.stability_map(pd.DataFrame(rows), "delay.input", "mfsmc.lam")
-    lin = sm.linear["mfsmc_state"]
-    assert lin.shape == (3, 5) and (lin.iloc[0] < 0).sum() == 2
-    labels = [t.get_text() for leg in sm.figure.legends for t in leg.get_texts()]
-    assert "linear boundary (lin_growth = 0)" in labels
+    lin, lin_z = sm.linear["mfsmc_state"], sm.linear_z["mfsmc_state"]
+    assert lin.shape == (3, 5) and (lin.iloc[0] < 0).sum() == 2  # lin_growth_att, not lin_growth
+    assert (lin_z.iloc[0] < 0).sum() == 2 and np.all(lin_z.iloc[0].to_numpy()[-2:] < 0)
+    legend = {
+        t.get_text(): h for leg in sm.figure.legends for t, h in zip(leg.get_texts(), leg.legend_handles)
+    }
+    att = "attitude linear boundary (lin_growth_att = 0)"
+    z = "altitude: describing-function stand-in (lin_growth_z = 0)"
+    assert att in legend and z in legend
+    assert legend[att].get_linestyle() == "--" and legend[z].get_linestyle() == ":"
+
+
+def test_stability_map_classes_and_wilson_intervals():
+    """The map's classes follow the one rule and its interval bounds are the Wilson interval of
+    each cell's stable fraction, counted here from the statuses (scipy's Wilson interval)."""
+    from scipy.stats import binomtest
+
+    cells = {  # (x, y) -> statuses of its seeds
+        (0.0, 0.0): ["stable"] * 4 + ["marginal"] * 3 + ["unstable"] * 3,  # plurality stable: mixed
+        (1.0, 0.0): ["stable"] * 6 + ["unstable"] * 4,
+        (0.0, 1.0): ["stable"] * 3 + ["unstable"] * 7,
+        (1.0, 1.0): ["stable"] * 5 + ["marginal"] * 5,  # an even split: mixed
+    }
+    rows = [
+        {"controller": "pid", "a": x, "b": y, "seed": i, "status": st}
+        for (x, y), sts in cells.items()
+        for i, st in enumerate(sts)
+    ]
+    sm = plots.stability_map(pd.DataFrame(rows), "a", "b")
+    want = {(0.0, 0.0): "mixed", (1.0, 0.0): "stable", (0.0, 1.0): "unstable", (1.0, 1.0): "mixed"}
+    for (x, y), sts in cells.items():
+        assert sm.dominant["pid"].loc[y, x] == want[(x, y)]
+        ref = binomtest(sts.count("stable"), len(sts)).proportion_ci(method="wilson")
+        assert sm.lo["pid"].loc[y, x] == pytest.approx(ref.low, abs=1e-12)
+        assert sm.hi["pid"].loc[y, x] == pytest.approx(ref.high, abs=1e-12)
+    labels = {t.get_text() for leg in sm.figure.legends for t in leg.get_texts()}
+    assert {"mixed (no class over half)", "more than half unstable"} <= labels

@@ -402,7 +402,9 @@ def test_table_a1_pid_offsets_match_results(rep, dirs):
             assert close(row[f"final {sym} ±"], t_half(g[f"final_{a}"]), digits=2)
         est = max(g[f"rms_est_{a}"].mean() for a in ("phi", "theta", "psi"))
         assert close(row["est. RMS max(φ,θ,ψ) [rad]"], est)
-        assert row["stable"] == f"{(g['status'] == 'stable').sum()}/{len(g)}"
+        k = int((g["status"] == "stable").sum())
+        lo, hi = report.wilson(k, len(g))
+        assert row["stable"] == f"{k}/{len(g)} [{lo:.2g}, {hi:.2g}]"
 
 
 def test_table_b1_paired_differences_match_results(rep, dirs):
@@ -458,9 +460,8 @@ def test_table_d1_counts_at_paper_conditions_match_results(rep, dirs):
         for cls in ("stable", "marginal", "unstable"):
             assert row[cls].startswith(f"{(g['status'] == cls).sum()}/{n} ")
         counts = g["status"].value_counts()
-        top = counts[counts == counts.max()].index
-        worst = max(top, key=lambda s: ("stable", "marginal", "unstable").index(s))
-        assert row["majority"] == worst
+        over_half = [c for c in counts.index if counts[c] * 2 > n]  # the rule, counted here
+        assert row["class"] == (over_half[0] if over_half else "mixed")
 
 
 def test_table_f2_ratios_match_results(rep, dirs):
@@ -474,7 +475,8 @@ def test_table_f2_ratios_match_results(rep, dirs):
         keep = ~pid["diverged"] & ~m["diverged"]
         d = sym[row["DOF"]]
         ratio = m.loc[keep, f"rms_{d}"].mean() / pid.loc[keep, f"rms_{d}"].mean()
-        assert int(row["pairs"]) == keep.sum()
+        assert row["pairs"].startswith(f"{keep.sum()} of {len(pid)}")
+        assert f"{len(pid) - keep.sum()} (" in row["pairs"] and "with a diverged flight" in row["pairs"]
         assert close(row["ratio"], ratio)
         assert float(row["CI low"]) <= float(row["ratio"]) <= float(row["CI high"])
         ok = float(row["CI high"]) <= APPROACH_RATIO
@@ -582,22 +584,58 @@ def test_mfsmc_pair_verdict_flips_when_the_laws_differ(dirs, tmp_path):
     assert all(rows[m]["similar"] == "no" for m in ("rms_z", "rms_phi", "rms_theta", "rms_psi"))
 
 
+def _lambda_classes(mapping, odd=None):
+    """An edit that gives every flight at λ the class ``mapping[λ]``; ``odd = (λ, class)``: then
+    the first flight of each law at that λ and the paper's conditions gets that class instead."""
+
+    def set_class(t: pd.DataFrame, sel, cls: str) -> None:
+        t.loc[sel, "diverged"] = cls == "unstable"
+        t.loc[sel, ["osc_z", "osc_phi", "osc_theta", "osc_psi"]] = 1.0 if cls == "marginal" else 0.0
+
+    def edit(t: pd.DataFrame) -> None:
+        for lam, cls in mapping.items():
+            set_class(t, t["mfsmc.lam"] == lam, cls)
+        if odd is not None:
+            col = "delay.input" if "delay.input" in t else "sensors.noise_scale"
+            at = (t["mfsmc.lam"] == odd[0]) & np.isclose(t[col], 0.003 if col == "delay.input" else 1.0)
+            first = t[at].groupby("controller").head(1).index
+            set_class(t, t.index.isin(first), odd[1])
+
+    return edit
+
+
+def _lambda_report(dirs, folder: Path, edit_delay, edit_noise=None) -> str:
+    given = [edited_copy(dirs["lambda:delay"], folder / "lambda-delay", edit_delay)]
+    if edit_noise is not None:
+        given.append(edited_copy(dirs["lambda:noise"], folder / "lambda-noise", edit_noise))
+    return verdict_of(report.build_report(given), "lambda")
+
+
 def test_lambda_verdict_follows_the_classes(dirs, tmp_path):
-    def classes(mapping):
-        def edit(t: pd.DataFrame) -> None:
-            for lam, cls in mapping.items():
-                sel = t["mfsmc.lam"] == lam
-                t.loc[sel, "diverged"] = cls == "unstable"
-                t.loc[sel, ["osc_z", "osc_phi", "osc_theta", "osc_psi"]] = 1.0 if cls == "marginal" else 0.0
+    paper = _lambda_classes({1.0: "stable", 2.0: "marginal", 3.0: "unstable"})
+    # 4 flights per λ at the paper's conditions (2 seeds in each sweep): 4/4 -> Wilson [0.51, 1]
+    assert _lambda_report(dirs, tmp_path / "a", paper, paper) == report.REPRODUCED
+    flipped = _lambda_classes({1.0: "unstable", 2.0: "stable", 3.0: "stable"})
+    assert _lambda_report(dirs, tmp_path / "c", flipped, flipped) == report.NOT_REPRODUCED
 
-        return edit
 
-    paper = classes({1.0: "stable", 2.0: "marginal", 3.0: "unstable"})
-    agree = edited_copy(dirs["lambda:delay"], tmp_path / "lambda-delay", paper)
-    assert verdict_of(report.build_report([agree]), "lambda") == report.REPRODUCED
-    flipped = classes({1.0: "unstable", 2.0: "stable", 3.0: "stable"})
-    contra = edited_copy(dirs["lambda:delay"], tmp_path / "c" / "lambda-delay", flipped)
-    assert verdict_of(report.build_report([contra]), "lambda") == report.NOT_REPRODUCED
+def test_lambda_verdict_reads_the_wilson_interval(dirs, tmp_path):
+    """The same classes (the point rule) but too few flights to tell at 95%: the checks fail."""
+    paper = _lambda_classes({1.0: "stable", 2.0: "marginal", 3.0: "unstable"})
+    # one sweep: 2 flights per λ, 2/2 stable is "stable" but its Wilson lower bound is 0.34
+    assert _lambda_report(dirs, tmp_path / "one", paper) == report.NOT_REPRODUCED
+    # 3 of 4 stable at λ = 1: the class is stable, the interval [0.30, 0.95] does not exclude 0.5
+    odd = _lambda_classes({1.0: "stable", 2.0: "marginal", 3.0: "unstable"}, odd=(1.0, "unstable"))
+    r = report.build_report(
+        [
+            edited_copy(dirs["lambda:delay"], tmp_path / "odd" / "lambda-delay", paper),
+            edited_copy(dirs["lambda:noise"], tmp_path / "odd" / "lambda-noise", odd),
+        ]
+    )
+    assert verdict_of(r, "lambda") == report.PARTLY
+    rows = [row for row in md_table(r.markdown, "d1") if row["λ"] == "1"]
+    assert rows and all(row["class"] == "stable" and row["stable"].startswith("3/4 ") for row in rows)
+    assert "λ = 1 works (mostly stable): stable, stable 3/4 [0.3, 0.95]" in r.markdown
 
 
 # --------------------------------------------------------------------------------------------
@@ -611,8 +649,8 @@ def test_statistics_helpers():
     assert math.isnan(report.mean_ci([1.0]).half)
     lo, hi = report.wilson(8, 8)
     assert hi == 1.0 and lo == pytest.approx(0.6756, abs=1e-3)
-    assert report.majority(["stable", "marginal", "marginal", "stable"]) == "marginal"
-    assert report.majority(["stable", "stable", "unstable"]) == "stable"
+    assert report.group_class(["stable", "marginal", "marginal", "stable"]) == "mixed"
+    assert report.group_class(["stable", "stable", "unstable"]) == "stable"
     r, lo, hi = report.ratio_ci(np.array([1.0, 2.0, 3.0]), np.array([2.0, 4.0, 6.0]))
     assert r == pytest.approx(0.5) and lo == pytest.approx(0.5) and hi == pytest.approx(0.5)
     assert report.verdict([report.Check("a", True), report.Check("b", None)]) == report.REPRODUCED

@@ -28,8 +28,17 @@ applies, with the thresholds of :class:`Classify` (a sweep's ``[sweep.classify]`
    left from the last manoeuvre.
 5. ``stable`` otherwise.
 
-The class of a grid point (several seeds) is :func:`majority`: the most frequent class, a tie
-going to the worse class (a robustness map should not call a coin toss stable).
+The class of a group of flights (the seeds of a grid point) is :func:`group_class`, the one rule
+of the maps, margins, report and page: ``stable`` when MORE than half of its flights are stable
+(:data:`STABLE_SIDE`, the side the margin search and the maps' 50 % contour draw); otherwise the
+class that more than half of its flights have; ``mixed`` where no class has more than half (an even
+split included: a coin toss is not called stable). Beside a class goes the 95% Wilson interval of
+the stable fraction (:func:`wilson`, :func:`group_stability`); a verdict that a group "is mostly X"
+reads the interval (:meth:`GroupStability.surely`): more than half at 95% confidence.
+
+The RMS errors of a group are summarised over one population, :func:`rms_population`: the flights
+that did not diverge (a diverged flight's RMS covers only the ticks before it diverged), with the
+number of diverged flights said beside it.
 """
 
 from __future__ import annotations
@@ -124,22 +133,87 @@ def classify(table: pd.DataFrame, c: Classify = Classify()) -> pd.Series:
     return classify_causes(table, c)[0]
 
 
-def majority(statuses: Iterable[str]) -> str:
-    """The most frequent class of a group of flights; a tie goes to the worse class; ``"n/a"``
-    for no flights."""
-    counts = pd.Series(list(statuses), dtype=object).value_counts()
-    if counts.empty:
-        return "n/a"
-    top = cast(pd.Series, counts[counts == counts.max()]).index
-    return max(top, key=lambda s: SEVERITY.get(s, -1))
-
-
 def status_counts(statuses: Iterable[str]) -> dict[str, int]:
     counts = pd.Series(list(statuses), dtype=object).value_counts()
     return {s: int(cast(int, counts.get(s, 0))) for s in STATUSES}
 
 
 STABLE_SIDE = 0.5  # a group of flights is on the stable side when MORE than this fraction is stable
+MIXED = "mixed"  # the class of a group in which no class has more than half of the flights
+WILSON_Z = 1.959963984540054  # the standard normal's 97.5 % quantile: a two-sided 95 % interval
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """95% Wilson score interval ``(lo, hi)`` of a fraction ``k/n`` (NaNs for ``n = 0``):
+    ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)``, ``p = k/n``, ``z`` =
+    :data:`WILSON_Z`."""
+    if n == 0:
+        return (math.nan, math.nan)
+    z = WILSON_Z
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def group_class(statuses: Iterable[str]) -> str:
+    """The class of a group of flights (module docstring): ``stable`` when more than half are
+    stable, else the class more than half have, else :data:`MIXED`; ``"n/a"`` for no flights."""
+    s = list(statuses)
+    if not s:
+        return "n/a"
+    counts = pd.Series(s, dtype=object).value_counts()
+    top = str(counts.index[0])
+    return top if counts.iloc[0] > STABLE_SIDE * len(s) else MIXED
+
+
+@dataclasses.dataclass(frozen=True)
+class GroupStability:
+    """A group's class (:func:`group_class`) with the counts it comes from.
+
+    Attributes:
+        status: the class.
+        n: the group's flights.
+        counts: flights per status (every status of :data:`STATUSES`, and any other one held).
+        lo, hi: the 95% Wilson interval of the stable fraction ``counts["stable"] / n``.
+    """
+
+    status: str
+    n: int
+    counts: dict[str, int]
+    lo: float
+    hi: float
+
+    @property
+    def fraction(self) -> float:
+        """The stable fraction (NaN for no flights)."""
+        return self.counts["stable"] / self.n if self.n else math.nan
+
+    def surely(self, status: str) -> bool:
+        """More than half of the flights are ``status`` at 95% confidence: the Wilson lower bound
+        of that status's fraction is above :data:`STABLE_SIDE` (False for no flights)."""
+        return bool(self.n) and wilson(self.counts.get(status, 0), self.n)[0] > STABLE_SIDE
+
+    def surely_not_stable(self) -> bool:
+        """At most half of the flights are stable at 95% confidence: the Wilson upper bound of the
+        stable fraction is below :data:`STABLE_SIDE` (False for no flights)."""
+        return bool(self.n) and self.hi < STABLE_SIDE
+
+    def text(self) -> str:
+        """``"stable (7/8 stable [0.53, 0.98])"``: the class, the stable count and its interval."""
+        if not self.n:
+            return self.status
+        return f"{self.status} ({self.counts['stable']}/{self.n} stable [{self.lo:.2f}, {self.hi:.2f}])"
+
+
+def group_stability(statuses: Iterable[str]) -> GroupStability:
+    """The class of a group of flights with its counts and the Wilson interval of its stable
+    fraction."""
+    s = list(statuses)
+    counts = status_counts(s)
+    for extra in pd.unique(pd.Series(s, dtype=object)):
+        counts.setdefault(str(extra), sum(x == extra for x in s))
+    return GroupStability(group_class(s), len(s), counts, *wilson(counts["stable"], len(s)))
 
 
 def stable_fraction(statuses: Iterable[str]) -> float:
@@ -159,6 +233,76 @@ def on_stable_side(fraction: np.ndarray | float, threshold: float = STABLE_SIDE)
     """True where more than ``threshold`` of a group's flights are stable (an even split is not;
     NaN, a group of no flights, is not)."""
     return np.nan_to_num(np.asarray(fraction, dtype=np.float64), nan=0.0) > threshold
+
+
+def stable_wilson(table: pd.DataFrame, by: str | list[str]) -> pd.DataFrame:
+    """Per group of ``table`` by ``by`` (as :func:`stable_fractions`): columns ``fraction`` (the
+    stable fraction), ``lo`` and ``hi`` (its 95% Wilson interval), ``n`` (flights) and ``status``
+    (:func:`group_class`)."""
+    names = [by] if isinstance(by, str) else list(by)
+    groups = cast(pd.Series, table["status"]).astype(object).groupby([table[c] for c in names])
+    rows = {key: group_stability(g) for key, g in groups}
+    if not rows:
+        empty = pd.MultiIndex.from_arrays([[]] * len(names), names=names)
+        return pd.DataFrame({c: [] for c in ("fraction", "lo", "hi", "n", "status")}, index=empty)
+    out = pd.DataFrame(
+        {
+            "fraction": [g.fraction for g in rows.values()],
+            "lo": [g.lo for g in rows.values()],
+            "hi": [g.hi for g in rows.values()],
+            "n": [g.n for g in rows.values()],
+            "status": [g.status for g in rows.values()],
+        },
+        index=pd.Index(list(rows))
+        if isinstance(by, str)
+        else pd.MultiIndex.from_tuples([cast(tuple, k) for k in rows]),
+    )
+    out.index.names = names
+    return out
+
+
+RMS_POPULATION = "not diverged"  # the flights whose RMS errors a summary covers
+
+
+@dataclasses.dataclass(frozen=True)
+class RmsPopulation:
+    """The flights whose RMS errors a summary covers (:func:`rms_population`).
+
+    Attributes:
+        mask: one bool per row of the table: the flight counts.
+        n: flights in the table; ``used``: flights counted; ``diverged``: flights left out.
+    """
+
+    mask: np.ndarray
+    n: int
+    used: int
+    diverged: int
+
+    @property
+    def text(self) -> str:
+        """``"310 of 320 flights (not diverged; 10 diverged)"``."""
+        return f"{self.used} of {self.n} flights ({RMS_POPULATION}; {self.diverged} diverged)"
+
+    @property
+    def label(self) -> str:
+        """``"RMS over 310 of 320 flights (not diverged; 10 diverged)"``."""
+        return f"RMS over {self.text}"
+
+    @property
+    def diverged_fraction(self) -> float:
+        return self.diverged / self.n if self.n else math.nan
+
+
+def rms_population(table: pd.DataFrame) -> RmsPopulation:
+    """The default RMS population of every summary (terminal, page, report, notebooks): the
+    flights that did not diverge (``diverged`` false), since a diverged flight's RMS covers only
+    the ticks before it diverged. A table without a ``diverged`` column counts every flight."""
+    n = len(table)
+    if "diverged" in table:
+        div = cast(pd.Series, table["diverged"]).to_numpy(dtype=bool)
+    else:
+        div = np.zeros(n, dtype=bool)
+    return RmsPopulation(~div, n, int(n - div.sum()), int(div.sum()))
 
 
 def classify_from_mapping(values: Mapping[str, float], c: Classify = Classify()) -> tuple[str, str]:

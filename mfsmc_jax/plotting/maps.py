@@ -1,12 +1,13 @@
-"""Heat maps of sweep results: stability fraction and majority class, RMS statistics per cell.
+"""Heat maps of sweep results: stability fraction and class, RMS statistics per cell.
 
 Every function takes a results table (one row per flight, as
 :func:`mfsmc_jax.engine.results.load_results` returns it). The maps return the figure with the
 numbers they draw (see :mod:`mfsmc_jax.plotting.common`):
 
 * :func:`stability_map` -> :class:`StabilityMap`: per panel the fraction of seeds stable
-  (:func:`stability_fraction`), the majority status (:func:`dominant_status`) and the linear
-  analysis' growth rate per cell;
+  (:func:`stability_fraction`) with its 95% Wilson interval, the cell's class
+  (:func:`dominant_status`, the rule of :func:`mfsmc_jax.analysis.stability.group_class`) and the
+  linear analysis' growth rates per cell (attitude, and the altitude stand-in);
 * :func:`rms_map` -> :class:`RmsMap`: per panel the statistic per cell (:func:`cell_statistic`).
 
 A grid of cells is a DataFrame with the y levels as index and the x levels as columns (NaN where
@@ -41,7 +42,7 @@ from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
-from mfsmc_jax.analysis.stability import STABLE_SIDE, majority, stable_fractions
+from mfsmc_jax.analysis.stability import MIXED, STABLE_SIDE, group_class, stable_fractions, stable_wilson
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.plotting.common import (
     Plot,
@@ -55,8 +56,18 @@ from mfsmc_jax.plotting.common import (
 )
 
 MAX_LEVELS = 25  # a numeric axis with more distinct values than this is binned
-HATCHES = {"marginal": "..", "unstable": "///"}
-LINEAR_COLOUR = "#2b83ba"  # the linearised loop's boundary, dashed over the Monte Carlo map
+HATCHES = {"marginal": "..", "unstable": "///", MIXED: "xx"}
+HATCH_LABELS = {
+    "marginal": "more than half marginal",
+    "unstable": "more than half unstable",
+    MIXED: "mixed (no class over half)",
+}
+LINEAR_COLOUR = "#2b83ba"  # the linearised loop's attitude boundary, dashed over the Monte Carlo map
+STAND_IN_COLOUR = "#fdae61"  # the altitude describing-function stand-in's boundary, dotted
+LINEAR_LINES = {  # growth-rate column -> (colour, line style, legend label)
+    "lin_growth_att": (LINEAR_COLOUR, "--", "attitude linear boundary (lin_growth_att = 0)"),
+    "lin_growth_z": (STAND_IN_COLOUR, ":", "altitude: describing-function stand-in (lin_growth_z = 0)"),
+}
 HATCH_COLOUR = "0.55"  # mid grey: visible on both ends of the colour map
 ANNOTATE_MAX_CELLS = 60  # write the percentage in each cell up to this many cells per panel
 
@@ -145,11 +156,11 @@ def _grid(grouped: pd.Series, ax_x: _Axis, ax_y: _Axis) -> pd.DataFrame:
 
 
 def _cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis, values: pd.Series, func) -> pd.DataFrame:
-    """``func`` of ``values`` over each (y, x) cell, as a grid (float, but for :func:`majority`)."""
+    """``func`` of ``values`` over each (y, x) cell, as a grid (float, but for :func:`group_class`)."""
     keys = _keys(table, ax_x, ax_y)
     grouped = cast(pd.Series, values.groupby([keys["y"], keys["x"]], sort=False).agg(func))
     grid = _grid(grouped, ax_x, ax_y)
-    return grid.astype(float) if func != majority else grid
+    return grid.astype(float) if func is not group_class else grid
 
 
 def _stable_cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis) -> pd.DataFrame:
@@ -157,6 +168,16 @@ def _stable_cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis) -> pd.DataFrame
     (:func:`~mfsmc_jax.analysis.stability.stable_fractions` per cell), as a float grid."""
     keyed = _keys(table, ax_x, ax_y).assign(status=cast(pd.Series, table["status"]))
     return _grid(stable_fractions(keyed, ["y", "x"]), ax_x, ax_y).astype(float)
+
+
+def _wilson_cells(table: pd.DataFrame, ax_x: _Axis, ax_y: _Axis) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The 95% Wilson interval ``(lo, hi)`` of each cell's stable fraction
+    (:func:`~mfsmc_jax.analysis.stability.stable_wilson`), as two float grids."""
+    keyed = _keys(table, ax_x, ax_y).assign(status=cast(pd.Series, table["status"]))
+    w = stable_wilson(keyed, ["y", "x"])
+    lo = _grid(cast(pd.Series, w["lo"]), ax_x, ax_y).astype(float)
+    hi = _grid(cast(pd.Series, w["hi"]), ax_x, ax_y).astype(float)
+    return lo, hi
 
 
 def stability_fraction(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
@@ -171,11 +192,12 @@ def stability_fraction(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) ->
 
 
 def dominant_status(table: pd.DataFrame, x: str, y: str, *, bins: int = 8) -> pd.DataFrame:
-    """The majority status of each (x, y) cell (:func:`mfsmc_jax.analysis.stability.majority`: ties go to
-    the worse status), as a grid of strings (NaN where a cell has no flight)."""
+    """The class of each (x, y) cell (:func:`mfsmc_jax.analysis.stability.group_class`: stable when
+    more than half its flights are, else the class more than half have, else ``mixed``), as a
+    grid of strings (NaN where a cell has no flight)."""
     ax_x, ax_y = _Axis(table, x, "x", bins), _Axis(table, y, "y", bins)
     require_column(table, "status", "status")
-    return _cells(table, ax_x, ax_y, cast(pd.Series, table["status"]).astype(object), majority)
+    return _cells(table, ax_x, ax_y, cast(pd.Series, table["status"]).astype(object), group_class)
 
 
 def _p95(s: pd.Series) -> float:
@@ -218,16 +240,24 @@ class StabilityMap(Plot):
     Attributes:
         figure: the figure.
         fractions: fraction [-] of the cell's flights stable, in [0, 1] (:func:`stability_fraction`).
-        dominant: the cell's majority status (:func:`dominant_status`).
-        linear: mean ``lin_growth`` of the cell's flights [1/s], the linearised loop's growth
-            rate; only panels of a table with a ``lin_growth`` column and two numeric axes.
+        dominant: the cell's class (:func:`dominant_status`).
+        linear: mean ``lin_growth_att`` of the cell's flights [1/s], the linearised loop's
+            attitude growth rate (exact); only panels of a table with that column and two
+            numeric axes.
         colorbar: the colour bar of ``fractions``, shared by the panels.
+        lo, hi: the 95% Wilson interval of ``fractions``, per cell (NaN where no flight).
+        linear_z: mean ``lin_growth_z`` [1/s], the altitude channel's rate: the
+            describing-function stand-in of the differentiator for the sliding laws (exact for
+            ``pid``); as ``linear``.
     """
 
     fractions: dict[str, pd.DataFrame]
     dominant: dict[str, pd.DataFrame]
     linear: dict[str, pd.DataFrame]
     colorbar: Colorbar
+    lo: dict[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
+    hi: dict[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
+    linear_z: dict[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -295,10 +325,12 @@ def stability_map(
     stable side (a fraction of :data:`~mfsmc_jax.analysis.stability.STABLE_SIDE`, 50 %) is drawn
     as a white contour of the cell fractions (linear interpolation between cell centres, in the
     plot coordinates: log10 of a log-scaled axis); there is none along a categorical axis. Where
-    the table has the linear analysis (``lin_growth``, a sweep with ``linear = true``), the
-    linearised loop's boundary ``lin_growth = 0`` is drawn over it, dashed blue. Cells whose most
-    frequent status is ``marginal`` or ``unstable`` are hatched (``..`` and ``//``); cells without
-    flights are grey. Up to :data:`ANNOTATE_MAX_CELLS` cells per panel, each cell shows its
+    the table has the linear analysis (a sweep with ``linear = true``), the linearised loop's
+    attitude boundary ``lin_growth_att = 0`` (exact, checked against an independent model) is
+    drawn over it, dashed blue, and the altitude channel's ``lin_growth_z = 0`` dotted orange,
+    labelled as the describing-function stand-in it is for the sliding laws. Cells whose class
+    (:func:`dominant_status`) is ``marginal``, ``unstable`` or ``mixed`` are hatched (``..``,
+    ``//`` and ``xx``); cells without flights are grey. Up to :data:`ANNOTATE_MAX_CELLS` cells per panel, each cell shows its
     percentage.
 
     Args:
@@ -320,11 +352,15 @@ def stability_map(
     fractions: dict[str, pd.DataFrame] = {}
     dominant: dict[str, pd.DataFrame] = {}
     linear: dict[str, pd.DataFrame] = {}
-    mesh, contoured, hatched, linear_drawn = None, False, set(), False
+    linear_z: dict[str, pd.DataFrame] = {}
+    lo: dict[str, pd.DataFrame] = {}
+    hi: dict[str, pd.DataFrame] = {}
+    mesh, contoured, hatched, linear_drawn = None, False, set(), set()
     for ax, (name, rows) in zip(axes, panels):
         frac = _stable_cells(rows, ax_x, ax_y)
-        dom = _cells(rows, ax_x, ax_y, cast(pd.Series, rows["status"]).astype(object), majority)
+        dom = _cells(rows, ax_x, ax_y, cast(pd.Series, rows["status"]).astype(object), group_class)
         fractions[name or "all"], dominant[name or "all"] = frac, dom
+        lo[name or "all"], hi[name or "all"] = _wilson_cells(rows, ax_x, ax_y)
         mesh = _draw_cells(ax, ax_x, ax_y, frac, cmap, norm, first=ax is axes[0])
         xe, ye = ax_x.edges(), ax_y.edges()
         for i in range(len(ax_y.levels)):
@@ -361,21 +397,23 @@ def stability_map(
                 path_effects=_OUTLINE,
             )
             contoured = True
-        if "lin_growth" in rows and not ax_x.categorical and not ax_y.categorical:
-            lin = _cells(rows, ax_x, ax_y, cast(pd.Series, rows["lin_growth"]).astype(float), "mean")
+        for column, (colour, ls, _) in LINEAR_LINES.items():
+            if column not in rows or ax_x.categorical or ax_y.categorical:
+                continue
+            lin = _cells(rows, ax_x, ax_y, cast(pd.Series, rows[column]).astype(float), "mean")
             lv = lin.to_numpy(dtype=float)
-            linear[name or "all"] = lin
+            (linear if column == "lin_growth_att" else linear_z)[name or "all"] = lin
             if min(lv.shape) >= 2 and np.nanmin(lv) < 0.0 < np.nanmax(lv):
                 ax.contour(
                     ax_x.coords,
                     ax_y.coords,
                     np.ma.masked_invalid(lv),
                     levels=[0.0],
-                    colors=LINEAR_COLOUR,
+                    colors=colour,
                     linewidths=1.8,
-                    linestyles="--",
+                    linestyles=ls,
                 )
-                linear_drawn = True
+                linear_drawn.add(column)
         n = cast(pd.Series, rows.groupby([ax_y.values.loc[rows.index], ax_x.values.loc[rows.index]]).size())
         per = f"{n.min()}" if len(n) and n.min() == n.max() else (f"{n.min()}-{n.max()}" if len(n) else "0")
         ax.set_title(f"{name + ': ' if name else ''}{per} flights per cell", fontsize=10)
@@ -385,12 +423,13 @@ def stability_map(
     if contoured:
         side = f"{100 * STABLE_SIDE:g} % stable"
         handles.append(Line2D([], [], color="white", lw=2, path_effects=_OUTLINE, label=side))
-    if linear_drawn:
-        handles.append(
-            Line2D([], [], color=LINEAR_COLOUR, lw=1.8, ls="--", label="linear boundary (lin_growth = 0)")
-        )
     handles += [
-        Patch(facecolor="white", edgecolor=HATCH_COLOUR, hatch=HATCHES[s], label=f"mostly {s}")
+        Line2D([], [], color=colour, lw=1.8, ls=ls, label=text)
+        for column, (colour, ls, text) in LINEAR_LINES.items()
+        if column in linear_drawn
+    ]
+    handles += [
+        Patch(facecolor="white", edgecolor=HATCH_COLOUR, hatch=HATCHES[s], label=HATCH_LABELS[s])
         for s in HATCHES
         if s in hatched
     ]
@@ -398,7 +437,7 @@ def stability_map(
         fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8, frameon=False)
     if title:
         fig.suptitle(title)
-    return StabilityMap(fig, fractions, dominant, linear, cb)
+    return StabilityMap(fig, fractions, dominant, linear, cb, lo, hi, linear_z)
 
 
 def rms_map(

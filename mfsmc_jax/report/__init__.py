@@ -24,13 +24,13 @@ One home for each idea:
   of the whole report; :mod:`~mfsmc_jax.report.plotting`: the figures' canvas;
 * :mod:`~mfsmc_jax.report.build`: :func:`build_report` and :func:`write_report`.
 
-The stability vocabulary (classes, majority with ties to the worse class) is
+The stability vocabulary (classes, the one group rule :func:`group_class` and its Wilson interval) is
 :mod:`mfsmc_jax.analysis.stability`'s, the DOF names :mod:`mfsmc_jax.names`'s.
 """
 
 from __future__ import annotations
 
-from mfsmc_jax.analysis.stability import majority, status_counts
+from mfsmc_jax.analysis.stability import group_class, group_stability, status_counts
 from mfsmc_jax.report.build import Report, build_report, write_report
 from mfsmc_jax.report.claim import (
     NOT_EVALUATED,
@@ -65,10 +65,11 @@ __all__ = [
     "Role",
     "Run",
     "build_report",
+    "group_class",
+    "group_stability",
     "identify",
     "load_run",
     "load_runs",
-    "majority",
     "mean_ci",
     "ratio_ci",
     "status_counts",

@@ -41,7 +41,7 @@ from typing import Any, cast
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax.analysis.stability import classify_causes
+from mfsmc_jax.analysis.stability import classify_causes, rms_population
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config import tune as tcfg
 from mfsmc_jax.engine import results
@@ -104,8 +104,9 @@ class Run:
 
 
 def not_diverged(t: pd.DataFrame) -> pd.DataFrame:
-    """The flights of a table that did not diverge (RMS and final errors use only these)."""
-    return cast(pd.DataFrame, t[~t["diverged"].astype(bool)])
+    """The flights of a table that did not diverge, the package's RMS population
+    (:func:`mfsmc_jax.analysis.stability.rms_population`): RMS and final errors use only these."""
+    return cast(pd.DataFrame, t[rms_population(t).mask])
 
 
 def close_to(a, v) -> np.ndarray:

@@ -7,16 +7,19 @@
   sweep flies the same noise (:mod:`mfsmc_jax.engine.sweep`); the claim takes :func:`mean_ci` of the
   per-flight differences.
 * Differences between grid points are unpaired (Welch t interval, :func:`welch_ci`).
-* A fraction is given as k/n with its 95% Wilson interval (:func:`wilson`).
+* A fraction is given as k/n with its 95% Wilson interval
+  (:func:`mfsmc_jax.analysis.stability.wilson`).
 * Ratios of mean RMS errors (claim (f)) get a 95% percentile bootstrap interval over paired flight
   ids (:func:`ratio_ci`: 2000 resamples, fixed seed, so the report is reproducible).
 * The stability class of a flight is the ``status`` column of the results (stable, marginal,
   unstable; thresholds in the sweep's ``[sweep.classify]``, see :class:`mfsmc_jax.engine.sweep.Classify`).
-  The class of a grid point is its majority class over the seeds; a tie goes to the worse class
-  (:func:`mfsmc_jax.analysis.stability.majority`, the one tie rule of the package).
-* RMS and final-error statistics use the flights that did not diverge (a diverged flight's
-  metrics stop at its divergence; :func:`mfsmc_jax.report.runs.not_diverged`); the number left
-  out is shown.
+  The class of a grid point is :func:`mfsmc_jax.analysis.stability.group_class` (stable when more
+  than half its seeds are stable, else the class more than half have, else mixed), shown with the
+  Wilson interval of the stable fraction; a check that a grid point "is mostly X" needs the Wilson
+  lower bound of X's fraction above 0.5 (:meth:`~mfsmc_jax.analysis.stability.GroupStability.surely`).
+* RMS and final-error statistics use the flights that did not diverge
+  (:func:`mfsmc_jax.analysis.stability.rms_population`, the package's one RMS population; a
+  diverged flight's metrics stop at its divergence); the number left out is shown.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ import dataclasses
 import math
 
 import numpy as np
+
+from mfsmc_jax.analysis.stability import wilson  # noqa: F401 - the one Wilson interval, re-exported
 
 BOOTSTRAP = 2000
 BOOTSTRAP_SEED = 0
@@ -79,17 +84,6 @@ def welch_ci(a, b) -> Est:
         return Est(float(a.mean() - b.mean()), 0.0, int(min(a.size, b.size)))
     dof = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
     return Est(float(a.mean() - b.mean()), _t95(dof) * se, int(min(a.size, b.size)))
-
-
-def wilson(k: int, n: int) -> tuple[float, float]:
-    """95% Wilson interval of a fraction k/n."""
-    if n == 0:
-        return (math.nan, math.nan)
-    z = 1.959963984540054
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def ratio_ci(num, den) -> tuple[float, float, float]:

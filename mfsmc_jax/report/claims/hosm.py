@@ -1,7 +1,9 @@
 """Claim (e): Levant's HOSM loses stability with minor feedback delays or estimation errors.
 
-Reading: causally, with "loses stability" = the majority of flights marginal or unstable (a
-sustained oscillation counts; divergence is not required). Three checks (:func:`hosm_checks`) on
+Reading: causally, with "loses stability" = not more than half of the flights stable (the class
+of :func:`mfsmc_jax.analysis.stability.group_class` is not ``stable``; a sustained oscillation
+counts, divergence is not required). Check 3 reads the Wilson interval: under the paper's
+conditions the upper bound of the stable fraction must be below 0.5. Three checks (:func:`hosm_checks`) on
 a pair of sweeps, one with the paper's estimator over delay x noise (role ``hosm``) and one with
 perfect state feedback over delay (``hosm:true``):
 
@@ -25,7 +27,7 @@ from typing import cast
 
 import pandas as pd
 
-from mfsmc_jax.analysis.stability import majority, status_counts
+from mfsmc_jax.analysis.stability import group_stability
 from mfsmc_jax.report.claim import (
     REPRODUCED,
     Check,
@@ -34,7 +36,7 @@ from mfsmc_jax.report.claim import (
     missing,
     verdict,
 )
-from mfsmc_jax.report.markdown import Section, bold, checklist, num, sources
+from mfsmc_jax.report.markdown import Section, bold, checklist, frac, num, sources
 from mfsmc_jax.report.paper import ESTIMATED, PAPER_DELAY
 from mfsmc_jax.report.runs import Role, Run, not_diverged
 
@@ -48,11 +50,12 @@ CLAIM = Claim(
     "Simulations of the MFSMC algorithm proposed by Levant [18] showed that instability "
     "occurs even for relatively minor feedback delays or state estimation errors, thus it "
     "was discounted as a candidate for implementation.",
-    "Read causally, with 'loses stability' = the majority of flights marginal or unstable "
+    "Read causally, with 'loses stability' = not more than half of the flights stable "
     "(a sustained oscillation counts; divergence is not required): (1) a delay of at most "
     "3 ms destabilises a configuration that is stable without delay; (2) the paper's "
     "estimator destabilises it at a delay (<= 3 ms) at which perfect feedback is stable; "
-    "(3) under the paper's conditions it is not stable.",
+    "(3) under the paper's conditions it is not stable at 95% confidence (the Wilson upper "
+    "bound of the stable fraction below 0.5).",
 )
 
 ROLES = (
@@ -101,8 +104,10 @@ def groups(run: Run) -> list[dict]:
                 "delay": float(dv),
                 "noise": float(nv),
                 "n": len(g),
-                "counts": status_counts(g["status"]),
-                "status": majority(g["status"]),
+                "counts": (gs := group_stability(g["status"])).counts,
+                "status": gs.status,
+                "group": gs,
+                "diverged": len(g) - len(ok),
                 "rms_z": float(cast(pd.Series, ok["rms_z"]).median()) if len(ok) else math.nan,
                 "rms_phi": float(cast(pd.Series, ok["rms_phi"]).median()) if len(ok) else math.nan,
                 "osc_phi": float(cast(pd.Series, ok["osc_phi"]).median()) if len(ok) else math.nan,
@@ -116,7 +121,7 @@ def hosm_checks(est: Run | None, true: Run | None, label: str) -> list[Check]:
     tg = groups(true) if true is not None else []
     eg = groups(est) if est is not None else []
     small = lambda d: 0.0 < d <= SMALL_DELAY + 1e-12  # noqa: E731
-    cls = lambda g: f"{g['status']} ({g['counts'][g['status']]}/{g['n']})"  # noqa: E731
+    cls = lambda g: g["group"].text()  # noqa: E731
 
     # (1) a minor delay destabilises a configuration that is stable without delay
     configs = [("perfect feedback", tg)] + [
@@ -180,8 +185,9 @@ def hosm_checks(est: Run | None, true: Run | None, label: str) -> list[Check]:
     checks.append(
         Check(
             f"{label}: under the paper's conditions (estimator, {num(PAPER_DELAY * 1e3)} ms, datasheet "
-            f"noise) it is not stable: " + (f"majority {cls(paper[0])}" if paper else "not in grid"),
-            paper[0]["status"] != "stable" if paper else None,
+            f"noise) it is not stable (Wilson upper bound of the stable fraction < 0.5): "
+            + (cls(paper[0]) if paper else "not in grid"),
+            paper[0]["group"].surely_not_stable() if paper else None,
         )
     )
     return checks
@@ -213,10 +219,11 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                         num(g["delay"] * 1e3),
                         num(g["noise"]) if fb == "estimated" else "-",
                         g["n"],
-                        c["stable"],
+                        frac(c["stable"], g["n"]),
                         c["marginal"],
                         c["unstable"],
                         g["status"],
+                        g["diverged"],
                         num(g["rms_z"]),
                         num(g["rms_phi"]),
                         num(g["osc_phi"]),
@@ -233,7 +240,8 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         "stable",
         "marginal",
         "unstable",
-        "majority",
+        "class",
+        "diverged (left out of the medians)",
         "median RMS z [m]",
         "median RMS φ [rad]",
         "median osc φ [rad/s]",

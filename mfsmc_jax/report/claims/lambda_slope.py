@@ -1,12 +1,15 @@
 """Claim (d): the sliding-surface slope λ: 1 works, 2 is marginal, larger is unstable.
 
 Reading: under the paper's conditions (3 ms delay, datasheet noise, 0.01 rad/s bias), for each
-MFSMC law, the majority class over the flights at that λ is stable for λ = 1, marginal
-(bounded, oscillating) for λ = 2 and unstable (diverged, growing or drifting) for every λ > 2.
+MFSMC law, more than half of the flights at that λ are stable for λ = 1, marginal (bounded,
+oscillating) for λ = 2 and unstable (diverged, growing or drifting) for every λ > 2, each at 95%
+confidence: a check passes when the Wilson lower bound of that class's fraction is above 0.5
+(:meth:`mfsmc_jax.analysis.stability.GroupStability.surely`), not on the point estimate alone.
 The main sweeps are λ x input delay (role ``lambda:delay``) and λ x sensor noise
 (``lambda:noise``); their flights at the paper's conditions are pooled for the checks (Table d1).
-Table d2 maps the majority class per λ in every condition swept, including the explanation sweeps
-without noise and bias (``lambda:ideal``) and with perfect state feedback (``lambda:true``).
+Table d2 maps the class (:func:`mfsmc_jax.analysis.stability.group_class`) per λ in every
+condition swept, including the explanation sweeps without noise and bias (``lambda:ideal``) and
+with perfect state feedback (``lambda:true``).
 
 Figure: the fraction of stable flights against λ, per main sweep (rows), law (columns) and
 condition (lines), from the evaluator's groups.
@@ -21,7 +24,14 @@ from typing import cast
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax.analysis.stability import majority, stable_fractions, status_counts
+from mfsmc_jax.analysis.stability import (
+    MIXED,
+    GroupStability,
+    group_class,
+    group_stability,
+    stable_fractions,
+    wilson,
+)
 from mfsmc_jax.report.claim import (
     REPRODUCED,
     Check,
@@ -41,7 +51,7 @@ from mfsmc_jax.report.paper import (
 from mfsmc_jax.report.plotting import new_figure, save
 from mfsmc_jax.report.runs import Role, Run, close_to
 
-LETTER = {"stable": "S", "marginal": "M", "unstable": "U"}  # the classes in Table d2
+LETTER = {"stable": "S", "marginal": "M", "unstable": "U", MIXED: "X"}  # the classes in Table d2
 MAINS = ("lambda:delay", "lambda:noise")  # the sweeps of the checks (and of the figure)
 ONE_OF = ("MFSMC", MFSMC_LAWS)
 
@@ -56,7 +66,8 @@ CLAIM = Claim(
     "completely unstable for larger values.",
     "Under the paper's conditions (3 ms delay, datasheet noise, 0.01 rad/s bias): λ = 1 "
     "mostly stable, λ = 2 mostly marginal (bounded, oscillating), every λ > 2 mostly "
-    "unstable (diverged, growing or drifting), for each MFSMC law.",
+    "unstable (diverged, growing or drifting), for each MFSMC law; 'mostly X' = more than half "
+    "of the flights X at 95% confidence (the Wilson lower bound of X's fraction above 0.5).",
 )
 
 ROLES = (
@@ -91,6 +102,18 @@ def _paper_rows(run: Run) -> np.ndarray:
     )
 
 
+def _shown(g: GroupStability | None, status: str) -> str:
+    """A group's class and the count and 95% Wilson interval of ``status`` in it."""
+    if g is None:
+        return "not in grid"
+    lo, hi = wilson(g.counts.get(status, 0), g.n)
+    return f"{g.status}, {status} {g.counts.get(status, 0)}/{g.n} [{num(lo, 2)}, {num(hi, 2)}]"
+
+
+def _status(g: GroupStability | None) -> str:
+    return "-" if g is None else g.status
+
+
 def evaluate(runs: dict[str, Run]) -> ClaimResult:
     claim = CLAIM
     mains = [runs[r] for r in MAINS if r in runs]
@@ -102,17 +125,19 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
     s.text(
         f"Data: {sources(mains)}; the flights at the paper's conditions (delay "
         f"{num(PAPER_DELAY * 1e3)} ms, noise scale 1, gyro bias 0.01 rad/s), pooled: "
-        f"{len(pooled)} flights. Fractions with 95% Wilson intervals; the majority class decides "
-        f"(ties go to the worse class)."
+        f"{len(pooled)} flights. Fractions with 95% Wilson intervals. A λ's class is stable when more "
+        f"than half its flights are stable, else the class more than half have, else mixed; a check "
+        f"'mostly X' passes only when the Wilson lower bound of X's fraction is above 0.5."
     )
-    rows, checks, maj = [], [], {}
+    rows, checks = [], []
+    maj: dict[tuple[str, float], GroupStability] = {}
     for law in laws:
         t = cast(pd.DataFrame, pooled[pooled["controller"] == law])
         for key, g in t.groupby("mfsmc.lam", sort=True):
             lam = cast(float, key)  # the λ of the group
-            c = status_counts(g["status"])
-            n = len(g)
-            maj[(law, float(lam))] = majority(g["status"])
+            gs = group_stability(g["status"])
+            c, n = gs.counts, gs.n
+            maj[(law, float(lam))] = gs
             tf = g.loc[g["diverged"].astype(bool), "t_fail"]
             rows.append(
                 [
@@ -122,14 +147,14 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                     frac(c["stable"], n),
                     frac(c["marginal"], n),
                     frac(c["unstable"], n),
-                    maj[(law, float(lam))],
+                    maj[(law, float(lam))].status,
                     num(float(tf.median())) if len(tf) else "-",
                 ]
             )
     s.table(
         "d1",
         "stability classes against λ at the paper's conditions",
-        ["law", "λ", "flights", "stable", "marginal", "unstable", "majority", "median t_fail [s]"],
+        ["law", "λ", "flights", "stable", "marginal", "unstable", "class", "median t_fail [s]"],
         rows,
     )
     for law in laws:
@@ -139,21 +164,25 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         big = [l for l in lams if l > 2.0]
         checks.append(
             Check(
-                f"{law}: λ = 1 works (majority stable): {m1 or 'not in grid'}",
-                None if m1 is None else m1 == "stable",
+                f"{law}: λ = 1 works (mostly stable): {_shown(m1, 'stable')}",
+                None if m1 is None else m1.surely("stable"),
             )
         )
         checks.append(
             Check(
-                f"{law}: λ = 2 is marginally stable (majority marginal): {m2 or 'not in grid'}",
-                None if m2 is None else m2 == "marginal",
+                f"{law}: λ = 2 is marginally stable (mostly marginal): {_shown(m2, 'marginal')}",
+                None if m2 is None else m2.surely("marginal"),
             )
         )
-        bad = [l for l in big if maj[(law, l)] != "unstable"]
+        bad = [l for l in big if not maj[(law, l)].surely("unstable")]
         checks.append(
             Check(
-                f"{law}: every λ > 2 is unstable (majority unstable): {len(big) - len(bad)} of {len(big)}"
-                + (f" (not: λ = {', '.join(num(l) for l in bad)})" if bad else ""),
+                f"{law}: every λ > 2 is unstable (mostly unstable): {len(big) - len(bad)} of {len(big)}"
+                + (
+                    f" (not: {'; '.join(f'λ = {num(l)} ' + _shown(maj[(law, l)], 'unstable') for l in bad)})"
+                    if bad
+                    else ""
+                ),
                 None if not big else not bad,
             )
         )
@@ -177,7 +206,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                 g = cast(pd.DataFrame, t[vals[p] == v])
                 if role in MAINS:
                     curves.setdefault((role, law), []).append((v, stable_fractions(g, "mfsmc.lam")))
-                cls = {float(cast(float, l)): majority(gg["status"]) for l, gg in g.groupby("mfsmc.lam")}
+                cls = {float(cast(float, l)): group_class(gg["status"]) for l, gg in g.groupby("mfsmc.lam")}
                 ns = [l for l in sorted(cls) if cls[l] != "stable"]
                 un = [l for l in sorted(cls) if cls[l] == "unstable"]
                 firsts[(role, law, float(v))] = (ns[0] if ns else None, un[0] if un else None)
@@ -197,7 +226,8 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                 )
     s.table(
         "d2",
-        "majority class per λ (S stable, M marginal, U unstable) in every condition swept; "
+        "class per λ (S stable, M marginal, U unstable: more than half of the flights; X mixed: "
+        "no class has more than half) in every condition swept; "
         "lambda:ideal = no noise and no gyro bias (estimator kept), lambda:true = perfect state feedback",
         ["sweep", "law", "condition"]
         + [f"λ={num(l)}" for l in lam_all]
@@ -287,7 +317,9 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                     "the delay and the discretisation) loses stability there."
                 )
             )
-    key = "; ".join(f"{law}: λ=1 {maj.get((law, 1.0), '-')}, λ=2 {maj.get((law, 2.0), '-')}" for law in laws)
+    key = "; ".join(
+        f"{law}: λ=1 {_status(maj.get((law, 1.0)))}, λ=2 {_status(maj.get((law, 2.0)))}" for law in laws
+    )
     used = mains + [runs[r] for r in ("lambda:ideal", "lambda:true") if r in runs]
     figure_laws = [l for l in MFSMC_LAWS if any(l in r.laws() for r in mains)]
     data = {"mains": [r.role.name for r in mains], "laws": figure_laws, "curves": curves}

@@ -69,7 +69,9 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
     both = cast(pd.DataFrame, pairs[~pairs["diverged_a"].astype(bool) & ~pairs["diverged_b"].astype(bool)])
     s.text(
         f"Data: {sources([run])}; {len(pairs)} flight ids flown by both laws on the same noise; "
-        f"{len(both)} pairs in which neither diverged enter the differences. Relative difference "
+        f"{len(both)} pairs in which neither diverged enter the differences ({len(pairs) - len(both)} "
+        f"of {len(pairs)} pairs, {(len(pairs) - len(both)) / max(len(pairs), 1):.1%}, have a diverged "
+        f"flight and are left out). Relative difference "
         f"= mean(input - state) / mean of both laws' values."
     )
     rows, checks = [], []

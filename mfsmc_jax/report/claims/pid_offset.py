@@ -4,8 +4,9 @@ Reading (docs/model.md §4 and §6): the complementary filter (Eq. 17, τ = 1 s)
 above the truth, so a controller that drives the estimate to zero leaves the true angle at -τ·b.
 Tested on a constant hover over the gyro bias and the filter τ (role ``pid_offset``). A final
 angle matches the prediction within max(:data:`OFFSET_REL_TOL` of it, :data:`OFFSET_ABS_TOL`);
-a grid point counts only if its majority class is stable (otherwise its final errors are
-snapshots of an oscillation, not offsets).
+a grid point counts only if its class is stable (more than half of its flights stable,
+:func:`mfsmc_jax.analysis.stability.group_class`; otherwise its final errors are snapshots of an
+oscillation, not offsets); the tables show the Wilson interval of the stable fraction beside it.
 
 Explanation tests: the same PID on the default trajectory (``pid_offset:trajectory``: whether
 manoeuvres hide the offset) and on a hover against the drag coefficient (``pid_offset:drag``:
@@ -24,10 +25,10 @@ from typing import cast
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax.analysis.stability import majority, status_counts
+from mfsmc_jax.analysis.stability import group_stability
 from mfsmc_jax.names import ANGLES, DOF_SYMBOL
 from mfsmc_jax.report.claim import Check, Claim, ClaimResult, missing
-from mfsmc_jax.report.markdown import Section, half, mark, num, sources
+from mfsmc_jax.report.markdown import Section, frac, half, mark, num, sources
 from mfsmc_jax.report.paper import ESTIMATED, PAPER_BIAS, PAPER_CF_TAU
 from mfsmc_jax.report.plotting import new_figure, save
 from mfsmc_jax.report.runs import Role, Run, not_diverged
@@ -98,8 +99,9 @@ def groups(run: Run) -> list[dict]:
             "kt": float(kv),
             "n": len(g),
             "n_ok": len(ok),
-            "status": majority(g["status"]),
-            "counts": status_counts(g["status"]),
+            "status": (gst := group_stability(g["status"])).status,
+            "counts": gst.counts,
+            "group": gst,
         }
         for a in ANGLES:
             b = float(bias[a][sel][0])
@@ -146,7 +148,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             cells += [num(g[f"fin_{a}"].mean), half(g[f"fin_{a}"])]
         est = max(g[f"est_{a}"].mean for a in ANGLES)
         match = all(offset_ok(g[f"fin_{a}"].mean, g[f"pred_{a}"]) for a in ANGLES)
-        cells += [num(est), f"{g['counts']['stable']}/{g['n']}", mark(match)]
+        cells += [num(est), frac(g["counts"]["stable"], g["n"]), g["n"] - g["n_ok"], mark(match)]
         rows.append(cells)
     s.table(
         "a1",
@@ -166,6 +168,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             "±",
             "est. RMS max(φ,θ,ψ) [rad]",
             "stable",
+            "diverged (left out of the means)",
             "matches",
         ],
         rows,
@@ -181,7 +184,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             checks.append(
                 Check(
                     f"{DOF_SYMBOL[a]} settles to {num(g[f'pred_{a}'])} rad (b = {num(PAPER_BIAS)} rad/s, τ = "
-                    f"{num(PAPER_CF_TAU)} s): measured {num(e.mean)} ± {half(e)} rad, majority {g['status']}",
+                    f"{num(PAPER_CF_TAU)} s): measured {num(e.mean)} ± {half(e)} rad, {g['group'].text()}",
                     settled and offset_ok(e.mean, g[f"pred_{a}"]),
                 )
             )
@@ -209,7 +212,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         checks.append(
             Check(
                 f"the angles settle to -τ·b over the whole grid (bias scale x τ, {len(taus)} values of τ "
-                f"with b ≠ 0): {len(gs) - len(bad)} of {len(gs)} grid points settle (majority "
+                f"with b ≠ 0): {len(gs) - len(bad)} of {len(gs)} grid points settle (class "
                 f"stable) and match in all three angles"
                 + (
                     " (not: "
@@ -228,7 +231,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
     if unsettled:
         pts = ", ".join(f"bias scale {num(g['scale'])} / τ {num(g['tau'])}: {g['status']}" for g in unsettled)
         s.text(
-            f"Grid points that did not settle (majority not stable): {pts}. Their final errors "
+            f"Grid points that did not settle (class not stable): {pts}. Their final errors "
             f"are snapshots of an oscillation, not offsets."
         )
 
@@ -297,7 +300,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         rows = [
             [num(g["tau"]), num(g["kt"]), num(g["pred_phi"])]
             + sum(([num(g[f"fin_{a}"].mean), half(g[f"fin_{a}"])] for a in ANGLES), [])
-            + [g["status"], mark(g["match"])]
+            + [g["group"].text(), mark(g["match"])]
             for g in dg
         ]
         x.table(
@@ -314,7 +317,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
                 "±",
                 "final ψ",
                 "±",
-                "majority",
+                "class (stable count [95% Wilson])",
                 "matches",
             ],
             rows,

@@ -151,7 +151,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
     ratios = {k: v[1] for k, v in found.items()}
     for law in mfsmc:
         for d in DOFS:
-            _, r, lo, hi, ok = found[(law, d)]
+            _, r, lo, hi, ok, _ = found[(law, d)]
             checks.append(
                 Check(
                     f"{law} RMS {DOF_SYMBOL[d]} / PID: {num(r, 3)} [{num(lo, 3)}, {num(hi, 3)}] "
@@ -232,22 +232,25 @@ def _pole_placement(runs: dict[str, Run], main: Run) -> tuple[Run | None, str]:
 
 
 def _ratios(pid: pd.DataFrame, others: dict[str, pd.DataFrame]) -> dict:
-    """(law, dof) -> (pairs, ratio, lo, hi, approaches) of mean RMS law / PID over the flight ids
-    where neither diverged (95% paired bootstrap)."""
+    """(law, dof) -> (pairs, ratio, lo, hi, approaches, ids) of mean RMS law / PID over the flight
+    ids where neither diverged (95% paired bootstrap); ``ids``: the flight ids both flew (the
+    others, ``ids - pairs``, have a diverged flight)."""
     out = {}
     for law, t in others.items():
         pr = pid.merge(t, on="flight", suffixes=("_p", "_m"))
+        ids = len(pr)
         pr = pr[~pr["diverged_p"].astype(bool) & ~pr["diverged_m"].astype(bool)]
         for d in DOFS:
             r, lo, hi = ratio_ci(pr[f"rms_{d}_m"], pr[f"rms_{d}_p"])
             ok = bool(np.isfinite(hi) and hi <= APPROACH_RATIO) if len(pr) > 1 else None
-            out[(law, d)] = (len(pr), r, lo, hi, ok)
+            out[(law, d)] = (len(pr), r, lo, hi, ok, ids)
     return out
 
 
 def _ratio_cells(v) -> list:
-    n, r, lo, hi, ok = v
-    return [n, num(r), num(lo), num(hi), mark(ok)]
+    n, r, lo, hi, ok, ids = v
+    left = f", {ids - n} ({(ids - n) / ids:.1%}) with a diverged flight" if ids else ""
+    return [f"{n} of {ids}{left}", num(r), num(lo), num(hi), mark(ok)]
 
 
 def _what_changed(new: dict, old: dict, laws) -> str:

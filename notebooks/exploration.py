@@ -35,6 +35,7 @@ import pandas as pd
 
 import mfsmc_jax
 from mfsmc_jax import plotting as plots
+from mfsmc_jax.analysis.stability import rms_population, stable_wilson
 from mfsmc_jax.engine import flights, results, sweep
 from mfsmc_jax.runtime import enable_compilation_cache
 
@@ -90,26 +91,30 @@ counts = table.groupby(["controller", "status"], sort=False).size().unstack(fill
 counts
 
 # %% [markdown]
-# ... and by one axis: the share of stable flights per input delay, per law.
+# ... and by one axis: the share of stable flights per input delay, per law, with its 95% Wilson
+# interval and the group's class (`stable` when more than half its flights are stable, else the
+# class more than half have, else `mixed`: the package's one rule, `analysis.stability`).
 
 # %%
 x, y = grid[0], grid[1] if len(grid) > 1 else "controller"
-share = table.assign(stable=table.status == "stable").pivot_table(
-    index=x, columns="controller", values="stable", aggfunc="mean", sort=False
-)
+share = stable_wilson(table, ["controller", x])
 share
 
 # %% [markdown]
 # ## Slicing
 #
 # Column names are dotted paths: in `DataFrame.query` quote them with backticks. Here: the
-# stable flights at the paper's 3 ms delay (or the nearest grid value), median RMS errors per
-# law and noise level.
+# flights at the paper's 3 ms delay (or the nearest grid value), median RMS errors per law and
+# noise level over the flights that did not diverge (the package's RMS population: a diverged
+# flight's RMS covers only the ticks before it diverged).
 
 # %%
 delays = np.sort(table[x].unique())
 d0 = delays[np.argmin(np.abs(delays - 0.003))]
-at = table.query(f"`{x}` == @d0 and status == 'stable'")
+near = table.query(f"`{x}` == @d0")
+pop = rms_population(near)
+print(pop.label)
+at = near[pop.mask]
 at.pivot_table(index=y, columns="controller", values=["rms_z", "rms_phi"], aggfunc="median", sort=False)
 
 # %% [markdown]
@@ -124,10 +129,11 @@ keys = ["flight", "seed", *grid]
 pair = table[table.controller == first].merge(
     table[table.controller == second], on=keys, suffixes=(f" {first}", f" {second}")
 )
-both = pair[(pair[f"status {first}"] == "stable") & (pair[f"status {second}"] == "stable")]
+both = pair[~pair[f"diverged {first}"] & ~pair[f"diverged {second}"]]
 diff = both[f"rms_phi {second}"] - both[f"rms_phi {first}"]
 print(
-    f"{len(both)} of {len(pair)} flights stable under both {first} and {second}; "
+    f"{len(both)} of {len(pair)} flights diverged under neither {first} nor {second} "
+    f"({len(pair) - len(both)}, {(len(pair) - len(both)) / max(len(pair), 1):.0%}, left out); "
     f"{second} has the smaller RMS roll error in {(diff < 0).mean():.0%} of them "
     f"(median difference {diff.median():+.3g} rad)"
 )

@@ -41,6 +41,7 @@ import pandas as pd
 
 import mfsmc_jax
 from mfsmc_jax import plotting as plots
+from mfsmc_jax.analysis.stability import rms_population
 from mfsmc_jax.engine import results, sweep
 from mfsmc_jax.runtime import enable_compilation_cache
 
@@ -174,17 +175,18 @@ rm.figure
 # ## Claim (b): the input- and state-based MFSMC laws perform "very similarly"
 #
 # Both laws fly the same flights (same noise): the relative difference of their RMS errors,
-# flight by flight, over the flights both keep stable.
+# flight by flight, over the flights neither law diverged on (as the report's claim (b)).
 
 # %%
 pair, _ = load_or_run("mfsmc_pair")
 a = pair[pair.controller == "mfsmc_input"].set_index("flight")
 b = pair[pair.controller == "mfsmc_state"].set_index("flight")
-both = a.index[(a.status == "stable") & (b.loc[a.index].status == "stable")]
+both = a.index[~a.diverged & ~b.loc[a.index].diverged]
 dofs = ["rms_z", "rms_phi", "rms_theta", "rms_psi"]
 rel = (a.loc[both, dofs] - b.loc[both, dofs]) / b.loc[both, dofs]
 print(
-    f"{len(both)} of {len(a)} flights stable under both laws; status agreement: "
+    f"{len(both)} of {len(a)} flights diverged under neither law ({len(a) - len(both)}, "
+    f"{(len(a) - len(both)) / max(len(a), 1):.0%}, left out); status agreement: "
     f"{(a.status == b.loc[a.index].status).mean():.0%}"
 )
 rel.describe().loc[["mean", "50%", "min", "max"]]
@@ -198,14 +200,16 @@ dist.figure
 # ## Claim (f): MFSMC performs comparably to PID
 #
 # RMS of the true tracking errors (the paper's figure of merit) under the paper's conditions,
-# every law on the same noise; the stable flights only, the others counted on the figures.
+# every law on the same noise; the flights that did not diverge (the package's RMS population),
+# the diverged ones counted beside the medians.
 
 # %%
 base, _ = load_or_run("pid_vs_mfsmc")
 bars = plots.status_bars(base, title="claim (f): status by law")
 plots.save(bars, FIGURES / "pid_vs_mfsmc_status", ["png"])
-stable = base[base.status == "stable"]
-stable.groupby("controller", sort=False)[dofs].median()
+for law, g in base.groupby("controller", sort=False):
+    print(law, rms_population(g).label)
+base[rms_population(base).mask].groupby("controller", sort=False)[dofs].median()
 
 # %%
 for metric in dofs:

@@ -101,14 +101,16 @@ columns = ["controller", "flight", "seed", "delay.input", "sensors.noise_scale",
 table[columns].head()
 
 # %%
-sweep.summary(table)
+sweep.summary(table)  # medians over the flights that did not diverge: column "RMS over"
 
 # %% [markdown]
 # ## Heat maps
 #
 # The fraction of seeds that stayed stable per grid point, one panel per law; the white line is
-# the 50 % boundary, hatching marks cells where marginal or unstable flights are the majority.
-# `sm.fractions` holds the numbers drawn (law -> fraction per cell), `sm.figure` the figure.
+# the 50 % boundary, hatching marks cells where more than half of the flights are marginal or
+# unstable, or no class has more than half (mixed). `sm.fractions` holds the numbers drawn (law ->
+# fraction per cell), `sm.lo` and `sm.hi` their 95% Wilson intervals, `sm.dominant` each cell's
+# class, `sm.figure` the figure.
 
 # %%
 sm = plots.stability_map(table, "delay.input", "sensors.noise_scale")

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.stats import binomtest
 
 from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.outputs import page
@@ -231,6 +232,14 @@ def test_page_links_counts_and_escapes(results):
     assert int(rows[1][col["flights"]]) != int(rows[2][col["flights"]])  # the dropped flight shows
     assert rows[0][col["t_fail median [s]"]] == "-"  # PID never failed
     assert all("inf" not in cell.lower() and "nan" not in cell.lower() for r in rows for cell in r)
+    for row in rows:  # each row says which flights its RMS covers, and how many diverged
+        law = table[table["controller"] == row[0]]
+        n_div = int(law["diverged"].sum())
+        assert (
+            row[col["RMS over"]]
+            == f"{len(law) - n_div} of {len(law)} flights (not diverged; {n_div} diverged)"
+        )
+    assert "RMS statistics are over the flights that did not diverge" in text
 
     # Escaping: raw text never holds the data's markup; the parsed text holds it intact.
     for raw in (NASTY, COMMAND, "title status <&>"):
@@ -260,10 +269,20 @@ def test_summary_table_values():
         failed = rows.loc[np.isfinite(rows["t_fail"]), "t_fail"]
         expected = np.median(failed) if len(failed) else "-"
         assert summary.at[law, "t_fail median [s]"] == (pytest.approx(expected) if len(failed) else "-")
-        assert summary.at[law, "rms_theta p95 [rad]"] == pytest.approx(np.percentile(rows["rms_theta"], 95))
-        assert summary.at[law, "rms_z median [m]"] == pytest.approx(np.median(rows["rms_z"]))
+        kept = rows[~rows["diverged"].astype(bool)]  # the RMS population: flights not diverged
+        n_div = len(rows) - len(kept)
+        assert summary.at[law, "rms_theta p95 [rad]"] == pytest.approx(np.percentile(kept["rms_theta"], 95))
+        assert summary.at[law, "rms_z median [m]"] == pytest.approx(np.median(kept["rms_z"]))
+        assert (
+            summary.at[law, "RMS over"]
+            == f"{len(kept)} of {len(rows)} flights (not diverged; {n_div} diverged)"
+        )
         shares = sum(summary.at[law, f"{s} [%]"] for s in STATUSES)
         assert shares == pytest.approx(100.0)
+        k = int((rows["status"] == "stable").sum())
+        ref = binomtest(k, len(rows)).proportion_ci(method="wilson")
+        assert summary.at[law, "stable 95% CI [%]"] == f"{100 * ref.low:.1f}-{100 * ref.high:.1f}"
+    assert (table.groupby("controller")["diverged"].sum() > 0).any()  # some law has a left-out flight
 
 
 def test_page_without_manifest_or_figures(tmp_path):

@@ -275,6 +275,25 @@ def test_classify_constructed_flights():
     assert got == ["stable", "marginal", "marginal", "unstable", "stable", "unstable"]
 
 
+def test_terminal_summary_names_its_rms_population():
+    """The sweep's summary: medians over the flights that did not diverge, counted and said."""
+    rms = {d: [0.1, 9.0, 0.3, 0.2, 0.4] for d in ("rms_z", "rms_phi", "rms_theta", "rms_psi")}
+    t = pd.DataFrame(
+        dict(
+            controller=["pid", "pid", "pid", "smc", "smc"],
+            status=["stable", "unstable", "marginal", "stable", "unstable"],
+            diverged=[False, True, False, False, False],  # smc's unstable one grows, not diverged
+            **rms,
+        )
+    )
+    out = sweep.summary(t)
+    assert out.loc["pid", "median rms_z"] == pytest.approx(0.2)  # 0.1 and 0.3: not the diverged 9.0
+    assert out.loc["smc", "median rms_z"] == pytest.approx(0.3)  # both, the unstable one included
+    assert out.loc["pid", "RMS over"] == "2 of 3 flights (not diverged; 1 diverged)"
+    assert out.loc["smc", "RMS over"] == "2 of 2 flights (not diverged; 0 diverged)"
+    assert out.loc["pid", "diverged"] == 1 and out.loc["pid", "marginal"] == 1
+
+
 def test_classify_real_flights_of_each_class():
     """A healthy PID hover, HOSM ringing under the paper's conditions, a flight that flips.
 

@@ -145,5 +145,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(table)} of {sw.n_flights} flights ({flown} flown in {wall:.1f} s on {where}{before})")
     if len(table):
         print(sweep.summary(table).to_string(float_format=lambda v: f"{v:.4g}"))
+        print("median RMS errors over the flights that did not diverge (column RMS over)")
     print(f"wrote {Path(args.out) / 'results.parquet'} and manifest.json")
     return 0

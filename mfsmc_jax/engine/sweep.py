@@ -26,7 +26,7 @@ import pandas as pd
 
 from mfsmc_jax import __version__
 from mfsmc_jax.analysis import linear
-from mfsmc_jax.analysis.stability import STATUSES
+from mfsmc_jax.analysis.stability import STATUSES, rms_population
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for callers of the engine
     Axis,
@@ -467,12 +467,17 @@ def run_sweep(
 
 
 def summary(table: pd.DataFrame) -> pd.DataFrame:
-    """Per controller: flights by status and the median RMS errors of the stable flights."""
+    """Per controller: flights by status, ``diverged`` (flights), ``RMS over`` (the flights the
+    medians cover: :func:`mfsmc_jax.analysis.stability.rms_population`, those that did not
+    diverge) and the median RMS errors of those flights."""
     counts = cast(
         pd.DataFrame, table.groupby(["controller", "status"], sort=False).size().unstack(fill_value=0)
     )
     counts = counts.reindex(columns=list(STATUSES), fill_value=0)
-    stable = table[table.status == "stable"]
-    med = stable.groupby("controller", sort=False)[["rms_z", "rms_phi", "rms_theta", "rms_psi"]]
+    pops = {law: rms_population(g) for law, g in table.groupby("controller", sort=False)}
+    counts["diverged"] = pd.Series({law: p.diverged for law, p in pops.items()})
+    counts["RMS over"] = pd.Series({law: p.text for law, p in pops.items()})
+    kept = table[rms_population(table).mask]
+    med = kept.groupby("controller", sort=False)[["rms_z", "rms_phi", "rms_theta", "rms_psi"]]
     out = counts.join(med.median().add_prefix("median "), how="left")
     return out.reindex(table["controller"].unique())

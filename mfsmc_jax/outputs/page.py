@@ -39,7 +39,7 @@ from typing import Any, cast
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax.analysis.stability import STATUSES, classify
+from mfsmc_jax.analysis.stability import STATUSES, classify, rms_population, wilson
 from mfsmc_jax.names import DOF_UNIT, DOFS, METRIC_FAMILY, metric_label
 
 
@@ -98,11 +98,15 @@ def summary_table(table: pd.DataFrame) -> pd.DataFrame:
 
     * ``flights``: number of flights;
     * ``<status> [%]`` for each status of :data:`mfsmc_jax.analysis.stability.STATUSES` (and any other
-      status the table holds), the share of the controller's flights;
+      status the table holds), the share of the controller's flights, and ``stable 95% CI [%]``,
+      the Wilson interval of the stable share (:func:`mfsmc_jax.analysis.stability.wilson`), as
+      text ``"lo-hi"``;
     * ``diverged [%]``: share of flights that hit a divergence limit (when ``diverged`` exists);
+    * ``RMS over``: the flights the RMS statistics cover, the package's one RMS population
+      (:func:`mfsmc_jax.analysis.stability.rms_population`: the flights that did not diverge), as
+      text ``"310 of 320 flights (not diverged; 10 diverged)"``;
     * ``rms_<dof> median [unit]`` and ``rms_<dof> p95 [unit]`` for each ``rms_<dof>`` column
-      present, over all the controller's flights with a finite value (a diverged flight's error
-      counts up to its divergence);
+      present, over those flights (finite values);
     * ``t_fail median [s]``: the median time of failure of the flights that failed (finite
       ``t_fail``), ``"-"`` when none did (never ``inf``).
 
@@ -125,13 +129,17 @@ def summary_table(table: pd.DataFrame) -> pd.DataFrame:
             st = statuses[mask]
             for s in shown:
                 row[f"{s} [%]"] = 100.0 * float((st == s).sum()) / n if n else math.nan
+            lo, hi = wilson(int((st == "stable").sum()), n)
+            row["stable 95% CI [%]"] = f"{100 * lo:.1f}-{100 * hi:.1f}" if n else NO_VALUE
         if "diverged" in part:
             row["diverged [%]"] = (
                 100.0 * float(cast(pd.Series, part["diverged"]).astype(bool).sum()) / n if n else math.nan
             )
+        pop = rms_population(part)
+        row["RMS over"] = pop.text
         for d in rms:
             unit = DOF_UNIT[d]
-            values = cast(pd.Series, part[f"rms_{d}"])
+            values = cast(pd.Series, cast(pd.Series, part[f"rms_{d}"])[pop.mask])
             row[f"rms_{d} median [{unit}]"] = _median(values)
             row[f"rms_{d} p95 [{unit}]"] = _p95(values)
         if "t_fail" in part:
@@ -142,8 +150,10 @@ def summary_table(table: pd.DataFrame) -> pd.DataFrame:
     columns = ["controller", "flights"]
     if statuses is not None:
         columns += [f"{s} [%]" for s in shown]
+        columns.insert(columns.index("stable [%]") + 1, "stable 95% CI [%]")
     if "diverged" in table:
         columns.append("diverged [%]")
+    columns.append("RMS over")
     columns += [f"rms_{d} {stat} [{DOF_UNIT[d]}]" for d in rms for stat in ("median", "p95")]
     if "t_fail" in table:
         columns.append("t_fail median [s]")
@@ -389,8 +399,9 @@ def _summary_section(table: pd.DataFrame) -> str:
         [_esc(law)] + [_esc(_cell(c, summary.at[law, c])) for c in summary.columns] for law in summary.index
     ]
     note = (
-        '<p class="note">Shares are of each controller\'s flights. RMS statistics are over all '
-        "its flights with a finite value (a diverged flight's error counts up to its divergence); "
+        "<p class=\"note\">Shares are of each controller's flights; the stable share's 95% Wilson "
+        "interval beside it. RMS statistics are over the flights that did not diverge (column "
+        "&ldquo;RMS over&rdquo;: a diverged flight's error covers only the ticks before it diverged); "
         "t_fail is the median time of divergence of the flights that diverged, "
         f"&ldquo;{NO_VALUE}&rdquo; when none did.</p>"
     )

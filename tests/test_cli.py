@@ -141,6 +141,11 @@ BAD_COMMAND_LINES = {
     "missing file": (["simulate", "nope.toml"], "nope.toml: scenario file not found"),
     "bad override": (simulate_args("--set", "delay.input"), "expected key=value"),
     "bad seed": (simulate_args("--seed", "-3"), "--seed"),
+    "seed over 32 bits": (
+        simulate_args("--seed", str(2**32)),
+        "'4294967296': allowed: an integer in [0, 4294967295]",
+    ),
+    "bad flight": (simulate_args("--flight", str(2**31)), "--flight"),
     "bad trace-every": (simulate_args("--trace-every", "0"), "--trace-every"),
     "trace-every too long": (simulate_args("--trace-every", "100000"), "allowed: 1..800"),
     "unknown option": (simulate_args("--durtion", "3"), "--durtion"),

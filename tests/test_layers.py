@@ -21,7 +21,7 @@ MAX_LINES = 800
 
 # Bottom to top; a module belongs to the layer of the longest prefix that names it.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("names", "params", "runtime"),
+    ("names", "params", "runtime", "streams"),
     (
         "flight.trajectory",
         "flight.plant",

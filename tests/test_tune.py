@@ -12,6 +12,7 @@ One small tuning run (``tuned``, through the CLI) is shared by the flight tests:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -19,7 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mfsmc_jax import cli
+from mfsmc_jax import cli, streams
 from mfsmc_jax.analysis import search
 from mfsmc_jax.config import ConfigError, load_scenario, scenario_dict
 from mfsmc_jax.config import tune as tcfg
@@ -177,7 +178,8 @@ BAD = [
     (_roll(), "nosuchlaw", None, "--controller = \"nosuchlaw\""),
     (_roll(holdout_seeds=-1), "pid", None, "tune.holdout_seeds = -1"),
     (_roll(holdout_seeds="8"), "pid", None, "tune.holdout_seeds = \"8\""),
-    (_roll(holdout_seeds=4, holdout_seed=0), "pid", None, "tune.holdout_seed = 0: the tuning flights' seed"),
+    (_roll(holdout_seeds=4, holdout_seed=2**32), "pid", None, "tune.holdout_seed = 4294967296: allowed: an integer in [0, 4294967295]"),
+    (_roll(holdout_seeds=4, holdout_seed=-1), "pid", None, "tune.holdout_seed = -1: allowed: an integer in [0, 4294967295]"),
 ]  # fmt: skip
 
 
@@ -188,9 +190,11 @@ def test_bad_input_is_one_config_error_naming_the_key(raw, law, budget, message)
     assert message in str(e.value)
 
 
-def test_holdout_flights_are_the_sweep_with_other_seeds():
+def test_holdout_flights_are_the_sweep_on_the_held_out_streams():
     t = tcfg.tune_from_table(_roll(holdout_seeds=5), "pid")
-    assert t.holdout is not None and (t.holdout.seeds, t.holdout.seed) == (5, t.sweep.seed + 1)
+    assert t.holdout is not None and (t.holdout.seeds, t.holdout.seed) == (5, t.sweep.seed)
+    assert (t.sweep.stream, t.holdout.stream) == ("sweep", "holdout")
+    assert (t.holdout.noise_tag, t.holdout.axes_tag) == (streams.HOLDOUT_NOISE, streams.HOLDOUT_AXES)
     assert t.holdout.controllers == ("pid",) and t.holdout.params == t.sweep.params
     assert tcfg.tune_from_table(_roll(), "pid").holdout is None
 
@@ -330,7 +334,9 @@ def test_tuned_pid_beats_the_pole_placement_pid_on_the_same_flights(tuned):
     design = pole_placement_pid().phi
     np.testing.assert_allclose(start, [design.kp, design.ki, design.kd])  # the example's start
     for seed in (0, 1):  # the flights it was tuned on, then 2 flights it never saw
-        t = small_tune(f"sweep.seed={seed}")
+        t = small_tune()
+        if seed == 1:  # the held-out streams' flights of master seed 1
+            t = dataclasses.replace(t, sweep=dataclasses.replace(t.sweep, seed=1, stream="holdout"))
         ev = eng.FlightEvaluator(t, 1)
         pad = [start] * (t.population - 2)  # the run's batch size: the kernel is compiled already
         costs = eng.candidate_costs(ev.flights(np.array([start, best, *pad])))[:2]

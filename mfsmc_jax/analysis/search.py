@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from mfsmc_jax.runtime import finished_value
+from mfsmc_jax.streams import cmaes_seed
 
 Evaluate = Callable[[np.ndarray], np.ndarray]  # (population, n) gains -> (population,) costs
 
@@ -108,7 +109,8 @@ def minimise(
     (its ``value`` the costs) ends the search after that generation; any other Ctrl-C ends it
     before. Either way the result has ``interrupted`` set
     and the history of the generations finished. ``seed``: the optimiser's random numbers
-    (cma's seed ``seed + 1``: cma reads 0 as "seed from the clock").
+    (cma's seed :func:`mfsmc_jax.streams.cmaes_seed`, ``seed + 1``: cma reads 0 as "seed from
+    the clock").
     """
     import cma
 
@@ -119,7 +121,7 @@ def minimise(
     options = {
         "popsize": population,
         "bounds": [0.0, 1.0],
-        "seed": (seed % (2**32 - 2)) + 1,
+        "seed": cmaes_seed(seed),
         "verbose": -9,
         "verb_log": 0,
         "verb_disp": 0,

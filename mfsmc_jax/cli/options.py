@@ -16,13 +16,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mfsmc_jax.config import ConfigError, load_scenario, validate_value
+from mfsmc_jax.streams import MAX_SEED
 
 if TYPE_CHECKING:
     from mfsmc_jax.params import Params, SimConfig
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-MAX_SEED = 2**32 - 1  # jax.random.key keeps 32 bits of the seed without x64
 
 
 class UsageError(Exception):
@@ -41,6 +41,17 @@ def seed(text: str) -> int:
     value = int(text) if text.lstrip("-").isdigit() else -1
     if not 0 <= value <= MAX_SEED:
         raise argparse.ArgumentTypeError(f"{text!r}: allowed: an integer in [0, {MAX_SEED}]")
+    return value
+
+
+MAX_FLIGHT_ID = 2**31 - 1  # flight ids are int32 in a batch
+
+
+def flight_id(text: str) -> int:
+    """An argparse type: a flight id in ``[0, MAX_FLIGHT_ID]``."""
+    value = int(text) if text.isdigit() else -1
+    if not 0 <= value <= MAX_FLIGHT_ID:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: an integer in [0, {MAX_FLIGHT_ID}]")
     return value
 
 

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mfsmc_jax.cli.options import output_dir, positive_int, scenario_from_args, seed
+from mfsmc_jax.cli.options import flight_id, output_dir, positive_int, scenario_from_args, seed
 from mfsmc_jax.config import ConfigError, scenario_dict, validate_value
 from mfsmc_jax.engine.flights import DEFAULT_TRACE_EVERY, Flight, run_flight
 from mfsmc_jax.names import METRIC_SCALAR_ROWS, METRIC_TABLE_BLOCKS, metric_unit
@@ -116,7 +116,21 @@ def add_parser(subparsers, scenario: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out", default="out/simulate", metavar="DIR", help="output folder (default: out/simulate)"
     )
-    p.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument(
+        "--seed",
+        type=seed,
+        default=0,
+        help="master seed of the sensor noise (default 0): the noise of flight --flight of a sweep "
+        "with sweep.seed = SEED",
+    )
+    p.add_argument(
+        "--flight",
+        type=flight_id,
+        default=0,
+        metavar="ID",
+        help="flight id of that sweep whose noise to fly (default 0); with the flight's axis "
+        "values in the scenario it re-flies that sweep flight",
+    )
     p.add_argument(
         "--trace-every",
         type=positive_int,
@@ -131,6 +145,10 @@ def add_parser(subparsers, scenario: argparse.ArgumentParser) -> None:
         "--compare pid,mfsmc_input,mfsmc_state (as the paper's Fig. 1)",
     )
     p.set_defaults(run=run)
+
+
+def _flight_note(args: argparse.Namespace) -> str:
+    return f", flight {args.flight}" if args.flight else ""
 
 
 def _compare_laws(text: str | None) -> list[str]:
@@ -164,13 +182,13 @@ def run(args: argparse.Namespace) -> int:
 
     _announce_compile([config.controller], cache)
     start = time.perf_counter()
-    flight = run_flight(params, config, args.seed, args.trace_every)
+    flight = run_flight(params, config, args.seed, args.trace_every, args.flight)
     wall = time.perf_counter() - start
 
     source = args.config or "package defaults"
     print(
         f"controller {config.controller} | {config.duration:g} s at {config.control_rate:g} Hz "
-        f"({config.n_ticks} ticks) | seed {args.seed} | {source}"
+        f"({config.n_ticks} ticks) | seed {args.seed}{_flight_note(args)} | {source}"
         + (f" with {len(args.overrides)} override(s)" if args.overrides else "")
     )
     cache_note = f"compile cache {cache}" if cache else "compile cache off"
@@ -184,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
             "overrides": list(args.overrides),
             "controller_option": args.controller,
             "seed": args.seed,
+            "flight": args.flight,
             "trace_every": args.trace_every,
         },
         "scenario": scenario_dict(params, config),
@@ -226,13 +245,13 @@ def _simulate_compare(
     start = time.perf_counter()
     for law in laws:
         flights[law] = run_flight(
-            params, dataclasses.replace(config, controller=law), args.seed, args.trace_every
+            params, dataclasses.replace(config, controller=law), args.seed, args.trace_every, args.flight
         )
     wall = time.perf_counter() - start
     source = args.config or "package defaults"
     print(
         f"{', '.join(laws)} | {config.duration:g} s at {config.control_rate:g} Hz | "
-        f"seed {args.seed} (same noise for every law) | {source}"
+        f"seed {args.seed}{_flight_note(args)} (same noise for every law) | {source}"
     )
     note = f"compile cache {cache}" if cache else "compile cache off"
     print(f"simulated in {wall:.2f} s wall, compile included ({note})\n")
@@ -244,6 +263,7 @@ def _simulate_compare(
             "overrides": list(args.overrides),
             "compare": laws,
             "seed": args.seed,
+            "flight": args.flight,
             "trace_every": args.trace_every,
         },
         "scenario": scenario_dict(params, config),

@@ -76,6 +76,7 @@ from mfsmc_jax.config.errors import ConfigError, did_you_mean, fail, require_new
 from mfsmc_jax.config.sweep import Sweep, check_axis_applies, sweep_from_table
 from mfsmc_jax.config.tune import COST_DEFAULTS, DEFAULT_GENERATIONS, Tune, default_population
 from mfsmc_jax.params import get_path, leaf_paths, limits_for, replace_path
+from mfsmc_jax.streams import SEED_RANGE, seed_allowed
 
 FALSIFY_KEYS = ("box", "objective", "stop_at_unstable", "population", "sigma0", "cost")
 PENALTIES = {"unstable": 100.0, "marginal": 0.1}
@@ -281,8 +282,8 @@ def falsify_from_table(
             f"less than one generation ({population} candidates x {sweep.flights_per_controller} flights)",
             f"an integer >= {per_generation}",
         )
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise fail("--seed", seed, None, "an integer >= 0")
+    if not seed_allowed(seed):
+        raise fail("--seed", seed, None, SEED_RANGE)
     return Falsify(
         sweep=sweep,
         controller=controller,

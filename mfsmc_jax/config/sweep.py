@@ -23,9 +23,10 @@ Config layout::
 
 Flights: the grid points times ``seeds``, for each controller; flight ``i`` of a controller is
 grid point ``i // seeds``, seed ``i % seeds``. The flight id does not depend on the controller, so
-every law flies the same noise and the same random draws. Noise key: ``fold_in(key(seed), i)``;
-random axis values: a draw from ``fold_in(fold_in(key(seed + 1), axis_index), i)``. Neither
-depends on the chunk size or the device count.
+every law flies the same noise and the same random draws. Noise key: ``fold_in(root, i)`` under
+the sensor-noise root of ``seed``; random axis values: a draw from the random-axes root of
+``seed``, the axis' path and ``i`` (:mod:`mfsmc_jax.streams`; :func:`mfsmc_jax.engine.sweep.random_values`).
+Neither depends on the chunk size or the device count. ``seed``: an integer in ``[0, 2**32 - 1]``.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from mfsmc_jax.analysis.stability import Classify
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, fail, unknown_key_error
 from mfsmc_jax.params import Params, SimConfig, get_path, limits_for
+from mfsmc_jax.streams import FLIGHT_STREAMS, SEED_RANGE, Stream, seed_allowed
 
 # Parameter groups that hold a law's gains: every group a law reads except the shared model.
 CONTROLLER_GROUPS = tuple(
@@ -85,6 +87,22 @@ class Sweep:
     raw: Mapping[str, Any]  # the config as read, for the manifest
     overrides: tuple[str, ...] = ()  # --set overrides of [scenario] keys
     linear: bool = False  # add the linear analysis' lin_* columns (mfsmc_jax.analysis.linear)
+    # The random streams of the flights (mfsmc_jax.streams.FLIGHT_STREAMS): "sweep", or
+    # "holdout" for tune's held-out flights (their own noise and random-axis draws).
+    stream: str = "sweep"
+
+    @property
+    def noise_tag(self) -> int:
+        return FLIGHT_STREAMS[self.stream][0]
+
+    @property
+    def axes_tag(self) -> int:
+        return FLIGHT_STREAMS[self.stream][1]
+
+    @property
+    def noise(self) -> Stream:
+        """The flights' noise stream (what ``run_batch`` takes as the master seed)."""
+        return Stream(self.seed, self.noise_tag)
 
     @property
     def n_grid(self) -> int:
@@ -260,7 +278,9 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
     if len(set(names)) != len(names):
         raise fail("sweep.controllers", names, None, "each controller once")
     seeds = _int_setting(sw, "seeds", 1, 1)
-    seed = _int_setting(sw, "seed", 0, 0)
+    seed = sw.get("seed", 0)
+    if not seed_allowed(seed):
+        raise fail("sweep.seed", seed, None, SEED_RANGE)
     chunk = _int_setting(sw, "chunk_size", 512, 1)
 
     axes_grid, axes_random = [], []

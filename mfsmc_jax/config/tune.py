@@ -78,9 +78,11 @@ fifth of their RMS terms on a default flight and PID almost nothing; set the wei
 ignore it.
 
 **Held-out flights.** ``holdout_seeds = N`` (default 0: none) flies the starting and the tuned
-gains once more, after the search, on ``N`` seeds of other noise (``holdout_seed``, default
-``sweep.seed + 1``; it must differ from ``sweep.seed``) with the same random table: the tuned
-gains' cost on flights they were not fitted to. Not counted in the budget (the tuning effort is
+gains once more, after the search, on ``N`` seeds per grid point drawn from the held-out streams
+(:mod:`mfsmc_jax.streams`: their own sensor noise and their own random-axis draws, under the
+master seed ``holdout_seed``, default ``sweep.seed``, an integer in ``[0, 2**32 - 1]``): the tuned
+gains' cost on flights they were not fitted to. No held-out flight shares a key with a tuning
+flight, whatever the two seeds. Not counted in the budget (the tuning effort is
 the search's flights).
 
 ``--budget FLIGHTS`` bounds the flights flown: ``generations = budget // (population x flights per
@@ -101,6 +103,7 @@ from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, fail, require_new_folder, unknown_key_error
 from mfsmc_jax.config.sweep import Sweep, sweep_from_table
 from mfsmc_jax.params import get_path, leaf_paths, limits_for
+from mfsmc_jax.streams import SEED_RANGE, seed_allowed
 
 TUNE_KEYS = ("gains", "bounds", "population", "sigma0", "cost", "holdout_seeds", "holdout_seed")
 COST_DEFAULTS: dict[str, float] = {
@@ -333,8 +336,8 @@ def tune_from_table(
             f"less than one generation ({population} candidates x {sweep.flights_per_controller} flights)",
             f"an integer >= {per_generation}",
         )
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise fail("--seed", seed, None, "an integer >= 0")
+    if not seed_allowed(seed):
+        raise fail("--seed", seed, None, SEED_RANGE)
     holdout = _holdout(tune, sweep, sweep_raw, rest)
     return Tune(
         sweep=sweep,
@@ -354,24 +357,18 @@ def tune_from_table(
 
 
 def _holdout(tune: Mapping[str, Any], sweep: Sweep, sweep_raw: Mapping[str, Any], rest) -> Sweep | None:
-    """The held-out flights: the same sweep with ``holdout_seeds`` seeds from ``holdout_seed``."""
+    """The held-out flights: the same sweep with ``holdout_seeds`` seeds per grid point, master
+    seed ``holdout_seed``, on the held-out streams (``stream = "holdout"``)."""
     n = tune.get("holdout_seeds", 0)
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
         raise fail("tune.holdout_seeds", n, None, "an integer >= 0 (0: no held-out flights)")
-    default_seed = sweep.seed + 1
-    seed = tune.get("holdout_seed", default_seed)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise fail("tune.holdout_seed", seed, None, "an integer >= 0")
-    if seed == sweep.seed:
-        raise fail(
-            "tune.holdout_seed",
-            seed,
-            "the tuning flights' seed (sweep.seed): held-out flights would repeat them",
-            f"another seed, e.g. {default_seed}",
-        )
+    seed = tune.get("holdout_seed", sweep.seed)
+    if not seed_allowed(seed):
+        raise fail("tune.holdout_seed", seed, None, SEED_RANGE)
     if n == 0:
         return None
-    return sweep_from_table(sweep_raw, (*rest, f"sweep.seeds={n}", f"sweep.seed={seed}"))
+    held = sweep_from_table(sweep_raw, (*rest, f"sweep.seeds={n}", f"sweep.seed={seed}"))
+    return dataclasses.replace(held, stream="holdout")
 
 
 def load_tune(

@@ -142,7 +142,7 @@ def compute_chunk(
 def compute_batch(
     params: Any,
     flight_ids: Any,
-    master_seed: int,
+    master_seed: Any,
     config: Any,
     *,
     n_devices: int,
@@ -351,8 +351,9 @@ class DaskEngine:
                     pass
 
 
-def map_batches(engine: DaskEngine, jobs: Sequence[tuple[Any, Any, int, Any]]) -> list[Any]:
-    """Metrics of each ``(params, flight_ids, master_seed, config)`` batch, one task per batch,
+def map_batches(engine: DaskEngine, jobs: Sequence[tuple[Any, Any, Any, Any]]) -> list[Any]:
+    """Metrics of each ``(params, flight_ids, master_seed, config)`` batch (``master_seed``: an int
+    or a :class:`~mfsmc_jax.streams.Stream`, as ``run_batch`` takes), one task per batch,
     in the order given (a margin search's bisection step: every batch of a law's step at once)."""
     from distributed import KilledWorker
 

@@ -56,12 +56,19 @@ def fly(params: Params, config: SimConfig, key: Any, trace_every: int = DEFAULT_
 
 
 def run_flight(
-    params: Params, config: SimConfig, seed: int = 0, trace_every: int = DEFAULT_TRACE_EVERY
+    params: Params,
+    config: SimConfig,
+    seed: int = 0,
+    trace_every: int = DEFAULT_TRACE_EVERY,
+    flight: int = 0,
 ) -> Flight:
-    """:func:`fly` with the PRNG key ``jax.random.key(seed)`` (the key ``mfsmc-jax simulate`` uses)."""
-    import jax
+    """:func:`fly` with the noise key of flight ``flight`` of a sweep with master seed ``seed``,
+    ``fold_in(fold_in(key(seed), NOISE), flight)`` (:func:`mfsmc_jax.streams.flight_key`; the key
+    ``mfsmc-jax simulate --seed N --flight I`` uses): a sweep's flight re-flown on its scenario
+    (its axis values written in) has the sweep's noise."""
+    from mfsmc_jax import streams
 
-    return fly(params, config, jax.random.key(seed), trace_every)
+    return fly(params, config, streams.flight_key(seed, flight), trace_every)
 
 
 def parse_flight(item: Any) -> tuple[str, int]:

@@ -30,7 +30,8 @@ axis) shows the whole curve when in doubt.
 
 **Common random numbers.** Flight ids and noise keys are those of the sweep engine: the flight of
 grid point ``p`` and seed ``s`` is flight ``p * seeds + s`` at every bisection step, with noise key
-``fold_in(key(seed), id)`` and the same random-axis draws; only ``PATH`` changes. The stable
+``fold_in(root, id)`` (the sensor-noise root of ``seed``, :mod:`mfsmc_jax.streams`) and the same
+random-axis draws; only ``PATH`` changes. The stable
 fraction of a point is then a deterministic function of ``PATH``, and the bisection does not
 chase noise.
 

@@ -1,8 +1,9 @@
 """Batches of flights on all local devices: CPU cores as JAX devices, or GPUs when present.
 
 A batch is a ``Params`` tree whose leaves have a leading flight axis plus an int32 array of
-flight ids; flight i's noise key is ``fold_in(key(master_seed), flight_id[i])``, so results
-depend on neither the batch layout nor the device count. :func:`flight_kernel` compiles one
+flight ids; flight i's noise key is ``fold_in(root, flight_id[i])``, ``root`` the sensor-noise
+root of the master seed (:mod:`mfsmc_jax.streams`), so results depend on neither the batch layout
+nor the device count. :func:`flight_kernel` compiles one
 kernel per (config, batch size, device count) and shards the flight axis over a 1-D mesh.
 
 The number of CPU devices must be chosen before JAX starts its backend:
@@ -21,9 +22,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from mfsmc_jax import streams
 from mfsmc_jax.engine.batches import pad_flights
 from mfsmc_jax.flight.closed_loop import initial_carry, simulate
 from mfsmc_jax.params import Params, SimConfig
+from mfsmc_jax.streams import NOISE, Stream
 
 # XLA compiles a batch of one flight per device to other code (its size-1 axis is squeezed away)
 # whose float32 results differ from the same flight in a wider batch; two or more per device
@@ -45,21 +48,23 @@ def use_cpu_devices(n: int | None = None) -> None:
     jax.config.update("jax_num_cpu_devices", int(n))
 
 
-def flight_key(master_seed: int, flight_id):
-    """The noise key of one flight of a sweep (see the module docstring)."""
-    return jax.random.fold_in(jax.random.key(master_seed), flight_id)
+def flight_key(master_seed: int, flight_id, tag: int = NOISE):
+    """The noise key of one flight: ``fold_in(fold_in(key(master_seed), tag), flight_id)``
+    (:func:`mfsmc_jax.streams.flight_key`; ``tag``: the sensor noise, or tune's held-out noise)."""
+    return streams.flight_key(master_seed, flight_id, tag)
 
 
-def _run_flights(params: Params, flight_ids, master_seed, config: SimConfig):
+def _run_flights(params: Params, flight_ids, root, config: SimConfig):
     def one(p, fid):
-        return simulate(p, flight_key(master_seed, fid), config).metrics
+        return simulate(p, jax.random.fold_in(jax.random.wrap_key_data(root), fid), config).metrics
 
     return jax.vmap(one)(params, flight_ids)
 
 
 @functools.cache
 def flight_kernel(config: SimConfig, n_devices: int):
-    """A jitted ``kernel(params, flight_ids, master_seed) -> FlightMetrics`` over ``n_devices``.
+    """A jitted ``kernel(params, flight_ids, root) -> FlightMetrics`` over ``n_devices`` (``root``:
+    the uint32[2] key data of the batch's noise root, :meth:`mfsmc_jax.streams.Stream.root_data`).
 
     The batch size must be a multiple of ``n_devices``. Compiles once per batch size.
     """
@@ -121,8 +126,12 @@ def sub_batch(params: Params, config: SimConfig) -> int:
     return _sub_batch(config, flight_bytes(params, config))
 
 
-def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n_devices: int = 1):
+def run_batch(params: Params, flight_ids, master_seed: int | Stream, config: SimConfig, n_devices: int = 1):
     """Metrics (NumPy arrays, one entry per flight) of a batch, sharded over ``n_devices``.
+
+    ``master_seed``: the flights' noise stream, a master seed (a sweep's flights:
+    ``Stream(master_seed, NOISE)``) or a :class:`~mfsmc_jax.streams.Stream` (tune's held-out
+    flights: ``Stream(seed, HOLDOUT_NOISE)``).
 
     The batch is padded to a multiple of ``n_devices``, and to at least ``MIN_PER_DEVICE`` flights
     per device, with copies of its last flight; the padding is dropped again, so any batch size
@@ -142,14 +151,15 @@ def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n
     total = -(-n // size) * size
     if total > n:
         params, ids = pad_flights(params, ids, total)
-    seed = jnp.asarray(master_seed, dtype=jnp.uint32)
+    stream = master_seed if isinstance(master_seed, Stream) else Stream(int(master_seed), NOISE)
+    root = jnp.asarray(stream.root_data())
     # The tree's structure is part of the key: trajectories with other numbers of steps, ramps or
     # sines are other programs under one SimConfig.
     key = (config, n_devices, size, jax.tree.structure(params))
     outs = []
     for a in range(0, total, size):
         part = jax.tree.map(lambda x, a=a: x[a : a + size], params)
-        args = (part, jnp.asarray(ids[a : a + size]), seed)
+        args = (part, jnp.asarray(ids[a : a + size]), root)
         if key not in _COMPILED:  # compiled ahead of time, so that the compile can be timed apart
             started = time.perf_counter()
             _COMPILED[key] = flight_kernel(config, n_devices).lower(*args).compile()

@@ -2,9 +2,9 @@
 
 Flights: the grid points times ``seeds``, for each controller; flight ``i`` of a controller is
 grid point ``i // seeds``, seed ``i % seeds``. The flight id does not depend on the controller, so
-every law flies the same noise and the same random draws. Noise key: ``fold_in(key(seed), i)``;
-random axis values: a draw from ``fold_in(fold_in(key(seed + 1), axis_index), i)``. Neither
-depends on the chunk size or the device count. Chunks of flights are compiled calls; each
+every law flies the same noise and the same random draws. Noise key: ``fold_in(root, i)`` under
+the sensor-noise root of ``seed``; random axis values: :func:`random_values`, from the random-axes
+root (:mod:`mfsmc_jax.streams`). Neither depends on the chunk size or the device count. Chunks of flights are compiled calls; each
 finished chunk is a file (:mod:`mfsmc_jax.engine.results`), so an interrupted sweep resumes.
 """
 
@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax import __version__
+from mfsmc_jax import __version__, streams
 from mfsmc_jax.analysis import linear
 from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.config import ConfigError
@@ -38,6 +38,7 @@ from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for call
 from mfsmc_jax.engine import results, timing
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids
 from mfsmc_jax.engine.parallel import compile_seconds, flight_key, run_batch
+from mfsmc_jax.flight.noise import threefry2x32
 from mfsmc_jax.flight.trajectory import reference
 from mfsmc_jax.params import Params, replace_path
 from mfsmc_jax.runtime import Interrupted, finished_value, run_interruptibly
@@ -50,21 +51,44 @@ def grid_points(sweep: Sweep) -> list[tuple[float, ...]]:
     return list(itertools.product(*(a.values for a in sweep.grid)))
 
 
+def axis_words(sweep: Sweep, path: str, flight_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two 32-bit words of each flight's draw of random axis ``path``: Threefry-2x32 of the
+    counter ``(0, 0)`` under the key ``fold_in(axis_root, flight_id)``
+    (:func:`mfsmc_jax.streams.axis_root` of the sweep's seed, its axes tag and the path)."""
+    k = jax.random.key_data(streams.axis_root(sweep.seed, path, sweep.axes_tag))
+    w1, w2 = _draw_words(k, jnp.asarray(flight_ids, dtype=jnp.uint32))
+    return np.asarray(w1, dtype=np.uint32), np.asarray(w2, dtype=np.uint32)
+
+
+@jax.jit
+def _draw_words(root, ids):
+    """Threefry-2x32 of the counter ``(0, 0)`` under ``fold_in(root, i)`` for each id ``i``."""
+    keys = jax.random.key_data(jax.vmap(lambda i: jax.random.fold_in(jax.random.wrap_key_data(root), i))(ids))
+    zero = jnp.zeros(ids.shape, jnp.uint32)
+    return threefry2x32(keys[:, 0], keys[:, 1], zero, zero)
+
+
 def random_values(sweep: Sweep, flight_ids: np.ndarray) -> dict[str, np.ndarray]:
-    """Draws of every random axis for the given flights (independent of chunking)."""
+    """Draws of every random axis for the given flights (float64; independent of chunking, of the
+    other axes and of JAX's flags).
+
+    From each flight's two words (:func:`axis_words`), :func:`mfsmc_jax.streams.unit_uniform`
+    makes ``u`` in ``(0, 1)`` from 52 bits; ``uniform = [lo, hi]``: ``lo + (hi - lo) u``;
+    ``normal = [mean, std]``: ``mean + std z`` with ``z = sqrt 2 erfinv(2 u - 1)`` (the noise's
+    inverse CDF, in float64); ``lognormal = [mu, sigma]``: ``exp(mu + sigma z)``. ``min`` and
+    ``max`` CLIP the draws (a draw beyond them takes the bound's value: no redraw, so the bound has
+    the probability mass of the tail beyond it). The flights fly the values rounded to float32.
+    """
     out = {}
-    base = jax.random.key(sweep.seed + 1)
-    ids = jnp.asarray(flight_ids, dtype=jnp.int32)
-    for j, ax in enumerate(sweep.random):
-        k_axis = jax.random.fold_in(base, j)
-        keys = jax.vmap(lambda i: jax.random.fold_in(k_axis, i))(ids)
+    for ax in sweep.random:
+        u = streams.unit_uniform(*axis_words(sweep, ax.path, flight_ids))
         a, b = ax.args
         if ax.dist == "uniform":
-            v = jax.vmap(lambda k: jax.random.uniform(k, (), minval=a, maxval=b))(keys)
+            v = a + (b - a) * u
         else:
-            z = jax.vmap(lambda k: jax.random.normal(k, ()))(keys)
-            v = a + b * z if ax.dist == "normal" else jnp.exp(a + b * z)
-        out[ax.path] = np.clip(np.asarray(v, dtype=np.float64), ax.lo, ax.hi)
+            z = streams.standard_normal(u)
+            v = a + b * z if ax.dist == "normal" else np.exp(a + b * z)
+        out[ax.path] = np.clip(v, ax.lo, ax.hi)
     return out
 
 
@@ -94,7 +118,7 @@ def flight_setup(sweep: Sweep, controller: str, flight_id: int):
     p = sweep.params
     for ax in sweep.axes:
         p = replace_path(p, ax.path, float(np.float32(row[ax.path].iloc[0])))
-    return p, sweep.config_for(controller), flight_key(sweep.seed, flight_id)
+    return p, sweep.config_for(controller), flight_key(sweep.seed, flight_id, sweep.noise_tag)
 
 
 def batched_params(sweep: Sweep, table: pd.DataFrame) -> Params:
@@ -146,7 +170,7 @@ def run_chunk(sweep: Sweep, controller: str, start: int, stop: int, chunk_size: 
     table = flight_table(sweep, ids)
     padded = pad_ids(ids, chunk_size) if len(ids) < chunk_size else ids
     ptable = flight_table(sweep, padded) if len(padded) != len(ids) else table
-    m = run_batch(batched_params(sweep, ptable), padded, sweep.seed, sweep.config_for(controller), n_devices)
+    m = run_batch(batched_params(sweep, ptable), padded, sweep.noise, sweep.config_for(controller), n_devices)
     rows = table.copy()
     rows.insert(0, "controller", controller)
     add_metrics(rows, m)

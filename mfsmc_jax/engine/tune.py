@@ -106,7 +106,7 @@ class FlightEvaluator:
             p = replace_path(p, path, np.repeat(gains[:, j], f).astype(np.float32))
         ids = np.tile(self.ids, pop)
         if self.engine is None:
-            m = run_batch(p, ids, self.tune.sweep.seed, self.config, self.n_devices)
+            m = run_batch(p, ids, self.tune.sweep.noise, self.config, self.n_devices)
         else:
             m = self._fly_on_cluster(p, ids)
         rows = pd.DataFrame({"candidate": np.repeat(np.arange(pop), f), "flight": ids})
@@ -126,7 +126,7 @@ class FlightEvaluator:
             (
                 jax.tree.map(lambda x, i=i: x[i * size : (i + 1) * size], params),
                 ids[i * size : (i + 1) * size],
-                self.tune.sweep.seed,
+                self.tune.sweep.noise,
                 self.config,
             )
             for i in range(parts)

@@ -24,8 +24,8 @@ def write_outputs(run: FalsifyRun, out: str | Path, versions: dict[str, str]) ->
         f"{w['cost']:.9g}, {w['status']}{' (' + w['cause'] + ')' if w['cause'] else ''}, "
         f"{run.flights_used} flights used{' (interrupted)' if r.interrupted else ''}.\n"
         f"Its noise key is that of sweep flight {w['flight_id']} of master seed {f.sweep.seed}: "
-        f"fold_in(key({f.sweep.seed}), {w['flight_id']}),\n"
-        f"not `mfsmc-jax simulate --seed N`'s key(N) (that flies these parameters on other noise).\n"
+        f"fold_in(fold_in(key({f.sweep.seed}), NOISE), {w['flight_id']}) (mfsmc_jax.streams),\n"
+        f"the key of `mfsmc-jax simulate worst.toml --seed {f.sweep.seed} --flight {w['flight_id']}`.\n"
         f'Re-fly it exactly: python -c "from mfsmc_jax.engine.falsify import refly; '
         f"print(refly('{folder}')['cost'])\""
     )
@@ -57,7 +57,7 @@ def write_outputs(run: FalsifyRun, out: str | Path, versions: dict[str, str]) ->
             "noise": {
                 "sweep_seed": f.sweep.seed,
                 "flight_id": w["flight_id"],
-                "key": f"fold_in(key({f.sweep.seed}), {w['flight_id']})",
+                "key": f"fold_in(fold_in(key({f.sweep.seed}), NOISE), {w['flight_id']})",
             },
         },
         "first_unstable": run.first_unstable,

@@ -131,7 +131,8 @@ def test_worst_toml_reflies_the_worst_flight_to_round_off(found):
     assert again["cost"] == pytest.approx(worst["cost"], rel=1e-6)
     assert worst["refly"]["abs_diff"] <= 1e-6 * abs(worst["cost"])
     header = (out / "worst.toml").read_text().splitlines()[0:5]
-    assert any("fold_in(key(0)" in line for line in header) and any("refly" in line for line in header)
+    flight = f"--seed 0 --flight {worst['flight_id']}"
+    assert any(flight in line for line in header) and any("refly" in line for line in header)
 
 
 # --------------------------------------------------------------------------------------------
@@ -199,6 +200,30 @@ def test_stop_at_unstable_and_the_random_baseline_count_the_same_flights(tmp_pat
         assert u is not None and r.result.stop == eng.STOP_UNSTABLE and u["params"]["delay.input"] > edge
         assert r.flights_used == r.result.generations * f.flights_per_generation
         assert u["flights"] > r.flights_used - f.flights_per_generation  # found in the last generation
+
+
+def test_the_random_baseline_is_uniform_in_the_normalised_box():
+    """Rule fixed beforehand: over 200 generations of 6 points, each normalised coordinate's
+    Kolmogorov-Smirnov distance to U(0, 1) is below the 0.1% critical value 1.949 / sqrt(n); the
+    points lie in the box; a generation is reproducible and differs from the next and under
+    another seed."""
+    from scipy import stats
+
+    from mfsmc_jax.analysis.search import Box
+
+    f = load()
+    box = Box.of(f.lo, f.hi)
+    assert list(box.log) == [False, True]  # delay: linear (lo = 0); inertia: log (lo > 0)
+    X = np.vstack([eng.random_points(f, g) for g in range(1, 201)])
+    assert X.shape == (1200, 2) and np.all((X >= f.lo) & (X <= f.hi))
+    U = box.to_unit(X)
+    for j in range(2):
+        assert stats.kstest(U[:, j], "uniform").statistic < 1.949 / np.sqrt(len(U))
+    # in natural units the inertia scale is NOT uniform: its median is the geometric mean
+    assert abs(np.median(X[:, 1]) - 1.0) < 0.1 and abs(np.median(X[:, 1]) - 1.25) > 0.1
+    np.testing.assert_array_equal(eng.random_points(f, 3), X[12:18])
+    other = fcfg.load_falsify(EXAMPLE, "pid", None, 1, [])
+    assert not np.any(eng.random_points(other, 1) == X[:6])
 
 
 def test_cli_ctrl_c_says_what_it_kept(tmp_path, monkeypatch, capsys, no_cpu_split):

@@ -12,16 +12,17 @@ the first unstable flight (tune's ``on_generation`` may return a stop reason).
 Flights to the first unstable flight count the flights in the order of the batch (candidate by
 candidate, flight by flight within a candidate), after all flights of the earlier generations:
 the number a one-flight-at-a-time falsifier would have flown, given this sample. The random
-baseline (:func:`run` with ``method="random"``: uniform draws in the box, natural units) uses the
-same batches, budget and counting.
+baseline (:func:`run` with ``method="random"``, :func:`random_search`) draws uniformly in the
+same normalised coordinates as CMA-ES (``Box.from_unit(u)``, ``u`` uniform in ``[0, 1]^n``:
+log-uniform where ``lo > 0``) and uses the same batches, budget and counting.
 
 **The worst flight and its exact re-flight.** The worst flight is the one with the highest cost
 of all flown (an unstable one when any was found: the penalty dominates). ``worst.toml`` is the
 base scenario with the sweep's axis values of that flight (if any) and the candidate's box values
 written in (rounded to float32, the values the batch flew, so exact in TOML). Its noise is that of
-a sweep flight: key ``fold_in(key(sweep.seed), flight_id)``
-(:func:`~mfsmc_jax.engine.parallel.flight_key`), NOT ``mfsmc-jax simulate --seed N``'s
-``key(N)``; the manifest's ``worst.noise`` records ``sweep_seed`` and ``flight_id``, and
+a sweep flight: key :func:`~mfsmc_jax.engine.parallel.flight_key` of ``sweep.seed`` and
+``flight_id``, the key of ``mfsmc-jax simulate worst.toml --seed SWEEP_SEED --flight FLIGHT_ID``;
+the manifest's ``worst.noise`` records ``sweep_seed`` and ``flight_id``, and
 :func:`refly` flies ``worst.toml`` with that key and rescores it: the same cost to float32
 round-off (the batched kernel against the one-flight kernel).
 :func:`mfsmc_jax.outputs.falsify.write_outputs` does it once and records the difference in the
@@ -41,6 +42,7 @@ import numpy as np
 import pandas as pd
 import tomli_w
 
+from mfsmc_jax import streams
 from mfsmc_jax.analysis.search import Box, SearchResult, minimise
 from mfsmc_jax.analysis.stability import Classify, classify_causes
 from mfsmc_jax.config import load_scenario, scenario_dict
@@ -50,6 +52,7 @@ from mfsmc_jax.engine.flights import fly as fly_one
 from mfsmc_jax.engine.parallel import flight_key
 from mfsmc_jax.engine.sweep import flight_setup
 from mfsmc_jax.engine.tune import FlightEvaluator, flight_costs
+from mfsmc_jax.flight.noise import threefry2x32
 from mfsmc_jax.params import replace_path
 from mfsmc_jax.runtime import Interrupted, finished_value
 
@@ -202,19 +205,33 @@ class FalsifyEvaluator:
         return pd.concat(self.rows, ignore_index=True) if self.rows else pd.DataFrame()
 
 
+def random_points(falsify: Falsify, generation: int) -> np.ndarray:
+    """The random baseline's ``(population, n)`` box points of ``generation`` (1, 2, ...):
+    ``Box.from_unit(u)``, ``u`` from :func:`mfsmc_jax.streams.unit_uniform` of the Threefry-2x32
+    words of the counter ``(candidate, coordinate)`` under the falsify-random root of
+    ``falsify.seed`` (:data:`mfsmc_jax.streams.FALSIFY_RANDOM`), candidates counted over all
+    generations: uniform in ``[lo, hi]`` where ``lo <= 0``, log-uniform where ``lo > 0``."""
+    pop, n = falsify.population, len(falsify.paths)
+    k1, k2 = streams.root_data(falsify.seed, streams.FALSIFY_RANDOM)
+    cand = np.arange((generation - 1) * pop, generation * pop, dtype=np.uint32)[:, None]
+    coord = np.arange(n, dtype=np.uint32)[None, :]
+    w1, w2 = threefry2x32(np.uint32(k1), np.uint32(k2), cand, coord)
+    return Box.of(falsify.lo, falsify.hi).from_unit(streams.unit_uniform(w1, w2))
+
+
 def random_search(
     evaluate: Callable[[np.ndarray], np.ndarray],
     falsify: Falsify,
     on_generation: Callable[[pd.DataFrame], str | None],
 ) -> SearchResult:
-    """The baseline: each generation ``population`` points uniform in the box (natural units)."""
-    rng = np.random.default_rng(falsify.seed)
+    """The baseline: each generation ``population`` points uniform in the box's normalised
+    coordinates (:func:`random_points`), the coordinates CMA-ES searches in."""
     lo, hi = np.asarray(falsify.lo), np.asarray(falsify.hi)
     best, best_cost, start_cost = (lo + hi) / 2, math.inf, math.nan
     rows: list[dict[str, Any]] = []
     stop, interrupted = "budget", False
     for g in range(1, falsify.generations + 1):
-        X = lo + (hi - lo) * rng.random((falsify.population, len(lo)))
+        X = random_points(falsify, g)
         try:
             costs = np.asarray(evaluate(X), dtype=np.float64)
         except KeyboardInterrupt as e:

@@ -322,6 +322,88 @@ def test_actuator_model_matches_applied_inputs():
     assert np.all(err[1:].max(axis=1) >= 30 * 64 * EPS32), err[1:] / EPS32
 
 
+def test_applied_inputs_clip_per_rotor():
+    """The actuator model's input is the plant's applied input: per rotor, after unmixing.
+
+    Reference by hand, in float64: rotor thrusts from the X pattern of ``flight/plant.py``'s
+    docstring solved with ``numpy.linalg.solve``, clipped to ``[0, t_max]``, mixed back. Commands
+    (made from chosen rotor thrusts): inside every limit (returned bit for bit), one rotor above
+    ``t_max``, one rotor below zero, and both at once. Per-channel clipping leaves all of the
+    saturating ones unchanged (each is inside every channel's range, checked), so it misses by
+    the amounts printed.
+    """
+    p = default_params()
+    q = p.plant
+    a, k, t_max = q.arm / math.sqrt(2.0), q.ct / q.cf, q.t_max
+    M = np.array([[1, 1, 1, 1], [a, -a, -a, a], [-a, -a, a, a], [k, -k, k, -k]], np.float64)
+    rotor_thrusts = (  # [N], t_max = 2.4 N, hover 1.05 N per rotor
+        (1.1, 1.0, 0.9, 1.05),  # no rotor clipped
+        (2.8, 1.0, 0.6, 1.4),  # rotor 1 above t_max
+        (-0.5, 1.0, 1.0, 1.2),  # rotor 1 below zero
+        (3.0, -0.3, 2.0, 1.0),  # rotor 1 above, rotor 2 below
+    )
+    commands = [tuple(float(v) for v in np.float32(M @ np.array(T))) for T in rotor_thrusts]
+    for i, c in enumerate(commands):
+        U = plant.Inputs(*(jnp.float32(v) for v in c))
+        got = np.array([float(v) for v in sliding.applied_inputs(U, p)])
+        T = np.linalg.solve(M, np.array(c, np.float64))
+        want = M @ np.clip(T, 0.0, t_max)
+        chan = np.array([float(v) for v in sliding.clip_inputs(U, p)])
+        scale = np.array([1.0, a, a, k]) * 4.0 * t_max
+        err = np.max(np.abs(got - want) / scale)
+        print(
+            f"command {i}: rotors {np.round(T, 3)}; per-channel clip misses by "
+            f"{np.max(np.abs(chan - want) / scale):.3g} of the channel ranges, per rotor {err:.1e}"
+        )
+        assert err <= 8 * EPS32, (i, got, want)
+        if np.all((T >= 0.0) & (T <= t_max)):
+            assert np.array_equal(got, np.asarray(c, np.float32)), "unclipped command must pass exactly"
+        else:
+            np.testing.assert_array_equal(chan, np.asarray(c, np.float32))  # inside channel limits
+            assert np.max(np.abs(chan - want) / scale) > 100 * err + 1e-3
+
+
+def test_actuator_model_matches_applied_inputs_under_saturation():
+    """The matched model of :func:`test_actuator_model_matches_applied_inputs`, now saturating.
+
+    Same closed loop (model = plant: tau 0.25 s, delay 3 ms, mass) but the rotor limit lowered to
+    1.1 x the hover thrust per rotor and an initial roll offset of 0.3 rad, so rotors clip on
+    247 of the 800 ticks (``n_sat > 0``, checked). ``act.now`` must still equal ``mix`` of the true
+    rotor thrusts to round-off at every tick: the same 64-ulp tolerance as the unsaturated test.
+    """
+    config = SimConfig(controller="mfsmc_state", feedback="true", duration=2.0)
+    p = default_params()
+    p = p._replace(
+        plant=p.plant._replace(t_max=1.1 * float(plant.hover_thrust(p.plant)) / 4.0),
+        model=p.model._replace(tau=p.actuator.tau, delay=p.delay.input, uncertainty=1e-3),
+        initial=p.initial._replace(phi=0.3),
+    )
+    key = jax.random.key(SEED)
+
+    def run(params):
+        tick = closed_loop.make_tick(params, key, config)
+
+        def body(c, k):
+            c, _ = tick(c, k)
+            s = c.plant
+            applied = plant.mix(Rotors(s.T1, s.T2, s.T3, s.T4), params.plant)
+            return c, (jnp.stack(c.ctrl.act.now), jnp.stack(applied))
+
+        c0 = closed_loop.initial_carry(params, config)
+        carry, out = jax.lax.scan(body, c0, jnp.arange(config.n_ticks))
+        return carry.acc.n_sat, carry.acc.diverged, out
+
+    n_sat, diverged, (model_u, true_u) = jax.jit(run)(p)
+    print(f"\nsaturated ticks: {int(n_sat)} of {config.n_ticks}")
+    assert int(n_sat) > 0 and not bool(diverged)
+    a = p.plant.arm / math.sqrt(2.0)
+    k = p.plant.ct / p.plant.cf
+    scale = np.array([1.0, a, a, k]) * float(plant.hover_thrust(p.plant))
+    err = np.max(np.abs(np.asarray(model_u) - np.asarray(true_u)), axis=0) / scale  # (ch,)
+    print("actuator model error / channel scale, in float32 ulps:", np.array2string(err / EPS32, precision=1))
+    assert np.all(err <= 64 * EPS32), err / EPS32
+
+
 # --------------------------------------------------------------------------------------------
 # Model-based SMC: reaching the boundary layer
 

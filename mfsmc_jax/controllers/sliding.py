@@ -17,8 +17,11 @@ desired trajectory (zero tracking error).
 
 Actuator model (paper 4.2): the model-free laws need the applied inputs, which cannot be
 measured. They estimate them per channel with the nominal delay ``model.delay`` and a first-order
-lag ``model.tau`` (0.3 s against the plant's 0.25 s), propagated exactly over each period; the
-command is clipped to the channel's range first, as the rotors will clip it.
+lag ``model.tau`` (0.3 s against the plant's 0.25 s), propagated exactly over each period. The
+command enters the model as the plant will apply it (:func:`applied_inputs`): unmixed to rotor
+thrusts, each clipped to ``[0, t_max]`` and mixed back, the plant's own X mixing and rotor limit
+(``params.plant``; the nominal model has no rotor limit of its own). Lag and delay are linear and
+the same on every rotor, so lagging the mixed clipped command per channel is lagging each rotor.
 """
 
 from __future__ import annotations
@@ -130,6 +133,16 @@ def hover_inputs(params: Params, like) -> Inputs:
     return Inputs(params.model.mass * params.model.g + zero, zero, zero, zero)
 
 
+def applied_inputs(U: Inputs, params: Params) -> Inputs:
+    """The inputs the plant applies for the command ``U``: ``mix(clip(unmix(U), 0, t_max))``.
+
+    Where no rotor is clipped this returns ``U`` itself (not ``mix(unmix(U))``, which differs from
+    ``U`` by round-off), so unsaturated flights and the linearisation at hover see the identity.
+    """
+    T, hit = plant.saturate(plant.unmix(U, params.plant), params.plant)
+    return Inputs(*(jnp.where(hit, v, u) for v, u in zip(plant.mix(T, params.plant), U)))
+
+
 def clip_inputs(u, params: Params) -> Inputs:
     return Inputs(*(jnp.clip(v, lo, hi) for v, (lo, hi) in zip(u, channel_bounds(params.plant))))
 
@@ -194,7 +207,10 @@ def make_sliding_law(name: str, group: str, channel_terms, uses_actuator_model: 
             phis.append(phi)
             phis_next.append(layer_step(phi, k_layer, g.lam, dt, g.phi_min))
         U = clip_inputs(u, params)
-        act = actuator_model_step(st.act, U, params.model, dt) if uses_actuator_model else st.act
+        if uses_actuator_model:
+            act = actuator_model_step(st.act, applied_inputs(U, params), params.model, dt)
+        else:
+            act = st.act
         diag = Diagnostics(tuple(c.S for c in chs), tuple(phis))
         return U, SlidingState(act, tuple(phis_next), jnp.ones((), bool), diag)
 

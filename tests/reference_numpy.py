@@ -614,8 +614,9 @@ def _growth(errors, alive, moving, T: float, mp, duration: float, grid: int) -> 
     closed loop's blocks: a window begins at a block's start), each window's standard deviation (two-pass) and RMS of
     the error over its ticks before divergence, a least-squares line (``numpy.polyfit``) through
     the log standard deviations of the windows that start in the fit span and whose reference is
-    constant, the last window (the flight's last alive one) counted when it holds half a window of
-    ticks. ``errors``:
+    constant and which the flight covers whole (alive on all its ticks, and the flight lasting to
+    the window's end); for tail_std, t_limit and tail_frac the last window (the flight's last alive
+    one) counts when it holds half a window of ticks. ``errors``:
     (ticks, 4, B); ``alive``: (ticks, B); ``moving``: (ticks, 4, B).
     """
     n_ticks, _, B = errors.shape
@@ -643,7 +644,13 @@ def _growth(errors, alive, moving, T: float, mp, duration: float, grid: int) -> 
                 e = errors[sel, i, b]
                 busy = bool(moving[win == j, i, b].any())
                 stats.append((j, e.std(), math.sqrt(float(np.mean(e * e))), busy))
-            fit = [(j, sd) for j, sd, _, busy in stats if j * W >= fit_start - 1e-6 and not busy]
+            # the fit takes whole windows only: every tick of the window alive, and the flight
+            # reaching the window's end (j + 1) W
+            whole = {j for j in range(win[-1] + 1) if alive[win == j, b].all()}
+            whole -= {j for j in whole if j == win[-1] and (j + 1) * W > duration + 0.5 * T}
+            fit = [
+                (j, sd) for j, sd, _, busy in stats if j * W >= fit_start - 1e-6 and not busy and j in whole
+            ]
             if len(fit) >= need:
                 tc = np.array([(j + 0.5) * W - fit_start for j, _ in fit])
                 y = np.log(np.array([sd for _, sd in fit]) + 1e-30)

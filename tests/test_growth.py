@@ -43,7 +43,7 @@ def _estimator(duration: float):
             return metrics.update(acc, sig, jnp.zeros((), bool), mp, duration), None
 
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
-        g, tail, t_lim, _ = metrics.growth_results(acc.growth, mp, DT, duration)
+        g, tail, t_lim, _ = metrics.growth_results(acc.growth, mp, DT, duration, acc.diverged)
         return g[0], tail[0], t_lim[0]
 
     return jax.jit(run)
@@ -85,6 +85,42 @@ def test_windows_with_a_moving_reference_are_left_out():
     assert math.isnan(short)
 
 
+@pytest.mark.parametrize("duration", [20.5, 20.75])
+def test_growth_at_durations_that_are_not_whole_windows(duration):
+    """The fit takes whole windows only, so a flight's partial last window does not bias it.
+
+    Tolerances fixed before measuring: the real mode ``0.3 + 0.01 e^{0.1 t}``, whose whole
+    windows give the slope exactly, within 1 % (with the partial window at its nominal centre it
+    read 0.061 at 20.5 s and 0.084 at 20.75 s); the 0.68 Hz mode within the 20 % of
+    :func:`test_growth_of_a_known_oscillating_mode_within_20_percent`; and the NumPy reference's
+    direct computation of the same definition to 1e-3.
+    """
+    g, _, _ = growth_of(0.1, freq=0.0, offset=0.3, duration=duration)
+    assert g == pytest.approx(0.1, rel=0.01)
+    for phase in (0.0, 1.3):
+        g, _, _ = growth_of(0.1, phase=phase, duration=duration)
+        assert g == pytest.approx(0.1, rel=0.2), phase
+        t = np.arange(int(round(duration / DT))) * DT
+        e = 0.01 * np.exp(0.1 * t) * np.cos(2 * np.pi * 0.68 * t + phase)
+        errors = np.repeat(e[:, None, None], 4, axis=1)
+        ref = _growth(
+            errors, np.ones((len(t), 1), bool), np.zeros_like(errors, bool), DT, MetricParams(), duration, 1
+        )
+        assert g == pytest.approx(ref["growth_z"][0], rel=1e-3), phase
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sigma", [-0.1, 0.1])
+def test_slow_mode_over_three_periods(sigma):
+    """A 0.1 Hz mode (the PID's own ringing) over a 30 s fit span (60 s flight, 3 periods):
+    within the 20 % of the 0.68 Hz test at four phases (measured: within 16 % for |sigma| 0.05
+    to 0.1; over one period, a 10 s span, sigma = +-0.05 read -+0.022, module docstring of
+    mfsmc_jax.flight.metrics)."""
+    for phase in (0.0, 0.8, 1.6, 2.4):
+        g, _, _ = growth_of(sigma, freq=0.1, phase=phase, duration=60.0)
+        assert g == pytest.approx(sigma, rel=0.2), phase
+
+
 def test_t_limit_of_a_drift():
     """A drift of 0.2 m/s in z sitting at 4 m: about (5 - 4.x) / 0.2 s to the 5 m limit."""
     _, _, t_lim = growth_of(0.0, freq=0.0, offset=0.0, amp=0.0)
@@ -113,7 +149,7 @@ def test_t_limit_of_a_drift():
             return metrics.update(acc, sig, jnp.zeros((), bool), mp, 20.0), None
 
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
-        return metrics.growth_results(acc.growth, mp, DT, 20.0)
+        return metrics.growth_results(acc.growth, mp, DT, 20.0, acc.diverged)
 
     _, _, t_limit, tail_frac = run()
     rms_last = 0.2 * 19.5  # RMS of the last window is about its midpoint value
@@ -304,7 +340,7 @@ def test_windows_opened_once_per_block_are_the_windows_opened_at_every_tick():
             return jax.lax.fori_loop(0, 8, lambda i, a: tick(a, j * 8 + i), acc), None
 
         acc, _ = jax.lax.scan(block, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n // 8))
-        return acc, metrics.growth_results(acc.growth, mp, DT, duration)
+        return acc, metrics.growth_results(acc.growth, mp, DT, duration, acc.diverged)
 
     every_tick, per_block = jax.jit(run, static_argnums=0)(False), jax.jit(run, static_argnums=0)(True)
     for a, b in zip(jax.tree.leaves(every_tick), jax.tree.leaves(per_block)):

@@ -38,8 +38,16 @@ least ``growth_min_windows`` of them (default 8, i.e. 8 s), because a mode whose
 against the fit cannot be told from growth (a decaying ringing fitted over less than about one
 period can read as a positive slope). With fewer the DOF has no growth estimate (NaN): the default
 10 s scenario, whose references move until 8.5 s, has none; stability maps fly hovers of 20-30 s.
-The final, possibly partial, window counts when it holds at least half a window of ticks (for a
-flight that diverged, the window it diverged in, with its ticks before divergence).
+The fit takes whole windows only: a window still open at the end (a flight whose duration is no
+multiple of W, or the window a flight diverged in) does not enter it, since a shorter window's
+spread and centre differ from a whole one's (a real mode ``0.3 + 0.01 e^{0.1 t}`` read 0.061 /s
+at 20.5 s and 0.084 at 20.75 s when the partial window entered with the nominal centre; whole
+windows: 0.100). Slow modes: at 0.1 Hz (the PID's own ringing) the fit is within 16 % of sigma
+(|sigma| = 0.05-0.1 /s, four phases) over a 30 s span (3 periods), within 36 % over 20 s, and
+can take the wrong sign over 10 s (one period: sigma = +-0.05 read -+0.022); a 20 s hover's fit
+cannot resolve such a mode. For the tail numbers below the final, possibly partial, window
+counts when it holds at least half a window of ticks (for a flight that diverged, the window it
+diverged in, with its ticks before divergence).
 ``tail_std_<dof>`` is that standard deviation in the last window (compared with the noise floor),
 and ``t_limit_<dof>`` [s] the time the error's level would take to reach its divergence limit at
 the trend of the RMS of the last two windows, ``(limit - rms_last) / ((rms_last - rms_prev) / W)``,
@@ -192,16 +200,17 @@ def init(u0: tuple) -> Accumulators:
     )
 
 
-def _close_window(g: GrowthAccumulators, close, mp: MetricParams, t_end: float):
+def _close_window(g: GrowthAccumulators, close, mp: MetricParams, t_end: float, whole: Any = True):
     """``g`` with its current window closed where ``close`` (a bool) holds: the window's log
-    spread enters the fit if the window starts in the fit span; the level trend moves on."""
+    spread enters the fit if the window is ``whole`` and starts in the fit span; the level trend
+    moves on."""
     W = mp.growth_window
     fit_start = t_end * (1.0 - mp.growth_span)
     n = jnp.maximum(g.win_n, 1.0)
     mean = tuple(s / n for s in g.win_s)  # of e - e0
     std = tuple(jnp.sqrt(jnp.maximum(sq / n - m * m, 0.0)) for sq, m in zip(g.win_sq, mean))
     rms = tuple(jnp.sqrt((e0 + m) ** 2 + d * d) for e0, m, d in zip(g.win_e0, mean, std))
-    use = close & (g.win * W >= fit_start - 1e-6)
+    use = close & whole & (g.win * W >= fit_start - 1e-6)
     w = tuple(use.astype(n.dtype) * (1.0 - b) for b in g.win_busy)  # quiet windows only
     tc = (g.win + 0.5) * W - fit_start
     y = tuple(jnp.log(d + 1e-30) for d in std)
@@ -327,11 +336,13 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
     )
 
 
-def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: float):
+def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: float, diverged):
     """``(growth, tail_std, t_limit, tail_frac)``, each a tuple over z, phi, theta, psi (module
-    docstring)."""
+    docstring). ``diverged``: the flight's flag (bool); the window still open at the end enters
+    the fit only when the flight did not diverge and reaches the window's end ``(j + 1) W``."""
     half = g.win_n * dt >= 0.5 * mp.growth_window
-    g = _close_window(g, half, mp, t_end)
+    whole = ~diverged & ((g.win + 1.0) * mp.growth_window <= t_end + 0.5 * dt)
+    g = _close_window(g, half, mp, t_end, whole)
     growth = []
     for n, st, stt, y, ty in zip(g.fit_n, g.fit_t, g.fit_tt, g.fit_y, g.fit_ty):
         den = n * stt - st**2
@@ -351,7 +362,7 @@ def finalize(acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end
     """The flight's metrics from its accumulators after the last tick (module docstring).
     ``dt``: the control period [s]; ``final_window``: the oscillation index's window [s] (at most
     the flight's duration); ``t_end``: the duration [s]."""
-    growth, tail, t_limit, tail_frac = growth_results(acc.growth, mp, dt, t_end)
+    growth, tail, t_limit, tail_frac = growth_results(acc.growth, mp, dt, t_end, acc.diverged)
     n = jnp.maximum(acc.n_eval, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
     counted = acc.n_eval > 0  # a flight that diverged at once has no window to average over

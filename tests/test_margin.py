@@ -140,6 +140,86 @@ def test_counts_and_argument_checks():
 
 
 # --------------------------------------------------------------------------------------------
+# The 95% interval of the critical value (synthetic per-seed critical values)
+
+
+def test_median_ci_ranks_are_the_binomial_order_statistics():
+    """Hand values: n = 8 -> the range (k = 1), 1 - 2/256; n = 20 -> k = 6,
+    1 - 2 (1 + 20 + 190 + 1140 + 4845 + 15504) / 2^20; n = 5 cannot reach 95% (1 - 2/32)."""
+    assert margin.median_ci_ranks(8) == (1, pytest.approx(1 - 2 / 256))
+    assert margin.median_ci_ranks(6) == (1, pytest.approx(1 - 2 / 64))
+    assert margin.median_ci_ranks(20) == (6, pytest.approx(1 - 2 * 21700 / 2**20))
+    assert margin.median_ci_ranks(5) is None and margin.median_ci_ranks(1) is None
+
+
+@pytest.mark.parametrize("increasing", [False, True])
+def test_interval_ends_are_the_order_statistics_of_the_seeds(increasing):
+    """Per-seed critical values known exactly: the interval's ends are c_(k) and c_(n+1-k)
+    (k = 6 of 20, k = 1 of 8), each within one tol outside; a row whose lowest seed switches
+    below A gets A; rows without a crossing and a 5-seed search get NaN."""
+    rng = np.random.default_rng(11)
+    lo, hi, tol = 0.0, 1.0, 1.0 / 128
+    for n, k in ((20, 6), (8, 1)):
+        c = rng.uniform(0.2, 0.8, (5, n))
+        c[1, 0] = -0.5  # one seed below A: with k = 1 of 8 the lower end is beyond the range
+        c[2] = 5.0 if not increasing else -5.0  # no crossing: stable throughout
+        evaluate, _ = _step_fractions(c, increasing)
+        main = margin.bisect(evaluate, len(c), lo, hi, tol)
+        low, high = margin.median_interval(evaluate, main, n, lo, hi, tol)
+        assert main.crossing[2] == "stable throughout" and np.isnan([low[2], high[2]]).all()
+        for p in (0, 1, 3, 4):
+            srt = np.sort(c[p])
+            want_lo, want_hi = srt[k - 1], srt[n - k]
+            assert low[p] <= main.critical[p] <= high[p]
+            if want_lo < lo:
+                assert low[p] == lo, (n, p)
+            else:
+                assert want_lo - tol <= low[p] <= want_lo, (n, p, low[p], want_lo)
+            assert want_hi <= high[p] <= want_hi + tol, (n, p, high[p], want_hi)
+        assert n != 8 or low[1] == lo
+    c = rng.uniform(0.2, 0.8, (3, 5))
+    evaluate, _ = _step_fractions(c, increasing)
+    main = margin.bisect(evaluate, 3, lo, hi, tol)
+    assert np.isnan(margin.median_interval(evaluate, main, 5, lo, hi, tol)).all()
+
+
+def test_interval_covers_the_true_median_in_about_95_percent():
+    """Per-seed critical values drawn from known distributions; the rule, fixed before the run:
+    over 300 repetitions (points of one search) the interval covers the true median in at least
+    90% (nominal 95.9% for 20 seeds, 99.2% for 8; 90% is 3-4 standard errors below). The long
+    run: benchmarks/margin_ci_coverage.py, whose stored result the next test reads."""
+    rng = np.random.default_rng(2024)
+    for n, draw, median, increasing in (
+        (20, lambda shape: rng.normal(0.3, 0.05, shape), 0.3, False),
+        (8, lambda shape: 0.2 * np.exp(rng.normal(0.0, 0.4, shape)), 0.2, True),
+    ):
+        c = draw((300, n))
+        evaluate, _ = _step_fractions(c, increasing)
+        main = margin.bisect(evaluate, len(c), 0.0, 1.0, 1.0 / 64)
+        low, high = margin.median_interval(evaluate, main, n, 0.0, 1.0, 1.0 / 64)
+        assert (main.crossing == "found").all()
+        covered = float(np.mean((low <= median) & (median <= high)))
+        print(f"n = {n}: coverage {covered:.3f}, mean width {np.mean(high - low):.3f}")
+        assert covered >= 0.90, (n, covered)
+        assert np.mean(high - low) < 0.5 * (np.max(c) - np.min(c))  # an interval, not the range
+
+
+def test_stored_coverage_benchmark_passes():
+    """benchmarks/margin_ci_coverage.json (4000 repetitions per case): every case's coverage at
+    least its nominal coverage minus 3 binomial standard errors, for the ranks the code uses now."""
+    stored = json.loads((ROOT / "benchmarks" / "margin_ci_coverage.json").read_text())
+    rows = stored["rows"]
+    assert {(r["seeds"], r["increasing"]) for r in rows} >= {
+        (n, d) for n in (6, 8, 12, 20, 32) for d in (False, True)
+    }
+    for r in rows:
+        k, nominal = margin.median_ci_ranks(r["seeds"])
+        assert (r["k"], r["nominal"]) == (k, pytest.approx(nominal)), r
+        floor = nominal - 3.0 * math.sqrt(nominal * (1.0 - nominal) / r["found"])
+        assert r["found"] >= 1000 and r["coverage"] >= floor, r
+
+
+# --------------------------------------------------------------------------------------------
 # The shipped config (validation only)
 
 
@@ -209,6 +289,39 @@ def test_flights_used_and_common_random_numbers(real):
     assert fl.groupby("step")[AXIS].nunique().max() <= 2  # step 0: A and B
     assert {"status", "cause", "rms_phi", "osc_phi", "diverged"} <= set(fl.columns)
     assert result.padding == 0 and result.kernel_calls == 2 + steps
+
+
+@pytest.mark.slow
+def test_real_search_with_an_interval_from_each_seeds_own_flights(tmp_path):
+    """Six seeds (k = 1: the interval spans the seeds' own critical values). Each seed's own
+    switch is bracketed by the values flown (stable at one, not at the next, read from the
+    flights table): the interval must hold every seed's bracket's inner edge and lie within one
+    tol outside the outermost ones; no (point, value) is flown twice, and ``flights`` counts them."""
+    path = tmp_path / "six.toml"
+    path.write_text(REAL.replace("seeds = 2", "seeds = 6"))
+    search = margin.load(path, AXIS, LO, HI, TOL)
+    result = margin.run(search)
+    row = result.table.iloc[0]
+    assert row["crossing"] == "found"
+    fl = result.flights
+    assert not fl.duplicated(["point", AXIS, "seed"]).any()
+    assert row["flights"] == len(fl) == result.flights_used
+    assert set(fl["search"]) <= {"critical", "ci_few", "ci_many"} and (fl["search"] == "critical").any()
+    first_unstable, last_stable = [], []
+    for _, seed in fl.groupby("seed"):
+        stable = seed[seed["status"] == "stable"][AXIS]
+        other = seed[seed["status"] != "stable"][AXIS]
+        assert stable.max() < other.min()  # one switch per seed, stable below it (this axis)
+        last_stable.append(stable.max())
+        first_unstable.append(other.min())
+    assert row["critical_ci_low"] <= min(first_unstable) and row["critical_ci_high"] >= max(last_stable)
+    assert (
+        row["critical_ci_low"] >= min(last_stable) - TOL
+        and row["critical_ci_high"] <= max(first_unstable) + TOL
+    )
+    assert row["critical_ci_low"] <= row["critical"] <= row["critical_ci_high"]
+    assert "95% CI [" in margin.summary(result)
+    assert margin.manifest(result)["critical_ci"]["ranks"] == [1, 6]
 
 
 def test_no_crossing_row_on_the_same_flights(real_config):
@@ -415,6 +528,17 @@ def test_margin_figure_lines_bars_and_unread_axes(tmp_path):
     assert ax.get_ylim()[0] < 0.0 < 0.4 < ax.get_ylim()[1]
     fig.figure.savefig(tmp_path / "m.png")
     assert (tmp_path / "m.png").stat().st_size > 0
+    # The bars: the 95% interval where a row has one, the bracket where it has none.
+    from mfsmc_jax.plotting.margin import error_bar
+
+    with_ci = table.assign(
+        critical_ci_low=[0.3, 0.15, np.nan, np.nan], critical_ci_high=[0.4, 0.3, np.nan, np.nan]
+    )
+    low, high = error_bar(with_ci)
+    np.testing.assert_array_equal(low, [0.3, 0.15, np.nan, table["critical_lo"].iloc[3]])
+    np.testing.assert_array_equal(high, [0.4, 0.3, np.nan, table["critical_hi"].iloc[3]])
+    fig_ci = margin_figure(with_ci, "delay.input", lo=0.0, hi=0.4)
+    assert fig_ci.x == "mfsmc.lam"  # the interval columns are results, not grid axes
     # No other axes: one point per law.
     solo = table.drop(columns=["mfsmc.lam"]).iloc[[0, 1]]
     fig2 = margin_figure(solo, "delay.input", lo=0.0, hi=0.4)

@@ -19,6 +19,29 @@ of ``PATH`` at which the fraction of the point's seeds that fly ``stable``
 The crossing may go either way (stable below and unstable above it, as for a delay, or the
 reverse); ``stable_lo`` and ``stable_hi`` (the stable fractions at the bracket's ends) say which.
 
+**Confidence interval** ``[critical_ci_low, critical_ci_high]`` (95%). ``critical`` is the
+crossing for one set of seeds, and the bracket is its resolution, not its accuracy. Each seed
+has its own critical value ``c_i`` (where that seed switches between stable and not; one switch
+per seed assumed, as above), and "more than half of the seeds stable" switches at the median of
+the ``c_i``: ``critical`` estimates the median ``m`` of the per-seed critical values over the
+population of seeds (noise, random axes). The interval is the distribution-free one for a
+median: with ``n`` seeds, ``[c_(k), c_(n+1-k)]`` (order statistics) covers ``m`` with probability
+``1 - 2 P(Binomial(n, 1/2) <= k - 1)`` whatever the distribution of ``c_i``, and ``k`` is the
+largest rank that keeps this at least 95% (:func:`median_ci_ranks`: n = 6-8 gives the range of the
+seeds, k = 1, 96.9-99.2%; n = 20 gives k = 6, 95.9%). Fewer than 6 seeds cannot reach 95%: the
+columns are NaN. The order statistic ``c_(k)`` is where the number of stable seeds passes
+``k - 1/2`` (or ``n - k + 1/2``), so each end is found by the same bisection with that threshold
+in place of one half, on the same flights (:func:`median_interval`); each end is reported at the
+outer edge of its final bracket, so the interval also contains the bisection's resolution. An end
+whose seeds do not switch inside ``[A, B]`` is reported as ``A`` or ``B`` (the interval reaches
+at least that far). Cost: a value already flown for a point is not flown again (the ends ``A``,
+``B`` and the first midpoint are shared), so the interval adds at most ``2 (steps - 1) x seeds``
+flights per point with a crossing: for the default 6 steps at most 18 values per point against
+the critical value's 8, 2.25 x (the
+benchmark ``benchmarks/margin_ci_coverage.py`` measures the coverage and stores it in
+``benchmarks/margin_ci_coverage.json``). In ``flights.parquet`` the column ``search`` says which
+bisection flew a flight first (``critical``, ``ci_few``, ``ci_many``: :func:`median_interval`).
+
 **One crossing assumed.** Bisection looks only at the ends of the bracket and at midpoints. If
 the stable side changes more than once in ``[A, B]`` (a stability island, a pocket of marginal
 flights), an even number of changes looks like none ("stable throughout" or "unstable
@@ -71,6 +94,7 @@ class), ``manifest.json`` (:func:`manifest`) and ``margins.png``.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -99,7 +123,18 @@ from mfsmc_jax.params import replace_path
 CROSSINGS = ("found", "stable throughout", "unstable throughout")
 THRESHOLD = STABLE_SIDE  # the stable side: a fraction of stable seeds above this
 
-MARGIN_COLUMNS = ("critical", "critical_lo", "critical_hi", "crossing", "stable_lo", "stable_hi", "flights")
+MARGIN_COLUMNS = (
+    "critical",
+    "critical_lo",
+    "critical_hi",
+    "critical_ci_low",
+    "critical_ci_high",
+    "crossing",
+    "stable_lo",
+    "stable_hi",
+    "flights",
+)
+CI_LEVEL = 0.95  # of [critical_ci_low, critical_ci_high]
 LINEAR_COLUMNS = ("lin_critical", "lin_crossing")
 
 
@@ -195,6 +230,73 @@ def bisect(
     return Bisection(a, b, f_lo, f_hi, crossing, evaluations, steps)
 
 
+def median_ci_ranks(n: int, level: float = CI_LEVEL) -> tuple[int, float] | None:
+    """``(k, coverage)`` of the distribution-free interval ``[x_(k), x_(n+1-k)]`` for the median
+    of ``n`` independent continuous values: ``coverage = 1 - 2 P(Binomial(n, 1/2) <= k - 1)``,
+    the largest ``k`` (at most ``n // 2``) whose coverage is at least ``level``; None when even
+    ``k = 1`` (the sample's range, ``1 - 2^(1-n)``) falls short (``n < 6`` at 95%)."""
+    best, cdf = None, 0.0
+    for k in range(1, n // 2 + 1):
+        cdf += math.comb(n, k - 1) / 2.0**n  # P(B <= k - 1)
+        if 1.0 - 2.0 * cdf < level:
+            break
+        best = (k, 1.0 - 2.0 * cdf)
+    return best
+
+
+def median_interval(
+    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    main: Bisection,
+    n_seeds: int,
+    lo: float,
+    hi: float,
+    tol: float,
+    *,
+    level: float = CI_LEVEL,
+    on_phase: Callable[[str], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(ci_low, ci_high)``: the ``level`` interval of the median per-seed critical value of
+    each point where ``main`` (the :func:`bisect` of the same ``evaluate``) found a crossing
+    (module docstring); NaN elsewhere and where ``n_seeds`` is too few (:func:`median_ci_ranks`).
+
+    Two more bisections of the same points on ``[lo, hi]`` to ``tol``, with thresholds
+    ``(k - 1/2) / n`` and ``(n - k + 1/2) / n`` of the stable fraction in place of one half: with
+    ``N(x)`` stable seeds, ``N`` passes ``k - 1/2`` at one order statistic ``c_(k)`` or
+    ``c_(n+1-k)`` and ``n - k + 1/2`` at the other, whichever way the crossing goes.
+    ``on_phase(name)`` is called before each: ``"ci_few"`` (threshold ``(k - 1/2) / n``) and
+    ``"ci_many"`` (``(n - k + 1/2) / n``).
+    """
+    n_points = len(main.crossing)
+    low, high = np.full(n_points, np.nan), np.full(n_points, np.nan)
+    ranks = median_ci_ranks(n_seeds, level)
+    found = np.flatnonzero(main.crossing == "found")
+    if ranks is None or not len(found):
+        return low, high
+    k = ranks[0]
+    thresholds = {"ci_few": (k - 0.5) / n_seeds, "ci_many": (n_seeds - k + 0.5) / n_seeds}
+    res = {}
+    for name, t in thresholds.items():
+        if on_phase:
+            on_phase(name)
+        res[name] = bisect(
+            lambda p, v: evaluate(found[np.asarray(p, dtype=np.int64)], v),
+            len(found),
+            lo,
+            hi,
+            tol,
+            threshold=t,
+        )
+    # stable at lo (as for a delay): N(x) falls, so it passes n - k + 1/2 at c_(k) (the lower
+    # end) and k - 1/2 at c_(n+1-k); the other way round where the crossing rises
+    stable_at_lo = on_stable_side(main.f_lo[found])
+    few, many = res["ci_few"], res["ci_many"]
+    for out, pick, edge, beyond in ((low, (many, few), "lo", lo), (high, (few, many), "hi", hi)):
+        inside = np.where(stable_at_lo, pick[0].crossing == "found", pick[1].crossing == "found")
+        value = np.where(stable_at_lo, getattr(pick[0], edge), getattr(pick[1], edge))
+        out[found] = np.where(inside, value, beyond)
+    return low, high
+
+
 # --------------------------------------------------------------------------------------------
 # Flights
 
@@ -240,7 +342,13 @@ def _padded_params(plan: LawPlan, axis: str, table: pd.DataFrame, size: int):
 
 
 class Runner:
-    """Evaluates stable fractions of one law's points, one padded kernel call per chunk."""
+    """Evaluates stable fractions of one law's points, one padded kernel call per chunk.
+
+    A (point, value) pair already flown is answered from its first flights (the same flights:
+    common random numbers), so the interval's bisections fly only values the others did not;
+    ``phase`` (``"critical"``, ``"ci_few"``, ``"ci_many"``) goes into the flights' ``search``
+    column and ``per_point`` counts each point's flights.
+    """
 
     def __init__(
         self,
@@ -259,6 +367,9 @@ class Runner:
         self.calls = 0
         self.step = 0
         self.tables: list[pd.DataFrame] = []
+        self.phase = "critical"
+        self.known: dict[tuple[int, float], float] = {}  # (point, value) -> stable fraction
+        self.per_point = np.zeros(plan.n_points, dtype=np.int64)
 
     def metrics(self, table: pd.DataFrame) -> pd.DataFrame:
         """``table`` with the metric columns and ``status`` of its flights, in padded batches of
@@ -287,25 +398,33 @@ class Runner:
 
     def __call__(self, points: np.ndarray, values: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()
-        table = flight_rows(self.plan, self.search.axis, points, values)
-        rows = self.metrics(table)
-        rows.insert(0, "controller", self.plan.law)
-        rows.insert(1, "step", self.step)
-        rows.insert(2, "point", np.repeat(np.asarray(points, dtype=np.int64), self.plan.sweep.seeds))
-        self.tables.append(rows)
-        self.flights += len(rows)
-        # one group per (point, value) asked for: a point may be asked at two values at once
-        asked = pd.DataFrame(
-            {"status": rows["status"], "asked": np.repeat(np.arange(len(points)), self.plan.sweep.seeds)}
-        )
-        fractions = stability.stable_fractions(asked, "asked").to_numpy(dtype=np.float64)
-        if self.log:
-            self.log(
-                f"{self.plan.law}: step {self.step}, {len(rows)} flights at "
-                f"{len(points)} value(s) in {time.perf_counter() - t0:.1f} s"
+        pairs = [(int(p), float(v)) for p, v in zip(np.asarray(points), np.asarray(values, dtype=np.float64))]
+        new = list(dict.fromkeys(q for q in pairs if q not in self.known))
+        if new:
+            points = np.array([p for p, _ in new], dtype=np.int64)
+            values = np.array([v for _, v in new], dtype=np.float64)
+            table = flight_rows(self.plan, self.search.axis, points, values)
+            rows = self.metrics(table)
+            rows.insert(0, "controller", self.plan.law)
+            rows.insert(1, "step", self.step)
+            rows.insert(2, "point", np.repeat(points, self.plan.sweep.seeds))
+            rows.insert(3, "search", self.phase)
+            self.tables.append(rows)
+            self.flights += len(rows)
+            np.add.at(self.per_point, points, self.plan.sweep.seeds)
+            # one group per (point, value) flown: a point may be asked at two values at once
+            asked = pd.DataFrame(
+                {"status": rows["status"], "asked": np.repeat(np.arange(len(new)), self.plan.sweep.seeds)}
             )
+            fractions = stability.stable_fractions(asked, "asked").to_numpy(dtype=np.float64)
+            self.known.update(zip(new, fractions.tolist()))
+            if self.log:
+                self.log(
+                    f"{self.plan.law}: step {self.step} ({self.phase}), {len(rows)} flights at "
+                    f"{len(new)} value(s) in {time.perf_counter() - t0:.1f} s"
+                )
         self.step += 1
-        return fractions
+        return np.array([self.known[q] for q in pairs], dtype=np.float64)
 
 
 class LinearRunner:
@@ -418,6 +537,15 @@ def run(
     for plan in search.plans:
         runner = Runner(search, plan, n_devices, log, engine)
         res = bisect(runner, plan.n_points, search.lo, search.hi, search.tol)
+        ci_low, ci_high = median_interval(
+            runner,
+            res,
+            plan.sweep.seeds,
+            search.lo,
+            search.hi,
+            search.tol,
+            on_phase=lambda name, r=runner: setattr(r, "phase", name),
+        )
         by_law[plan.law] = runner.flights
         padding += runner.padding
         calls += runner.calls
@@ -430,9 +558,10 @@ def run(
         )
         part["critical"] = res.critical
         part["critical_lo"], part["critical_hi"] = res.lo, res.hi
+        part["critical_ci_low"], part["critical_ci_high"] = ci_low, ci_high
         part["crossing"] = res.crossing.astype(str)
         part["stable_lo"], part["stable_hi"] = res.f_lo, res.f_hi
-        part["flights"] = res.evaluations * plan.sweep.seeds
+        part["flights"] = runner.per_point
         if search.linear:
             t_lin = time.perf_counter()
             step_log = (
@@ -483,6 +612,8 @@ def summary(result: MarginResult) -> str:
                     f"{_fmt(r['critical'])} [{_fmt(r['critical_lo'])}, {_fmt(r['critical_hi'])}]"
                     f"  (stable {r['stable_lo']:.0%} -> {r['stable_hi']:.0%})"
                 )
+                if math.isfinite(r["critical_ci_low"]):
+                    text += f", 95% CI [{_fmt(r['critical_ci_low'])}, {_fmt(r['critical_ci_high'])}]"
             else:
                 text = f"none in [{_fmt(s.lo)}, {_fmt(s.hi)}] ({r['crossing']})"
             if s.linear:
@@ -495,11 +626,29 @@ def summary(result: MarginResult) -> str:
             if i == 0 and plan.unread:
                 text += f"  (does not read {', '.join(plan.unread)})"
             lines.append(head + text)
+    ranks = median_ci_ranks(s.seeds)
+    lines.append(
+        f"95% CI: the median per-seed critical value, order statistics {ranks[0]} and "
+        f"{s.seeds + 1 - ranks[0]} of {s.seeds} seeds (coverage {ranks[1]:.1%})"
+        if ranks
+        else f"95% CI: none (needs at least 6 seeds, the search has {s.seeds})"
+    )
     lines.append(
         f"flights used: {result.flights_used} (a dense grid of the same resolution "
         f"would need {s.dense_flights})"
     )
     return "\n".join(lines)
+
+
+def _ci_manifest(seeds: int) -> dict[str, Any]:
+    ranks = median_ci_ranks(seeds)
+    return {
+        "level": CI_LEVEL,
+        "method": "distribution-free interval of the median per-seed critical value: order "
+        "statistics k and n+1-k of the seeds' critical values, each found by bisection",
+        "ranks": [ranks[0], seeds + 1 - ranks[0]] if ranks else None,
+        "coverage": ranks[1] if ranks else None,
+    }
 
 
 def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) -> dict[str, Any]:
@@ -515,6 +664,7 @@ def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) ->
         "tol": s.tol,
         "bisection_steps": s.steps,
         "stable_side": f"more than {THRESHOLD:.0%} of a point's seeds classed stable",
+        "critical_ci": _ci_manifest(s.seeds),
         "controllers": list(s.controllers),
         "other_axes": list(s.other_axes),
         "unread_axes": {p.law: list(p.unread) for p in s.plans if p.unread},
@@ -537,4 +687,13 @@ def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) ->
     }
 
 
-__all__ = ["Bisection", "MarginResult", "bisect", "manifest", "run", "summary"]
+__all__ = [
+    "Bisection",
+    "MarginResult",
+    "bisect",
+    "manifest",
+    "median_ci_ranks",
+    "median_interval",
+    "run",
+    "summary",
+]

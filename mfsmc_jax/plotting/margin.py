@@ -2,13 +2,15 @@
 
 :func:`margin_figure` draws, as the figures of :mod:`mfsmc_jax.plotting` do (object API, Agg canvas,
 no pyplot), the critical value against one of the other grid axes, one line per law, with error
-bars spanning the final bisection bracket ``[critical_lo, critical_hi]``; the linear prediction
+bars spanning its 95% confidence interval ``[critical_ci_low, critical_ci_high]`` (the final
+bisection bracket ``[critical_lo, critical_hi]`` where the table has no interval: fewer than 6
+seeds, or a table written before the interval existed); the linear prediction
 ``lin_critical`` (when the table has it) as a dashed line of the same colour. Points without a
 crossing in ``[lo, hi]`` are drawn as open markers on the edge of the range: a triangle up at
 ``hi`` for "stable throughout", a triangle down at ``lo`` for "unstable throughout" (for an
 axis that destabilises as it grows, as a delay does, the margin is then beyond ``hi`` or below
 ``lo``). A law that does not read the x axis (NaN in its column: PID and ``mfsmc.lam``) is a
-horizontal line with its bracket as a band. When a table has more than one other axis, each
+horizontal line with its interval as a band. When a table has more than one other axis, each
 combination of the remaining axes gets a panel; with none, each law is one point with its bar.
 
 It returns a :class:`MarginPlot`: the figure, the table it drew and its x axis.
@@ -34,6 +36,8 @@ RESULT_COLUMNS = (
     "critical",
     "critical_lo",
     "critical_hi",
+    "critical_ci_low",
+    "critical_ci_high",
     "crossing",
     "stable_lo",
     "stable_hi",
@@ -77,10 +81,22 @@ def _x_axis(table: pd.DataFrame, axes: Sequence[str], x: str | None) -> str | No
     return max(axes, key=lambda a: table[a].nunique())
 
 
+def error_bar(part: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` of each row's bar: the 95% interval where the row has one, else the
+    bisection bracket (module docstring)."""
+    lo, hi = part["critical_lo"].to_numpy(float), part["critical_hi"].to_numpy(float)
+    if "critical_ci_low" in part:
+        ci_lo, ci_hi = part["critical_ci_low"].to_numpy(float), part["critical_ci_high"].to_numpy(float)
+        has = np.isfinite(ci_lo) & np.isfinite(ci_hi)
+        lo, hi = np.where(has, ci_lo, lo), np.where(has, ci_hi, hi)
+    return lo, hi
+
+
 def _draw_found(ax, xs, part: pd.DataFrame, colour: str, marker: str = "o") -> None:
     found = cast(pd.Series, part["crossing"] == "found")
     y = part["critical"].to_numpy(float)
-    err = np.vstack([y - part["critical_lo"].to_numpy(float), part["critical_hi"].to_numpy(float) - y])
+    low, high = error_bar(part)
+    err = np.vstack([y - low, high - y])
     if found.any():
         ax.errorbar(
             np.asarray(xs)[found],
@@ -174,7 +190,8 @@ def margin_figure(
                 if r["crossing"] == "found":
                     ax.axhline(r["critical"], color=c, lw=1.6, ls="-.")
                     handles.setdefault(name, Line2D([], [], color=c, lw=1.6, ls="-.", label=name))
-                    ax.axhspan(r["critical_lo"], r["critical_hi"], color=c, alpha=0.15, lw=0)
+                    band = error_bar(part.iloc[:1])
+                    ax.axhspan(band[0][0], band[1][0], color=c, alpha=0.15, lw=0)
                 else:
                     edge = hi if r["crossing"] == "stable throughout" else lo
                     if edge is not None:

@@ -1,9 +1,14 @@
 """Batches of flights on all local devices: CPU cores as JAX devices, or GPUs when present.
 
 A batch is a ``Params`` tree whose leaves have a leading flight axis plus an int32 array of
-flight ids; flight i's noise key is ``fold_in(key(master_seed), flight_id[i])``, so results
-depend on neither the batch layout nor the device count. :func:`flight_kernel` compiles one
-kernel per (config, batch size, device count) and shards the flight axis over a 1-D mesh.
+flight ids; flight i's noise key is ``fold_in(key(master_seed), flight_id[i])``. Every device
+runs the same one-device program on its share of the batch (:func:`device_kernels`: one jitted
+function, compiled once per device, not one program sharded over a mesh): XLA's programs
+sharded over several devices (``jit`` over a mesh, ``shard_map``, ``pmap``) round float32
+differently from the one-device program (35 of the metric columns of 8 flights of 5 s
+``mfsmc_state``), so a flight's metrics would depend on the device count. With one program per
+device they depend on neither the batch layout nor the device count nor the process (a Dask
+worker with one device), bit for bit.
 
 The number of CPU devices must be chosen before JAX starts its backend:
 :func:`use_cpu_devices` does that (the CLI calls it first thing).
@@ -17,9 +22,7 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mfsmc_jax.engine.batches import pad_flights
 from mfsmc_jax.flight.closed_loop import initial_carry, simulate
@@ -58,22 +61,29 @@ def _run_flights(params: Params, flight_ids, master_seed, config: SimConfig):
 
 
 @functools.cache
-def flight_kernel(config: SimConfig, n_devices: int):
-    """A jitted ``kernel(params, flight_ids, master_seed) -> FlightMetrics`` over ``n_devices``.
+def flight_kernel(config: SimConfig):
+    """The jitted one-device ``kernel(params, flight_ids, master_seed) -> FlightMetrics``: a
+    vmap of :func:`~mfsmc_jax.flight.closed_loop.simulate` over the batch; it compiles for the
+    device its arguments are committed to."""
+    return jax.jit(functools.partial(_run_flights, config=config))
 
-    The batch size must be a multiple of ``n_devices``. Compiles once per batch size.
-    """
-    devices = np.array(jax.local_devices()[:n_devices])
+
+def device_kernels(config: SimConfig, n_devices: int, args) -> list:
+    """``kernel`` (:func:`flight_kernel`) compiled ahead of time for each of the first
+    ``n_devices`` local devices, for one device's share ``args = (params, flight_ids, seed)``
+    (shapes and dtypes only are read). One program per device: on CPU an executable is bound to
+    the device it was compiled for, so ``n`` devices cost ``n`` compiles (or loads from the
+    persistent cache), one after the other (XLA's compile already uses every core)."""
+    devices = jax.local_devices()[:n_devices]
     if len(devices) < n_devices:
         raise ValueError(f"asked for {n_devices} devices, JAX has {len(jax.local_devices())}")
-    mesh = Mesh(devices, ("flights",))
-    split = NamedSharding(mesh, PartitionSpec("flights"))
-    whole = NamedSharding(mesh, PartitionSpec())
-    return jax.jit(
-        functools.partial(_run_flights, config=config),
-        in_shardings=(split, split, whole),
-        out_shardings=split,
-    )
+    kernel = flight_kernel(config)
+    out = []
+    for d in devices:
+        sharding = jax.sharding.SingleDeviceSharding(d)
+        spec = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=sharding), args)
+        out.append(kernel.lower(*spec).compile())
+    return out
 
 
 def cache_bytes() -> int:
@@ -122,14 +132,16 @@ def sub_batch(params: Params, config: SimConfig) -> int:
 
 
 def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n_devices: int = 1):
-    """Metrics (NumPy arrays, one entry per flight) of a batch, sharded over ``n_devices``.
+    """Metrics (NumPy arrays, one entry per flight) of a batch, split over ``n_devices``.
 
     The batch is padded to a multiple of ``n_devices``, and to at least ``MIN_PER_DEVICE`` flights
     per device, with copies of its last flight; the padding is dropped again, so any batch size
-    works. A batch larger than :func:`sub_batch` flights per device runs as several calls of one
-    kernel of that size (the last one padded): the flights' state then stays in the cache, where
-    one wide call would stream it through memory every tick. A flight's metrics do not depend on
-    the batch it is in, so neither do the results.
+    works. Each device runs its contiguous share of every kernel call with its own compiled copy
+    of one one-device program (:func:`device_kernels`). A batch larger than :func:`sub_batch`
+    flights per device runs as several calls of a kernel of that size (the last one padded): the
+    flights' state then stays in the cache, where one wide call would stream it through memory
+    every tick. A flight's metrics do not depend on the batch it is in, nor on the device count,
+    so neither do the results (bit for bit).
     """
     ids = np.asarray(flight_ids, dtype=np.int32)
     n = ids.shape[0]
@@ -142,19 +154,23 @@ def run_batch(params: Params, flight_ids, master_seed: int, config: SimConfig, n
     total = -(-n // size) * size
     if total > n:
         params, ids = pad_flights(params, ids, total)
-    seed = jnp.asarray(master_seed, dtype=jnp.uint32)
+    params = jax.tree.map(np.asarray, params)
+    seed = np.asarray(master_seed, dtype=np.uint32)
+    share = size // n_devices
+    devices = jax.local_devices()[:n_devices]
     # The tree's structure is part of the key: trajectories with other numbers of steps, ramps or
     # sines are other programs under one SimConfig.
     key = (config, n_devices, size, jax.tree.structure(params))
     outs = []
-    for a in range(0, total, size):
-        part = jax.tree.map(lambda x, a=a: x[a : a + size], params)
-        args = (part, jnp.asarray(ids[a : a + size]), seed)
+    for a in range(0, total, share):  # one device's share of one kernel call after another
+        part = jax.tree.map(lambda x, a=a: x[a : a + share], params)
+        args = (part, ids[a : a + share], seed)
         if key not in _COMPILED:  # compiled ahead of time, so that the compile can be timed apart
             started = time.perf_counter()
-            _COMPILED[key] = flight_kernel(config, n_devices).lower(*args).compile()
+            _COMPILED[key] = device_kernels(config, n_devices, args)
             COMPILE_SECONDS[key] = time.perf_counter() - started
-        outs.append(_COMPILED[key](*args))  # dispatched asynchronously: the calls queue up
+        d = (a // share) % n_devices
+        outs.append(_COMPILED[key][d](*jax.device_put(args, devices[d])))  # asynchronous: calls queue up
     out = outs[0] if len(outs) == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *outs)
     return jax.tree.map(lambda x: np.asarray(x)[:n], out)
 

@@ -18,9 +18,11 @@ from mfsmc_jax.engine.results import load_manifest, load_results
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# 5 s flights: long enough for a last-bit difference between two runs to grow into the metrics
+# (the table-equality tests compare exactly).
 SMALL = """
 [scenario]
-duration = 0.5
+duration = 5.0
 [sweep]
 controllers = ["pid", "mfsmc_state"]
 seeds = 3
@@ -79,7 +81,7 @@ def test_table_shape_and_columns(small, reference_run):
 def test_same_table_for_other_chunk_size(small, reference_run, tmp_path):
     sw, _ = small
     other = sweep.run_sweep(sw, tmp_path / "c5", chunk_size=5, progress=False)
-    pd.testing.assert_frame_equal(reference_run, other)
+    pd.testing.assert_frame_equal(reference_run, other, check_exact=True)
 
 
 def test_same_table_when_a_batch_runs_as_several_kernel_calls(small, reference_run, tmp_path, monkeypatch):
@@ -107,7 +109,7 @@ def test_same_table_when_a_batch_runs_as_several_kernel_calls(small, reference_r
 
     monkeypatch.setattr(parallel, "_COMPILED", Counting())
     other = sweep.run_sweep(sw, tmp_path / "split", chunk_size=12, progress=False)
-    pd.testing.assert_frame_equal(reference_run, other)
+    pd.testing.assert_frame_equal(reference_run, other, check_exact=True)
     assert calls == [4, 4] * 2  # two calls of the 4-flight kernel per law
 
 
@@ -138,8 +140,8 @@ def test_interrupted_then_resumed_equals_uninterrupted(small, reference_run, tmp
     stamps = {f: f.stat().st_mtime_ns for f in done}
     full = sweep.run_sweep(sw, out, resume=True, chunk_size=4, progress=False)
     assert all(f.stat().st_mtime_ns == s for f, s in stamps.items())  # finished chunks kept
-    pd.testing.assert_frame_equal(reference_run, full)
-    pd.testing.assert_frame_equal(reference_run, load_results(out))
+    pd.testing.assert_frame_equal(reference_run, full, check_exact=True)
+    pd.testing.assert_frame_equal(reference_run, load_results(out), check_exact=True)
     m = load_manifest(out)
     assert m["finished"] is True and sum(m["counts"].values()) == len(full)
 
@@ -195,7 +197,7 @@ def test_ctrl_c_on_two_devices_then_resume_from_the_manifest_alone(small, refere
     assert f"resuming {out}: 2 of 12 flights already done, 10 to fly" in r.stderr
     m = load_manifest(out)
     assert "2 x" in m["device"] and m["chunk_size"] == 2
-    pd.testing.assert_frame_equal(reference_run, load_results(out))
+    pd.testing.assert_frame_equal(reference_run, load_results(out), check_exact=True)
 
 
 def test_a_sweep_records_the_speed_it_measured(reference_run):
@@ -216,6 +218,135 @@ def test_resume_takes_the_chunk_size_from_the_manifest(small, tmp_path):
     assert load_manifest(out)["chunk_size"] == 4 and len(part) == 6  # pid 0-3, then pid 4-5
     with pytest.raises(ConfigError, match="leave --chunk-size out"):
         sweep.run_sweep(sw, out, resume=True, chunk_size=3, progress=False)
+
+
+@pytest.mark.slow
+def test_two_local_devices_give_the_table_of_one(small, reference_run, tmp_path):
+    """``--devices 2`` (a fresh process, each device running its own compiled copy of the
+    one-device kernel on half of every chunk of 3 -> padded to 4) gives the one-device table with
+    chunks of 4 of this process, bit for bit."""
+    import os
+
+    _, path = small
+    out = tmp_path / "two"
+    env = {**os.environ, "MFSMC_JAX_CACHE": str(tmp_path / "cache")}
+    argv = ["sweep", str(path), "--out", str(out), "--devices", "2", "--chunk-size", "3", "--quiet"]
+    r = subprocess.run(
+        [sys.executable, "-m", "mfsmc_jax.cli", *argv],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "2 x" in load_manifest(out)["device"]
+    pd.testing.assert_frame_equal(reference_run, load_results(out), check_exact=True)
+
+
+def _started(sw, out):
+    """A sweep in ``out`` with its first chunk of 4 done (the reference run's kernels: no compile)."""
+    sweep.run_sweep(sw, out, chunk_size=4, progress=False, max_chunks=1)
+    return load_manifest(out)
+
+
+def _edit_manifest(out, edit):
+    import json
+
+    m = load_manifest(out)
+    edit(m)
+    (out / "manifest.json").write_text(json.dumps(m))
+
+
+def test_resume_refuses_a_folder_of_another_build(small, reference_run, tmp_path):
+    """The manifest records the versions of mfsmc-jax, jax and jaxlib and the resolved values
+    the flights read; a folder whose record differs is refused, naming what changed (old -> new)
+    and how to start anew; an unchanged one resumes."""
+    import dataclasses
+
+    import jax
+    import jaxlib
+
+    from mfsmc_jax import __version__
+    from mfsmc_jax.params import get_path, replace_path
+
+    sw, _ = small
+    out = tmp_path / "versions"
+    m = _started(sw, out)
+    assert m["build"]["versions"] == {
+        "mfsmc-jax": __version__,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.version.__version__,
+    }
+    assert m["build"]["resolved"]["params"]["pid.phi.kp"] == float(
+        np.float32(get_path(sw.params, "pid.phi.kp"))
+    )
+    assert m["build"]["resolved"]["config"]["mfsmc_state"]["duration"] == 5.0
+
+    def older_jax(m):
+        m["build"]["versions"]["jax"] = "0.4.30"
+
+    _edit_manifest(out, older_jax)
+    with pytest.raises(ConfigError) as e:
+        sweep.run_sweep(sw, out, resume=True, progress=False)
+    msg = str(e.value)
+    assert f"jax 0.4.30 -> {jax.__version__}" in msg and "--out NEW_DIR" in msg
+    assert "mfsmc-jax" not in msg.split("(")[1].split(")")[0]  # only what changed is named
+
+    # A default changed in the code (the config text, and so its hash, the same): the flights
+    # would read another pid.phi.kp.
+    out = tmp_path / "defaults"
+    _started(sw, out)
+    kp = float(get_path(sw.params, "pid.phi.kp"))
+    other = dataclasses.replace(sw, params=replace_path(sw.params, "pid.phi.kp", 2 * kp))
+    assert other.digest() == sw.digest() and other.resolved_digest() != sw.resolved_digest()
+    with pytest.raises(ConfigError, match=r"pid\.phi\.kp .* -> .*--out NEW_DIR") as e:
+        sweep.run_sweep(other, out, resume=True, progress=False)
+    assert f"pid.phi.kp {float(np.float32(kp))} -> {float(np.float32(2 * kp))}" in str(e.value)
+
+    # A manifest that records no build (an older package's): refused too.
+    out = tmp_path / "no_record"
+    _started(sw, out)
+    _edit_manifest(out, lambda m: m.pop("build"))
+    with pytest.raises(ConfigError, match="records no build"):
+        sweep.run_sweep(sw, out, resume=True, progress=False)
+
+    # Unchanged: resumes, and the table is the uninterrupted one.
+    out = tmp_path / "same"
+    _started(sw, out)
+    full = sweep.run_sweep(sw, out, resume=True, progress=False)
+    pd.testing.assert_frame_equal(reference_run, full, check_exact=True)
+
+
+def test_cli_resume_of_another_build_is_one_error_line(small, reference_run, tmp_path, capsys):
+    from mfsmc_jax import cli
+
+    sw, _ = small
+    out = tmp_path / "cli"
+    _started(sw, out)
+
+    def older(m):
+        m["build"]["versions"]["mfsmc-jax"] = "0.0.1"
+
+    _edit_manifest(out, older)
+    before = sorted(p.name for p in out.rglob("*"))
+    from mfsmc_jax.cli import sweep as sweep_command
+    from mfsmc_jax.engine import parallel
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(parallel, "use_cpu_devices", lambda n=None: None)  # the backend is up already
+        mp.setattr(sweep_command, "enable_compilation_cache", lambda: None)
+        status = cli.main(["sweep", "--resume", "--out", str(out), "--quiet"])
+    assert status == 2
+    stderr = capsys.readouterr().err
+    err = [line for line in stderr.splitlines() if not line.startswith("warning:")]  # final window
+    assert "Traceback" not in stderr and len(err) == 1
+    assert err[0].startswith(f"error: --resume {out}: its flights were made by another build")
+    assert "mfsmc-jax 0.0.1 -> " in err[0] and "--out NEW_DIR" in err[0] and "Traceback" not in err[0]
+    assert (
+        sorted(p.name for p in out.rglob("*")) == before
+        and load_manifest(out)["build"]["versions"]["mfsmc-jax"] == "0.0.1"
+    )
 
 
 def test_set_changes_sweep_keys(small):

@@ -44,7 +44,7 @@ from mfsmc_jax import controllers
 from mfsmc_jax.analysis.stability import Classify
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, fail, unknown_key_error
-from mfsmc_jax.params import Params, SimConfig, get_path, limits_for
+from mfsmc_jax.params import Params, SimConfig, get_path, leaf_paths, limits_for
 
 # Parameter groups that hold a law's gains: every group a law reads except the shared model.
 CONTROLLER_GROUPS = tuple(
@@ -112,6 +112,20 @@ class Sweep:
         text = json.dumps(
             {**raw, "sweep": sweep, "overrides": list(self.overrides)}, sort_keys=True, default=str
         )
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def resolved(self) -> dict[str, Any]:
+        """The values the flights read, as the sweep flies them (defaults included, whatever the
+        config text says): ``{"params": {dotted path: value}, "config": {law: SimConfig fields}}``;
+        each base parameter as the float32 the kernels get (written as a float, exact in JSON),
+        the SimConfig of every law. Grid and random axes overwrite their paths per flight."""
+        params = {path: float(np.float32(get_path(self.params, path))) for path in leaf_paths(self.params)}
+        config = {law: dataclasses.asdict(self.config_for(law)) for law in self.controllers}
+        return {"params": params, "config": config}
+
+    def resolved_digest(self) -> str:
+        """Hash (16 hex digits) of :meth:`resolved`: changes when a default the flights read does."""
+        text = json.dumps(self.resolved(), sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -40,7 +40,7 @@ from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids
 from mfsmc_jax.engine.parallel import compile_seconds, flight_key, run_batch
 from mfsmc_jax.flight.trajectory import reference
 from mfsmc_jax.params import Params, replace_path
-from mfsmc_jax.runtime import Interrupted, finished_value, run_interruptibly
+from mfsmc_jax.runtime import Interrupted, build_versions, finished_value, run_interruptibly
 
 # --------------------------------------------------------------------------------------------
 # Flight table
@@ -347,6 +347,54 @@ class LocalEngine:
                     timing.record(law, float(np.median(rates)), compile_s, n_devices, chunk_size)
 
 
+def build_record(sweep: Sweep) -> dict:
+    """What made a folder's flights, beyond its config: the versions of mfsmc-jax, jax and jaxlib
+    (:func:`~mfsmc_jax.runtime.build_versions`) and the resolved values the flights read
+    (:meth:`Sweep.resolved` and its digest). ``--resume`` continues a folder only when its
+    manifest records the same."""
+    return {
+        "versions": build_versions(),
+        "resolved_digest": sweep.resolved_digest(),
+        "resolved": sweep.resolved(),
+    }
+
+
+def build_changes(old: dict, new: dict, most: int = 4) -> list[str]:
+    """What differs between the build record of a folder's manifest (``old``, the manifest
+    itself) and this build's (``new``, :func:`build_record`): ``"name old -> new"`` items, at most
+    ``most`` changed values listed by name. An empty list: the same build."""
+    record = old.get("build")
+    if not isinstance(record, dict):  # a manifest of a build that recorded none
+        return ["the folder records no build (versions and resolved defaults)"]
+    changes = []
+    versions = record.get("versions", {})
+    for name, value in new["versions"].items():
+        if versions.get(name) != value:
+            changes.append(f"{name} {versions.get(name, '?')} -> {value}")
+    if record.get("resolved_digest") != new["resolved_digest"]:
+        was, now = record.get("resolved", {}), new["resolved"]
+        diff = []
+        for path in sorted(set(was.get("params", {})) | set(now["params"])):
+            a, b = was.get("params", {}).get(path, "absent"), now["params"].get(path, "absent")
+            if a != b:
+                diff.append(f"{path} {a} -> {b}")
+        for law in sorted(set(was.get("config", {})) | set(now["config"])):
+            a, b = was.get("config", {}).get(law, {}), now["config"].get(law, {})
+            for key in sorted(set(a) | set(b)):
+                if a.get(key, "absent") != b.get(key, "absent"):
+                    diff.append(f"{law} {key} {a.get(key, 'absent')} -> {b.get(key, 'absent')}")
+        more = f" and {len(diff) - most} more" if len(diff) > most else ""
+        changes.append(
+            "the resolved values the flights read: "
+            + (
+                ", ".join(diff[:most]) + more
+                if diff
+                else f"digest {record.get('resolved_digest')} -> {new['resolved_digest']}"
+            )
+        )
+    return changes
+
+
 def run_sweep(
     sweep: Sweep,
     out: str | Path,
@@ -362,8 +410,8 @@ def run_sweep(
     """Run every missing chunk of ``sweep`` into ``out`` and return the merged results table.
 
     Each chunk is written as soon as it finishes, atomically; with ``resume`` the chunks already
-    on disk are kept (the config hash must match; the chunk size defaults to the one that started
-    the sweep and must equal it), so an interrupted sweep loses only the chunk in flight. Ctrl-C
+    on disk are kept (the config hash must match, and so must the build: :func:`build_changes`;
+    the chunk size defaults to the one that started the sweep and must equal it), so an interrupted sweep loses only the chunk in flight. Ctrl-C
     (:class:`SweepInterrupted`) waits for the chunk in flight and saves it; a second Ctrl-C gives it
     up. ``max_chunks`` stops after that many new chunks (for tests). With ``progress``, compiles
     are announced and a progress line shows flights/s and the ETA on stderr. ``engine`` carries
@@ -386,6 +434,13 @@ def run_sweep(
         if old is not None:
             if old.get("config_hash") != sweep.digest():
                 raise ConfigError(f"--resume {out}: the sweep config differs from the one that started it")
+            changed = build_changes(old, build_record(sweep))
+            if changed:
+                raise ConfigError(
+                    f"--resume {out}: its flights were made by another build ({'; '.join(changed)}), "
+                    f"and one table must not mix the flights of two builds; allowed: resume with the "
+                    f"build that started it, or start the sweep anew in another folder (--out NEW_DIR)"
+                )
             if chunk_size is None:
                 chunk_size = int(old["chunk_size"])
             elif effective_chunk_size(sweep, chunk_size) != old.get("chunk_size"):
@@ -415,6 +470,7 @@ def run_sweep(
         "source": str(source) if source is not None else (old or {}).get("source"),
         "package_version": __version__,
         "jax_version": jax.__version__,
+        "build": build_record(sweep),  # what --resume checks beside config_hash
         "device": (engine or LocalEngine(n_devices)).describe(),
         "finished": False,
     }

@@ -106,7 +106,7 @@ def add_devices(p: argparse.ArgumentParser) -> None:
         "--devices",
         type=positive_int,
         metavar="N",
-        help="JAX devices to shard over (default: one per CPU core, or all GPUs)",
+        help="JAX devices to split each chunk over (default: one per CPU core, or all GPUs)",
     )
 
 

@@ -27,7 +27,7 @@ def add_parser(subparsers) -> None:
         "sweep",
         help="run a Monte Carlo sweep config into a results table",
         description="Run every flight of a sweep config (controllers x grid x seeds, random "
-        "axes drawn per flight) in compiled, chunked, device-sharded batches; write "
+        "axes drawn per flight) in compiled, chunked batches split over the devices; write "
         "DIR/results.parquet, DIR/manifest.json and a copy of the config. Each chunk is saved "
         "as it finishes: --resume continues an interrupted sweep.",
     )

@@ -10,7 +10,8 @@ finish on a cluster, or the other way round).
 **Why the table is the same.** ``run_chunk`` is a pure function of (sweep, law, first flight, end,
 chunk size, device count) and its rows do not depend on the chunk size or the device count
 (flight ids, noise keys and random draws are per flight; :mod:`mfsmc_jax.engine.parallel` pads
-batches so that XLA compiles the same code whatever the split). A worker rebuilds the sweep from
+batches so that XLA compiles the same code whatever the split, and runs one one-device program
+on every device, so that a worker's one device computes what each of the local engine's does). A worker rebuilds the sweep from
 the config as read (``Sweep.raw`` and ``Sweep.overrides``, :func:`~mfsmc_jax.config.sweep.sweep_from_table`)
 and checks its digest, and every task checks that the worker runs the client's versions of
 mfsmc-jax, jax and jaxlib. The rows are then bit for bit those of the local engine on the same kind
@@ -195,7 +196,7 @@ class DaskEngine:
     core) and ``client`` (an existing client, e.g. of a ``dask_jobqueue.SLURMCluster``; it is not
     closed here). The engine connects when it is made, so that a bad address is a ConfigError
     before anything is written; :meth:`close` (or ``with``) shuts down what it started.
-    ``n_devices``: the JAX devices a worker shards each chunk over (1: one worker per GPU or core).
+    ``n_devices``: the JAX devices a worker splits each chunk over (1: one worker per GPU or core).
     """
 
     def __init__(

@@ -25,10 +25,11 @@ from mfsmc_jax.engine.results import load_manifest, load_results  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
-# 24 tiny flights of one law in chunks of 4: six tasks, one compiled kernel per process.
+# 24 flights of one law in chunks of 4: six tasks, one compiled kernel per process; 5 s, long
+# enough for a last-bit difference between engines to grow (the tables are compared exactly).
 TINY = """
 [scenario]
-duration = 0.25
+duration = 5.0
 [sweep]
 controllers = ["pid"]
 seeds = 8
@@ -143,10 +144,21 @@ class KillAWorkerAfterTheFirstChunk:
 def test_table_equals_the_local_engine(tiny, reference, engine, tmp_path):
     out = tmp_path / "dask"
     table = sweep.run_sweep(tiny, out, chunk_size=CHUNK, progress=False, engine=engine)
-    pd.testing.assert_frame_equal(reference, table)
-    pd.testing.assert_frame_equal(reference, load_results(out))
+    pd.testing.assert_frame_equal(reference, table, check_exact=True)
+    pd.testing.assert_frame_equal(reference, load_results(out), check_exact=True)
     assert len(list((out / "chunks" / "pid").glob("*.parquet"))) == 6
     assert load_manifest(out)["finished"] is True
+
+
+def test_one_worker_two_workers_and_the_local_engine_give_one_table(tiny, reference, engine, tmp_path):
+    """A cluster of 1 worker, one of 2 workers (chunks of 3 here: other tasks, other padding) and
+    this process (the reference: chunks of 4, one device): the same table, bit for bit."""
+    with DaskEngine(workers=1) as one:
+        assert one.n_workers() == 1
+        alone = sweep.run_sweep(tiny, tmp_path / "one", chunk_size=CHUNK, progress=False, engine=one)
+    pd.testing.assert_frame_equal(reference, alone, check_exact=True)
+    two = sweep.run_sweep(tiny, tmp_path / "two", chunk_size=3, progress=False, engine=engine)
+    pd.testing.assert_frame_equal(reference, two, check_exact=True)
 
 
 def test_a_worker_killed_mid_sweep_costs_only_its_chunks(tiny, reference, engine, tmp_path):
@@ -161,7 +173,7 @@ def test_a_worker_killed_mid_sweep_costs_only_its_chunks(tiny, reference, engine
     assert killer.killed is not None
     _, pid, in_flight = killer.killed
     assert pid in pids and in_flight  # it died with chunks unfinished
-    pd.testing.assert_frame_equal(reference, table)
+    pd.testing.assert_frame_equal(reference, table, check_exact=True)
     client.wait_for_workers(2, timeout=60)  # the nanny restarted it
     assert pid not in set(client.run(os.getpid).values())
 
@@ -174,13 +186,13 @@ def test_resume_across_engines(tiny, reference, engine, tmp_path):
     with DaskEngine(client=engine.client) as joined:  # an existing client, as with dask-jobqueue
         full = sweep.run_sweep(tiny, out, resume=True, progress=False, engine=joined)
     assert engine.client.status == "running"  # a client it was given, it leaves open
-    pd.testing.assert_frame_equal(reference, full)
+    pd.testing.assert_frame_equal(reference, full, check_exact=True)
 
     out = tmp_path / "dask_then_local"
     part = sweep.run_sweep(tiny, out, chunk_size=CHUNK, progress=False, max_chunks=3, engine=engine)
     assert len(part) == 12 and not (out / "results.parquet").exists()
     full = sweep.run_sweep(tiny, out, resume=True, progress=False)
-    pd.testing.assert_frame_equal(reference, full)
+    pd.testing.assert_frame_equal(reference, full, check_exact=True)
 
 
 def test_margin_search_on_the_cluster_equals_the_local_one(config, engine):
@@ -191,8 +203,8 @@ def test_margin_search_on_the_cluster_equals_the_local_one(config, engine):
     search = margin_config.load(config, "actuator.tau", 0.05, 0.6, 0.1)
     local = margin.run(search, 1)
     remote = margin.run(search, 1, engine=engine)
-    pd.testing.assert_frame_equal(local.table, remote.table)
-    pd.testing.assert_frame_equal(local.flights, remote.flights)
+    pd.testing.assert_frame_equal(local.table, remote.table, check_exact=True)
+    pd.testing.assert_frame_equal(local.flights, remote.flights, check_exact=True)
     assert remote.kernel_calls == local.kernel_calls >= 2  # batches, each one task
 
 
@@ -206,7 +218,7 @@ def test_tuning_on_the_cluster_equals_the_local_one(config, engine, tmp_path):
     t = tune_config.load_tune(path, "pid", 2 * 4 * 24, 0, [])
     local = tune.run(t)
     remote = tune.run(t, engine=engine)
-    pd.testing.assert_frame_equal(local.result.history, remote.result.history)
+    pd.testing.assert_frame_equal(local.result.history, remote.result.history, check_exact=True)
     assert local.result.generations == remote.result.generations == 2
 
 
@@ -215,7 +227,7 @@ def test_cli_joins_a_running_cluster(config, reference, engine, tmp_path, capsys
     argv = ["sweep", str(config), "--out", str(out), "--chunk-size", str(CHUNK), "--quiet"]
     assert cli.main(argv + ["--engine", "dask", "--scheduler", engine.scheduler_address]) == 0
     assert "2 workers" in capsys.readouterr().out
-    pd.testing.assert_frame_equal(reference, load_results(out))
+    pd.testing.assert_frame_equal(reference, load_results(out), check_exact=True)
 
 
 def test_a_scheduler_that_does_not_answer_is_one_error_and_nothing_written(config, tmp_path, capsys):
@@ -251,7 +263,9 @@ def test_a_malformed_scheduler_address_exits_at_once(config, tmp_path):
     )
     assert time.perf_counter() - t0 < 15
     assert r.returncode == 2
-    assert r.stderr.startswith("error: --scheduler localhost:") and len(r.stderr.strip().splitlines()) == 1
+    # the 5 s scenario's reference still moves in its final window: that warning line comes first
+    lines = [line for line in r.stderr.strip().splitlines() if not line.startswith("warning: the reference")]
+    assert len(lines) == 1 and lines[0].startswith("error: --scheduler localhost:"), r.stderr
     assert not out.exists()
 
 

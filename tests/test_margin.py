@@ -29,11 +29,11 @@ from mfsmc_jax.engine import margin
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "sweeps" / "margins.toml"
 
-# A 2 s PID hover whose initial roll offset is the search axis: stable for small offsets, gone
+# A 5 s PID hover whose initial roll offset is the search axis: stable for small offsets, gone
 # (tilt beyond metrics.tilt_limit, or still far off at the end) for large ones.
 REAL = """
 [scenario]
-duration = 2.0
+duration = 5.0
 [scenario.trajectory.z]
 steps = []
 [scenario.trajectory.phi]
@@ -262,7 +262,7 @@ def test_cli_writes_margins_manifest_and_figure(cli_run, real):
     assert status == 0, stderr
     table = pd.read_parquet(out / "margins.parquet")
     assert list(table.columns) == ["controller", *margin.MARGIN_COLUMNS]
-    pd.testing.assert_frame_equal(table, real[1].table)  # the same as the API run
+    pd.testing.assert_frame_equal(table, real[1].table, check_exact=True)  # the same as the API run
     manifest = json.loads((out / "manifest.json").read_text())
     for key in ("config", "axis", "lo", "hi", "tol", "versions", "flights_used", "dense_grid_flights"):
         assert key in manifest, key

@@ -107,7 +107,7 @@ def test_minimise_is_reproducible_for_a_seed():
 
     a = search.minimise(f, [2.0, 5.0], box, sigma0=0.3, population=6, generations=5, seed=7)
     b = search.minimise(f, [2.0, 5.0], box, sigma0=0.3, population=6, generations=5, seed=7)
-    pd.testing.assert_frame_equal(a.history, b.history)
+    pd.testing.assert_frame_equal(a.history, b.history, check_exact=True)
 
 
 # --------------------------------------------------------------------------------------------

@@ -515,12 +515,12 @@ def test_claim_f_tuning_table_matches_the_tune_folder(rep, dirs):
     start, tuned = (float(x) for x in row["cost (held out)"].split(" -> "))
     assert close(str(start), held[held.gains == "start"]["cost"].mean())
     assert close(str(tuned), held[held.gains == "tuned"]["cost"].mean())
-    # the held-out flights are pid_vs_mfsmc's flights 0-3 (same seed, same scenario): the start
-    # gains (the defaults) fly them to the same numbers, bit for bit, in another engine
+    # the held-out flights fly their own noise stream (streams.HOLDOUT_NOISE), not the sweep's:
+    # with the same seed, scenario and start gains, none equals pid_vs_mfsmc's flight of its id
     main_pid = results(dirs["pid_vs_mfsmc"]).query("controller == 'pid' and flight < 4").set_index("flight")
     own = held[held.gains == "start"].set_index("flight")
     for col in ("rms_z", "rms_phi", "max_theta", "final_psi"):
-        np.testing.assert_array_equal(own[col].to_numpy(), main_pid.loc[own.index, col].to_numpy())
+        assert np.all(own[col].to_numpy() != main_pid.loc[own.index, col].to_numpy())
 
 
 def test_summary_counts_match_the_checks(rep):

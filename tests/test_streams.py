@@ -24,7 +24,7 @@ from scipy import stats
 
 from mfsmc_jax import cli, streams
 from mfsmc_jax.config import ConfigError
-from mfsmc_jax.config.sweep import sweep_from_table
+from mfsmc_jax.config.sweep import Axis, sweep_from_table
 from mfsmc_jax.engine import parallel
 from mfsmc_jax.engine import sweep as es
 from mfsmc_jax.engine.flights import run_flight
@@ -149,15 +149,36 @@ def test_normal_and_lognormal_draws(draws):
         assert abs(v.std() - sigma) < 4 * sigma / math.sqrt(2 * N)
 
 
-def test_min_and_max_clip_the_draws(draws):
-    """Clipping, not truncation: a draw beyond a bound takes the bound's value, with the tail's mass."""
+def test_min_and_max_truncate_the_draws(draws):
+    """Truncation, not clipping: no draw sits on a bound and the draws follow the normal
+    truncated to [0, 0.007] (z in [-2, 1.5]); far-out truncations keep their precision."""
     v = draws["delay.input"]
-    assert v.min() == 0.0 and v.max() == 0.007
-    for at, p in ((v == 0.007, stats.norm.sf(1.5)), (v == 0.0, stats.norm.cdf(-2.0))):
-        assert abs(at.mean() - p) < 4 * math.sqrt(p * (1 - p) / N)
-    inside = v[(v > 0) & (v < 0.007)]
+    assert 0.0 < v.min() and v.max() < 0.007
     law = stats.truncnorm(-2.0, 1.5, loc=0.004, scale=0.002)
-    assert stats.kstest(inside, law.cdf).statistic < 1.949 / math.sqrt(len(inside))
+    assert stats.kstest(v, law.cdf).statistic < KS_CRIT
+    u = (np.arange(1000) + 0.5) / 1000
+    for ax, ref in (
+        (Axis("x", "random", dist="normal", args=(0.0, 1.0), lo=6.0), stats.truncnorm(6.0, np.inf)),
+        (Axis("x", "random", dist="normal", args=(0.0, 1.0), hi=-6.0), stats.truncnorm(-np.inf, -6.0)),
+        (sweep({"plant.kt": {"lognormal": [-1.4, 0.3], "min": 0.2, "max": 0.3}}).random[0], None),
+    ):
+        q = ax.quantile(u)
+        assert np.all((q >= ax.lo) & (q <= ax.hi))
+        if ref is not None:
+            np.testing.assert_allclose(q, ref.ppf(u), rtol=1e-9)
+        else:
+            lref = stats.truncnorm((np.log(0.2) + 1.4) / 0.3, (np.log(0.3) + 1.4) / 0.3, loc=-1.4, scale=0.3)
+            np.testing.assert_allclose(np.log(q), lref.ppf(u), rtol=1e-9)
+
+
+def test_bounds_that_leave_no_probability_are_refused():
+    for spec in (
+        {"normal": [0.0, 1.0], "min": 40.0},
+        {"uniform": [0.0, 1.0], "min": 2.0},
+        {"lognormal": [0.0, 1.0], "max": -1.0},
+    ):
+        with pytest.raises(ConfigError, match="plant.kt"):
+            sweep({"plant.kt": spec})
 
 
 def test_axes_are_independent_of_each_other(draws):

@@ -15,7 +15,7 @@ Config layout::
     "sensors.noise_scale" = { logspace = [-1, 1, 5] }       # 10^-1 .. 10^1
     [sweep.random]                   # a fresh draw per flight
     "plant.mass_scale" = { uniform = [0.9, 1.1] }
-    "actuator.tau" = { normal = [0.25, 0.02], min = 0.15, max = 0.35 }
+    "actuator.tau" = { normal = [0.25, 0.02], min = 0.15, max = 0.35 }  # truncated
     "plant.kt" = { lognormal = [-1.4, 0.3] }                 # exp(N(mu, sigma))
     [sweep.classify]                 # thresholds of the stability classes (mfsmc_jax.analysis.stability)
     osc_att = 0.1
@@ -69,6 +69,57 @@ class Axis:
     args: tuple[float, ...] = ()
     lo: float = -math.inf
     hi: float = math.inf
+
+    def quantile(self, u: Any) -> np.ndarray:
+        """The random axis' value at probability ``u`` in ``(0, 1)``: the inverse CDF of its
+        distribution TRUNCATED to ``[lo, hi]`` (float64, shape of ``u``).
+
+        ``uniform = [a, b]``: ``a + (b - a) u`` on ``[max(a, lo), min(b, hi)]``. ``normal = [m, s]``:
+        ``m + s z`` with ``z = Phi^-1(Phi(zl) + u (Phi(zh) - Phi(zl)))``, ``zl = (lo - m) / s``,
+        ``zh = (hi - m) / s`` (computed on the side of the smaller tail, so a truncation far out
+        keeps its precision). ``lognormal = [mu, sigma]``: ``exp`` of the normal ``[mu, sigma]``
+        truncated to ``[log lo, log hi]``. Without bounds, ``z = sqrt 2 erfinv(2 u - 1)``
+        (:func:`mfsmc_jax.streams.standard_normal`). Draws never leave ``[lo, hi]``; a bound has
+        no probability mass of its own (truncation, not clipping).
+        """
+        from scipy.special import ndtr, ndtri
+
+        from mfsmc_jax.streams import standard_normal
+
+        u = np.asarray(u, dtype=np.float64)
+        a, b = self.args
+        if self.dist == "uniform":
+            return self.lo + (self.hi - self.lo) * u
+        lo, hi = self.lo, self.hi
+        if self.dist == "lognormal":
+            lo = math.log(lo) if lo > 0 else -math.inf
+            hi = math.log(hi) if hi < math.inf else math.inf
+        if lo == -math.inf and hi == math.inf:
+            z = standard_normal(u)
+        else:
+            zl, zh = (lo - a) / b, (hi - a) / b
+            if zl > 0:  # both bounds in the upper tail: work with the mirrored lower tail
+                z = -ndtri(ndtr(-zl) - u * (ndtr(-zl) - ndtr(-zh)))
+            else:
+                z = ndtri(ndtr(zl) + u * (ndtr(zh) - ndtr(zl)))
+            z = np.clip(z, zl, zh)  # round-off only
+        v = a + b * z
+        return v if self.dist == "normal" else np.exp(v)
+
+    def cdf(self, x: float) -> float:
+        """P(X <= x) of the distribution before truncation."""
+        from scipy.special import ndtr
+
+        a, b = self.args
+        if self.dist == "uniform":
+            return min(max((x - a) / (b - a), 0.0), 1.0)
+        if self.dist == "lognormal":
+            x = math.log(x) if x > 0 else -math.inf
+        return float(ndtr((x - a) / b))
+
+    def mass(self) -> float:
+        """Probability of ``[lo, hi]`` before truncation (1 without bounds)."""
+        return self.cdf(self.hi) - self.cdf(self.lo)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -200,7 +251,14 @@ def _random_axis(path: str, spec: Any) -> Axis:
         raise fail(key, spec, None, "min < max")
     if dist == "uniform":
         lo, hi = max(lo, a), min(hi, b)
-    return Axis(path, "random", dist=dist, args=(a, b), lo=lo, hi=hi)
+        if not lo < hi:
+            raise fail(key, spec, None, "min and max that overlap [lo, hi]")
+    if dist == "lognormal" and hi <= 0:
+        raise fail(key, spec, None, "max > 0 (a lognormal is positive)")
+    axis = Axis(path, "random", dist=dist, args=(a, b), lo=lo, hi=hi)
+    if dist != "uniform" and not axis.mass() > 0:
+        raise fail(key, spec, None, f"min and max that keep some of the {dist}'s probability")
+    return axis
 
 
 def check_axis_applies(path: str, names: tuple[str, ...]) -> None:

@@ -73,22 +73,15 @@ def random_values(sweep: Sweep, flight_ids: np.ndarray) -> dict[str, np.ndarray]
     other axes and of JAX's flags).
 
     From each flight's two words (:func:`axis_words`), :func:`mfsmc_jax.streams.unit_uniform`
-    makes ``u`` in ``(0, 1)`` from 52 bits; ``uniform = [lo, hi]``: ``lo + (hi - lo) u``;
-    ``normal = [mean, std]``: ``mean + std z`` with ``z = sqrt 2 erfinv(2 u - 1)`` (the noise's
-    inverse CDF, in float64); ``lognormal = [mu, sigma]``: ``exp(mu + sigma z)``. ``min`` and
-    ``max`` CLIP the draws (a draw beyond them takes the bound's value: no redraw, so the bound has
-    the probability mass of the tail beyond it). The flights fly the values rounded to float32.
+    makes ``u`` in ``(0, 1)`` from 52 bits and the axis' inverse CDF maps it
+    (:meth:`mfsmc_jax.config.sweep.Axis.quantile`: ``uniform = [lo, hi]``, ``normal = [mean, std]``,
+    ``lognormal = [mu, sigma]``, each TRUNCATED to ``min``/``max``: a draw never leaves them and
+    a bound has no probability mass of its own). The flights fly the values rounded to float32.
     """
     out = {}
     for ax in sweep.random:
         u = streams.unit_uniform(*axis_words(sweep, ax.path, flight_ids))
-        a, b = ax.args
-        if ax.dist == "uniform":
-            v = a + (b - a) * u
-        else:
-            z = streams.standard_normal(u)
-            v = a + b * z if ax.dist == "normal" else np.exp(a + b * z)
-        out[ax.path] = np.clip(v, ax.lo, ax.hi)
+        out[ax.path] = ax.quantile(u)
     return out
 
 

@@ -60,6 +60,7 @@ METRIC_FAMILIES = (
     ),
     MetricFamily("osc", DOFS, "{u}/s", "stability", "oscillation index", "{name} oscillation index [{unit}]"),
     MetricFamily("growth", DOFS, "1/s", "stability", "growth", ""),
+    MetricFamily("growth_se", DOFS, "1/s", "stability", "growth_se", ""),
     MetricFamily("tail_std", DOFS, "{u}", "stability", "tail_std", ""),
     MetricFamily("t_limit", DOFS, "s", "stability", "t_limit", ""),
     MetricFamily("tail_frac", DOFS, "-", "stability", "tail_frac", ""),
@@ -91,7 +92,7 @@ METRIC_TABLE_BLOCKS: tuple[tuple[tuple[str, ...], tuple[str, ...], dict[str, str
         (
             DOFS,
             tuple(f"{d} [{DOF_UNIT[d]}]" for d in DOFS),
-            ("rms", "rms_est", "max", "final", "growth", "tail_std", "t_limit", "tail_frac"),
+            ("rms", "rms_est", "max", "final", "growth", "growth_se", "tail_std", "t_limit", "tail_frac"),
         ),
         (CHANNELS, tuple(f"{c} [{CHANNEL_UNIT[c]}]" for c in CHANNELS), ("effort", "chatter")),
         (DOFS, DOFS, ("osc", "bl_width", "in_layer")),  # no units in the header: they differ by row

@@ -623,7 +623,7 @@ def _growth(errors, alive, moving, T: float, mp, duration: float, grid: int) -> 
     per = lambda v: np.broadcast_to(np.asarray(v, np.float64), (B,))  # noqa: E731 - per flight
     Ws, spans, needs = per(mp.growth_window), per(mp.growth_span), per(mp.growth_min_windows)
     lims = (per(mp.z_error_limit), per(mp.tilt_limit), per(mp.tilt_limit), per(math.inf))
-    names = ("growth", "tail_std", "t_limit", "tail_frac")
+    names = ("growth", "growth_se", "tail_std", "t_limit", "tail_frac")
     out = {f"{m}_{d}": np.full(B, np.nan) for m in names for d in DOFS}
     t_block = (np.arange(n_ticks) // grid) * grid * T  # each tick's block start
     for b in range(B):
@@ -654,7 +654,11 @@ def _growth(errors, alive, moving, T: float, mp, duration: float, grid: int) -> 
             if len(fit) >= need:
                 tc = np.array([(j + 0.5) * W - fit_start for j, _ in fit])
                 y = np.log(np.array([sd for _, sd in fit]) + 1e-30)
-                out[f"growth_{d}"][b] = np.polyfit(tc, y, 1)[0]
+                slope, icpt = np.polyfit(tc, y, 1)
+                resid = y - (icpt + slope * tc)
+                se = math.sqrt((resid @ resid) / ((len(tc) - 2) * np.sum((tc - tc.mean()) ** 2)))
+                out[f"growth_se_{d}"][b] = se
+                out[f"growth_{d}"][b] = slope
             last_std = stats[-1][1] if stats else 0.0
             rms = [0.0, 0.0] + [r for _, _, r, _ in stats]  # as the accumulators start at 0
             r_last, r_prev = rms[-1], rms[-2]

@@ -43,15 +43,21 @@ def _estimator(duration: float):
             return metrics.update(acc, sig, jnp.zeros((), bool), mp, duration), None
 
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
-        g, tail, t_lim, _ = metrics.growth_results(acc.growth, mp, DT, duration, acc.diverged)
-        return g[0], tail[0], t_lim[0]
+        g, se, tail, t_lim, _ = metrics.growth_results(acc.growth, mp, DT, duration, acc.diverged)
+        return g[0], tail[0], t_lim[0], se[0]
 
     return jax.jit(run)
 
 
 def growth_of(sigma, freq=0.68, offset=0.0, amp=0.01, phase=0.3, moving_until=-1.0, duration=30.0):
+    """``(growth, tail_std, t_limit)`` of the first DOF (:func:`_estimator`)."""
     out = _estimator(duration)(sigma, freq, offset, amp, phase, moving_until)
-    return tuple(float(v) for v in out)
+    return tuple(float(v) for v in out[:3])
+
+
+def growth_and_se(sigma, freq, phase, duration):
+    g, _, _, se = _estimator(duration)(sigma, freq, 0.0, 0.01, phase, -1.0)
+    return float(g), float(se)
 
 
 @pytest.mark.parametrize("sigma", [-0.3, -0.05, 0.07, 0.2, 0.5])
@@ -121,6 +127,40 @@ def test_slow_mode_over_three_periods(sigma):
         assert g == pytest.approx(sigma, rel=0.2), phase
 
 
+@pytest.mark.parametrize("sigma", [-0.05, 0.05])
+def test_slow_mode_over_one_period_reports_its_uncertainty(sigma):
+    """A 0.1 Hz mode over a 10 s fit span (20 s flight, one period) cannot be resolved (a slope of
+    the wrong sign is possible, module docstring of mfsmc_jax.flight.metrics): its standard error
+    says so, above half the 0.05 /s growth threshold at every phase; a 0.68 Hz mode over the same
+    span is within 20 % with a standard error under 0.025 /s; a 2 Hz one under 0.005 /s (bounds
+    fixed before the runs)."""
+    for phase in (0.0, 0.8, 1.6, 2.4):
+        _, se = growth_and_se(sigma, 0.1, phase, 20.0)
+        assert se > 0.025, (phase, se)
+        g, se = growth_and_se(sigma, 0.68, phase, 20.0)
+        assert g == pytest.approx(sigma, abs=0.2 * abs(sigma)) and se < 0.025, (phase, g, se)
+        g, se = growth_and_se(sigma, 2.0, phase, 20.0)
+        assert g == pytest.approx(sigma, abs=0.2 * abs(sigma)) and se < 0.005, (phase, g, se)
+
+
+def test_growth_se_matches_the_least_squares_standard_error():
+    """The accumulators' standard error equals the textbook one of ``numpy.polyfit(cov=True)``
+    (the NumPy reference's) on a mode whose log spread is not a straight line (a 0.2 Hz mode
+    over a 30 s span)."""
+    g, se = growth_and_se(0.05, 0.2, 0.4, 60.0)
+    duration, W = 60.0, 1.0
+    t = np.arange(int(round(duration / DT))) * DT
+    e = 0.01 * np.exp(0.05 * t) * np.cos(2 * np.pi * 0.2 * t + 0.4)
+    j = np.floor((t + 0.5 * DT) / W).astype(int)
+    fit = np.arange(30, 60)
+    y = np.log([e[j == k].std() for k in fit])
+    tc = (fit + 0.5) * W - 30.0
+    (b, _), cov = np.polyfit(tc, y, 1, cov="unscaled")
+    resid = y - np.polyval(np.polyfit(tc, y, 1), tc)
+    want = math.sqrt(cov[0, 0] * (resid @ resid) / (len(tc) - 2))
+    assert se == pytest.approx(want, rel=1e-3) and g == pytest.approx(b, rel=1e-3)
+
+
 def test_t_limit_of_a_drift():
     """A drift of 0.2 m/s in z sitting at 4 m: about (5 - 4.x) / 0.2 s to the 5 m limit."""
     _, _, t_lim = growth_of(0.0, freq=0.0, offset=0.0, amp=0.0)
@@ -151,7 +191,7 @@ def test_t_limit_of_a_drift():
         acc, _ = jax.lax.scan(body, metrics.init((jnp.zeros(()),) * 4), jnp.arange(n))
         return metrics.growth_results(acc.growth, mp, DT, 20.0, acc.diverged)
 
-    _, _, t_limit, tail_frac = run()
+    _, _, _, t_limit, tail_frac = run()
     rms_last = 0.2 * 19.5  # RMS of the last window is about its midpoint value
     assert float(t_limit[0]) == pytest.approx((5.0 - rms_last) / 0.2, rel=0.05)
     assert float(tail_frac[0]) == pytest.approx(rms_last / 5.0, rel=0.01)
@@ -326,6 +366,7 @@ def test_no_false_alarm_on_noisy_hovers(law):
     m = mj.simulate_batch(batch, keys, cfg)
     table = pd.DataFrame({f: np.asarray(getattr(m, f), float) for f in m._fields})
     assert np.isfinite(table["growth_phi"]).all()  # 10 quiet windows: the fit is made
+    assert (table["growth_se_phi"] > 0).all()
     status, cause = stability.classify_causes(table)
     assert (status == "stable").all(), cause.value_counts()
 

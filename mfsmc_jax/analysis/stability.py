@@ -10,8 +10,8 @@ applies, with the thresholds of :class:`Classify` (a sweep's ``[sweep.classify]`
    rate ``growth_<dof>`` [1/s] is the slope of the log of the error's standard deviation over
    successive windows of ``metrics.growth_window`` seconds in the last ``metrics.growth_span``
    (a fraction) of the flight, counting only windows in which that DOF's reference is constant
-   and needing ``metrics.growth_min_windows`` of them (else NaN, and this rule does not apply):
-   see :mod:`mfsmc_jax.flight.metrics`. A flight counts as growing when that rate exceeds
+   and needing ``metrics.growth_min_windows`` of them (else NaN, and this rule does not apply);
+   ``growth_se_<dof>`` is the slope's standard error: see :mod:`mfsmc_jax.flight.metrics`. A flight counts as growing when that rate exceeds
    ``growth_rate`` and the spread in the last window, ``tail_std_<dof>``, is above the noise
    floor (``floor_z`` [m], ``floor_att`` [rad]), so that noise-level wander never counts.
 3. ``unstable``, cause ``drifting <dof>``: the error is heading for its divergence limit: at the

@@ -42,10 +42,14 @@ The fit takes whole windows only: a window still open at the end (a flight whose
 multiple of W, or the window a flight diverged in) does not enter it, since a shorter window's
 spread and centre differ from a whole one's (a real mode ``0.3 + 0.01 e^{0.1 t}`` read 0.061 /s
 at 20.5 s and 0.084 at 20.75 s when the partial window entered with the nominal centre; whole
-windows: 0.100). Slow modes: at 0.1 Hz (the PID's own ringing) the fit is within 16 % of sigma
-(|sigma| = 0.05-0.1 /s, four phases) over a 30 s span (3 periods), within 36 % over 20 s, and
-can take the wrong sign over 10 s (one period: sigma = +-0.05 read -+0.022); a 20 s hover's fit
-cannot resolve such a mode. For the tail numbers below the final, possibly partial, window
+windows: 0.100). Each fit also gives the standard error of its slope from the residuals,
+``growth_se_<dof>`` [1/s]: the noise's window-to-window scatter of the log spread and a mode too
+slow for the span (whose log spread is a curve, not a line) both show in it. Slow modes: at 0.1 Hz
+(the PID's own ringing) the fit is within 16 % of sigma over a 30 s span (3 periods); over a 10 s
+span (one period) it can take the wrong sign (sigma = +-0.05 read -+0.022), with se 0.03 to 0.08
+/s. The fit cannot refuse such a mode by its own statistics: the noise alone gives noisy 20 s
+hovers se 0.05 to 0.1 /s (30 s: 0.02 to 0.06), as large as a slow mode's, so a slope within about
+2 se of the growth threshold is not resolved either way (docs/stability.md). For the tail numbers below the final, possibly partial, window
 counts when it holds at least half a window of ticks (for a flight that diverged, the window it
 diverged in, with its ticks before divergence).
 ``tail_std_<dof>`` is that standard deviation in the last window (compared with the noise floor),
@@ -99,8 +103,10 @@ class GrowthAccumulators(NamedTuple):
     fit_n: tuple  # windows in the fit, per DOF
     fit_t: tuple  # sums of window centre times (from the fit start), per DOF
     fit_tt: tuple  # sums of their squares, per DOF
-    fit_y: tuple  # sums of log std, per DOF
-    fit_ty: tuple  # sums of t log std, per DOF
+    fit_y0: tuple  # log std of the fit's first window, per DOF (the sums below are about it)
+    fit_y: tuple  # sums of y = log std - fit_y0, per DOF
+    fit_ty: tuple  # sums of t y, per DOF
+    fit_yy: tuple  # sums of y^2, per DOF
     last_std: tuple  # standard deviation in the last closed window, per DOF
     last_rms: tuple  # RMS of the last closed window, per DOF
     prev_rms: tuple  # RMS of the window before it, per DOF
@@ -153,6 +159,10 @@ class FlightMetrics(NamedTuple):
     growth_phi: jnp.ndarray
     growth_theta: jnp.ndarray
     growth_psi: jnp.ndarray
+    growth_se_z: jnp.ndarray
+    growth_se_phi: jnp.ndarray
+    growth_se_theta: jnp.ndarray
+    growth_se_psi: jnp.ndarray
     tail_std_z: jnp.ndarray
     tail_std_phi: jnp.ndarray
     tail_std_theta: jnp.ndarray
@@ -213,14 +223,19 @@ def _close_window(g: GrowthAccumulators, close, mp: MetricParams, t_end: float, 
     use = close & whole & (g.win * W >= fit_start - 1e-6)
     w = tuple(use.astype(n.dtype) * (1.0 - b) for b in g.win_busy)  # quiet windows only
     tc = (g.win + 0.5) * W - fit_start
-    y = tuple(jnp.log(d + 1e-30) for d in std)
+    logs = tuple(jnp.log(d + 1e-30) for d in std)
+    # about the first window's value, so that the residual sum of squares keeps float32 digits
+    y0 = tuple(jnp.where((n0 == 0) & (v > 0), u, a) for n0, v, u, a in zip(g.fit_n, w, logs, g.fit_y0))
+    y = tuple(u - a for u, a in zip(logs, y0))
     pick = lambda new, old: jnp.where(close, new, old)  # noqa: E731
     return g._replace(
         fit_n=tuple(a + v for a, v in zip(g.fit_n, w)),
         fit_t=tuple(a + v * tc for a, v in zip(g.fit_t, w)),
         fit_tt=tuple(a + v * tc * tc for a, v in zip(g.fit_tt, w)),
+        fit_y0=y0,
         fit_y=tuple(a + v * u for a, v, u in zip(g.fit_y, w, y)),
         fit_ty=tuple(a + v * tc * u for a, v, u in zip(g.fit_ty, w, y)),
+        fit_yy=tuple(a + v * u * u for a, v, u in zip(g.fit_yy, w, y)),
         last_std=tuple(pick(d, a) for d, a in zip(std, g.last_std)),
         last_rms=tuple(pick(r, a) for r, a in zip(rms, g.last_rms)),
         prev_rms=tuple(pick(a, b) for a, b in zip(g.last_rms, g.prev_rms)),
@@ -337,17 +352,30 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
 
 
 def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: float, diverged):
-    """``(growth, tail_std, t_limit, tail_frac)``, each a tuple over z, phi, theta, psi (module
-    docstring). ``diverged``: the flight's flag (bool); the window still open at the end enters
-    the fit only when the flight did not diverge and reaches the window's end ``(j + 1) W``."""
+    """``(growth, growth_se, tail_std, t_limit, tail_frac)``, each a tuple over z, phi, theta, psi
+    (module docstring). ``diverged``: the flight's flag (bool); the window still open at the end
+    enters the fit only when the flight did not diverge and reaches the window's end ``(j + 1) W``.
+
+    With ``n`` windows at centres ``t_j`` and log spreads ``y_j``: slope
+    ``b = (n S_ty - S_t S_y) / (n S_tt - S_t^2)``, its standard error from the residuals
+    ``se = sqrt(RSS / ((n - 2) S_xx))``, ``S_xx = S_tt - S_t^2 / n``,
+    ``RSS = S_yy - S_y^2 / n - b (S_ty - S_t S_y / n)``. Both are NaN with fewer than
+    ``max(growth_min_windows, 3)`` windows.
+    """
     half = g.win_n * dt >= 0.5 * mp.growth_window
     whole = ~diverged & ((g.win + 1.0) * mp.growth_window <= t_end + 0.5 * dt)
     g = _close_window(g, half, mp, t_end, whole)
-    growth = []
-    for n, st, stt, y, ty in zip(g.fit_n, g.fit_t, g.fit_tt, g.fit_y, g.fit_ty):
+    growth, growth_se = [], []
+    for n, st, stt, y, ty, yy in zip(g.fit_n, g.fit_t, g.fit_tt, g.fit_y, g.fit_ty, g.fit_yy):
         den = n * stt - st**2
         ok = (n >= jnp.maximum(mp.growth_min_windows, 3.0)) & (den > 0)
-        growth.append(jnp.where(ok, (n * ty - st * y) / jnp.where(ok, den, 1.0), jnp.nan))
+        n_ = jnp.where(ok, n, 3.0)
+        slope = (n * ty - st * y) / jnp.where(ok, den, 1.0)
+        sxx = jnp.where(ok, den / n_, 1.0)
+        rss = jnp.maximum(yy - y * y / n_ - slope * (ty - st * y / n_), 0.0)
+        se = jnp.where(ok, jnp.sqrt(rss / ((n_ - 2.0) * sxx)), jnp.nan)
+        growth.append(jnp.where(ok, slope, jnp.nan))
+        growth_se.append(se)
     limits = (mp.z_error_limit, mp.tilt_limit, mp.tilt_limit, jnp.inf)
     t_limit, frac = [], []
     for last, prev, lim in zip(g.last_rms, g.prev_rms, limits):
@@ -355,14 +383,14 @@ def growth_results(g: GrowthAccumulators, mp: MetricParams, dt: float, t_end: fl
         trend = (last - prev) / mp.growth_window
         t_lim = jnp.where(trend > 0, jnp.maximum(lim - last, 0.0) / jnp.where(trend > 0, trend, 1.0), jnp.inf)
         t_limit.append(t_lim)
-    return tuple(growth), tuple(g.last_std), tuple(t_limit), tuple(frac)
+    return tuple(growth), tuple(growth_se), tuple(g.last_std), tuple(t_limit), tuple(frac)
 
 
 def finalize(acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end: float) -> FlightMetrics:
     """The flight's metrics from its accumulators after the last tick (module docstring).
     ``dt``: the control period [s]; ``final_window``: the oscillation index's window [s] (at most
     the flight's duration); ``t_end``: the duration [s]."""
-    growth, tail, t_limit, tail_frac = growth_results(acc.growth, mp, dt, t_end, acc.diverged)
+    growth, growth_se, tail, t_limit, tail_frac = growth_results(acc.growth, mp, dt, t_end, acc.diverged)
     n = jnp.maximum(acc.n_eval, 1.0)
     rms = lambda sums: tuple(jnp.sqrt(s / n) for s in sums)  # noqa: E731
     counted = acc.n_eval > 0  # a flight that diverged at once has no window to average over
@@ -381,6 +409,7 @@ def finalize(acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end
         "in_layer": frac_in,
         "osc": osc,
         "growth": growth,
+        "growth_se": growth_se,
         "tail_std": tail,
         "t_limit": t_limit,
         "tail_frac": tail_frac,

@@ -140,9 +140,10 @@ print(
 pd.crosstab(pair[f"status {first}"], pair[f"status {second}"])
 
 # %% [markdown]
-# ## Distributions of the stable flights
+# ## Distributions of the flights that did not diverge
 #
-# The figure says how many flights were left out (not stable) for each law.
+# The package's RMS population; the figure says how many flights were left out (diverged) for
+# each law.
 
 # %%
 dist = plots.rms_distribution(table, "rms_phi", by="controller", kind="violin")

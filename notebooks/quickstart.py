@@ -119,7 +119,7 @@ print(sm.fractions[sw.controllers[0]])
 sm.figure
 
 # %% [markdown]
-# The median RMS roll error over the stable seeds of each cell:
+# The median RMS roll error over the seeds of each cell that did not diverge:
 
 # %%
 rm = plots.rms_map(table, "delay.input", "sensors.noise_scale", metric="rms_phi", stat="median")

@@ -255,6 +255,27 @@ def test_classes_and_causes_in_order_of_precedence():
     ]
 
 
+def test_growth_within_two_standard_errors_of_the_threshold_is_unresolved():
+    """growing needs growth - 2 se > growth_rate; short of that (but above the rate and the floor)
+    the flight is marginal, 'growth unresolved', unless a drift makes it unstable; a table without
+    growth_se columns classes as before (se = 0)."""
+    rows = pd.DataFrame(
+        [
+            _row(growth_phi=0.2, growth_se_phi=0.01, tail_std_phi=0.05),  # 0.18 > 0.05: growing
+            _row(growth_phi=0.1, growth_se_phi=0.03, tail_std_phi=0.05),  # 0.04 < 0.05: unresolved
+            _row(growth_phi=0.1, growth_se_phi=0.03, tail_std_phi=0.05, t_limit_phi=2.0),  # drifting
+            _row(growth_phi=0.1, growth_se_phi=0.03, tail_std_phi=0.001),  # below the floor
+        ]
+    )
+    for d in stability.DOFS:
+        rows[f"growth_se_{d}"] = rows.get(f"growth_se_{d}", 0.0)
+    status, cause = stability.classify_causes(rows.fillna(0.0))
+    assert list(status) == ["unstable", "marginal", "unstable", "stable"]
+    assert list(cause) == ["growing phi", "growth unresolved phi", "drifting phi", ""]
+    legacy = rows.drop(columns=[f"growth_se_{d}" for d in stability.DOFS])
+    assert list(stability.classify(legacy))[:2] == ["unstable", "unstable"]
+
+
 def test_old_tables_without_growth_columns_still_classify():
     t = pd.DataFrame([{"diverged": False, "osc_z": 0.0, "osc_phi": 0.5, "osc_theta": 0.0, "osc_psi": 0.0}])
     assert stability.classify(t).iloc[0] == "marginal"

@@ -44,7 +44,8 @@ def synthetic(
 ) -> pd.DataFrame:
     """A results table with ``round(n * fraction(x, y))`` of the ``n`` seeds of each cell stable.
 
-    The others are ``bad``; ``metric(x, y, seed)`` fills ``rms_phi`` (default: a seeded draw).
+    The others are ``bad`` (diverged when ``bad`` is unstable); ``metric(x, y, seed)`` fills
+    ``rms_phi`` (default: a seeded draw).
     """
     rng = np.random.default_rng(SEED)
     rows = []
@@ -63,6 +64,7 @@ def synthetic(
                             "delay.input": x,
                             "sensors.noise_scale": y,
                             "status": "stable" if s < k else bad,
+                            "diverged": s >= k and bad == "unstable",
                             "rms_phi": value,
                             "rms_z": 2 * value,
                             "t_fail": np.inf,
@@ -240,7 +242,7 @@ def test_rms_map_leaves_cells_without_stable_flights_empty():
 def test_distribution_counts_the_excluded_flights(kind):
     table = synthetic(lambda x, y: 0.7, XS[:2], YS[:2], n=10, bad="marginal")
     table.loc[table.controller == "pid", "status"] = "stable"  # pid: 0 excluded; mfsmc: 3 per cell
-    dist = plots.rms_distribution(table, "rms_phi", kind=kind)
+    dist = plots.rms_distribution(table, "rms_phi", kind=kind, statuses=("stable",))
     assert dist.included == {"pid": 40, "mfsmc_state": 28}
     assert dist.excluded == {"pid": 0, "mfsmc_state": 12}
     fig = dist.figure
@@ -251,6 +253,20 @@ def test_distribution_counts_the_excluded_flights(kind):
     if kind == "ecdf":  # each ECDF reaches 1 over exactly the included flights
         lines = [ln for ln in fig.axes[0].lines if len(ln.get_xdata())]
         assert len(lines) == 2
+
+
+def test_distributions_and_maps_default_to_the_flights_that_did_not_diverge():
+    """The package's one RMS population (analysis.stability.rms_population): marginal and
+    non-diverged unstable flights count, diverged ones do not, and the note says which."""
+    table = synthetic(lambda x, y: 0.7, XS[:2], YS[:1], n=10, bad="marginal")
+    table.loc[(table.controller == "pid") & (table.seed == 9), ["status", "diverged"]] = ["unstable", True]
+    table.loc[(table.controller == "pid") & (table.seed == 8), "status"] = "unstable"  # not diverged
+    dist = plots.rms_distribution(table, "rms_phi")
+    assert dist.included == {"pid": 18, "mfsmc_state": 20} and dist.excluded == {"pid": 2, "mfsmc_state": 0}
+    assert "2 of 40 flights excluded (diverged)" in "\n".join(figure_texts(dist.figure))
+    rm = plots.rms_map(table, "delay.input", "sensors.noise_scale", "rms_phi", "max")
+    keep = table[(table.controller == "pid") & ~table.diverged & (table["delay.input"] == XS[0])]
+    assert rm.grids["pid"].iloc[0, 0] == keep.rms_phi.max()
 
 
 def test_distribution_by_a_numeric_axis():

@@ -12,21 +12,27 @@ applies, with the thresholds of :class:`Classify` (a sweep's ``[sweep.classify]`
    (a fraction) of the flight, counting only windows in which that DOF's reference is constant
    and needing ``metrics.growth_min_windows`` of them (else NaN, and this rule does not apply);
    ``growth_se_<dof>`` is the slope's standard error: see :mod:`mfsmc_jax.flight.metrics`. A flight counts as growing when that rate exceeds
-   ``growth_rate`` and the spread in the last window, ``tail_std_<dof>``, is above the noise
-   floor (``floor_z`` [m], ``floor_att`` [rad]), so that noise-level wander never counts.
+   ``growth_rate`` by more than ``growth_sigmas`` (2) standard errors of the fit
+   (``growth_<dof> - 2 growth_se_<dof> > growth_rate``) and the spread in the last window,
+   ``tail_std_<dof>``, is above the noise floor (``floor_z`` [m], ``floor_att`` [rad]), so that
+   noise-level wander never counts. A rate above the threshold by less than that is not resolved
+   by the fit (a mode too slow for the span, or noise): rule 4.
 3. ``unstable``, cause ``drifting <dof>``: the error is heading for its divergence limit: at the
    trend of its last two windows it would reach the limit within ``limit_horizon`` seconds
    (``t_limit_<dof>``, inf when not approaching; yaw has no limit), or the RMS error of the last
    window is already ``near_limit`` of the limit or more (``tail_frac_<dof>``): a flight that
    ends 4.7 m off in altitude, with a 5 m limit, is not stable, whatever its last trend.
-4. ``marginal``, cause ``oscillating <dof>``: bounded and not growing, but the oscillation index
+4. ``marginal``, cause ``growth unresolved <dof>``: the fitted rate is above ``growth_rate``
+   and the spread above the floor, but within ``growth_sigmas`` standard errors of the threshold:
+   the flight may grow; a longer flight would tell.
+5. ``marginal``, cause ``oscillating <dof>``: bounded and not growing, but the oscillation index
    of a DOF over the last ``metrics.final_window`` seconds exceeds ``osc_att`` [rad/s] (angles)
    or ``osc_z`` [m/s]. The index is the excess total variation of the true error per second:
    0 for a monotone settle, about ``4 A f`` for a sustained oscillation of amplitude A and
    frequency f, ``2 A / final_window`` for one overshoot of size A. The default 0.1 marks a
    sustained 0.025 rad (1.4 deg) or 2.5 cm oscillation at 1 Hz, not a 5 cm or 0.05 rad overshoot
    left from the last manoeuvre.
-5. ``stable`` otherwise.
+6. ``stable`` otherwise.
 
 The class of a group of flights (the seeds of a grid point) is :func:`group_class`, the one rule
 of the maps, margins, report and page: ``stable`` when MORE than half of its flights are stable
@@ -66,6 +72,8 @@ class Classify:
         osc_z: the same for altitude [m/s].
         growth_rate: envelope growth rate above which an error grows [1/s]; 0.05/s doubles the
             envelope in 14 s.
+        growth_sigmas: the growth must clear ``growth_rate`` by this many standard errors of
+            its fit (``growth_se_<dof>``) to count as growing [-]; short of that it is unresolved.
         floor_z: noise floor of the altitude error in the last growth window [m].
         floor_att: noise floor of the angle errors [rad].
         limit_horizon: an error that would reach its divergence limit within this time at its
@@ -77,6 +85,7 @@ class Classify:
     osc_att: float = 0.1
     osc_z: float = 0.1
     growth_rate: float = 0.05
+    growth_sigmas: float = 2.0
     floor_z: float = 0.02
     floor_att: float = 0.01
     limit_horizon: float = 10.0
@@ -110,15 +119,22 @@ def classify_causes(table: pd.DataFrame, c: Classify = Classify()) -> tuple[pd.S
         return table[name].to_numpy(float) if name in table else np.full(n, missing)
 
     mark(table["diverged"].to_numpy(bool), "unstable", "diverged")
+    unresolved = {}
     for dof in DOFS:
         floor = c.floor_z if dof == "z" else c.floor_att
         g = np.nan_to_num(col(f"growth_{dof}", np.nan), nan=-np.inf)
+        se = np.nan_to_num(col(f"growth_se_{dof}", 0.0))  # tables before growth_se: 0
         tail = np.nan_to_num(col(f"tail_std_{dof}", 0.0))
-        mark((g > c.growth_rate) & (tail > floor), "unstable", f"growing {dof}")
+        above = (g > c.growth_rate) & (tail > floor)
+        sure = g - c.growth_sigmas * se > c.growth_rate
+        mark(above & sure, "unstable", f"growing {dof}")
+        unresolved[dof] = above & ~sure
     for dof in DOFS:
         t_lim = np.nan_to_num(col(f"t_limit_{dof}", np.inf), nan=np.inf)
         near = np.nan_to_num(col(f"tail_frac_{dof}", 0.0)) >= c.near_limit
         mark((t_lim < c.limit_horizon) | near, "unstable", f"drifting {dof}")
+    for dof in DOFS:
+        mark(unresolved[dof], "marginal", f"growth unresolved {dof}")
     for dof in DOFS:
         limit = c.osc_z if dof == "z" else c.osc_att
         mark(table[f"osc_{dof}"].to_numpy(float) > limit, "marginal", f"oscillating {dof}")

@@ -24,7 +24,7 @@ def add_parser(subparsers) -> None:
         help="draw stability maps, RMS maps and error distributions of a sweep",
         description="Draw the figures of a sweep results folder into DIR/figures: the fraction "
         "of seeds stable over two axes (one panel per controller, 50% contour), the median of "
-        "each metric over the stable flights and its 95th percentile where every cell holds 20 "
+        "each metric over the flights that did not diverge and its 95th percentile where every cell holds 20 "
         "flights or more, the metric's distribution per controller (violin and ECDF) and the "
         "flights' status by controller, and DIR/index.html, one page with every figure. Without --x/--y the "
         "first two grid axes of the sweep are used (one grid axis: controller on the other axis). "

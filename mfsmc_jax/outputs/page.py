@@ -473,7 +473,7 @@ def _describe_figure(stem: str, axes: Sequence[str]) -> tuple[str, str]:
             return (
                 f"{metric}: {'distribution' if kind == 'violin' else 'CDF'}",
                 (
-                    f"Distribution of the {metric} over the stable flights of each controller "
+                    f"Distribution of the {metric} over the flights of each controller that did not diverge "
                     f"({words}); how many flights were left out is written on the figure."
                 ),
             )
@@ -486,8 +486,8 @@ def _describe_figure(stem: str, axes: Sequence[str]) -> tuple[str, str]:
         return (
             f"{metric}, {stat}: {over}",
             (
-                f"The {stat} over the seeds of the {metric} of the stable flights in each cell of "
-                f"{over}, one panel per controller; grey cells have no stable flight."
+                f"The {stat} over the seeds of the {metric} of the flights that did not diverge in each cell of "
+                f"{over}, one panel per controller; grey cells have no such flight."
             ),
         )
     if stem.startswith("flights_"):

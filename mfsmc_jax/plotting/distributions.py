@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.ticker import FuncFormatter
 
-from mfsmc_jax.analysis.stability import STATUSES
+from mfsmc_jax.analysis.stability import STATUSES, rms_population
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.plotting.common import (
     STATUS_COLOURS,
@@ -75,30 +75,39 @@ def _groups(table: pd.DataFrame, by: str) -> list:
     return list(pd.unique(col.dropna()))
 
 
+def _population(table: pd.DataFrame, statuses: Sequence[str] | None) -> tuple[pd.Series, str]:
+    """``(mask of the flights kept, what the left-out ones are)``: the RMS population (flights
+    that did not diverge) when ``statuses`` is None, else the flights with those statuses."""
+    if statuses is None:
+        return pd.Series(rms_population(table).mask, index=table.index), "diverged"
+    check_statuses(statuses)
+    return table["status"].isin(statuses), f"status not {' or '.join(statuses)}"
+
+
 def rms_distribution(
     table: pd.DataFrame,
     metric: str = "rms_phi",
     by: str = "controller",
     kind: str = "violin",
     *,
-    statuses: Sequence[str] = ("stable",),
+    statuses: Sequence[str] | None = None,
     log: bool | None = None,
     title: str | None = None,
 ) -> RmsDistribution:
-    """Distribution of ``metric`` over the stable flights of each group of ``by``.
+    """Distribution of ``metric`` over the flights of each group of ``by`` that did not diverge
+    (the package's RMS population, :func:`mfsmc_jax.analysis.stability.rms_population`), or over
+    the flights whose status is in ``statuses``.
 
     ``kind`` is ``violin`` (one violin per group, median marked) or ``ecdf`` (one empirical CDF
-    per group). Flights whose status is not in ``statuses`` (default: all but stable) are left
-    out; how many, per group and in all, is written on the figure (in the tick labels or legend
+    per group). The other flights are left out; how many, per group and in all, is written on the figure (in the tick labels or legend
     and in a note at the bottom). The value axis is logarithmic when ``log`` or, by default, when
     the 95th percentile exceeds 30 times the 5th.
     """
     if kind not in ("violin", "ecdf"):
         raise ConfigError(f"kind {kind!r}: allowed: violin, ecdf")
     require_column(table, metric, "metric", metric_columns(table))
-    check_statuses(statuses)
     groups = _groups(table, by)
-    keep = table["status"].isin(statuses)
+    keep, left_out = _population(table, statuses)
     data, included, excluded = {}, {}, {}
     for g in groups:
         rows = table[table[by] == g]
@@ -139,7 +148,7 @@ def rms_distribution(
                 ax.text(
                     pos[i],
                     0.5,
-                    "no stable\nflights" if tuple(statuses) == ("stable",) else "none",
+                    "none",
                     transform=ax.get_xaxis_transform(),
                     ha="center",
                     fontsize=8,
@@ -166,11 +175,10 @@ def rms_distribution(
         ax.legend(fontsize=8, title=label(by), title_fontsize=8)
     ax.grid(alpha=0.3)
     total_ex, total = sum(excluded.values()), sum(excluded.values()) + sum(included.values())
-    which = " or ".join(statuses)
     fig.text(
         0.5,
         0.0,
-        f"{total_ex} of {total} flights excluded (status not {which})",
+        f"{total_ex} of {total} flights excluded ({left_out})",
         ha="center",
         va="bottom",
         fontsize=8,

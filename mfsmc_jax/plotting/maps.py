@@ -42,7 +42,14 @@ from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
-from mfsmc_jax.analysis.stability import MIXED, STABLE_SIDE, group_class, stable_fractions, stable_wilson
+from mfsmc_jax.analysis.stability import (
+    MIXED,
+    STABLE_SIDE,
+    group_class,
+    rms_population,
+    stable_fractions,
+    stable_wilson,
+)
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.plotting.common import (
     Plot,
@@ -448,7 +455,7 @@ def rms_map(
     stat: str = "median",
     controllers: Iterable[str] | None = None,
     *,
-    statuses: Sequence[str] = ("stable",),
+    statuses: Sequence[str] | None = None,
     log: bool | None = None,
     bins: int = 8,
     cmap: str = "magma_r",
@@ -456,8 +463,10 @@ def rms_map(
 ) -> RmsMap:
     """Heat map of ``stat`` (median or p95, also mean or max) of ``metric`` over the seeds.
 
-    Only flights whose status is in ``statuses`` count (default: stable; the errors of a diverged
-    flight are accumulated only until it diverged); a cell with none is grey. Panels (one per
+    The flights that did not diverge count (the package's RMS population,
+    :func:`mfsmc_jax.analysis.stability.rms_population`: a diverged flight's errors are
+    accumulated only until it diverged), or those whose status is in ``statuses``; a cell with
+    none is grey. Panels (one per
     controller) share one colour scale, logarithmic when ``log`` or, by default, when the values
     span more than a factor of 20. Axes, ``controllers``, ``bins`` and ``title`` as for
     :func:`stability_map`; ``cmap`` is the colour map of the statistic.
@@ -467,13 +476,15 @@ def rms_map(
     require_column(table, metric, "metric", metric_columns(table))
     if x == y:
         raise ConfigError(f"y {y!r}: must differ from x")
-    check_statuses(statuses)
+    if statuses is not None:
+        check_statuses(statuses)
     panels = _panels(table, x, y, controllers)
     shown = pd.concat([rows for _, rows in panels])
     ax_x, ax_y = _Axis(shown, x, "x", bins), _Axis(shown, y, "y", bins)
     grids: dict[str, pd.DataFrame] = {}
     for name, rows in panels:
-        rows = cast(pd.DataFrame, rows[rows["status"].isin(statuses)])
+        keep = rms_population(rows).mask if statuses is None else rows["status"].isin(statuses).to_numpy()
+        rows = cast(pd.DataFrame, rows[keep])
         grids[name or "all"] = _cells(
             rows, ax_x, ax_y, cast(pd.Series, rows[metric]).astype(float), STATS[stat]
         )
@@ -496,7 +507,7 @@ def rms_map(
         mesh = _draw_cells(ax, ax_x, ax_y, grid, cmap, norm, first=ax is axes[0])
         _annotate(ax, ax_x, ax_y, grid, lambda v: f"{v:.2g}", norm, cmap)
         ax.set_title(name or "", fontsize=10)
-    which = ", ".join(statuses)
+    which = "not diverged" if statuses is None else ", ".join(statuses)
     assert mesh is not None  # one mesh per panel, and there is at least one panel
     cb = fig.colorbar(mesh, ax=axes, label=f"{stat} of {label(metric)}", shrink=0.9)
     fig.text(

@@ -81,7 +81,7 @@ def _population(table: pd.DataFrame, statuses: Sequence[str] | None) -> tuple[pd
     if statuses is None:
         return pd.Series(rms_population(table).mask, index=table.index), "diverged"
     check_statuses(statuses)
-    return table["status"].isin(statuses), f"status not {' or '.join(statuses)}"
+    return cast(pd.Series, table["status"].isin(statuses)), f"status not {' or '.join(statuses)}"
 
 
 def rms_distribution(

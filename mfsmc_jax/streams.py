@@ -74,7 +74,7 @@ def root(seed, tag: int):
         if not seed_allowed(seed):
             raise ValueError(f"seed {seed!r}: allowed {SEED_RANGE}")
         seed = np.uint32(seed)
-    return jax.random.fold_in(jax.random.key(seed), tag)
+    return jax.random.fold_in(jax.random.key(seed, impl="threefry2x32"), tag)
 
 
 def root_data(seed: int, tag: int):

@@ -202,6 +202,17 @@ def test_draws_do_not_depend_on_chunking_other_axes_or_jax_flags(draws):
         jax.config.update("jax_threefry_partitionable", flag)
     for path, v in flipped.items():
         np.testing.assert_array_equal(v, draws[path][:100])
+    key = data(streams.flight_key(5, 3))
+    impl = jax.config.jax_default_prng_impl
+    try:
+        jax.config.update("jax_default_prng_impl", "rbg")  # the default key type changes
+        other = es.random_values(sweep(), ids[:100])
+        other_key = data(streams.flight_key(5, 3))
+    finally:
+        jax.config.update("jax_default_prng_impl", impl)
+    assert other_key == key
+    for path, v in other.items():
+        np.testing.assert_array_equal(v, draws[path][:100])
 
 
 def test_held_out_and_other_seeds_draw_other_values(draws):

@@ -58,7 +58,9 @@ def flight_key(master_seed: int, flight_id, tag: int = NOISE):
 
 def _run_flights(params: Params, flight_ids, root, config: SimConfig):
     def one(p, fid):
-        return simulate(p, jax.random.fold_in(jax.random.wrap_key_data(root), fid), config).metrics
+        return simulate(
+            p, jax.random.fold_in(jax.random.wrap_key_data(root, impl="threefry2x32"), fid), config
+        ).metrics
 
     return jax.vmap(one)(params, flight_ids)
 

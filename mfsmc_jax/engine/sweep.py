@@ -63,7 +63,9 @@ def axis_words(sweep: Sweep, path: str, flight_ids: np.ndarray) -> tuple[np.ndar
 @jax.jit
 def _draw_words(root, ids):
     """Threefry-2x32 of the counter ``(0, 0)`` under ``fold_in(root, i)`` for each id ``i``."""
-    keys = jax.random.key_data(jax.vmap(lambda i: jax.random.fold_in(jax.random.wrap_key_data(root), i))(ids))
+    keys = jax.random.key_data(
+        jax.vmap(lambda i: jax.random.fold_in(jax.random.wrap_key_data(root, impl="threefry2x32"), i))(ids)
+    )
     zero = jnp.zeros(ids.shape, jnp.uint32)
     return threefry2x32(keys[:, 0], keys[:, 1], zero, zero)
 

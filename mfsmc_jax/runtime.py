@@ -48,13 +48,22 @@ def enable_compilation_cache() -> Path | None:
 
 def build_versions() -> dict[str, str]:
     """The versions that must agree between two processes for bit-identical flights:
-    ``{"mfsmc-jax", "jax", "jaxlib"}``."""
+    ``{"mfsmc-jax", "jax", "jaxlib", "numpy", "scipy"}`` (NumPy and SciPy compute the random
+    axes' values from their uniforms, on the worker that flies them)."""
     import jax
     import jaxlib
+    import numpy as np
+    import scipy
 
     from mfsmc_jax import __version__
 
-    return {"mfsmc-jax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.version.__version__}
+    return {
+        "mfsmc-jax": __version__,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.version.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+    }
 
 
 def versions() -> dict[str, str]:

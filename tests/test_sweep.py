@@ -266,8 +266,10 @@ def test_resume_refuses_a_folder_of_another_build(small, reference_run, tmp_path
 
     import jax
     import jaxlib
+    import scipy
 
     from mfsmc_jax import __version__
+    from mfsmc_jax.analysis.stability import Classify
     from mfsmc_jax.params import get_path, replace_path
 
     sw, _ = small
@@ -277,6 +279,8 @@ def test_resume_refuses_a_folder_of_another_build(small, reference_run, tmp_path
         "mfsmc-jax": __version__,
         "jax": jax.__version__,
         "jaxlib": jaxlib.version.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
     }
     assert m["build"]["resolved"]["params"]["pid.phi.kp"] == float(
         np.float32(get_path(sw.params, "pid.phi.kp"))
@@ -303,6 +307,20 @@ def test_resume_refuses_a_folder_of_another_build(small, reference_run, tmp_path
     with pytest.raises(ConfigError, match=r"pid\.phi\.kp .* -> .*--out NEW_DIR") as e:
         sweep.run_sweep(other, out, resume=True, progress=False)
     assert f"pid.phi.kp {float(np.float32(kp))} -> {float(np.float32(2 * kp))}" in str(e.value)
+
+    # A stability threshold's default changed in the code: the statuses would mix two rules.
+    out = tmp_path / "rules"
+    _started(sw, out)
+    stricter = dataclasses.replace(sw, classify=Classify(growth_rate=0.04))
+    with pytest.raises(ConfigError, match="stability thresholds"):
+        sweep.run_sweep(stricter, out, resume=True, progress=False)
+
+    # A folder with chunks but no manifest: nothing says what made them.
+    out = tmp_path / "no_manifest"
+    _started(sw, out)
+    (out / "manifest.json").unlink()
+    with pytest.raises(ConfigError, match="no manifest.json"):
+        sweep.run_sweep(sw, out, resume=True, progress=False)
 
     # A manifest that records no build (an older package's): refused too.
     out = tmp_path / "no_record"

@@ -58,11 +58,20 @@ def chunk_path(out: Path, controller: str, start: int, stop: int) -> Path:
 
 
 def read_chunks(out: Path) -> pd.DataFrame:
-    """Every finished chunk, in (controller order of the manifest, flight) order."""
+    """Every finished chunk, in (controller order of the manifest, flight) order. Chunks with
+    other columns than the first (written by another build) are a ValueError naming the file:
+    one table never mixes two schemas."""
     files = sorted((out / "chunks").glob("*/*.parquet"))
     if not files:
         return pd.DataFrame()
-    return pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    tables = [pd.read_parquet(f) for f in files]
+    for f, t in zip(files, tables):
+        if list(t.columns) != list(tables[0].columns):
+            extra = sorted(set(t.columns) ^ set(tables[0].columns))
+            raise ValueError(
+                f"{f}: its columns differ from {files[0].name}'s ({', '.join(extra) or 'order'})"
+            )
+    return pd.concat(tables, ignore_index=True)
 
 
 def load_results(path: str | Path) -> pd.DataFrame:

@@ -11,7 +11,9 @@ finished chunk is a file (:mod:`mfsmc_jax.engine.results`), so an interrupted sw
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
+import json
 import math
 import sys
 import time
@@ -40,6 +42,7 @@ from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids
 from mfsmc_jax.engine.parallel import compile_seconds, flight_key, run_batch
 from mfsmc_jax.flight.noise import threefry2x32
 from mfsmc_jax.flight.trajectory import reference
+from mfsmc_jax.names import METRIC_NAMES
 from mfsmc_jax.params import Params, replace_path
 from mfsmc_jax.runtime import Interrupted, build_versions, finished_value, run_interruptibly
 
@@ -370,12 +373,23 @@ def build_record(sweep: Sweep) -> dict:
     """What made a folder's flights, beyond its config: the versions of mfsmc-jax, jax and jaxlib
     (:func:`~mfsmc_jax.runtime.build_versions`) and the resolved values the flights read
     (:meth:`Sweep.resolved` and its digest). ``--resume`` continues a folder only when its
-    manifest records the same."""
+    manifest records the same; also the rules that turn flights into rows
+    (:func:`rules_digest`)."""
     return {
         "versions": build_versions(),
         "resolved_digest": sweep.resolved_digest(),
         "resolved": sweep.resolved(),
+        "rules_digest": rules_digest(sweep),
     }
+
+
+def rules_digest(sweep: Sweep) -> str:
+    """A digest of what makes a row beside the flights' values: the metric columns
+    (:data:`~mfsmc_jax.names.METRIC_NAMES`), the stability thresholds in force (the config's and the
+    package defaults) and a probe of the random-axis draw rule (the first flights' draws)."""
+    probe = {path: [float(v) for v in vals] for path, vals in random_values(sweep, np.arange(4)).items()}
+    rules = {"metrics": list(METRIC_NAMES), "classify": sweep.classify.as_dict(), "draws": probe}
+    return hashlib.sha256(json.dumps(rules, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def build_changes(old: dict, new: dict, most: int = 4) -> list[str]:
@@ -386,6 +400,8 @@ def build_changes(old: dict, new: dict, most: int = 4) -> list[str]:
     if not isinstance(record, dict):  # a manifest of a build that recorded none
         return ["the folder records no build (versions and resolved defaults)"]
     changes = []
+    if record.get("rules_digest") != new["rules_digest"]:
+        changes.append("the metric columns, stability thresholds or random-axis draw rule")
     versions = record.get("versions", {})
     for name, value in new["versions"].items():
         if versions.get(name) != value:
@@ -449,6 +465,11 @@ def run_sweep(
         if not resume:
             raise ConfigError(
                 f"--out {out}: directory is not empty (use --resume to continue it, or another --out)"
+            )
+        if old is None:
+            raise ConfigError(
+                f"--resume {out}: the folder holds no manifest.json, so nothing says which sweep and "
+                f"build made what is in it; allowed: a folder a sweep started, or a new --out"
             )
         if old is not None:
             if old.get("config_hash") != sweep.digest():

@@ -441,7 +441,8 @@ def test_plot_command_picks_the_grid_axes(tmp_path, grid, x, stem, capsys):
 def test_stability_map_draws_the_attitude_boundary_and_marks_the_stand_in():
     """A table with the linear analysis: the attitude rate's zero contour is drawn dashed (the
     checked column, not the maximum over channels), the altitude stand-in's dotted and labelled
-    as the stand-in; the cell means of both are kept on the figure."""
+    as the stand-in; per cell the fraction of seeds whose linear loop decays is kept, the rule of
+    margin --linear (a cell with rates -0.1, -0.1, +1 is on the stable side, its mean is not)."""
     delays, lams = np.linspace(0.1, 0.3, 5), [0.5, 1.0, 2.0]
     rows = [
         {
@@ -458,10 +459,17 @@ def test_stability_map_draws_the_attitude_boundary_and_marks_the_stand_in():
         for lam in lams
         for s in range(2)
     ]
-    sm = plots.stability_map(pd.DataFrame(rows), "delay.input", "mfsmc.lam")
+    table = pd.DataFrame(rows)
+    sm = plots.stability_map(table, "delay.input", "mfsmc.lam")
     lin, lin_z = sm.linear["mfsmc_state"], sm.linear_z["mfsmc_state"]
-    assert lin.shape == (3, 5) and (lin.iloc[0] < 0).sum() == 2  # lin_growth_att, not lin_growth
-    assert (lin_z.iloc[0] < 0).sum() == 2 and np.all(lin_z.iloc[0].to_numpy()[-2:] < 0)
+    assert lin.shape == (3, 5) and (lin.iloc[0] > 0.5).sum() == 2  # lin_growth_att, not lin_growth
+    assert (lin_z.iloc[0] > 0.5).sum() == 2 and np.all(lin_z.iloc[0].to_numpy()[-2:] == 1.0)
+    cell = (table["delay.input"] == delays[-1]) & (table["mfsmc.lam"] == 0.5)
+    extra = table[cell].iloc[:1].assign(seed=2, lin_growth_att=-0.1)
+    table.loc[cell, "lin_growth_att"] = [-0.1, 1.0]
+    both = pd.concat([table, extra], ignore_index=True)
+    odd = plots.stability_map(both, "delay.input", "mfsmc.lam").linear["mfsmc_state"]
+    assert odd.iloc[0, -1] == pytest.approx(2 / 3)
     legend = {
         t.get_text(): h for leg in sm.figure.legends for t, h in zip(leg.get_texts(), leg.legend_handles)
     }

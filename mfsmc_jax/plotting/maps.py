@@ -248,14 +248,15 @@ class StabilityMap(Plot):
         figure: the figure.
         fractions: fraction [-] of the cell's flights stable, in [0, 1] (:func:`stability_fraction`).
         dominant: the cell's class (:func:`dominant_status`).
-        linear: mean ``lin_growth_att`` of the cell's flights [1/s], the linearised loop's
-            attitude growth rate (exact); only panels of a table with that column and two
-            numeric axes.
+        linear: fraction [-] of the cell's flights whose linearised loop decays in attitude
+            (``lin_growth_att < 0``, exact; NaN counts as not decaying), the rule of
+            ``margin --linear``; the boundary is drawn where it crosses one half; only panels of
+            a table with that column and two numeric axes.
         colorbar: the colour bar of ``fractions``, shared by the panels.
         lo, hi: the 95% Wilson interval of ``fractions``, per cell (NaN where no flight).
-        linear_z: mean ``lin_growth_z`` [1/s], the altitude channel's rate: the
+        linear_z: the same fraction for ``lin_growth_z``, the altitude channel's rate: the
             describing-function stand-in of the differentiator for the sliding laws (exact for
-            ``pid``); as ``linear``.
+            ``pid``).
     """
 
     fractions: dict[str, pd.DataFrame]
@@ -407,15 +408,18 @@ def stability_map(
         for column, (colour, ls, _) in LINEAR_LINES.items():
             if column not in rows or ax_x.categorical or ax_y.categorical:
                 continue
-            lin = _cells(rows, ax_x, ax_y, cast(pd.Series, rows[column]).astype(float), "mean")
+            # the margin search's rule (engine.margin): the share of seeds whose linearised
+            # loop is stable, NaN (not analysed) counted as not stable, on the stable side above half
+            decays = (np.nan_to_num(rows[column].to_numpy(dtype=float), nan=np.inf) < 0).astype(float)
+            lin = _cells(rows, ax_x, ax_y, pd.Series(decays, index=rows.index), "mean")
             lv = lin.to_numpy(dtype=float)
             (linear if column == "lin_growth_att" else linear_z)[name or "all"] = lin
-            if min(lv.shape) >= 2 and np.nanmin(lv) < 0.0 < np.nanmax(lv):
+            if min(lv.shape) >= 2 and np.nanmin(lv) < STABLE_SIDE < np.nanmax(lv):
                 ax.contour(
                     ax_x.coords,
                     ax_y.coords,
                     np.ma.masked_invalid(lv),
-                    levels=[0.0],
+                    levels=[STABLE_SIDE],
                     colors=colour,
                     linewidths=1.8,
                     linestyles=ls,

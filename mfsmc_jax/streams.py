@@ -18,6 +18,10 @@ held-out axes       4     as the random axes, for tune's held-out flights
 falsify random      5     falsify's random baseline: ``root(seed)`` with counter
                           ``(candidate, coordinate)``, candidates counted over all generations
 probability         6     reserved: the samplers of the failure-probability estimator
+sensitivity noise   7     ``mfsmc-jax sensitivity``: ``f(root(seed), noise_id)``, one id per row
+                          of the design's matrices A and B (:mod:`mfsmc_jax.engine.sensitivity`)
+sensitivity design  8     ``mfsmc-jax sensitivity``: ``root_data(seed)`` seeds NumPy's generator
+                          for the Sobol' sequence's scrambling and the bootstrap
 ==================  ====  =======================================================================
 
 A sweep's flights (and ``mfsmc-jax simulate --seed N --flight I``: flight I of a sweep with master
@@ -46,6 +50,8 @@ HOLDOUT_NOISE = 3
 HOLDOUT_AXES = 4
 FALSIFY_RANDOM = 5
 PROBABILITY = 6  # reserved for the probability estimator's samplers
+SENSITIVITY_NOISE = 7
+SENSITIVITY_DESIGN = 8
 
 TAGS = {
     "noise": NOISE,
@@ -54,6 +60,8 @@ TAGS = {
     "holdout_axes": HOLDOUT_AXES,
     "falsify_random": FALSIFY_RANDOM,
     "probability": PROBABILITY,
+    "sensitivity_noise": SENSITIVITY_NOISE,
+    "sensitivity_design": SENSITIVITY_DESIGN,
 }
 # The (noise, random axes) tags of a set of flights: a sweep's, or tune's held-out flights.
 FLIGHT_STREAMS = {"sweep": (NOISE, AXES), "holdout": (HOLDOUT_NOISE, HOLDOUT_AXES)}

@@ -1,0 +1,92 @@
+"""The bar figure of a sensitivity run (``sobol.parquet`` of ``mfsmc-jax sensitivity``).
+
+:func:`sobol_bars` draws one panel per metric, side by side sharing the inputs' axis: for each
+uncertain parameter (and the noise, last) a bar of its first-order index ``S1`` and one of its
+total index ``ST``, each with its 95% bootstrap interval as an error bar. A metric without indices
+(NaN: constant over the design, or not finite) keeps an empty panel that says so. It returns a
+:class:`SobolBars`: the figure and the table it drew.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pandas as pd
+
+from mfsmc_jax.config import ConfigError
+from mfsmc_jax.plotting.common import Plot, label, new_figure
+
+S1_COLOUR, ST_COLOUR = "#92c5de", "#2166ac"
+_COLUMNS = ("parameter", "metric", "S1", "S1_lo", "S1_hi", "ST", "ST_lo", "ST_hi")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SobolBars(Plot):
+    """What :func:`sobol_bars` draws.
+
+    Attributes:
+        figure: the figure.
+        table: the indices drawn (the rows of the metrics shown, in the given order).
+        metrics: the metrics, one panel each, left to right.
+    """
+
+    table: pd.DataFrame
+    metrics: tuple[str, ...]
+
+
+def sobol_bars(table: pd.DataFrame, metrics: list[str] | None = None, title: str = "") -> SobolBars:
+    """S1 and ST bars with their intervals, one panel per metric (module docstring).
+
+    Args:
+        table: a ``sobol.parquet`` table (``parameter, metric, S1, S1_lo, S1_hi, ST, ST_lo,
+            ST_hi``).
+        metrics: the metrics to show, in order (default: every metric of the table).
+        title: figure title (none when empty).
+    """
+    missing = [c for c in _COLUMNS if c not in table.columns]
+    if missing:
+        raise ConfigError(
+            f"sobol table: no column {missing[0]!r}; allowed: a table with {', '.join(_COLUMNS)}"
+        )
+    present = list(dict.fromkeys(table["metric"].to_numpy(dtype=object)))
+    shown = present if metrics is None else list(metrics)
+    for m in shown:
+        if m not in present:
+            raise ConfigError(f"metric {m!r}: not in the sobol table; allowed: {', '.join(present)}")
+    inputs = list(dict.fromkeys(table["parameter"].to_numpy(dtype=object)))
+    fig, axes = new_figure(max(1, len(shown)), width=3.2, height=0.9 + 0.45 * len(inputs))
+    y = np.arange(len(inputs))
+    for ax, m in zip(axes, shown):
+        g = table[table["metric"] == m].set_index("parameter").reindex(inputs)
+        if np.isnan(g["ST"].to_numpy(dtype=float)).all():
+            ax.text(
+                0.5,
+                0.5,
+                "no indices\n(constant or not finite)",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+            )
+        for k, (name, colour, dy) in enumerate((("S1", S1_COLOUR, 0.2), ("ST", ST_COLOUR, -0.2))):
+            v = g[name].to_numpy(dtype=float)
+            lo, hi = g[f"{name}_lo"].to_numpy(dtype=float), g[f"{name}_hi"].to_numpy(dtype=float)
+            err = np.vstack([np.maximum(v - lo, 0.0), np.maximum(hi - v, 0.0)])
+            ax.barh(y + dy, np.nan_to_num(v), height=0.38, color=colour, label=name if k < 2 else None)
+            ax.errorbar(v, y + dy, xerr=err, fmt="none", ecolor="black", elinewidth=0.8, capsize=2)
+        ax.axvline(0.0, color="grey", lw=0.6)
+        ends = g[["S1_lo", "ST_lo", "S1_hi", "ST_hi"]].to_numpy(float)
+        ends = ends[np.isfinite(ends)]
+        ax.set_xlim(
+            min(-0.05, float(ends.min(initial=0.0)) - 0.05), max(1.05, float(ends.max(initial=1.0)) + 0.05)
+        )
+        ax.set_title(label(m) if m != "unstable" else "failure (status unstable)", fontsize=9)
+        ax.set_xlabel("Sobol' index")
+        ax.grid(True, axis="x", alpha=0.3)
+    axes[0].set_yticks(y, [label(p) for p in inputs], fontsize=8)
+    axes[0].invert_yaxis()
+    axes[0].legend(loc="lower right", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    rows = pd.DataFrame(table[table["metric"].isin(shown)]).reset_index(drop=True)
+    return SobolBars(fig, rows, tuple(shown))

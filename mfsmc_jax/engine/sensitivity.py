@@ -65,7 +65,7 @@ from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.sensitivity import UNSTABLE, Sensitivity
 from mfsmc_jax.config.sweep import Axis
 from mfsmc_jax.engine import results
-from mfsmc_jax.engine.design import fly_table
+from mfsmc_jax.engine.design import chunk_spans, fly_table
 from mfsmc_jax.engine.sweep import Progress, build_changes, build_record
 
 NOISE_INPUT = "noise"  # the name of the noise input in the tables
@@ -330,7 +330,8 @@ def run(
 
     Ctrl-C keeps the finished chunks (:func:`mfsmc_jax.engine.design.fly_table`); the run returned
     then has ``interrupted`` set and no indices. ``chunk_size``: flights per compiled call (default
-    the config's ``sweep.chunk_size``); the flights do not depend on it.
+    the config's ``sweep.chunk_size``; on ``resume``, the one that started the folder, and no other);
+    the flights do not depend on it.
     """
 
     def log(text: str) -> None:
@@ -349,13 +350,29 @@ def run(
             raise ConfigError(
                 f"--resume {out}: no manifest.json there; allowed: a folder a sensitivity run started"
             )
-        check_resume(results.load_manifest(out), new, out)
+        old = results.load_manifest(out)
+        check_resume(old, new, out)
+        if chunk_size is not None and min(chunk_size, sens.n_flights) != old.get("chunk_size"):
+            raise ConfigError(
+                f"--chunk-size {chunk_size}: the run in {out} was started with --chunk-size "
+                f"{old.get('chunk_size')}; leave --chunk-size out to resume with that"
+            )
+        chunk_size = int(old.get("chunk_size") or chunk_size or sw.chunk_size)
+    chunk_size = max(1, min(chunk_size or sw.chunk_size, sens.n_flights))
+    new["chunk_size"] = chunk_size
     out.mkdir(parents=True, exist_ok=True)
     results.write_json(out / "manifest.json", results.json_safe(new))
     design = design_table(sw.random, sens.n, sens.seed)
     stream = streams.Stream(sens.seed, streams.SENSITIVITY_NOISE)
     started = time.perf_counter()
-    bar = Progress(len(design), 0, progress)
+    done = sum(
+        b - a
+        for a, b in chunk_spans(len(design), chunk_size)
+        if results.chunk_path(out, sens.controller, a, b).exists()
+    )
+    if done:
+        log(f"resuming {out}: {done} of {len(design)} flights already done")
+    bar = Progress(len(design), done, progress)
     flown = fly_table(
         sw,
         sens.controller,
@@ -363,7 +380,7 @@ def run(
         sens.parameters,
         stream,
         out,
-        chunk_size or sw.chunk_size,
+        chunk_size,
         n_devices,
         log,
         on_chunk=lambda k: bar.update(k, sens.controller),

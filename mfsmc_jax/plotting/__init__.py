@@ -5,7 +5,8 @@
 * :mod:`.distributions`: violins and ECDFs of a metric, the share of each stability class;
 * :mod:`.flights`: time series of flights (the paper's Fig. 1 layout);
 * :mod:`.margin`: margin-search figures;
-* :mod:`.tune`: the convergence of a tuning run.
+* :mod:`.tune`: the convergence of a tuning run;
+* :mod:`.sensitivity`: the Sobol' index bars of a sensitivity run.
 
 Plotting takes data (tables, traces) and imports no engine. Each figure function returns a
 :class:`Plot` subclass holding the ``figure`` and the numbers it draws; :func:`save` writes
@@ -37,6 +38,7 @@ from mfsmc_jax.plotting.maps import (
     stability_map,
 )
 from mfsmc_jax.plotting.margin import MarginPlot, margin_figure
+from mfsmc_jax.plotting.sensitivity import SobolBars, sobol_bars
 from mfsmc_jax.plotting.tune import ConvergencePlot, convergence_figure
 
 __all__ = [
@@ -48,6 +50,7 @@ __all__ = [
     "Plot",
     "RmsDistribution",
     "RmsMap",
+    "SobolBars",
     "StabilityMap",
     "StatusBars",
     "axis_columns",
@@ -63,6 +66,7 @@ __all__ = [
     "rms_distribution",
     "rms_map",
     "save",
+    "sobol_bars",
     "stability_fraction",
     "stability_map",
     "status_bars",

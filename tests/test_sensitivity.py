@@ -208,3 +208,31 @@ def test_resume_refuses_another_design(flown, tmp_path, capsys, monkeypatch):
     assert main(["sensitivity", str(config), "--controller", "pid", "--out", str(out)]) == 2
     assert "not an empty folder" in capsys.readouterr().err
     assert MIN_ROWS == 16
+
+
+def test_ctrl_c_keeps_the_finished_chunks(tmp_path, monkeypatch):
+    """fly_table under the Ctrl-C protocol, with a stand-in for the flights: a first Ctrl-C lets
+    the chunk in flight finish and be saved; a second (the chunk given up) keeps the earlier ones."""
+    from mfsmc_jax.engine import design
+    from mfsmc_jax.runtime import Interrupted
+
+    table = pd.DataFrame({"flight": np.arange(10), "noise_id": np.arange(10), "x": np.linspace(0, 1, 10)})
+    fake = lambda sweep, law, part, paths, stream, n: part.assign(rms_z=part["x"] ** 2)  # noqa: E731
+    monkeypatch.setattr(design, "fly_points", fake)
+    for stop_at, finished, kept in ((1, True, 8), (1, False, 4)):
+        calls = []
+
+        def run(fn, describe, log, stop_at=stop_at, finished=finished, calls=calls):
+            calls.append(1)
+            if len(calls) - 1 == stop_at:
+                raise Interrupted(finished, fn() if finished else None)
+            return fn()
+
+        monkeypatch.setattr(design, "run_interruptibly", run)
+        out = tmp_path / f"f{finished}"
+        got = design.fly_table(None, "pid", table, ["x"], None, out, 4)  # type: ignore[arg-type]
+        assert got.interrupted and got.abandoned is not finished and not got.complete
+        assert list(got.rows["flight"]) == list(range(kept))
+        again = design.fly_table(None, "pid", table, ["x"], None, out, 4)  # type: ignore[arg-type]
+        assert again.complete and again.flown_now == 10 - kept
+        assert np.array_equal(again.rows["rms_z"], table["x"] ** 2)

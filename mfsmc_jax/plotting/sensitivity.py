@@ -18,6 +18,7 @@ from mfsmc_jax.config import ConfigError
 from mfsmc_jax.plotting.common import Plot, label, new_figure
 
 S1_COLOUR, ST_COLOUR = "#92c5de", "#2166ac"
+NOISE_LABEL = "noise realisation (the key)"
 _COLUMNS = ("parameter", "metric", "S1", "S1_lo", "S1_hi", "ST", "ST_lo", "ST_hi")
 
 
@@ -83,7 +84,7 @@ def sobol_bars(table: pd.DataFrame, metrics: list[str] | None = None, title: str
         ax.set_title(label(m) if m != "unstable" else "failure (status unstable)", fontsize=9)
         ax.set_xlabel("Sobol' index")
         ax.grid(True, axis="x", alpha=0.3)
-    axes[0].set_yticks(y, [label(p) for p in inputs], fontsize=8)
+    axes[0].set_yticks(y, [NOISE_LABEL if p == "noise" else label(p) for p in inputs], fontsize=8)
     axes[0].invert_yaxis()
     axes[0].legend(loc="lower right", fontsize=8)
     if title:

@@ -18,9 +18,9 @@ held-out axes       4     as the random axes, for tune's held-out flights
 falsify random      5     falsify's random baseline: ``root(seed)`` with counter
                           ``(candidate, coordinate)``, candidates counted over all generations
 probability         6     reserved: the samplers of the failure-probability estimator
-sensitivity noise   7     ``mfsmc-jax sensitivity``: ``f(root(seed), noise_id)``, one id per row
+sensitivity noise   8     ``mfsmc-jax sensitivity``: ``f(root(seed), noise_id)``, one id per row
                           of the design's matrices A and B (:mod:`mfsmc_jax.engine.sensitivity`)
-sensitivity design  8     ``mfsmc-jax sensitivity``: ``root_data(seed)`` seeds NumPy's generator
+sensitivity design  9     ``mfsmc-jax sensitivity``: ``root_data(seed)`` seeds NumPy's generator
                           for the Sobol' sequence's scrambling and the bootstrap
 ==================  ====  =======================================================================
 
@@ -50,8 +50,8 @@ HOLDOUT_NOISE = 3
 HOLDOUT_AXES = 4
 FALSIFY_RANDOM = 5
 PROBABILITY = 6  # reserved for the probability estimator's samplers
-SENSITIVITY_NOISE = 7
-SENSITIVITY_DESIGN = 8
+SENSITIVITY_NOISE = 8  # 7: left to the failure-probability estimator's noise (issue 21)
+SENSITIVITY_DESIGN = 9
 
 TAGS = {
     "noise": NOISE,

@@ -101,8 +101,8 @@ def test_a_root_is_the_threefry_hash_of_its_tag():
         "holdout_axes": 4,
         "falsify_random": 5,
         "probability": 6,
-        "sensitivity_noise": 7,
-        "sensitivity_design": 8,
+        "sensitivity_noise": 8,
+        "sensitivity_design": 9,
     }
     for seed in (0, 9, 2**32 - 1):
         for tag in streams.TAGS.values():

@@ -7,8 +7,9 @@ nominal noise distribution) make a flight's metric ``Y = f(X, W)``. The noise is
 ``d + 1``, named ``noise`` in the tables. With ``V = Var Y``, the first-order index of input ``i``
 is ``S1_i = Var E[Y | X_i] / V`` (the share of the variance that ``X_i`` alone explains) and the
 total index ``ST_i = E Var[Y | X_~i] / V`` (its share with every interaction it takes part in).
-``sum S1 <= 1``; the remainder is the interactions' share. The parameters' rows alone sum to
-less than 1 by the noise's share besides: the noise's own row says how much of a metric is luck.
+``sum S1 <= 1`` over all inputs, the remainder being the interactions' share; the parameters'
+``S1`` alone sum to less than that by the noise's own ``S1``. The noise's row says how much of a
+metric is luck that no better knowledge of the vehicle removes.
 
 **Design** (Saltelli 2010, the design ``scipy.stats.sobol_indices`` builds for a callable):
 ``n`` points (a power of two) of a scrambled Sobol' sequence in ``2 d`` dimensions
@@ -31,8 +32,7 @@ percentile bootstrap intervals over the design's rows (``scipy.stats.bootstrap``
 ``sobol_indices`` on resampled rows, as ``SobolResult.bootstrap`` does but with a generator seeded
 from the ``sensitivity_design`` stream and the metric's name, so that they are reproducible; not
 its BCa: BCa's jackknife leaves ``n - 1`` rows, which ``sobol_indices`` refuses, not being a power
-of two). Estimates may fall outside ``[0, 1]`` by
-sampling error; they are not clipped.
+of two). Estimates may fall outside ``[0, 1]`` by sampling error; they are not clipped.
 
 **Metrics.** ``unstable`` is the failure indicator (1 when the flight's growth-aware status is
 ``unstable``). Every other metric is taken as flown, except in diverged flights: a flight's metrics

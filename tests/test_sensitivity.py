@@ -236,3 +236,17 @@ def test_ctrl_c_keeps_the_finished_chunks(tmp_path, monkeypatch):
         again = design.fly_table(None, "pid", table, ["x"], None, out, 4)  # type: ignore[arg-type]
         assert again.complete and again.flown_now == 10 - kept
         assert np.array_equal(again.rows["rms_z"], table["x"] ** 2)
+
+
+def test_the_stored_interval_coverage_passes_its_rule():
+    """benchmarks/sobol_ci_coverage.json (100 designs per size, Ishigami): every index's 95%
+    interval covered the analytic value at least as often as the floor fixed before the run,
+    0.95 - 3 binomial standard errors."""
+    from pathlib import Path
+
+    stored = json.loads((Path(__file__).parents[1] / "benchmarks" / "sobol_ci_coverage.json").read_text())
+    rows = stored["rows"]
+    assert {r["rows"] for r in rows} == {256, 1024} and len(rows) == 12
+    for r in rows:
+        assert r["floor"] == pytest.approx(0.95 - 3 * math.sqrt(0.95 * 0.05 / r["reps"]))
+        assert r["coverage"] >= r["floor"] and r["passes"], r

@@ -94,8 +94,8 @@ def fly_table(
     """Fly every chunk of ``table`` whose file is not in ``out/chunks/<controller>/`` yet.
 
     Each chunk (``chunk_size`` flights, the last one padded to that size with copies of its last
-    flight, dropped again) runs in a worker thread (:func:`~mfsmc_jax.runtime.run_interruptibly`)
-    and is written as soon as it finishes; ``on_chunk(flights)`` follows. Ctrl-C: the chunk in
+    flight, dropped again) is flown and written by a worker thread
+    (:func:`~mfsmc_jax.runtime.run_interruptibly`); ``on_chunk(flights)`` follows. Ctrl-C: the chunk in
     flight is finished and saved (a second Ctrl-C gives it up), then the flights on disk are
     returned with ``complete`` false. ``max_chunks`` stops after that many new chunks (tests).
     """
@@ -109,18 +109,17 @@ def fly_table(
         for a, b in todo:
             part = pad_table(table.iloc[a:b].reset_index(drop=True), chunk_size)
 
-            def compute(part=part, a=a, b=b):
-                return fly_points(sweep, controller, part, paths, stream, n_devices).iloc[: b - a]
+            def compute(part=part, a=a, b=b):  # the worker writes its chunk: a Ctrl-C waits for both
+                rows = fly_points(sweep, controller, part, paths, stream, n_devices).iloc[: b - a]
+                results.write_table(results.chunk_path(out, controller, a, b), rows)
+                return rows
 
             describe = lambda a=a, b=b: f"the chunk in flight (flights {a}..{b - 1})"  # noqa: E731
             try:
-                rows = run_interruptibly(compute, describe, log)
+                run_interruptibly(compute, describe, log)
             except Interrupted as e:
-                if e.finished:
-                    results.write_table(results.chunk_path(out, controller, a, b), e.value)
-                    flown += b - a
+                flown += (b - a) if e.finished else 0
                 raise
-            results.write_table(results.chunk_path(out, controller, a, b), rows)
             flown += b - a
             on_chunk(b - a)
     except KeyboardInterrupt as e:  # what is on disk is returned, incomplete

@@ -173,6 +173,17 @@ def test_min_and_max_truncate_the_draws(draws):
             np.testing.assert_allclose(np.log(q), lref.ppf(u), rtol=1e-9)
 
 
+def test_bounds_far_out_lognormals_and_malformed_bounds():
+    """A truncation far in the upper tail keeps its mass (survival form), a lognormal needs no
+    min on a positive parameter, and a bound that is not a finite number is one ConfigError."""
+    far = Axis("x", "random", dist="normal", args=(0.0, 1.0), lo=8.0, hi=8.5)
+    assert far.mass() == pytest.approx(stats.norm.sf(8.0) - stats.norm.sf(8.5), rel=1e-9)
+    assert sweep({"plant.kt": {"lognormal": [-1.4, 0.3]}}).random[0].dist == "lognormal"
+    for bad in ("abc", [1], True, math.inf):
+        with pytest.raises(ConfigError, match="min a finite number"):
+            sweep({"actuator.tau": {"normal": [0.25, 0.02], "min": bad}})
+
+
 def test_bounds_that_leave_no_probability_are_refused():
     for spec in (
         {"normal": [0.0, 1.0], "min": 40.0},

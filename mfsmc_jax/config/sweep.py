@@ -118,8 +118,20 @@ class Axis:
         return float(ndtr((x - a) / b))
 
     def mass(self) -> float:
-        """Probability of ``[lo, hi]`` before truncation (1 without bounds)."""
+        """Probability of ``[lo, hi]`` before truncation (1 without bounds); from the upper tail's
+        survival function when the interval lies above the median (no cancellation far out)."""
+        if self.dist != "uniform" and self.sf(self.lo) < 0.5:
+            return self.sf(self.lo) - self.sf(self.hi)
         return self.cdf(self.hi) - self.cdf(self.lo)
+
+    def sf(self, x: float) -> float:
+        """P(X > x) of the distribution before truncation (normal and lognormal)."""
+        from scipy.special import ndtr
+
+        a, b = self.args
+        if self.dist == "lognormal":
+            x = math.log(x) if x > 0 else -math.inf
+        return float(ndtr(-(x - a) / b))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -246,6 +258,10 @@ def _random_axis(path: str, spec: Any) -> Axis:
         raise fail(key, spec, None, "uniform = [lo, hi] with lo < hi")
     if dist in ("normal", "lognormal") and not b > 0:
         raise fail(key, spec, None, f"{dist} = [mean, std] with std > 0")
+    for bound in ("min", "max"):
+        v = spec.get(bound, 0.0)
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+            raise fail(key, spec, None, f"{bound} a finite number")
     lo, hi = float(spec.get("min", -math.inf)), float(spec.get("max", math.inf))
     if not lo < hi:
         raise fail(key, spec, None, "min < max")
@@ -375,7 +391,9 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
             else:
                 ax = _random_axis(path, spec)
                 lim = limits_for(path)
-                if ax.lo < lim.lo or (lim.open_lo and ax.lo <= lim.lo) or ax.hi > lim.hi:
+                # a lognormal's draws are > 0 whatever its min: an open bound at 0
+                lo, open_lo = (max(ax.lo, 0.0), ax.lo <= 0.0) if ax.dist == "lognormal" else (ax.lo, False)
+                if lo < lim.lo or (lim.open_lo and lo <= lim.lo and not open_lo) or ax.hi > lim.hi:
                     raise fail(
                         f"sweep.random.{path!r}",
                         spec,

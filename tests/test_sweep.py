@@ -84,6 +84,17 @@ def test_same_table_for_other_chunk_size(small, reference_run, tmp_path):
     pd.testing.assert_frame_equal(reference_run, other, check_exact=True)
 
 
+def test_same_table_for_a_kernel_wider_than_the_vector_width(small, tmp_path):
+    """18 flights in one kernel call against calls of 4 (the reference run's kernel, reused): a
+    width past the CPU's 8 or 16 float32 lanes, so vectorised loops meet their scalar remainder."""
+    _, path = small
+    sw = sweep.load_sweep(path, ("sweep.seeds=9", 'sweep.controllers=["pid"]'))
+    narrow = sweep.run_sweep(sw, tmp_path / "c4", chunk_size=4, progress=False)
+    wide = sweep.run_sweep(sw, tmp_path / "c18", chunk_size=18, progress=False)
+    assert len(wide) == 18
+    pd.testing.assert_frame_equal(narrow, wide, check_exact=True)
+
+
 def test_same_table_when_a_batch_runs_as_several_kernel_calls(small, reference_run, tmp_path, monkeypatch):
     """A chunk wider than parallel.sub_batch runs as several calls of one smaller kernel (the
     last padded): 6 flights per law in one chunk, calls of 4 -> 4 + 2 (padded to 4; the

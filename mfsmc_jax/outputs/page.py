@@ -41,6 +41,7 @@ import pandas as pd
 
 from mfsmc_jax.analysis.stability import STATUSES, classify, rms_population, wilson
 from mfsmc_jax.names import DOF_UNIT, DOFS, METRIC_FAMILY, metric_label
+from mfsmc_jax.plotting.maps import HATCH_LABELS, HATCHES
 
 
 @dataclass(frozen=True)
@@ -463,8 +464,9 @@ def _describe_figure(stem: str, axes: Sequence[str]) -> tuple[str, str]:
             f"Stability map: {over}",
             (
                 f"Fraction of seeds classed stable in each cell of {over}, one panel per controller; "
-                "the white contour is the 50 % boundary, hatched cells are mostly marginal (..) "
-                "or unstable (//), grey cells have no flight."
+                "the white contour is the 50 % boundary; hatched cells: "
+                + ", ".join(f"{HATCH_LABELS[k]} ({h})" for k, h in HATCHES.items())
+                + "; grey cells have no flight."
             ),
         )
     for kind, words in (("violin", "violins, median marked"), ("ecdf", "empirical CDF")):

@@ -17,7 +17,11 @@ held-out noise      3     as the sensor noise, for tune's held-out flights (``tu
 held-out axes       4     as the random axes, for tune's held-out flights
 falsify random      5     falsify's random baseline: ``root(seed)`` with counter
                           ``(candidate, coordinate)``, candidates counted over all generations
-probability         6     reserved: the samplers of the failure-probability estimator
+probability         6     the failure-probability estimator's samplers (``mfsmc-jax estimate``):
+                          ``root(seed)`` with counter ``(block, element)``, blocks counted over
+                          the run (:class:`mfsmc_jax.analysis.rare.Draws`)
+estimate noise      7     as the sensor noise, for ``estimate``'s flights (one fresh flight id,
+                          so one fresh noise key, per flight flown)
 ==================  ====  =======================================================================
 
 A sweep's flights (and ``mfsmc-jax simulate --seed N --flight I``: flight I of a sweep with master
@@ -45,7 +49,8 @@ AXES = 2
 HOLDOUT_NOISE = 3
 HOLDOUT_AXES = 4
 FALSIFY_RANDOM = 5
-PROBABILITY = 6  # reserved for the probability estimator's samplers
+PROBABILITY = 6
+ESTIMATE_NOISE = 7
 
 TAGS = {
     "noise": NOISE,
@@ -54,6 +59,7 @@ TAGS = {
     "holdout_axes": HOLDOUT_AXES,
     "falsify_random": FALSIFY_RANDOM,
     "probability": PROBABILITY,
+    "estimate_noise": ESTIMATE_NOISE,
 }
 # The (noise, random axes) tags of a set of flights: a sweep's, or tune's held-out flights.
 FLIGHT_STREAMS = {"sweep": (NOISE, AXES), "holdout": (HOLDOUT_NOISE, HOLDOUT_AXES)}
@@ -127,6 +133,29 @@ def standard_normal(u):
     from scipy.special import erfinv
 
     return np.sqrt(2.0) * erfinv(2.0 * np.asarray(u, dtype=np.float64) - 1.0)
+
+
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+_PARITY = 0x1BD11BDA
+
+
+def threefry2x32_numpy(k1, k2, x1, x2):
+    """Threefry-2x32-20 in NumPy (uint32 arrays, broadcast together): the same words as
+    :func:`mfsmc_jax.flight.noise.threefry2x32` (``tests/test_streams.py`` checks it), without
+    starting JAX, for the samplers that draw on the host."""
+    import numpy as np
+
+    with np.errstate(over="ignore"):
+        k1, k2, x1, x2 = np.broadcast_arrays(*(np.asarray(v, dtype=np.uint32) for v in (k1, k2, x1, x2)))
+        ks = (k1, k2, k1 ^ k2 ^ np.uint32(_PARITY))
+        x1, x2 = x1 + ks[0], x2 + ks[1]
+        for i in range(5):
+            for r in _ROTATIONS[i % 2]:
+                x1 = x1 + x2
+                x2 = x1 ^ ((x2 << np.uint32(r)) | (x2 >> np.uint32(32 - r)))
+            x1 = x1 + ks[(i + 1) % 3]
+            x2 = x2 + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return x1, x2
 
 
 def cmaes_seed(seed: int) -> int:

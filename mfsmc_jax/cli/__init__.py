@@ -2,7 +2,8 @@
 
 Parse, validate, build, run. Each command is a module with an ``add_parser`` function that sets
 its ``run`` callable: :mod:`.simulate`, :mod:`.sweep`, :mod:`.plot`, :mod:`.report`,
-:mod:`.margin`, and :mod:`.search` (``tune`` and ``falsify``, one command path); what they share
+:mod:`.margin`, :mod:`.search` (``tune`` and ``falsify``, one command path) and
+:mod:`.estimate`; what they share
 is in :mod:`.options`. The scenario arguments (CONFIG, ``--controller``, ``--set``) are a shared
 parent parser. User mistakes (a :class:`~mfsmc_jax.config.ConfigError`, bad arguments) print
 ``error: <message>`` on stderr and exit with status 2, without a traceback; Ctrl-C exits with 130.
@@ -19,7 +20,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from mfsmc_jax.cli import margin, plot, report, search, simulate, sweep
+from mfsmc_jax.cli import estimate, margin, plot, report, search, simulate, sweep
 from mfsmc_jax.cli.options import (
     EXIT_INTERRUPTED,
     EXIT_USAGE,
@@ -72,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     margin.add_parser(subparsers)
     search.add_tune(subparsers)
     search.add_falsify(subparsers)
+    estimate.add_parser(subparsers)
     return parser
 
 

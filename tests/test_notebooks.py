@@ -30,6 +30,7 @@ EXPECTED = {
         "figures/worst_flight.png",
         "results/results.parquet",
     ],
+    "reliability": ["figures/failures.png", "figures/convergence.png", "estimate/estimate.json"],
     "paper_study": [
         "figures/lambda_delay_stability.png",
         "figures/mfsmc_pair_rms_z_ecdf.png",

@@ -135,16 +135,18 @@ class FlightScore:
                 f"compiling the {self.job.controller} kernel for batches of {size} flights (or loading it)"
             )
         self.sizes.add(size)
-        if not self.threaded:
-            return self._save(self.fly(z, ids))
+
+        def compute() -> pd.DataFrame:
+            return self.fly(z, ids)
+
         try:
-            rows = run_interruptibly(
-                lambda: self.fly(z, ids),
-                lambda: f"the batch of {len(ids)} flights in flight",
-                self.log or print,
-            )
+            if self.threaded:
+                what = f"the batch of {len(ids)} flights in flight"
+                rows = run_interruptibly(compute, lambda: what, self.log or print)
+            else:
+                rows = compute()
         except Interrupted as e:
-            if e.finished:
+            if e.finished:  # the batch finished after the Ctrl-C: save it, then stop
                 e.value = self._save(e.value)
             raise
         return self._save(rows)

@@ -1,0 +1,170 @@
+"""Rare-event estimators of ``mfsmc-jax estimate``: coverage of their 95% intervals and the
+flights they need, on analytic limit states and on the simulator.
+
+    python benchmarks/rare_events.py                      # analytic part (a few minutes)
+    nice -n 10 python benchmarks/rare_events.py --simulator --crude-flights 20000
+
+**Analytic** (the same code path as the flights: :func:`mfsmc_jax.analysis.rare.estimate` with
+a score function): ``z1 + z2 > b``, ``z ~ N(0, I_2)``, ``P = 1 - Phi(b / sqrt 2)`` at 1e-3, 1e-5
+and 1e-7, each method with the command's defaults (1,000 samples per batch / generation / level,
+target c.o.v. 0.15, budget 20,000 flights; crude only at 1e-3, with a budget of 100,000) over
+``--seeds`` independent seeds: the fraction of 95% intervals that cover the truth, the mean
+estimate over the truth, the mean flights, the fraction of runs within +-30%, and
+``flights to a 30% interval / crude's``: the mean flights over crude's ``42.7 / p`` (the flights
+crude Monte Carlo needs for a 95% interval of +-30%: ``(1.96 / 0.3)^2 (1 - p) / p``).
+
+**Simulator** (``--simulator``): ``sweeps/estimate_mass.toml`` (mass, sensor noise level and
+rotor lag uncertain, every flight its own noise) for ``mfsmc_state`` with ``--duration``-second
+flights: crude Monte Carlo with ``--crude-flights`` flights (the reference, run once), then
+importance sampling and subset simulation at the command's defaults; the same for a narrower
+mass law (``--rare-std``, P near 1e-4) where crude is run only if ``--rare-crude-flights`` is
+given. Prints per method: estimate, interval, flights, and the efficiency ratio.
+
+Writes ``benchmarks/rare_events.json`` (``--out``); ``tests/test_estimate.py`` reads it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.special import ndtri
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from mfsmc_jax.analysis import rare  # noqa: E402
+
+CRUDE_30 = (1.959964 / 0.3) ** 2  # crude's flights to a +-30% interval, times p
+
+
+def plane(p: float):
+    b = math.sqrt(2) * float(ndtri(1 - p))
+    return lambda z, ids: (z[:, 0] + z[:, 1]) / b
+
+
+def analytic(seeds: int) -> list[dict]:
+    rows = []
+    cases = [("crude", 1e-3, {"batch": 1000}, 100_000)]
+    for p in (1e-3, 1e-5, 1e-7):
+        cases += [("importance", p, {"n": 1000}, 20_000), ("subset", p, {"n": 1000}, 20_000)]
+    for method, p, settings, budget in cases:
+        started = time.perf_counter()
+        est = []
+        for seed in range(seeds):
+            rec = rare.Recorder(plane(p), 2)
+            est.append(rare.estimate(method, rec, rare.Draws(seed, 2026), budget=budget, target_cov=0.15, **settings))
+        ps = np.array([e.p for e in est])
+        flights = np.array([e.flights for e in est])
+        row = {
+            "method": method,
+            "p_true": p,
+            "seeds": seeds,
+            "coverage": float(np.mean([e.ci_low <= p <= e.ci_high for e in est])),
+            "mean_over_true": float(np.mean(ps) / p),
+            "empirical_cov": float(np.std(ps, ddof=1) / np.mean(ps)),
+            "mean_estimated_cov": float(np.mean([e.cov for e in est])),
+            "within_30": float(np.mean(np.abs(ps / p - 1) <= 0.3)),
+            "mean_half_width": float(np.mean([e.half_width() for e in est])),
+            "mean_flights": float(np.mean(flights)),
+            "max_flights": int(np.max(flights)),
+            "ratio_to_crude": float(np.mean(flights) / (CRUDE_30 * (1 - p) / p)),
+            "seconds": round(time.perf_counter() - started, 1),
+        }
+        rows.append(row)
+        print(
+            f"{method:10s} p={p:.0e}: coverage {row['coverage']:.3f}, mean/p {row['mean_over_true']:.3f}, "
+            f"c.o.v. {row['empirical_cov']:.3f} (estimated {row['mean_estimated_cov']:.3f}), within 30% "
+            f"{row['within_30']:.2f}, flights {row['mean_flights']:.0f} (max {row['max_flights']}), "
+            f"flights to a 30% interval / crude's {row['ratio_to_crude']:.4f}",
+            flush=True,
+        )
+    return rows
+
+
+def simulator(args) -> list[dict]:
+    from mfsmc_jax.config.estimate import load_estimate
+    from mfsmc_jax.engine import estimate as engine
+    from mfsmc_jax.engine import parallel
+    from mfsmc_jax.runtime import enable_compilation_cache
+
+    parallel.use_cpu_devices()
+    enable_compilation_cache()
+    import jax
+
+    n_dev = len(jax.local_devices())
+    config = ROOT / "sweeps" / "estimate_mass.toml"
+    base = [f"duration={args.duration}"]
+    rare_law = [f'sweep.random."plant.mass_scale"={{ normal = [1.0, {args.rare_std}], min = 0.75, max = 1.25 }}']
+    plan = [("nominal", base, args.crude_flights, 5000), ("rare", base + rare_law, args.rare_crude_flights, 20000)]
+    rows = []
+    for case, overrides, crude_n, budget in plan:
+        reference = None
+        for method in ("crude", "importance", "subset"):
+            if method == "crude" and not crude_n:
+                continue
+            b = crude_n if method == "crude" else budget
+            target = 1e-9 if method == "crude" else 0.15
+            job = load_estimate(config, args.controller, method, b, target, args.seed, overrides)
+            started = time.perf_counter()
+            run = engine.run(job, None, n_dev)
+            e = run.estimate
+            assert e is not None
+            row = {
+                "case": case,
+                "method": method,
+                "controller": args.controller,
+                "duration": args.duration,
+                "p": e.p,
+                "ci_low": e.ci_low,
+                "ci_high": e.ci_high,
+                "cov": e.cov,
+                "half_width": e.half_width(),
+                "flights": e.flights,
+                "ratio_to_crude": e.flights / (CRUDE_30 * (1 - e.p) / e.p) if e.p > 0 else math.nan,
+                "seconds": round(time.perf_counter() - started, 1),
+                "info": {k: v for k, v in e.info.items() if k in ("ess", "failures", "runs", "levels", "adapt_flights")},
+            }
+            if method == "crude":
+                reference = row
+            elif reference is not None:
+                row["crude_within_interval"] = bool(e.ci_low <= reference["p"] <= e.ci_high)
+                row["log_ratio_sigmas"] = abs(math.log(e.p / reference["p"])) / math.hypot(e.cov, reference["cov"])
+            rows.append(row)
+            print(
+                f"{case:8s} {method:10s}: p = {e.p:.4g} [{e.ci_low:.4g}, {e.ci_high:.4g}] (+-{100 * e.half_width():.0f}%), "
+                f"{e.flights} flights, flights to a 30% interval / crude's {row['ratio_to_crude']:.3f}, {row['seconds']} s",
+                flush=True,
+            )
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=200)
+    ap.add_argument("--simulator", action="store_true")
+    ap.add_argument("--controller", default="mfsmc_state")
+    ap.add_argument("--duration", type=float, default=3.0)
+    ap.add_argument("--crude-flights", type=int, default=20000)
+    ap.add_argument("--rare-std", type=float, default=0.05)
+    ap.add_argument("--rare-crude-flights", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "rare_events.json"))
+    args = ap.parse_args()
+    out = Path(args.out)
+    record = json.loads(out.read_text()) if out.exists() else {}
+    if args.simulator:
+        record["simulator"] = simulator(args)
+    else:
+        record["analytic"] = analytic(args.seeds)
+    out.write_text(json.dumps(record, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -18,7 +18,8 @@ rotor lag uncertain, every flight its own noise) for ``mfsmc_state`` with ``--du
 flights: crude Monte Carlo with ``--crude-flights`` flights (the reference, run once), then
 importance sampling and subset simulation at the command's defaults; the same for a narrower
 mass law (``--rare-std``, P near 1e-4) where crude is run only if ``--rare-crude-flights`` is
-given. Prints per method: estimate, interval, flights, and the efficiency ratio.
+given; its reference is the nominal case's crude flights reweighted to the rare law of the mass
+(the laws differ in the mass only: an unbiased importance-sampling estimate). Prints per method: estimate, interval, flights, and the efficiency ratio.
 
 Writes ``benchmarks/rare_events.json`` (``--out``); ``tests/test_estimate.py`` reads it.
 """
@@ -58,7 +59,9 @@ def analytic(seeds: int) -> list[dict]:
         est = []
         for seed in range(seeds):
             rec = rare.Recorder(plane(p), 2)
-            est.append(rare.estimate(method, rec, rare.Draws(seed, 2026), budget=budget, target_cov=0.15, **settings))
+            est.append(
+                rare.estimate(method, rec, rare.Draws(seed, 2026), budget=budget, target_cov=0.15, **settings)
+            )
         ps = np.array([e.p for e in est])
         flights = np.array([e.flights for e in est])
         row = {
@@ -87,7 +90,7 @@ def analytic(seeds: int) -> list[dict]:
     return rows
 
 
-def simulator(args) -> list[dict]:
+def simulator(args, saved: list[dict], save) -> list[dict]:
     from mfsmc_jax.config.estimate import load_estimate
     from mfsmc_jax.engine import estimate as engine
     from mfsmc_jax.engine import parallel
@@ -100,9 +103,18 @@ def simulator(args) -> list[dict]:
     n_dev = len(jax.local_devices())
     config = ROOT / "sweeps" / "estimate_mass.toml"
     base = [f"duration={args.duration}"]
-    rare_law = [f'sweep.random."plant.mass_scale"={{ normal = [1.0, {args.rare_std}], min = 0.75, max = 1.25 }}']
-    plan = [("nominal", base, args.crude_flights, 5000), ("rare", base + rare_law, args.rare_crude_flights, 20000)]
-    rows = []
+    rare_law = [
+        f"sweep.random.plant.mass_scale={{ normal = [1.0, {args.rare_std}], min = 0.75, max = 1.25 }}"
+    ]
+    plan = [
+        ("nominal", base, args.crude_flights, 5000),
+        ("rare", base + rare_law, args.rare_crude_flights, 20000),
+    ]
+    # the rare case's reference: crude at 1e6 flights is out of reach of the 2-core machine;
+    # the nominal case's crude flights, reweighted to the rare law of the mass, stand in
+    plan = [c for c in plan if c[0] in args.cases]
+    nominal_flights = None
+    rows = [r for r in saved if r["case"] not in args.cases]
     for case, overrides, crude_n, budget in plan:
         reference = None
         for method in ("crude", "importance", "subset"):
@@ -113,6 +125,8 @@ def simulator(args) -> list[dict]:
             job = load_estimate(config, args.controller, method, b, target, args.seed, overrides)
             started = time.perf_counter()
             run = engine.run(job, None, n_dev)
+            if case == "nominal" and method == "crude":
+                nominal_flights = (job, run.flights)
             e = run.estimate
             assert e is not None
             row = {
@@ -128,20 +142,71 @@ def simulator(args) -> list[dict]:
                 "flights": e.flights,
                 "ratio_to_crude": e.flights / (CRUDE_30 * (1 - e.p) / e.p) if e.p > 0 else math.nan,
                 "seconds": round(time.perf_counter() - started, 1),
-                "info": {k: v for k, v in e.info.items() if k in ("ess", "failures", "runs", "levels", "adapt_flights")},
+                "info": {
+                    k: v
+                    for k, v in e.info.items()
+                    if k in ("ess", "failures", "runs", "levels", "adapt_flights")
+                },
             }
             if method == "crude":
                 reference = row
             elif reference is not None:
                 row["crude_within_interval"] = bool(e.ci_low <= reference["p"] <= e.ci_high)
-                row["log_ratio_sigmas"] = abs(math.log(e.p / reference["p"])) / math.hypot(e.cov, reference["cov"])
+                row["log_ratio_sigmas"] = abs(math.log(e.p / reference["p"])) / math.hypot(
+                    e.cov, reference["cov"]
+                )
             rows.append(row)
+            save(rows)
             print(
                 f"{case:8s} {method:10s}: p = {e.p:.4g} [{e.ci_low:.4g}, {e.ci_high:.4g}] (+-{100 * e.half_width():.0f}%), "
                 f"{e.flights} flights, flights to a 30% interval / crude's {row['ratio_to_crude']:.3f}, {row['seconds']} s",
                 flush=True,
             )
+        if case == "rare" and nominal_flights is not None:
+            row = reweighted(
+                nominal_flights, load_estimate(config, args.controller, "crude", 2, 1.0, 0, overrides)
+            )
+            rows.append(row)
+            save(rows)
+            print(
+                f"rare     crude reweighted from the nominal crude flights: p = {row['p']:.4g} "
+                f"[{row['ci_low']:.4g}, {row['ci_high']:.4g}] (+-{100 * row['half_width']:.0f}%)",
+                flush=True,
+            )
     return rows
+
+
+def reweighted(nominal, rare_job) -> dict:
+    """The rare case's P from the nominal case's crude flights: the two laws differ in the mass
+    only, so ``mean(1{failed} f_rare(m) / f_nominal(m))`` over the nominal flights is an unbiased
+    importance-sampling estimate of the rare case's P (normal 95% interval from the weights)."""
+    from scipy.stats import truncnorm
+
+    job, flights = nominal
+
+    def pdf(axis, m):
+        (mu, sd), lo, hi = axis.args, axis.lo, axis.hi
+        return truncnorm.pdf(m, (lo - mu) / sd, (hi - mu) / sd, loc=mu, scale=sd)
+
+    path = "plant.mass_scale"
+    a_nom = next(a for a in job.sweep.random if a.path == path)
+    a_rare = next(a for a in rare_job.sweep.random if a.path == path)
+    m = flights[path].to_numpy(float)
+    y = flights["failed"].to_numpy(bool) * pdf(a_rare, m) / pdf(a_nom, m)
+    p = float(np.mean(y))
+    se = float(np.std(y, ddof=1) / math.sqrt(len(y)))
+    return {
+        "case": "rare",
+        "method": "crude reweighted",
+        "p": p,
+        "ci_low": max(0.0, p - 1.96 * se),
+        "ci_high": p + 1.96 * se,
+        "cov": se / p if p > 0 else math.inf,
+        "half_width": 1.96 * se / p if p > 0 else math.inf,
+        "flights": int(len(y)),
+        "failures": int(flights["failed"].sum()),
+        "ess": float(np.sum(y) ** 2 / np.sum(y * y)) if p > 0 else 0.0,
+    }
 
 
 def main() -> None:
@@ -154,12 +219,18 @@ def main() -> None:
     ap.add_argument("--rare-std", type=float, default=0.05)
     ap.add_argument("--rare-crude-flights", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cases", nargs="+", default=["nominal", "rare"], choices=["nominal", "rare"])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "rare_events.json"))
     args = ap.parse_args()
     out = Path(args.out)
     record = json.loads(out.read_text()) if out.exists() else {}
     if args.simulator:
-        record["simulator"] = simulator(args)
+
+        def save(rows: list[dict]) -> None:
+            record["simulator"] = rows
+            out.write_text(json.dumps(record, indent=1) + "\n")
+
+        record["simulator"] = simulator(args, record.get("simulator", []), save)
     else:
         record["analytic"] = analytic(args.seeds)
     out.write_text(json.dumps(record, indent=1) + "\n")

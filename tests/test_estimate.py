@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from scipy.special import ndtr, ndtri
+from scipy.special import ndtri
 
 from mfsmc_jax import cli, streams
 from mfsmc_jax.analysis import rare
@@ -153,7 +153,7 @@ def test_the_event_score_is_the_event():
         }
     )
     s = rare.event_scores(rows, rare.Event("unstable"), 5.0, 1.2, Classify())
-    assert s[0] < 1 and s[1] == pytest.approx(1.2) and s[2] == 1.0
+    assert s[0] < 1 and s[1] == pytest.approx(math.sqrt(1.2**2 + 2 * (0.1 / 1.2) ** 2)) and s[2] == 1.0
     s = rare.event_scores(rows, rare.Event("threshold", "max_z", 0.15), 5.0, 1.2, Classify())
     np.testing.assert_allclose(s, [0.1 / 0.15, 40.0, 0.2 / 0.15])
 
@@ -167,13 +167,13 @@ def test_the_example_config_validates():
 @pytest.mark.parametrize(
     "extra, key",
     [
-        (["estimate.event=\"max_z >= 1\""], "estimate.event"),
-        (["estimate.event=\"bogus > 1\""], "estimate.event"),
-        (["estimate.event=\"max_z > -1\""], "estimate.event"),
+        (['estimate.event="max_z >= 1"'], "estimate.event"),
+        (['estimate.event="bogus > 1"'], "estimate.event"),
+        (['estimate.event="max_z > -1"'], "estimate.event"),
         (["estimate.p0=0.7"], "estimate.p0"),
         (["estimate.batch=1"], "estimate.batch"),
-        (["estimate.methd=\"crude\""], "estimate.methd"),
-        (["sweep.grid.\"plant.mass_scale\"=[0.9, 1.0]"], "sweep.grid"),
+        (['estimate.methd="crude"'], "estimate.methd"),
+        (['sweep.grid."plant.mass_scale"=[0.9, 1.0]'], "sweep.grid"),
     ],
 )
 def test_bad_input_is_one_config_error_naming_the_key(extra, key):
@@ -189,9 +189,22 @@ def test_no_random_axis_is_an_error(tmp_path):
 
 
 def test_cli_bad_input_is_one_error_line_and_exit_2(tmp_path, capsys):
-    rc = cli.main(["estimate", str(EXAMPLE), "--controller", "pid", "--out", str(tmp_path / "o"), "--set", "estimate.rho=2"])
+    rc = cli.main(
+        [
+            "estimate",
+            str(EXAMPLE),
+            "--controller",
+            "pid",
+            "--out",
+            str(tmp_path / "o"),
+            "--set",
+            "estimate.rho=2",
+        ]
+    )
     err = capsys.readouterr().err
-    assert rc == 2 and err.startswith("error:") and "estimate.rho" in err and len(err.strip().splitlines()) == 1
+    assert (
+        rc == 2 and err.startswith("error:") and "estimate.rho" in err and len(err.strip().splitlines()) == 1
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -302,7 +315,9 @@ def test_the_outputs_hold_every_flight_and_the_estimate(simulated):
     flights = pd.read_parquet(folder / "flights.parquet")
     assert len(flights) == record["flights"] == run.estimate.flights
     assert flights["flight"].is_unique  # every flight its own noise key
-    assert {"plant.inertia_scale", "sensors.noise_scale", "weight", "score", "failed", "status"} <= set(flights)
+    assert {"plant.inertia_scale", "sensors.noise_scale", "weight", "score", "failed", "status"} <= set(
+        flights
+    )
     assert (flights["failed"] == (flights["max_phi"] > 0.0558)).all()
     assert (folder / "convergence.png").exists() and (folder / "failures.png").exists()
     manifest = json.loads((folder / "manifest.json").read_text())

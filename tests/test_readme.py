@@ -41,7 +41,9 @@ def test_readme_python_runs_as_written(tmp_path, monkeypatch, capsys):
     assert namespace["sm"].fractions["pid"].shape == (5, 4)
 
 
-@pytest.mark.parametrize("command", ["simulate", "sweep", "plot", "margin", "report", "tune", "falsify"])
+@pytest.mark.parametrize(
+    "command", ["simulate", "sweep", "plot", "margin", "report", "tune", "falsify", "estimate"]
+)
 def test_readme_commands_use_options_that_exist(command, capsys):
     """Every ``--option`` the README shows after ``mfsmc-jax <command>`` is one its parser knows."""
     from mfsmc_jax.cli import build_parser

@@ -94,15 +94,18 @@ def event_scores(
     event ``score >= 1`` is exactly the failure event.
 
     ``threshold``: ``metric / x`` (a non-finite metric: inf). ``diverged``: the peak normalised
-    error ``r = max(max_z / z_limit, max_phi / tilt_limit, max_theta / tilt_limit)`` (peak true
-    errors over their divergence limits). ``unstable``: the largest of ``r`` and, per DOF, one
-    ratio per rule of :func:`mfsmc_jax.analysis.stability.classify_causes` that reaches 1 where
-    the rule fires: ``min(growth / growth_rate, tail_std / floor)`` (growing),
-    ``limit_horizon / t_limit`` and ``tail_frac / near_limit`` (drifting), with the thresholds
-    ``c`` (``[sweep.classify]``). Then ``max(r, 1)`` for a flight of the event and
-    ``min(r, 1 - 2^-53)`` for the others (round-off at the edges of the rules), so that the score
-    orders the flights by how near they came to failing while ``score >= 1`` stays the event
-    itself (subset simulation's levels nest inside it)."""
+    errors ``max_z / z_limit``, ``max_phi / tilt_limit``, ``max_theta / tilt_limit`` (peak true
+    errors over their divergence limits). ``unstable``: those and, per DOF, one ratio per rule of
+    :func:`mfsmc_jax.analysis.stability.classify_causes` that reaches 1 where the rule fires:
+    ``min(growth / growth_rate, tail_std / floor)`` (growing), ``limit_horizon / t_limit`` and
+    ``tail_frac / near_limit`` (drifting), with the thresholds ``c`` (``[sweep.classify]``). The
+    ratios are combined as their root sum of squares ``r`` (not their maximum: on the 3 s
+    flights of ``sweeps/estimate_mass.toml`` the largest ratio of a flight that did not fail was
+    nearly always a noise-level roll trend near 0.1, flat in the parameters, and the
+    cross-entropy levels stalled; the root sum of squares keeps the altitude drift that precedes
+    the failures, rank correlation with the mass -0.57 against -0.03). Then ``max(r, 1)`` for a
+    flight of the event and ``min(r, 1 - 2^-53)`` for the others, so that ``score >= 1`` is the
+    event itself (subset simulation's levels nest inside it)."""
     if event.kind == "threshold":
         v = rows[event.metric].to_numpy(dtype=np.float64)
         return np.where(np.isfinite(v), v / event.threshold, np.inf)
@@ -127,8 +130,8 @@ def event_scores(
         failed = (rows["status"] == "unstable").to_numpy()
     else:
         failed = rows["diverged"].to_numpy(bool)
-    r = np.nan_to_num(np.max(np.vstack(parts), axis=0), nan=0.0, posinf=np.inf)
-    r = np.maximum(r, 0.0)
+    ratios = np.maximum(np.nan_to_num(np.vstack(parts), nan=0.0, posinf=np.inf), 0.0)
+    r = np.sqrt(np.sum(ratios * ratios, axis=0))
     return np.where(failed, np.maximum(r, THRESHOLD), np.minimum(r, ALMOST))
 
 

@@ -114,10 +114,11 @@ def simulator(args, saved: list[dict], save) -> list[dict]:
     # the nominal case's crude flights, reweighted to the rare law of the mass, stand in
     plan = [c for c in plan if c[0] in args.cases]
     nominal_flights = None
-    rows = [r for r in saved if r["case"] not in args.cases]
+    redo = {(c, m) for c in args.cases for m in args.methods} | {("rare", "crude reweighted")}
+    rows = [r for r in saved if (r["case"], r["method"]) not in redo]
     for case, overrides, crude_n, budget in plan:
         reference = None
-        for method in ("crude", "importance", "subset"):
+        for method in args.methods:
             if method == "crude" and not crude_n:
                 continue
             b = crude_n if method == "crude" else budget
@@ -145,7 +146,18 @@ def simulator(args, saved: list[dict], save) -> list[dict]:
                 "info": {
                     k: v
                     for k, v in e.info.items()
-                    if k in ("ess", "failures", "runs", "levels", "adapt_flights")
+                    if k
+                    in (
+                        "ess",
+                        "failures",
+                        "runs",
+                        "levels",
+                        "adapt_flights",
+                        "run_p",
+                        "run_cov",
+                        "proposal_mean",
+                        "proposal_std",
+                    )
                 },
             }
             if method == "crude":
@@ -219,6 +231,7 @@ def main() -> None:
     ap.add_argument("--rare-std", type=float, default=0.05)
     ap.add_argument("--rare-crude-flights", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--methods", nargs="+", default=["crude", "importance", "subset"])
     ap.add_argument("--cases", nargs="+", default=["nominal", "rare"], choices=["nominal", "rare"])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "rare_events.json"))
     args = ap.parse_args()

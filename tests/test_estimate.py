@@ -136,6 +136,18 @@ def test_the_benchmark_record_holds_its_claims():
             assert row["ratio_to_crude"] < (1.0 if row["p_true"] >= 1e-3 else 0.05), row
 
 
+def test_the_simulator_record_states_the_goals_it_met():
+    """The stored simulator rows (docs/reliability.md): near 5e-3, importance sampling within
+    +-30% in at most 5,000 flights and within 3 sigma of crude; near 1e-4, its interval covers
+    the reweighted crude reference (the +-30% goal there is not met, and not claimed)."""
+    rows = {(r["case"], r["method"]): r for r in json.loads(BENCH.read_text())["simulator"]}
+    crude, imp = rows[("nominal", "crude")], rows[("nominal", "importance")]
+    assert imp["half_width"] <= 0.3 and imp["flights"] <= 5000
+    assert abs(math.log(imp["p"] / crude["p"])) <= 3 * math.hypot(imp["cov"], crude["cov"])
+    ref, rare_imp = rows[("rare", "crude reweighted")], rows[("rare", "importance")]
+    assert rare_imp["ci_low"] <= ref["p"] <= rare_imp["ci_high"]
+
+
 # --------------------------------------------------------------------------------------------
 # Events and config
 

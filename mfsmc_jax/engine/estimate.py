@@ -94,6 +94,7 @@ class FlightScore:
             job.sweep.classify,
         )
         self.sizes: set[int] = set()
+        self.kept: list[pd.DataFrame] = []  # the batches flown, without a folder to write them to
         self.failures = 0
         self.flown = 0
         self.started = time.perf_counter()
@@ -118,6 +119,8 @@ class FlightScore:
         failed = int(np.sum(np.asarray(rows["failed"], dtype=bool)))
         if self.folder is not None:
             results.write_table(self.folder / CHUNKS / f"batch_{ids[0]:09d}.parquet", rows)
+        else:
+            self.kept.append(rows)
         self.failures += failed
         self.flown += len(rows)
         if self.log is not None:
@@ -269,7 +272,10 @@ def run(
         interrupted = True
     seconds = time.perf_counter() - started
     labels = rec.table()
-    flown = read_chunks(folder) if folder is not None else pd.DataFrame()
+    if folder is not None:
+        flown = read_chunks(folder)
+    else:
+        flown = pd.concat(fs.kept, ignore_index=True) if fs.kept else pd.DataFrame()
     table = _merge(labels, flown, job)
     manifest.update(
         finished=not interrupted,

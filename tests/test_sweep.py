@@ -527,7 +527,7 @@ SHIPPED = [
     p
     for p in sorted((ROOT / "sweeps").glob("*.toml"))
     if p.name not in ("default.toml", "margins.toml")
-    and not p.name.startswith(("tune_", "falsify_"))  # own tests
+    and not p.name.startswith(("tune_", "falsify_", "estimate_"))  # own tests
 ]
 
 

@@ -42,7 +42,7 @@ def test_readme_python_runs_as_written(tmp_path, monkeypatch, capsys):
 
 
 @pytest.mark.parametrize(
-    "command", ["simulate", "sweep", "plot", "margin", "report", "tune", "falsify", "sensitivity"]
+    "command", ["simulate", "sweep", "plot", "margin", "report", "tune", "falsify", "estimate", "sensitivity"]
 )
 def test_readme_commands_use_options_that_exist(command, capsys):
     """Every ``--option`` the README shows after ``mfsmc-jax <command>`` is one its parser knows."""

@@ -79,7 +79,8 @@ def test_no_two_roles_ever_share_a_key():
     for s in seeds:
         for name, tag in streams.TAGS.items():
             add(data(streams.root(s, tag)), ("root", name, s))
-        for tag in (streams.NOISE, streams.HOLDOUT_NOISE, streams.ESTIMATE_NOISE, streams.SENSITIVITY_NOISE):
+        noise_tags = (streams.NOISE, streams.HOLDOUT_NOISE, streams.ESTIMATE_NOISE, streams.SENSITIVITY_NOISE)
+        for tag in noise_tags:
             for i, k in enumerate(np.asarray(jax.random.key_data(fold(streams.root_data(s, tag), ids)))):
                 add((int(k[0]), int(k[1])), ("noise", tag, s, i))
         for tag in (streams.AXES, streams.HOLDOUT_AXES):
@@ -88,7 +89,7 @@ def test_no_two_roles_ever_share_a_key():
                 add((int(root[0]), int(root[1])), ("axis root", tag, path, s))
                 for i, k in enumerate(np.asarray(jax.random.key_data(fold(root, ids)))):
                     add((int(k[0]), int(k[1])), ("axis", tag, path, s, i))
-    assert len(keys) == len(seeds) * (len(streams.TAGS) + 3 * 128 + 2 * 2 * 129)
+    assert len(keys) == len(seeds) * (len(streams.TAGS) + 4 * 128 + 2 * 2 * 129)
 
 
 def test_a_root_is_the_threefry_hash_of_its_tag():

@@ -94,7 +94,7 @@ METRIC_TABLE_BLOCKS: tuple[tuple[tuple[str, ...], tuple[str, ...], dict[str, str
             ("rms", "rms_est", "max", "final", "growth", "tail_std", "t_limit", "tail_frac"),
         ),
         (CHANNELS, tuple(f"{c} [{CHANNEL_UNIT[c]}]" for c in CHANNELS), ("effort", "chatter")),
-        (DOFS, DOFS, ("osc", "bl_width", "in_layer")),  # no units in the header: they differ by row
+        (DOFS, tuple(f"{d} [{DOF_UNIT[d]}]" for d in DOFS), ("osc", "bl_width", "in_layer")),
     )
 )
 METRIC_SCALAR_ROWS = {f.prefix: f.row for f in METRIC_FAMILIES if not f.over}  # name -> row label

@@ -505,9 +505,11 @@ class Interval(NamedTuple):
     def describe(self) -> str:
         lo = "-inf" if self.lo == -math.inf else f"{self.lo:g}"
         hi = "inf" if self.hi == math.inf else f"{self.hi:g}"
-        left = "(" if self.open_lo else "["
-        right = "]" if self.allow_inf or self.hi != math.inf else ")"
         kind = "a number" if self.allow_inf else "a finite number"
+        if self.lo == -math.inf and self.hi == math.inf:
+            return kind  # not "a finite number in [-inf, inf)"
+        left = "(" if self.open_lo or (self.lo == -math.inf and not self.allow_inf) else "["
+        right = "]" if self.allow_inf or self.hi != math.inf else ")"
         return f"{kind} in {left}{lo}, {hi}{right}"
 
 

@@ -26,6 +26,7 @@ from mfsmc_jax.cli.options import (
     MAX_SEED,
     Parser,
     UsageError,
+    pipe_safe_streams,
     scenario_arguments,
     scenario_from_args,
 )
@@ -79,6 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = build_parser()
     args = None
+    restore = pipe_safe_streams()  # `mfsmc-jax ... | head -2` still writes its files
     try:
         args = parser.parse_args(argv)
         return args.run(args)
@@ -94,3 +96,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0
+    finally:
+        restore()

@@ -22,7 +22,7 @@ def add_parser(subparsers) -> None:
         "margin",
         help="find the critical value of one parameter by bisection, per law and point",
         description="For every grid point of a sweep config's other grid axes and every law, find "
-        "the value of --axis where the fraction of stable seeds crosses 50%%, by bracketing "
+        "the value of --axis where the fraction of stable seeds crosses 50%, by bracketing "
         "[--lo, --hi] and bisecting to --tol, all points batched per step (see "
         "mfsmc_jax/engine/margin.py; it assumes one crossing in the range). Writes DIR/margins.parquet, "
         "DIR/flights.parquet, DIR/manifest.json and DIR/margins.png.",

@@ -144,6 +144,58 @@ def progress_log(quiet: bool) -> Callable[[str], None] | None:
     return lambda line: print(line, file=sys.stderr, flush=True)
 
 
+class PipeSafe:
+    """A text stream (stdout, stderr) that survives its reader going away (``... | head -2``).
+
+    On a broken pipe its file descriptor is pointed at ``/dev/null`` and the command carries on:
+    it writes its files and saves its chunks though nobody reads its lines any more. Everything
+    else is the wrapped stream's.
+    """
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def _lost_reader(self) -> None:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, self.stream.fileno())  # what is still buffered now drains into /dev/null
+        os.close(null)
+
+    def write(self, text: str) -> int:
+        try:
+            return self.stream.write(text)
+        except BrokenPipeError:
+            self._lost_reader()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self.stream.flush()
+        except BrokenPipeError:
+            self._lost_reader()
+            self.stream.flush()
+
+    def __getattr__(self, name: str):
+        return getattr(self.stream, name)
+
+
+def pipe_safe_streams() -> Callable[[], None]:
+    """Wrap ``sys.stdout`` and ``sys.stderr`` in :class:`PipeSafe` where they are real files;
+    returns the function that puts the originals back."""
+    saved = sys.stdout, sys.stderr
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        try:
+            stream.fileno()
+        except (AttributeError, OSError, ValueError):  # a test's capture, a closed stream
+            continue
+        setattr(sys, name, PipeSafe(stream))
+
+    def restore() -> None:
+        sys.stdout, sys.stderr = saved
+
+    return restore
+
+
 # --------------------------------------------------------------------------------------------
 # Engine options
 
@@ -214,4 +266,11 @@ def local_devices(args: argparse.Namespace) -> int:
     available = len(jax.local_devices())
     if args.devices and args.devices > available:
         raise ConfigError(f"--devices {args.devices}: only {available} JAX device(s) here")
+    cores = os.cpu_count() or 1
+    if args.devices and args.devices > cores and jax.default_backend() == "cpu":
+        print(
+            f"warning: --devices {args.devices} on {cores} CPU core(s): the devices share the cores, "
+            f"so this is no faster than --devices {cores} and compiles {args.devices} kernels",
+            file=sys.stderr,
+        )
     return args.devices or available

@@ -119,6 +119,9 @@ def run(args: argparse.Namespace) -> int:
     from mfsmc_jax.outputs import page
 
     folder = Path(args.dir)
+    unfinished = results.unfinished_sweep(folder)
+    if unfinished is not None:
+        raise ConfigError(f"DIR {args.dir}: {unfinished}")
     if not (folder / "results.parquet").is_file():
         raise ConfigError(
             f"DIR {args.dir!r}: no results.parquet there; allowed: a folder written by "

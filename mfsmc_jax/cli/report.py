@@ -15,7 +15,7 @@ def add_parser(subparsers) -> None:
         description="Read sweep results folders (e.g. those of sweeps/paper/*.toml), recognise "
         "which claim of the paper each tests (the '# paper-claim: ROLE' line of DIR/sweep.toml, "
         "else the folder name), and write a Markdown report: per claim the paper's words, the "
-        "measurements with 95%% confidence intervals, checks and a verdict by a fixed rule "
+        "measurements with 95% confidence intervals, checks and a verdict by a fixed rule "
         "(see mfsmc_jax/report/), and small PNG figures.",
     )
     p.add_argument(
@@ -42,9 +42,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"({c.claim.letter}) {c.claim.title}: {c.shown_verdict}")
     if rep.missing:
         names = ", ".join(r.name for r in rep.missing)
+        make = "".join(f"\n  {rep.make_missing[r.name]}" for r in rep.missing if r.name in rep.make_missing)
         print(
-            f"warning: {len(rep.missing)} of the sweeps the claims read were not given ({names}); "
-            f"verdicts resting on part of their inputs are marked. All of them: sweeps/paper/*.toml",
+            f"warning: {len(rep.missing)} of the folders the claims read were not given ({names}); "
+            f"verdicts resting on part of their inputs are marked. Make them with:{make}",
             file=sys.stderr,
         )
     extra = f" and {len(rep.figures)} figure(s)" if rep.figures else ""

@@ -26,8 +26,8 @@ if TYPE_CHECKING:
 # layers of PID, are left out), then the single values with their row labels.
 TABLE_BLOCKS = METRIC_TABLE_BLOCKS
 SCALAR_LABELS = METRIC_SCALAR_ROWS
-LABEL_WIDTH = 24
-CELL_WIDTH = 12
+LABEL_WIDTH = 27
+CELL_WIDTH = 13  # '-0.000958719' and a space
 
 
 # --------------------------------------------------------------------------------------------
@@ -56,7 +56,27 @@ def metric_rows(names: Sequence[str]) -> list[tuple[tuple[str, ...], list[tuple[
                 rows.append((prefix, fields))
                 break
     scalars = [(SCALAR_LABELS.get(n, n), (n,)) for n in names if n not in placed]
+    blocks = [
+        (header, [(_with_unit(label, fields, header), fields) for label, fields in rows])
+        for header, rows in blocks
+    ]
     return blocks + [((), scalars)]
+
+
+def _with_unit(label: str, fields: tuple[str, ...], header: tuple[str, ...]) -> str:
+    """``label`` with the row's unit where the header's columns do not give it: ``[1/s]`` for a
+    unit common to the row, ``[per s]`` for each column's unit per second."""
+    if "[" in label:
+        return label
+    units = [metric_unit(f) for f in fields]
+    columns = [h[h.find("[") + 1 : -1] if h.endswith("]") else None for h in header]
+    if units == columns or not any(units):
+        return label
+    if all(c and u == f"{c}/s" for u, c in zip(units, columns)):
+        return f"{label} [per s]"
+    if len(set(units)) == 1:
+        return f"{label} [{units[0]}]"
+    return label
 
 
 def _cell(value: float | bool) -> str:

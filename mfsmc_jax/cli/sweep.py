@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         sw, source = sweep.load_sweep(args.config, tuple(args.overrides)), args.config
     chunk = args.chunk_size or (None if args.resume else sw.chunk_size)
     warning = sweep.final_window_warning(sw)
-    if warning:
+    if warning and not args.resume:  # a resumed sweep's start said it (and a changed one is refused)
         print(warning, file=sys.stderr)
     if args.dry_run:
         devices = args.devices or (args.workers if dask else None) or os.cpu_count() or 1

@@ -79,6 +79,22 @@ def unknown_key_error(path: str, value: Any, where: str, names: Iterable[str]) -
     return fail(path, value, f"unknown key {name!r} {place}{hint}", ", ".join(names))
 
 
+# The tables that make a sweep config another command's, and that command.
+COMMAND_TABLES = {
+    "tune": "mfsmc-jax tune FILE --controller LAW --out DIR",
+    "falsify": "mfsmc-jax falsify FILE --controller LAW --out DIR",
+}
+
+
+def other_command_error(raw: Mapping[str, Any], command: str = "sweep") -> ConfigError | None:
+    """The error for a config of another command (a [tune] or [falsify] table) read by
+    ``command``'s loader, naming the command that runs it; None when the tables fit."""
+    for table, line in COMMAND_TABLES.items():
+        if table in raw and table != command:
+            return ConfigError(f"this is a {table} config (it has a [{table}] table); run it with `{line}`")
+    return None
+
+
 def require_new_folder(out: str | Path, why: str) -> None:
     """ConfigError when ``out`` exists and is not an empty folder (nothing is created here);
     ``why`` ends the message (e.g. "a margin search has no --resume")."""

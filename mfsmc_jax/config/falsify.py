@@ -72,7 +72,14 @@ from typing import Any
 
 from mfsmc_jax import controllers
 from mfsmc_jax.config import scenario as cfgmod
-from mfsmc_jax.config.errors import ConfigError, did_you_mean, fail, require_new_folder, unknown_key_error
+from mfsmc_jax.config.errors import (
+    ConfigError,
+    did_you_mean,
+    fail,
+    other_command_error,
+    require_new_folder,
+    unknown_key_error,
+)
 from mfsmc_jax.config.sweep import Sweep, check_axis_applies, sweep_from_table
 from mfsmc_jax.config.tune import COST_DEFAULTS, DEFAULT_GENERATIONS, Tune, default_population
 from mfsmc_jax.params import get_path, leaf_paths, limits_for, replace_path
@@ -221,6 +228,9 @@ def falsify_from_table(
         raise fail("--controller", controller, None, "one of " + ", ".join(controllers.LAWS))
     raw, rest = apply_falsify_overrides(raw, overrides)
     table = raw.get("falsify")
+    other = other_command_error(raw, "falsify")
+    if table is None and other is not None:
+        raise other
     if not isinstance(table, Mapping):
         raise fail("falsify", table, "missing or not a table", "a table [falsify] with a [falsify.box]")
     for key in table:
@@ -309,7 +319,7 @@ def load_falsify(
     overrides: Sequence[str] = (),
 ) -> Falsify:
     """Read and validate a falsify config file; errors start with the file name."""
-    raw = cfgmod.read_toml(path)
+    raw = cfgmod.read_toml(path, "falsify config")
     try:
         return falsify_from_table(raw, controller, budget, seed, overrides)
     except ConfigError as e:

@@ -281,7 +281,7 @@ def load(
     linear: bool = False,
 ) -> MarginSearch:
     """:func:`prepare` on a sweep config file."""
-    raw = cfgmod.read_toml(path)
+    raw = cfgmod.read_toml(path, "sweep config")
     return prepare(raw, axis, lo, hi, tol, overrides=overrides, linear=linear, source=str(path))
 
 

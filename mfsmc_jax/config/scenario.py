@@ -390,17 +390,18 @@ def check_consistency(params: Params, config: SimConfig) -> None:
 # Files and overrides
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """The raw table of a TOML file; a missing file or bad syntax raises ConfigError (file:line)."""
+def read_toml(path: str | Path, kind: str = "scenario file") -> dict[str, Any]:
+    """The raw table of a TOML file (``kind``: what it should be, for the messages); a missing
+    file or bad syntax raises ConfigError (file:line)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigError(f"{path}: scenario file not found") from None
+        raise ConfigError(f"{path}: {kind} not found") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not a UTF-8 text file") from None
     except OSError as e:
-        raise ConfigError(f"{path}: cannot read scenario file ({e.strerror})") from None
+        raise ConfigError(f"{path}: cannot read {kind} ({e.strerror})") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -429,7 +430,13 @@ def parse_override(text: str) -> tuple[str, Any]:
         )
     try:
         value = tomllib.loads(f"value = {raw}")["value"]
-    except tomllib.TOMLDecodeError:
+    except tomllib.TOMLDecodeError as e:
+        if raw[:1] in "[{\"'" or raw[-1:] in "]}\"'":  # meant as an array, table or string
+            message = re.sub(r"\s*\(at (line \d+, column \d+|end of document)\)$", "", str(e))
+            raise ConfigError(
+                f"--set {text}: the value {raw} is malformed TOML ({message}); allowed: a TOML value, "
+                f'e.g. 0.3, [0.3, 0.5], {{ amp = 0.3 }} or "text" (quote the whole KEY=VALUE for the shell)'
+            ) from None
         value = raw  # a bare word such as controller=pid
     return key, value
 

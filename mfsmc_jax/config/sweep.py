@@ -44,7 +44,7 @@ import numpy as np
 from mfsmc_jax import controllers
 from mfsmc_jax.analysis.stability import Classify
 from mfsmc_jax.config import scenario as cfgmod
-from mfsmc_jax.config.errors import ConfigError, fail, unknown_key_error
+from mfsmc_jax.config.errors import ConfigError, fail, other_command_error, unknown_key_error
 from mfsmc_jax.params import Params, SimConfig, get_path, leaf_paths, limits_for
 from mfsmc_jax.streams import FLIGHT_STREAMS, SEED_RANGE, Stream, seed_allowed
 
@@ -268,7 +268,8 @@ def check_axis_applies(path: str, names: tuple[str, ...]) -> None:
         if head in CONTROLLER_GROUPS and head not in groups:
             raise ConfigError(
                 f"sweep axis {path!r}: does not apply to controller {name!r}, which reads "
-                f"{', '.join(groups)} (sweep it with controllers that use {head!r}, or drop {name!r})"
+                f"{', '.join(groups)} (sweep it with controllers that use {head!r}, or drop {name!r}; "
+                f"a margin search, `mfsmc-jax margin FILE --axis PATH ...`, takes such a grid)"
             )
         if path in MODEL_ONLY and "model" not in groups:
             raise ConfigError(
@@ -326,6 +327,9 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
             "scenario with `mfsmc-jax simulate FILE`"
         )
     raw, scenario_overrides = apply_sweep_overrides(raw, overrides)
+    other = other_command_error(raw)
+    if other is not None:
+        raise other
     for key in raw:
         if key not in ("scenario", "sweep"):
             raise unknown_key_error(key, raw[key], "", ("scenario", "sweep"))
@@ -459,7 +463,7 @@ def _require_leaf(params: Params, path: str, spec: Any) -> None:
 
 def load_sweep(path: str | Path, overrides: tuple[str, ...] = ()) -> Sweep:
     """Read and validate a sweep config file."""
-    raw = cfgmod.read_toml(path)
+    raw = cfgmod.read_toml(path, "sweep config")
     try:
         return sweep_from_table(raw, tuple(overrides))
     except ConfigError as e:

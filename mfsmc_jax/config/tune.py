@@ -379,7 +379,7 @@ def load_tune(
     overrides: Sequence[str] = (),
 ) -> Tune:
     """Read and validate a tune config file; errors start with the file name."""
-    raw = cfgmod.read_toml(path)
+    raw = cfgmod.read_toml(path, "tune config")
     try:
         return tune_from_table(raw, controller, budget, seed, overrides)
     except ConfigError as e:

@@ -177,12 +177,16 @@ def run_chunk(sweep: Sweep, controller: str, start: int, stop: int, chunk_size: 
 class Progress:
     """A one-line progress bar on stderr with flights/s and ETA.
 
-    ``note`` is added to every label: an engine's own facts (a cluster's ", 3 workers").
+    ``note`` is added to every label: an engine's own facts (a cluster's ", 3 workers"). On a
+    terminal the bar redraws its line; elsewhere (a log file, a pipe) each update is a line.
     """
 
     def __init__(self, total: int, done: int = 0, enabled: bool = True):
         self.total, self.done, self.enabled, self.note = total, done, enabled, ""
         self.start_done, self.t0, self.out = done, time.perf_counter(), sys.stderr
+        isatty = getattr(self.out, "isatty", None)
+        self.redraw = bool(isatty and isatty())
+        self.drawn = False  # a bar line is on screen without its newline
 
     def update(self, n: int, label: str) -> None:
         self.done += n
@@ -194,20 +198,22 @@ class Progress:
         eta_s = "--" if math.isnan(eta) else f"{int(eta) // 60}:{int(eta) % 60:02d}"
         width = 30
         fill = int(width * self.done / max(self.total, 1))
-        self.out.write(
-            f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} flights"
-            f"  {rate:,.1f} flights/s  ETA {eta_s}  ({label}{self.note})   "
+        line = (
+            f"[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} flights"
+            f"  {rate:,.1f} flights/s  ETA {eta_s}  ({label}{self.note})"
         )
+        self.out.write(f"\r{line}   " if self.redraw else f"{line}\n")
+        self.drawn = self.redraw
         self.out.flush()
 
     def pause(self) -> None:
-        """End the current line so that a message can follow (the next update redraws)."""
-        if self.enabled and self.done > self.start_done:
+        """End the bar's line so that a message can follow (the next update redraws)."""
+        if self.enabled and self.drawn:
             self.out.write("\n")
+            self.drawn = False
 
     def close(self) -> None:
-        if self.enabled:
-            self.out.write("\n")
+        self.pause()
 
 
 def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int) -> str:
@@ -534,8 +540,10 @@ def run_sweep(
         counts={s: int(counts.get(s, 0)) for s in STATUSES},
     )
     results.write_json(manifest_path, manifest)
-    if interrupted is not None:
+    if interrupted is not None and not complete:
         raise interrupted
+    if interrupted is not None:  # Ctrl-C during the last chunk, which finished: nothing is missing
+        log("interrupted during the last chunk, which finished and was saved: the sweep is complete")
     return table
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from mfsmc_jax.report import claims as registry
 from mfsmc_jax.report.claim import ClaimResult
 from mfsmc_jax.report.markdown import render
-from mfsmc_jax.report.runs import Run, load_runs, sweep_command
+from mfsmc_jax.report.runs import Run, load_runs, missing_command, sweep_command
 
 
 @dataclasses.dataclass
@@ -20,6 +20,7 @@ class Report:
     claims: list[ClaimResult]
     runs: dict[str, Run]
     figures: dict[str, Path]
+    make_missing: dict[str, str] = dataclasses.field(default_factory=dict)  # role -> its command
 
     @property
     def missing(self) -> list:
@@ -71,8 +72,10 @@ def build_report(
     cmds = [sweep_command(r, [Path(d) for d in sweep_dirs]) for r in runs.values()]
     cmds.append(report_command(runs, out, figure_dir))
     base = Path(out).parent if out is not None else Path(".")
-    markdown = render(results, runs, figs, cmds, registry.tolerances(), base)
-    return Report(markdown, results, runs, figs)
+    dirs_ = [Path(d) for d in sweep_dirs]
+    make = {r.name: missing_command(r, dirs_) for c in results for r in c.missing}
+    markdown = render(results, runs, figs, cmds, registry.tolerances(), base, make)
+    return Report(markdown, results, runs, figs, make)
 
 
 def write_report(

@@ -109,6 +109,7 @@ def render(
     commands: Sequence[str],
     tolerances: Sequence[str],
     link_base: Path,
+    make_missing: Mapping[str, str] | None = None,
 ) -> str:
     """The report's Markdown.
 
@@ -195,7 +196,13 @@ def render(
             L.append(
                 "Not given, so not used: "
                 + "; ".join(f"`{r.name}` ({r.purpose})" for r in c.missing)
-                + ". Run the sweeps of `sweeps/paper/` named after them and rebuild the report.\n"
+                + ". Make "
+                + ("it" if len(c.missing) == 1 else "them")
+                + " with "
+                + "; ".join(
+                    f"`{(make_missing or {}).get(r.name, 'the sweep named after it')}`" for r in c.missing
+                )
+                + " and rebuild the report.\n"
             )
         if c.explain:
             L.append("### Explanation and explanation tests\n")

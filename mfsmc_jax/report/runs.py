@@ -166,6 +166,9 @@ def load_run(text: str | Path, roles: Mapping[str, Role] | None = None) -> Run:
         role, found_by = identify(path, roles)
         if role.kind == "tune":
             return _load_tune_run(path, str(text), role, found_by)
+    unfinished = results.unfinished_sweep(path)
+    if unfinished is not None:
+        raise ConfigError(f"{text}: {unfinished}")
     if not (path / "results.parquet").is_file() or not (path / "manifest.json").is_file():
         raise ConfigError(
             f"{text}: no results.parquet and manifest.json there; allowed: a folder "
@@ -322,3 +325,30 @@ def sweep_command(run: Run, sweep_dirs: Sequence[Path]) -> str:
         cmd += ["--set", *sets]
     line = " ".join(shlex.quote(c) for c in cmd)
     return line if source else line + f"   # CONFIG.toml: the config stored in {run.label}/{stored.name}"
+
+
+PAPER_TUNE_BUDGET = 4096  # the budget of the tune runs the shipped report reads (their configs' header)
+
+
+def missing_command(role: Role, sweep_dirs: Sequence[Path], out: str = "out/paper") -> str:
+    """The command that makes the folder a missing ``role`` reads, into ``out/<role.dirname>``:
+    a ``mfsmc-jax sweep`` (or, for a tune role ``CLAIM:tune-LAW``, a ``mfsmc-jax tune
+    --controller LAW``) of the config among ``sweep_dirs`` whose ``# paper-claim:`` line names the
+    role (CONFIG.toml when none does)."""
+    tune = role.kind == "tune"
+    marker, _, law = role.name.rpartition("-") if tune else (role.name, "", "")
+    source = "CONFIG.toml"
+    for folder in sweep_dirs:
+        for f in sorted(Path(folder).glob("*.toml")):
+            if marker in MARKER.findall(f.read_text(encoding="utf-8")):
+                source = str(f)
+                break
+        if source != "CONFIG.toml":
+            break
+    dest = f"{out}/{role.dirname}"
+    if tune:
+        cmd = ["mfsmc-jax", "tune", source, "--controller", law, "--out", dest]
+        cmd += ["--budget", str(PAPER_TUNE_BUDGET), "--quiet"]
+    else:
+        cmd = ["mfsmc-jax", "sweep", source, "--out", dest, "--quiet"]
+    return " ".join(shlex.quote(c) for c in cmd)

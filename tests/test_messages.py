@@ -1,0 +1,145 @@
+"""What a user reads: help texts, the messages for a wrong file, a malformed --set value, an
+unfinished folder, missing report inputs, the progress lines and the one-flight table. In-process
+and before anything compiles."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+from pathlib import Path
+
+import pytest
+
+from mfsmc_jax import cli
+from mfsmc_jax.cli.options import local_devices
+from mfsmc_jax.engine.sweep import Progress
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("command", ["simulate", "sweep", "plot", "report", "margin", "tune", "falsify"])
+def test_help_has_no_doubled_percent(command, capsys):
+    assert cli.main([command, "--help"]) == 0
+    assert "%%" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv, part",
+    [
+        (
+            ["sweep", "sweeps/falsify_pid_delay.toml", "--dry-run"],
+            "this is a falsify config ([falsify] table",
+        ),
+        (["sweep", "sweeps/tune_pid_roll.toml", "--dry-run"], "this is a tune config"),
+        (["sweep", "sweeps/margins.toml", "--dry-run"], "a margin search, `mfsmc-jax margin FILE"),
+        (["sweep", "missing.toml", "--dry-run"], "missing.toml: sweep config not found"),
+        (["simulate", "--set", "trajectory.z.steps.0.amp=[0.3"], "the value [0.3 is malformed TOML"),
+        (["simulate", "--set", "trajectory.z.steps.0.amp=abc"], "allowed: a finite number\n"),
+    ],
+)
+def test_messages_name_the_file_kind_and_the_command(argv, part, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and len(err.splitlines()) == 1
+    assert part.replace("([falsify] table", "(it has a [falsify] table") in err
+    assert "[-inf, inf)" not in err
+
+
+def test_falsify_given_a_tune_config_names_tune(capsys, monkeypatch, tmp_path):
+    monkeypatch.chdir(ROOT)
+    argv = ["falsify", "sweeps/tune_pid_roll.toml", "--controller", "pid", "--out", str(tmp_path / "f")]
+    assert cli.main(argv) == 2
+    assert "this is a tune config" in capsys.readouterr().err
+
+
+def _unfinished(folder: Path, done: int, total: int) -> Path:
+    """A sweep folder as a Ctrl-C leaves it: manifest and ``done`` flights' chunk files."""
+    (folder / "chunks" / "pid").mkdir(parents=True)
+    (folder / "manifest.json").write_text(
+        json.dumps({"n_flights": total, "chunk_size": 40, "finished": False})
+    )
+    for a in range(0, done, 40):
+        (folder / "chunks" / "pid" / f"{a:09d}-{a + 40:09d}.parquet").write_bytes(b"")
+    return folder
+
+
+@pytest.mark.parametrize("command", ["plot", "report"])
+def test_an_unfinished_sweep_says_how_far_and_how_to_finish(command, tmp_path, capsys):
+    folder = _unfinished(tmp_path / "quick", 200, 480)
+    assert cli.main([command, str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "an unfinished sweep (200 of 480 flights saved)" in err
+    assert f"mfsmc-jax sweep --resume --out {folder}" in err
+
+
+def test_missing_report_inputs_come_with_their_commands():
+    from mfsmc_jax.report import claims
+    from mfsmc_jax.report.runs import missing_command
+
+    dirs = [ROOT / "sweeps" / "paper", ROOT / "sweeps" / "paper" / "tune"]
+    sweep_cmd = missing_command(claims.ROLES["pid_offset:trajectory"], dirs)
+    assert sweep_cmd.startswith("mfsmc-jax sweep ") and "pid_offset-trajectory.toml" in sweep_cmd
+    assert "--out out/paper/pid_offset-trajectory" in sweep_cmd
+    tune_cmd = missing_command(claims.ROLES["pid_vs_mfsmc:tune-mfsmc_state"], dirs)
+    assert tune_cmd.startswith("mfsmc-jax tune ") and "tune/pid_vs_mfsmc.toml" in tune_cmd
+    assert "--controller mfsmc_state --out out/paper/pid_vs_mfsmc-tune-mfsmc_state" in tune_cmd
+    assert "CONFIG.toml" not in sweep_cmd + tune_cmd
+    readme = (ROOT / "README.md").read_text()
+    tour = readme[readme.index("A tour") : readme.index("## Python")]
+    assert "mfsmc-jax tune sweeps/paper/tune/pid_vs_mfsmc.toml" in tour  # the tour makes them
+
+
+def test_more_devices_than_cores_is_warned(monkeypatch, capsys):
+    import jax
+
+    n = len(jax.local_devices())
+    monkeypatch.setattr("os.cpu_count", lambda: max(1, n - 1) if n > 1 else 0)
+    if n < 2:
+        pytest.skip("needs 2 JAX devices in this process")
+    assert local_devices(argparse.Namespace(devices=n)) == n
+    assert f"warning: --devices {n} on {n - 1} CPU core(s)" in capsys.readouterr().err
+
+
+class _Log(io.StringIO):
+    def __init__(self, tty: bool):
+        super().__init__()
+        self.tty = tty
+
+    def isatty(self) -> bool:
+        return self.tty
+
+
+@pytest.mark.parametrize("tty", [True, False])
+def test_progress_lines_leave_no_blank_line(tty, monkeypatch):
+    """Two laws, two chunks each: the engine's pause-log-pause-log around each compile."""
+    out = _Log(tty)
+    monkeypatch.setattr("sys.stderr", out)
+    bar = Progress(8)
+    for law in ("pid", "mfsmc_state"):
+        bar.pause()
+        print(f"compiling the {law} kernel", file=out)
+        bar.pause()
+        print(f"compiled the {law} kernel", file=out)
+        bar.update(2, law)
+        bar.update(2, law)
+    bar.close()
+    lines = [ln.split("\r")[-1] for ln in out.getvalue().split("\n")]
+    assert "" not in lines[:-1], out.getvalue()  # only the text's end
+    assert ("\r" in out.getvalue()) == tty
+    assert sum("flights/s" in ln for ln in lines) == (2 if tty else 4)
+
+
+def test_one_flight_table_gives_every_row_its_unit():
+    from mfsmc_jax.names import METRIC_NAMES
+
+    labels = {
+        fields[0].rsplit("_", 1)[0]: label
+        for _, rows in cli.metric_rows(list(METRIC_NAMES))
+        for label, fields in rows
+    }
+    assert labels["t_limit"].endswith("[s]") and labels["growth"].endswith("[1/s]")
+    assert labels["tail_frac"].endswith("[-]") and labels["osc"].endswith("[per s]")
+    assert labels["rms"] == "RMS error (true)"  # the header gives its units
+    assert all(len(label) < cli.LABEL_WIDTH for label in labels.values())

@@ -59,6 +59,15 @@ TAGS = {
 FLIGHT_STREAMS = {"sweep": (NOISE, AXES), "holdout": (HOLDOUT_NOISE, HOLDOUT_AXES)}
 
 
+MAX_FLIGHT_ID = 2**31 - 1  # flight ids are int32 in a batch
+FLIGHT_RANGE = f"an integer in [0, {MAX_FLIGHT_ID}]"
+
+
+def flight_allowed(value: object) -> bool:
+    """True for an ``int`` (not a bool) in ``[0, MAX_FLIGHT_ID]``."""
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_FLIGHT_ID
+
+
 def seed_allowed(value: object) -> bool:
     """True for an ``int`` (not a bool) in ``[0, MAX_SEED]``."""
     return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_SEED

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import tomllib
 
 import numpy as np
 import pandas as pd
@@ -130,9 +131,30 @@ def test_worst_toml_reflies_the_worst_flight_to_round_off(found):
     assert again["status"] == worst["status"]
     assert again["cost"] == pytest.approx(worst["cost"], rel=1e-6)
     assert worst["refly"]["abs_diff"] <= 1e-6 * abs(worst["cost"])
-    header = (out / "worst.toml").read_text().splitlines()[0:5]
-    flight = f"--seed 0 --flight {worst['flight_id']}"
-    assert any(flight in line for line in header) and any("refly" in line for line in header)
+    text = (out / "worst.toml").read_text()
+    assert any(
+        f"Re-fly it: mfsmc-jax simulate {out / 'worst.toml'}" in line for line in text.splitlines()[:5]
+    )
+    assert tomllib.loads(text)["noise"] == {"seed": 0, "flight": worst["flight_id"]}
+
+
+@pytest.mark.slow
+def test_simulate_worst_toml_flies_exactly_the_worst_flight(found, tmp_path, capsys):
+    """`mfsmc-jax simulate DIR/worst.toml`, no options: the [noise] table gives the worst flight's
+    noise key, so it flies the flight write_outputs re-flew (the same one-flight kernel: bit for
+    bit), the worst flight."""
+    out, _ = found
+    assert cli.main(["simulate", str(out / "worst.toml"), "--out", str(tmp_path)]) == 0
+    assert "(the scenario's [noise])" in capsys.readouterr().out
+    flown = json.loads((tmp_path / "metrics.json").read_text())
+    worst = json.loads((out / "manifest.json").read_text())["worst"]
+    assert flown["run"]["seed"] == 0 and flown["run"]["flight"] == worst["flight_id"]
+    again = eng.refly(out, trace_every=4)  # simulate's default trace
+    for name, value in again["metrics"].items():
+        assert flown["metrics"][name] == (
+            None if isinstance(value, float) and not np.isfinite(value) else value
+        ), name
+    assert again["status"] == worst["status"]  # so it is the worst flight, unstable here
 
 
 # --------------------------------------------------------------------------------------------

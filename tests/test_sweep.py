@@ -542,3 +542,28 @@ def test_shipped_sweeps_dry_run(path):
     )
     assert r.returncode == 0, r.stderr
     assert "flights" in r.stdout and "compiled kernels" in r.stdout
+
+
+def test_a_row_of_the_table_as_a_scenario_file(small, tmp_path):
+    """`plot --flights LAW:ID` writes flight-LAW-ID.toml: read back as a scenario, with its
+    [noise] table, it is the flight's own setup (parameters, settings and noise key)."""
+    import jax
+
+    from mfsmc_jax.config import load_scenario
+    from mfsmc_jax.config.scenario import scenario_noise
+    from mfsmc_jax.engine.flights import flight_toml
+    from mfsmc_jax.streams import flight_key
+
+    sw, _ = small
+    out = tmp_path / "part"
+    sweep.run_sweep(sw, out, chunk_size=4, progress=False, max_chunks=0)  # the manifest only
+    path = tmp_path / "flight-mfsmc_state-4.toml"
+    path.write_text(flight_toml(out, "mfsmc_state", 4))
+    params, config = load_scenario(path)
+    noise = scenario_noise(path)
+    want_params, want_config, want_key = sweep.flight_setup(sw, "mfsmc_state", 4)
+    assert config == want_config and noise == (11, 4)
+    assert jax.tree.all(jax.tree.map(lambda a, b: float(a) == float(b), params, want_params))
+    assert float(params.delay.input) == np.float32(0.0071)  # grid point 1 of flight 4
+    key = flight_key(noise.seed, noise.flight)
+    assert (jax.random.key_data(key) == jax.random.key_data(want_key)).all()

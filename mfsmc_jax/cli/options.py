@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mfsmc_jax.config import ConfigError, load_scenario, validate_value
-from mfsmc_jax.streams import MAX_SEED
+from mfsmc_jax.streams import MAX_FLIGHT_ID, MAX_SEED
 
 if TYPE_CHECKING:
     from mfsmc_jax.params import Params, SimConfig
@@ -42,9 +42,6 @@ def seed(text: str) -> int:
     if not 0 <= value <= MAX_SEED:
         raise argparse.ArgumentTypeError(f"{text!r}: allowed: an integer in [0, {MAX_SEED}]")
     return value
-
-
-MAX_FLIGHT_ID = 2**31 - 1  # flight ids are int32 in a batch
 
 
 def flight_id(text: str) -> int:

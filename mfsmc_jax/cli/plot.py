@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, cast
 
 from mfsmc_jax.cli.options import output_dir
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.names import metric_label
 from mfsmc_jax.runtime import enable_compilation_cache
 
 if TYPE_CHECKING:
@@ -115,7 +116,7 @@ def _fewest_per_cell(table: pd.DataFrame, x: str, y: str, controllers: Sequence[
 def run(args: argparse.Namespace) -> int:
     from mfsmc_jax import plotting as plots  # matplotlib and pandas: only once the command runs
     from mfsmc_jax.engine import results
-    from mfsmc_jax.engine.flights import trace_sweep_flights
+    from mfsmc_jax.engine.flights import flight_toml, trace_sweep_flights
     from mfsmc_jax.outputs import page
 
     folder = Path(args.dir)
@@ -188,7 +189,9 @@ def run(args: argparse.Namespace) -> int:
             stats = ("median", "p95") if fewest >= plots.P95_MIN_FLIGHTS else ("median",)
             for stat in stats:
                 save(
-                    plots.rms_map(table, x, y, m, stat, controllers, title=title(f"{stat} per cell")),
+                    plots.rms_map(
+                        table, x, y, m, stat, controllers, title=title(f"{stat} {metric_label(m)} per cell")
+                    ),
                     f"{m}_{stat}_{x}_{y}",
                 )
         for kind in ("violin", "ecdf"):
@@ -198,6 +201,10 @@ def run(args: argparse.Namespace) -> int:
         traces = trace_sweep_flights(folder, flights)
         fig = plots.flight_figure(traces, title=f"re-simulated flights of {folder.name}")
         save(fig, "flights_" + "_".join(f"{law}-{fid}" for law, fid in flights))
+        for law, fid in flights:  # each flight as a scenario that re-flies it
+            toml = out / f"flight-{law}-{fid}.toml"
+            toml.write_text(flight_toml(folder, law, fid), encoding="utf-8")
+            print(f"wrote {toml} (mfsmc-jax simulate {toml} re-flies it)")
     pngs = [f for f in written if f.suffix == ".png"]
     index = out.parent / "index.html" if out == folder / "figures" else out / "index.html"
     page.write_index(folder, shown, manifest, page.figure_entries(folder, manifest, pngs), out=index)

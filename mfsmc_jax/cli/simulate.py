@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 from mfsmc_jax.cli.options import flight_id, output_dir, positive_int, scenario_from_args, seed
 from mfsmc_jax.config import ConfigError, scenario_dict, validate_value
+from mfsmc_jax.config.scenario import scenario_noise
 from mfsmc_jax.engine.flights import DEFAULT_TRACE_EVERY, Flight, run_flight
 from mfsmc_jax.names import METRIC_SCALAR_ROWS, METRIC_TABLE_BLOCKS, metric_unit
 from mfsmc_jax.runtime import enable_compilation_cache, versions
@@ -139,17 +140,15 @@ def add_parser(subparsers, scenario: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--seed",
         type=seed,
-        default=0,
-        help="master seed of the sensor noise (default 0): the noise of flight --flight of a sweep "
-        "with sweep.seed = SEED",
+        help="master seed of the sensor noise (default: the scenario's [noise] seed, else 0): the "
+        "noise of flight --flight of a sweep with sweep.seed = SEED",
     )
     p.add_argument(
         "--flight",
         type=flight_id,
-        default=0,
         metavar="ID",
-        help="flight id of that sweep whose noise to fly (default 0); with the flight's axis "
-        "values in the scenario it re-flies that sweep flight",
+        help="flight id of that sweep whose noise to fly (default: the scenario's [noise] flight, "
+        "else 0); with the flight's axis values in the scenario it re-flies that sweep flight",
     )
     p.add_argument(
         "--trace-every",
@@ -168,7 +167,19 @@ def add_parser(subparsers, scenario: argparse.ArgumentParser) -> None:
 
 
 def _flight_note(args: argparse.Namespace) -> str:
-    return f", flight {args.flight}" if args.flight else ""
+    note = f", flight {args.flight}" if args.flight else ""
+    return note + (" (the scenario's [noise])" if args.noise_from_file else "")
+
+
+def _noise_key(args: argparse.Namespace) -> None:
+    """``args.seed`` and ``args.flight``: the options, else the scenario's ``[noise]`` table,
+    else 0 (``args.noise_from_file``: the table gave one of them)."""
+    noise = scenario_noise(args.config)
+    args.noise_from_file = noise is not None and (args.seed is None or args.flight is None)
+    if args.seed is None:
+        args.seed = noise.seed if noise else 0
+    if args.flight is None:
+        args.flight = noise.flight if noise else 0
 
 
 def _compare_laws(text: str | None) -> list[str]:
@@ -189,6 +200,7 @@ def _compare_laws(text: str | None) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     params, config = scenario_from_args(args)
+    _noise_key(args)
     if args.trace_every > config.n_ticks:
         raise ConfigError(
             f"--trace-every {args.trace_every}: more than the flight's {config.n_ticks} ticks; "

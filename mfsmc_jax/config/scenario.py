@@ -29,6 +29,10 @@ Overrides are ``key=value`` strings with dotted keys (``delay.input=0.005``, ``d
 ``controller=pid``, ``trajectory.z.steps.0.amp=0.3``, ``pid.design=pole_placement``); the value
 is read as a TOML value, and a bare word that is not one is taken as a string.
 
+A ``[noise]`` table (``seed``, ``flight``) names the sensor noise the file's flight flies: that of
+flight ``flight`` of a sweep with master seed ``seed`` (``mfsmc-jax simulate`` reads it,
+:func:`scenario_noise`; falsify's ``worst.toml`` carries one), so the file alone re-flies it.
+
 Every mistake raises :class:`ConfigError` before anything compiles, with a message that names the
 key, the value and what is allowed. :func:`validate_value` checks one ``(path, value)`` pair and
 :func:`check_consistency` the rules between keys, for reuse by a sweep engine on its axis values.
@@ -63,6 +67,7 @@ from mfsmc_jax.params import (
     limits_for,
     replace_path,
 )
+from mfsmc_jax.streams import FLIGHT_RANGE, SEED_RANGE, flight_allowed, seed_allowed
 
 # Trajectory component tuples: the field name in DofTrajectory -> the component type.
 COMPONENTS: dict[str, type] = {"steps": Step, "ramps": Ramp, "sines": Sine}
@@ -515,6 +520,47 @@ def scenario_from_table(
     return params, config
 
 
+class NoiseKey(NamedTuple):
+    """A scenario's ``[noise]`` table: the noise of flight ``flight`` of master seed ``seed``."""
+
+    seed: int
+    flight: int
+
+
+NOISE_TABLE_KEYS = ("seed", "flight")
+
+
+def noise_from_table(table: Any) -> NoiseKey:
+    """The validated ``[noise]`` table of a scenario file."""
+    if not isinstance(table, Mapping):
+        raise fail("noise", table, None, "a table [noise] with seed and flight")
+    for key in table:
+        if key not in NOISE_TABLE_KEYS:
+            raise unknown_key_error(f"noise.{key}", table[key], "noise", NOISE_TABLE_KEYS)
+    limits = {"seed": (SEED_RANGE, seed_allowed), "flight": (FLIGHT_RANGE, flight_allowed)}
+    values = {}
+    for key, (allowed, ok) in limits.items():
+        if key not in table:
+            raise fail(f"noise.{key}", None, "missing", allowed)
+        if not ok(table[key]):
+            raise fail(f"noise.{key}", table[key], None, allowed)
+        values[key] = int(table[key])
+    return NoiseKey(**values)
+
+
+def scenario_noise(path: str | Path | None) -> NoiseKey | None:
+    """The ``[noise]`` table of a scenario file, None when it has none (or no file)."""
+    if path is None:
+        return None
+    table = read_toml(path)
+    if "noise" not in table or "sweep" in table or "scenario" in table:
+        return None
+    try:
+        return noise_from_table(table["noise"])
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+
+
 def load_scenario(path: str | Path | None = None, overrides: Iterable[str] = ()) -> tuple[Params, SimConfig]:
     """Parameters and static settings of a scenario file (or the defaults), then the overrides.
 
@@ -532,6 +578,9 @@ def load_scenario(path: str | Path | None = None, overrides: Iterable[str] = ())
             f"scenario file, whose top-level keys are settings and parameter tables (e.g. "
             f"sweeps/default.toml); run a sweep config with `mfsmc-jax sweep {path} --out DIR`"
         )
+    if "noise" in table:  # the flight's noise key, not a setting (scenario_noise)
+        table = {k: v for k, v in table.items() if k != "noise"}
+        scenario_noise(path)  # a bad [noise] table fails here too
     return scenario_from_table(table, overrides, source=None if path is None else str(path))
 
 

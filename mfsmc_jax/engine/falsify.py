@@ -21,8 +21,8 @@ of all flown (an unstable one when any was found: the penalty dominates). ``wors
 base scenario with the sweep's axis values of that flight (if any) and the candidate's box values
 written in (rounded to float32, the values the batch flew, so exact in TOML). Its noise is that of
 a sweep flight: key :func:`~mfsmc_jax.engine.parallel.flight_key` of ``sweep.seed`` and
-``flight_id``, the key of ``mfsmc-jax simulate worst.toml --seed SWEEP_SEED --flight FLIGHT_ID``;
-the manifest's ``worst.noise`` records ``sweep_seed`` and ``flight_id``, and
+``flight_id``, written in its ``[noise]`` table (``seed``, ``flight``), so that
+``mfsmc-jax simulate worst.toml`` flies it; the manifest's ``worst.noise`` records them too, and
 :func:`refly` flies ``worst.toml`` with that key and rescores it: the same cost to float32
 round-off (the batched kernel against the one-flight kernel).
 :func:`mfsmc_jax.outputs.falsify.write_outputs` does it once and records the difference in the
@@ -380,10 +380,13 @@ def worst_scenario(falsify: Falsify, worst: Mapping[str, Any]) -> tuple[Any, Any
 
 
 def worst_toml(falsify: Falsify, worst: Mapping[str, Any], header: str = "") -> str:
-    """A complete scenario file (TOML) of the worst flight (its noise key: see the module docstring)."""
+    """A complete scenario file (TOML) of the worst flight, its noise key in a ``[noise]`` table
+    (the seed and flight id of the sweep stream it flew: see the module docstring), so that
+    ``mfsmc-jax simulate worst.toml`` re-flies it."""
     params, config, _ = worst_scenario(falsify, worst)
     lines = "".join(f"# {line}\n" for line in header.splitlines())
-    return lines + tomli_w.dumps(scenario_dict(params, config))
+    noise = {"seed": int(falsify.sweep.seed), "flight": int(worst["flight_id"])}
+    return lines + tomli_w.dumps({**scenario_dict(params, config), "noise": noise})
 
 
 def refly(folder: str | Path, trace_every: int | None = None) -> dict[str, Any]:

@@ -119,3 +119,22 @@ def trace_sweep_flights(
                 name += f" ({row['status'].iloc[0]}{'; ' + axes if axes else ''})"
         traces[name] = flown.trace
     return traces
+
+
+def flight_toml(results_dir: str | Path, law: str, flight_id: int) -> str:
+    """A scenario file (TOML) of one flight of a sweep: the sweep's scenario with the flight's
+    axis values written in (float32, as the batch flew them) and its noise key in a ``[noise]``
+    table, so that ``mfsmc-jax simulate FILE`` re-flies that row of the results table."""
+    import tomli_w
+
+    from mfsmc_jax.config import scenario_dict
+    from mfsmc_jax.engine import results, sweep
+    from mfsmc_jax.streams import NOISE
+
+    sw = sweep.sweep_from_manifest(results.load_manifest(results_dir))
+    params, config, _ = sweep.flight_setup(sw, law, flight_id)
+    if sw.noise_tag != NOISE:
+        raise ConfigError(f"{results_dir}: its flights fly another noise stream than a sweep's")
+    header = f"# flight {flight_id} of {law} in {results_dir}: mfsmc-jax simulate FILE re-flies it\n"
+    noise = {"seed": int(sw.seed), "flight": int(flight_id)}
+    return header + tomli_w.dumps({**scenario_dict(params, config), "noise": noise})

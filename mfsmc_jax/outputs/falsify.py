@@ -25,9 +25,7 @@ def write_outputs(run: FalsifyRun, out: str | Path, versions: dict[str, str]) ->
         f"{run.flights_used} flights used{' (interrupted)' if r.interrupted else ''}.\n"
         f"Its noise key is that of sweep flight {w['flight_id']} of master seed {f.sweep.seed}: "
         f"fold_in(fold_in(key({f.sweep.seed}), NOISE), {w['flight_id']}) (mfsmc_jax.streams),\n"
-        f"the key of `mfsmc-jax simulate worst.toml --seed {f.sweep.seed} --flight {w['flight_id']}`.\n"
-        f'Re-fly it exactly: python -c "from mfsmc_jax.engine.falsify import refly; '
-        f"print(refly('{folder}')['cost'])\""
+        f"its [noise] table below. Re-fly it: mfsmc-jax simulate {toml_path}"
     )
     text = engine.worst_toml(f, w, header)
     results.write_atomic(toml_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))

@@ -66,7 +66,13 @@ def test_ctrl_c_in_the_last_chunk_into_a_closed_pipe(env, tmp_path):
     out = tmp_path / "last"
     argv = [*CLI, "sweep", str(_tiny(tmp_path, 0.5)), "--out", str(out)]
     proc = subprocess.Popen(
-        argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=tmp_path, env=env, text=True
+        argv,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        cwd=tmp_path,
+        env=env,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # a background job ignores it
     )
     assert proc.stdout is not None
     seen = []
@@ -86,3 +92,42 @@ def test_ctrl_c_in_the_last_chunk_into_a_closed_pipe(env, tmp_path):
     assert (out / "results.parquet").is_file()
     assert len(list((out / "chunks").glob("*/*.parquet"))) == 1
     assert json.loads((out / "manifest.json").read_text())["finished"] is True
+
+
+@pytest.mark.slow
+def test_a_kernel_loaded_from_the_cache_is_recorded_as_a_load(env, tmp_path, monkeypatch):
+    """Two runs of one sweep: the second loads its kernel from the compile cache. rates.json
+    keeps the compile and the load apart and knows the kernel is cached, so --dry-run charges a
+    load for it and a compile for a kernel of another duration (issue 25: a load had been
+    recorded as the compile, and estimates for uncached kernels were 5x short)."""
+    from mfsmc_jax.engine import sweep, timing
+
+    path = _tiny(tmp_path, 0.5)  # the Ctrl-C test's sweep: cached, unless this test runs alone
+    for name in ("one", "two"):
+        r = subprocess.run(
+            [*CLI, "sweep", str(path), "--out", str(tmp_path / name)],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            env=env,
+            timeout=300,
+        )
+        assert r.returncode == 0, r.stderr
+        if "loaded the pid kernel" in r.stderr:
+            break
+    assert "loaded the pid kernel from the compile cache" in r.stderr
+    monkeypatch.setenv("MFSMC_JAX_CACHE", env["MFSMC_JAX_CACHE"])
+    devices = os.cpu_count() or 1
+    rate = timing.lookup("pid", 4)
+    assert rate is not None and rate.load_s is not None and rate.compile_s is not None
+    assert rate.load_s < rate.compile_s
+    cached = sweep.dry_run_summary(sweep.load_sweep(path), 4, devices)
+    assert "kernels     : in the compile cache: pid" in cached
+    other = sweep.dry_run_summary(sweep.load_sweep(_tiny(tmp_path, 0.6)), 4, devices)
+    assert "none is in the compile cache" in other
+
+    def seconds(text: str) -> float:
+        line = next(ln for ln in text.splitlines() if ln.startswith("estimate"))
+        return float(line.split("about ")[1].split(" s")[0])
+
+    assert seconds(other) - seconds(cached) == pytest.approx(rate.compile_s - rate.load_s, abs=1.5)

@@ -25,6 +25,7 @@ import jax
 import numpy as np
 
 from mfsmc_jax import streams
+from mfsmc_jax.engine import timing
 from mfsmc_jax.engine.batches import pad_flights
 from mfsmc_jax.flight.closed_loop import initial_carry, simulate
 from mfsmc_jax.params import Params, SimConfig
@@ -39,9 +40,11 @@ MIN_PER_DEVICE = 2
 MIN_SUB_BATCH = 512
 
 # The kernels run_batch compiled ahead of time in this process, by (config, devices, batch size,
-# parameter tree structure), and how long each compile took [s].
+# parameter tree structure), how long each compile took [s], and whether it was a load from the
+# persistent cache (timing.CacheWatch).
 _COMPILED: dict = {}
 COMPILE_SECONDS: dict = {}
+COMPILE_WATCH: dict = {}
 
 
 def use_cpu_devices(n: int | None = None) -> None:
@@ -176,24 +179,39 @@ def run_batch(params: Params, flight_ids, master_seed: int | Stream, config: Sim
         args = (part, ids[a : a + share], root)
         if key not in _COMPILED:  # compiled ahead of time, so that the compile can be timed apart
             started = time.perf_counter()
-            _COMPILED[key] = device_kernels(config, n_devices, args)
+            with timing.CacheWatch() as watch:
+                _COMPILED[key] = device_kernels(config, n_devices, args)
             COMPILE_SECONDS[key] = time.perf_counter() - started
+            COMPILE_WATCH[key] = watch
         d = (a // share) % n_devices
         outs.append(_COMPILED[key][d](*jax.device_put(args, devices[d])))  # asynchronous: calls queue up
     out = outs[0] if len(outs) == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *outs)
     return jax.tree.map(lambda x: np.asarray(x)[:n], out)
 
 
+def _compiled_key(config: SimConfig, n_devices: int, batch: int):
+    """The key of the kernel ``run_batch`` compiled for this batch size (the latest, if several
+    parameter trees had one), None if it has not."""
+    padded = max(batch, MIN_PER_DEVICE * n_devices)
+    padded += (-padded) % n_devices
+    keys = [k for k in COMPILE_SECONDS if k[:3] == (config, n_devices, padded)]
+    if not keys:  # a batch split into calls of a smaller kernel (sub_batch)
+        keys = sorted(
+            (k for k in COMPILE_SECONDS if k[:2] == (config, n_devices) and k[2] < padded), key=lambda k: k[2]
+        )
+    return keys[-1] if keys else None
+
+
 def compile_seconds(config: SimConfig, n_devices: int, batch: int) -> float | None:
     """How long this process took to compile (or load from the persistent cache) the kernel of
     ``run_batch`` for this batch size, None if it has not (the latest, if several parameter
     trees had one)."""
-    padded = max(batch, MIN_PER_DEVICE * n_devices)
-    padded += (-padded) % n_devices
-    times = [t for k, t in COMPILE_SECONDS.items() if k[:3] == (config, n_devices, padded)]
-    if not times:  # a batch split into calls of a smaller kernel (sub_batch)
-        smaller = [
-            (k[2], t) for k, t in COMPILE_SECONDS.items() if k[:2] == (config, n_devices) and k[2] < padded
-        ]
-        times = [t for _, t in sorted(smaller, key=lambda kt: kt[0])]
-    return times[-1] if times else None
+    key = _compiled_key(config, n_devices, batch)
+    return None if key is None else COMPILE_SECONDS[key]
+
+
+def compile_watch(config: SimConfig, n_devices: int, batch: int) -> timing.CacheWatch | None:
+    """The cache's part in that kernel's compile (:class:`~mfsmc_jax.engine.timing.CacheWatch`:
+    loaded or compiled, and a loaded kernel's original compile time), None if it has none."""
+    key = _compiled_key(config, n_devices, batch)
+    return None if key is None else COMPILE_WATCH.get(key)

@@ -37,7 +37,7 @@ from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for call
 )
 from mfsmc_jax.engine import results, timing
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids
-from mfsmc_jax.engine.parallel import compile_seconds, flight_key, run_batch
+from mfsmc_jax.engine.parallel import compile_seconds, compile_watch, flight_key, run_batch
 from mfsmc_jax.flight.noise import threefry2x32
 from mfsmc_jax.flight.trajectory import reference
 from mfsmc_jax.params import Params, replace_path
@@ -216,6 +216,24 @@ class Progress:
         self.pause()
 
 
+def kernel_digest(sweep: Sweep, law: str, n_devices: int, chunk_size: int) -> str:
+    """:func:`mfsmc_jax.engine.timing.kernel_digest` of the kernel that flies ``law``'s chunks."""
+    return timing.kernel_digest(
+        sweep.config_for(law), n_devices, chunk_size, str(jax.tree.structure(sweep.params))
+    )
+
+
+def _expected_setup(sweep: Sweep, law: str, n_devices: int, chunk_size: int) -> str:
+    """``"; about N s ..."``: what the compile announcement expects, from the rates on record."""
+    known = timing.lookup(law, chunk_size)
+    if known is None:
+        return ""
+    kernel = kernel_digest(sweep, law, n_devices, chunk_size)
+    if kernel in known.kernels and timing.cache_dir() is not None:
+        return f"; about {known.setup_s(kernel):.0f} s: it is in the compile cache"
+    return f"; {known.setup_s(None):.0f} s last time on this machine" if known.compile_s is not None else ""
+
+
 def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int) -> str:
     """What a sweep would do: flights, kernels, chunks, and time and memory estimates.
 
@@ -226,12 +244,13 @@ def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int) -> str:
     chunk_size = effective_chunk_size(sweep, chunk_size)
     n_chunks = len(chunks(sweep, chunk_size))
     ticks = {law: sweep.flights_per_controller * sweep.config.n_ticks for law in sweep.controllers}
-    est = timing.estimate(ticks, max(n_devices, 1), chunk_size)
+    kernels = {law: kernel_digest(sweep, law, max(n_devices, 1), chunk_size) for law in sweep.controllers}
+    est = timing.estimate(ticks, max(n_devices, 1), chunk_size, kernels)
     if not est.guessed:
         basis = "from the rates measured on this machine"
     elif not est.measured:
         basis = (
-            "a rough figure: no sweep has run on this machine yet (a first small sweep measures it; "
+            f"a rough figure: no sweep of {', '.join(est.guessed)} has run on this machine yet (a first small sweep measures it; "
             f"assumed {timing.FALLBACK_TICKS_PER_S:.0e} ticks/s per device and {timing.FALLBACK_COMPILE_S:g} s "
             "of compile per law)"
         )
@@ -250,9 +269,25 @@ def dry_run_summary(sweep: Sweep, chunk_size: int, n_devices: int) -> str:
             f"flights     : {sweep.n_flights} ({sweep.flights_per_controller} per controller), "
             f"{sweep.config.duration:g} s each = {sweep.config.n_ticks} ticks",
             f"chunks      : {n_chunks} of up to {chunk_size} flights on {n_devices} device(s)",
+            f"kernels     : {_kernel_note(sweep, kernels, chunk_size)}",
             f"estimate    : about {_minutes(est.seconds)}, peak memory about {mem / 2**20:.0f} MiB ({basis})",
         ]
     )
+
+
+def _kernel_note(sweep: Sweep, kernels: dict[str, str], chunk_size: int) -> str:
+    """Which laws' kernels this host's compile cache holds (loaded, not compiled)."""
+    cached = [
+        law
+        for law in sweep.controllers
+        if (r := timing.lookup(law, chunk_size)) is not None and kernels[law] in r.kernels
+    ]
+    if timing.cache_dir() is None:
+        return "each compiled (the compile cache is off)"
+    if not cached:
+        return "each compiled (none is in the compile cache yet)"
+    rest = [law for law in sweep.controllers if law not in cached]
+    return f"in the compile cache: {', '.join(cached)}" + (f"; compiled: {', '.join(rest)}" if rest else "")
 
 
 def _minutes(seconds: float) -> str:
@@ -322,13 +357,13 @@ class LocalEngine:
 
     def run(self, sweep, todo, chunk_size, log, bar):
         n_ticks, n_devices = sweep.config.n_ticks, self.n_devices
-        first: dict[str, float] = {}  # law -> seconds its kernel took to compile in this run
+        first: dict[str, float] = {}  # law -> seconds its kernel took to compile (or load) in this run
+        setup: dict[str, dict] = {}  # law -> timing.record's compile_s, load_s and kernel
         steady: dict[str, list[float]] = {}  # law -> ticks/s per device of its chunks (no compile)
         try:
             for law, a, b in todo:
                 if law not in first:
-                    known = timing.lookup(law, chunk_size)
-                    last = f"; {known.compile_s:.0f} s last time on this machine" if known else ""
+                    last = _expected_setup(sweep, law, n_devices, chunk_size)
                     bar.pause()
                     log(
                         f"compiling the {law} kernel for chunks of {chunk_size} flights (its first chunk includes it{last})"
@@ -359,15 +394,27 @@ class LocalEngine:
                     compile_s = compile_seconds(sweep.config_for(law), n_devices, chunk_size) or 0.0
                     first[law] = compile_s
                     seconds -= compile_s
+                    watch = compile_watch(sweep.config_for(law), n_devices, chunk_size)
+                    loaded = watch is not None and watch.loaded
+                    setup[law] = {
+                        "compile_s": (watch.original_s or None) if loaded and watch else compile_s,
+                        "load_s": compile_s if loaded else None,
+                        "kernel": kernel_digest(sweep, law, n_devices, chunk_size),
+                    }
                     bar.pause()
-                    log(f"compiled the {law} kernel in {compile_s:.1f} s")
+                    how = (
+                        "loaded the {} kernel from the compile cache" if loaded else "compiled the {} kernel"
+                    )
+                    log(f"{how.format(law)} in {compile_s:.1f} s")
                 steady.setdefault(law, []).append(chunk_size * n_ticks / (max(seconds, 1e-6) * n_devices))
                 yield (law, a, b), rows
         finally:
-            for law, compile_s in first.items():  # what this machine did, for later estimates
+            for law in first:  # what this machine did, for later estimates
                 rates = steady.get(law)
                 if rates:
-                    timing.record(law, float(np.median(rates)), compile_s, n_devices, chunk_size)
+                    timing.record(
+                        law, float(np.median(rates)), devices=n_devices, chunk_size=chunk_size, **setup[law]
+                    )
 
 
 def build_record(sweep: Sweep) -> dict:

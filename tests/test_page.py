@@ -380,9 +380,10 @@ def body_counts(dom: str) -> tuple[int, int]:
 def test_browser_loads_every_figure(results, tmp_path):
     folder, table, manifest, entries = results
     out = page.write_index(folder, table, manifest, entries)
-    dom = run_chromium(tmp_path, out.as_uri(), "--dump-dom").stdout
+    dom = run_chromium(tmp_path, out.as_uri(), "--dump-dom", "--window-size=1200,2000").stdout
     assert body_counts(dom) == (0, len(FIGURES))
     assert 'class="missing"' not in dom  # no note added (the script itself holds the words)
+    assert 'data-tables-wide="0"' in dom  # the summary table fits a 1200 px window
 
     shot = tmp_path / "page.png"
     run_chromium(tmp_path, out.as_uri(), f"--screenshot={shot}", "--window-size=1200,2000")

@@ -12,6 +12,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from figure_review import reviewing
 from matplotlib.collections import QuadMesh
 from matplotlib.contour import ContourSet
 
@@ -326,11 +327,28 @@ def test_heat_map_equals_the_stable_fraction_of_the_table(tiny):
 
 def test_plot_command_writes_the_figures(tiny, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MFSMC_JAX_CACHE", "off")
-    rc = cli.main(
-        ["plot", str(tiny), "--metric", "rms_phi", "--format", "png", "svg", "--flights", "pid:0", "pid:11"]
-    )
+    with reviewing(monkeypatch) as seen:  # every figure the command writes: tests/figure_review.py
+        rc = cli.main(
+            [
+                "plot",
+                str(tiny),
+                "--metric",
+                "rms_phi",
+                "--format",
+                "png",
+                "svg",
+                "--flights",
+                "pid:0",
+                "pid:11",
+            ]
+        )
     printed = capsys.readouterr()
     assert rc == 0, printed.err
+    assert len(seen) == 12 and not {f: p for f, p in seen if p}
+    median = (tiny / "figures" / "rms_phi_median_delay-input_sensors-noise_scale.svg").read_text()
+    assert "median RMS roll error [rad] per cell" in median  # the title names the metric
+    for toml in ("flight-pid-0.toml", "flight-pid-11.toml"):  # each re-flown row as a scenario
+        assert "[noise]" in (tiny / "figures" / toml).read_text()
     figs = tiny / "figures"
     stem = "stability_delay-input_sensors-noise_scale"
     # 2 seeds per cell: a 95th percentile of 2 flights is their maximum, so no p95 map, and a note

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from figure_review import reviewing
 from scipy import stats
 
 from mfsmc_jax import report
@@ -364,14 +365,19 @@ def test_unknown_or_inconsistent_folders_are_errors(dirs, tmp_path):
         report.load_runs([dirs["hosm"], dirs["hosm"]])
 
 
-def test_cli_writes_report_and_small_figures(dirs, tmp_path, capsys):
+def test_cli_writes_report_and_small_figures(dirs, tmp_path, capsys, monkeypatch):
     out = tmp_path / "docs" / "paper.md"
-    assert main(["report", *map(str, dirs.values()), "--out", str(out)]) == 0
+    with reviewing(monkeypatch) as seen:  # every report figure: tests/figure_review.py
+        assert main(["report", *map(str, dirs.values()), "--out", str(out)]) == 0
+    assert len(seen) == 3 and not {f: p for f, p in seen if p}
     text = out.read_text()
     captured = capsys.readouterr()
     printed = captured.out
     assert "wrote" in printed and "(a) PID attitude offset" in printed
     assert "warning:" in captured.err and "hosm:r3" in captured.err  # the missing inputs named
+    assert (
+        "mfsmc-jax sweep sweeps/paper/hosm-r3.toml --out out/paper/hosm-r3" in captured.err
+    )  # how to make them
     pngs = sorted((tmp_path / "docs" / "img" / "report").glob("*.png"))
     assert {p.name for p in pngs} == {"pid_offset.png", "lambda.png", "pid_vs_mfsmc.png"}
     assert all(p.stat().st_size < 150_000 for p in pngs)

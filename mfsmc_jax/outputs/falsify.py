@@ -71,7 +71,8 @@ def write_outputs(run: FalsifyRun, out: str | Path, versions: dict[str, str]) ->
         "abs_diff": abs(again["cost"] - w["cost"]),
     }
     results.write_json(folder / "manifest.json", results.json_safe(manifest))
-    title = f"{f.controller}: worst flight, cost {w['cost']:.4g} ({w['status']})"
+    found = ", ".join(f"{path} = {value:.4g}" for path, value in w["params"].items())
+    title = f"{f.controller}: worst flight, cost {w['cost']:.4g} ({w['status']})\nat {found}"
     fig = flight_figure({f.controller: again["trace"]}, title=title)
     fig.figure.savefig(folder / "worst_flight.png", dpi=110)
     return [

@@ -1,8 +1,8 @@
 """One HTML page per results folder: ``DIR/index.html``, what a person opens to read a sweep.
 
-The page is a single self-contained file (inline CSS and script, no network, no external
-resource) written beside ``DIR/results.parquet``; the figures stay in ``DIR/figures/`` and are
-linked relatively, so the folder can be moved, zipped or served as it is. It holds, in order:
+The page is one file with inline CSS and script (no network) written beside
+``DIR/results.parquet``; the figures stay in ``DIR/figures/`` and are linked relatively, so the
+folder can be moved, zipped or served as it is, but the page alone shows no figures. It holds, in order:
 
 1. the title (the sweep's name, when the manifest or config names it, and the folder name) and
    the comment block at the top of ``DIR/sweep.toml`` as a description, when there is one;
@@ -17,7 +17,8 @@ linked relatively, so the folder can be moved, zipped or served as it is. It hol
 Everything that comes from data (names, values, manifest strings) is HTML-escaped. A small
 inline script runs after load and marks every image that failed to load with a visible
 "figure missing: NAME" note; it also sets ``data-images-broken`` and ``data-images-loaded`` on
-``<body>`` (the counts), which is what a headless-browser test reads.
+``<body>`` (the counts), and ``data-tables-wide`` (tables wider than the page), which is what a
+headless-browser test reads.
 
 This module imports neither JAX nor matplotlib: writing the page takes milliseconds.
 """
@@ -627,6 +628,7 @@ th, td { border: 1px solid #ddd; padding: 0.25em 0.6em; text-align: left; vertic
 thead th { background: #f3f3f3; }
 table.summary td { text-align: right; font-variant-numeric: tabular-nums; }
 table.summary td:first-child { text-align: left; font-weight: 600; }
+table.summary th { max-width: 7.5em; }  /* headers wrap: the table fits a 1200 px window */
 table.keys th { background: #f7f7f7; font-weight: 600; white-space: nowrap; }
 .scroll { overflow-x: auto; }
 figure { margin: 1.5em 0; padding: 0.8em; border: 1px solid #e3e3e3; border-radius: 4px; }
@@ -655,6 +657,11 @@ window.addEventListener("load", function () {
   });
   document.body.dataset.imagesBroken = String(broken);
   document.body.dataset.imagesLoaded = String(loaded);
+  var wide = 0;  // tables wider than the page: they would need a sideways scroll
+  document.querySelectorAll("table").forEach(function (t) {
+    if (t.scrollWidth > document.body.clientWidth + 1) { wide += 1; }
+  });
+  document.body.dataset.tablesWide = String(wide);
 });
 """
 

@@ -29,6 +29,24 @@ from mfsmc_jax.names import METRIC_FAMILY, METRIC_NAMES, metric_label
 
 STATUS_COLOURS = {"stable": "#1a9850", "marginal": "#fdae61", "unstable": "#d73027"}
 
+# One law's look among several: a law hidden exactly under another must still show, in colour
+# and in grey (its own dash pattern and marker).
+LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)))
+MARKERS = ("o", "s", "^", "D", "v")
+
+
+def law_style(i: int, n: int) -> dict:
+    """Line2D keywords of line ``i`` of ``n`` drawn over each other: colour ``Ci``, its own dash
+    pattern and marker (markers staggered along the line), later lines thinner."""
+    return {
+        "color": f"C{i % 10}",
+        "ls": LINE_STYLES[i % len(LINE_STYLES)],
+        "marker": MARKERS[i % len(MARKERS)],
+        "markevery": (0.02 * i, 0.1),
+        "ms": 4,
+        "lw": 1.8 - 0.9 * i / max(n - 1, 1),
+    }
+
 
 #: Axis label (name and unit) of a column: sweep axes by dotted path, metrics by field name.
 LABELS: dict[str, str] = {

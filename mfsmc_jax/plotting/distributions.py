@@ -27,6 +27,7 @@ from mfsmc_jax.plotting.common import (
     axis_columns,
     check_statuses,
     label,
+    law_style,
     metric_columns,
     require_column,
 )
@@ -113,7 +114,8 @@ def rms_distribution(
         )
     if log and len(pooled) and not pooled.min() > 0:
         log = False
-    fig = Figure(figsize=(max(5.0, 1.3 * len(groups) + 2.0), 4.2), layout="constrained")
+    width = max(5.0, 1.3 * len(groups) + 2.0) + (2.5 if kind == "ecdf" else 0.0)  # the legend's room
+    fig = Figure(figsize=(width, 4.2), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     names = [f"{g:.3g}" if isinstance(g, float) else str(g) for g in groups]
@@ -154,16 +156,19 @@ def rms_distribution(
     else:
         for i, (n, g) in enumerate(zip(names, groups)):
             text = f"{n}: n = {included[g]}, {excluded[g]} excluded"
+            style = law_style(i, len(groups))  # near-equal laws: each its own dash and marker
             if included[g]:
-                ax.ecdf(data[g], label=text, color=f"C{i % 10}")
+                ax.ecdf(data[g], label=text, **style)
             else:
-                ax.plot([], [], color=f"C{i % 10}", label=text)
+                ax.plot([], [], label=text, **style)
         ax.set_xlabel(label(metric))
         ax.set_ylabel("fraction of flights at or below")
         ax.set_ylim(0, 1.02)
         if log:
             ax.set_xscale("log")
-        ax.legend(fontsize=8, title=label(by), title_fontsize=8)
+        fig.legend(
+            loc="outside right center", fontsize=8, title=label(by), title_fontsize=8
+        )  # off the curves
     ax.grid(alpha=0.3)
     total_ex, total = sum(excluded.values()), sum(excluded.values()) + sum(included.values())
     which = " or ".join(statuses)
@@ -201,7 +206,7 @@ def status_bars(table: pd.DataFrame, by: str = "controller", *, title: str | Non
     ax.set_xlabel(label(by))
     ax.set_ylabel("fraction of flights [-]")
     ax.set_ylim(0, 1)
-    fig.legend(loc="outside right upper", fontsize=8)
+    fig.legend(loc="outside right center", fontsize=8)  # not beside a long title
     if title:
         fig.suptitle(title)
     return StatusBars(fig, frac)

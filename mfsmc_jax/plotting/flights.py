@@ -17,11 +17,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from mfsmc_jax.names import DOF_TEX, DOF_UNIT, DOFS
-from mfsmc_jax.plotting.common import Plot
-
-# One flight's look among several: a law hidden exactly under another must still show.
-LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)))
-MARKERS = ("o", "s", "^", "D", "v")
+from mfsmc_jax.plotting.common import LINE_STYLES, MARKERS, Plot, law_style  # noqa: F401 - its names
 
 # Trace column of each controlled DOF and its axis label.
 DOF_LABELS = tuple((d, f"{DOF_TEX[d]} [{DOF_UNIT[d]}]") for d in DOFS)
@@ -68,17 +64,8 @@ def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) 
             for i, (name, trace) in enumerate(traces.items()):
                 # Laws that track alike draw on top of each other: each has its own dash pattern
                 # and markers, and later ones are thinner, so every one stays visible.
-                ax.plot(
-                    trace["t"],
-                    trace[dof + suffix],
-                    color=colours[i % len(colours)],
-                    ls=LINE_STYLES[i % len(LINE_STYLES)],
-                    marker=MARKERS[i % len(MARKERS)],
-                    markevery=(0.02 * i, 0.1),
-                    ms=4,
-                    lw=1.8 - 0.9 * i / max(n - 1, 1),
-                    label=name,
-                )
+                style = {**law_style(i, n), "color": colours[i % len(colours)]}
+                ax.plot(trace["t"], trace[dof + suffix], label=name, **style)
             ax.plot(desired["t"], desired[dof + "_ref"], "k--", lw=1.0, label="desired")
             ax.grid(alpha=0.3)
         axes[row, 0].set_ylabel(label)
@@ -86,7 +73,10 @@ def flight_figure(traces: Mapping[str, pd.DataFrame], title: str | None = None) 
     axes[0, 1].set_title("estimated state (controller input)")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    axes[0, 0].legend(loc="best", fontsize="small")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(
+        handles, labels, loc="outside lower center", ncols=min(len(labels), 6), fontsize="small"
+    )  # off the data
     if title:
         fig.suptitle(title)
     return FlightSeries(fig, dict(traces))

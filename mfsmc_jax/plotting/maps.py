@@ -306,7 +306,7 @@ def _annotate(ax, ax_x: _Axis, ax_y: _Axis, grid: pd.DataFrame, fmt, norm, cmap)
                 continue
             r, g, b, _ = cm(norm(v))
             colour = "black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white"
-            ax.text(xc, yc, fmt(v), ha="center", va="center", fontsize=7, color=colour)
+            ax.text(xc, yc, fmt(v), ha="center", va="center", fontsize=8, color=colour)
 
 
 def stability_map(

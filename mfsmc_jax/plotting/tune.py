@@ -75,7 +75,7 @@ def convergence_figure(
     ax_gain.set_xlabel("flights used (tuning effort)")
     ax_gain.grid(True, alpha=0.3)
     if len(gains) <= 12:
-        ax_gain.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7)
+        ax_gain.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
     if title:
         fig.suptitle(title)
     return ConvergencePlot(fig, history)

@@ -1,4 +1,4 @@
-"""The canvas of the report's figures: small PNGs, matplotlib's object API with an Agg canvas (no
+"""The canvas of the report's figures: PNGs at 150 dpi, fonts of 8 pt or more, matplotlib's object API with an Agg canvas (no
 pyplot, no global backend change). Each claim module draws its own figure on it, from what its
 evaluator computed (:attr:`mfsmc_jax.report.claim.ClaimResult.data`)."""
 
@@ -9,7 +9,7 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-DPI = 80  # dots per inch of every report PNG
+DPI = 150  # dots per inch of every report PNG (80 made 336 x 272 px figures with unreadable fonts)
 
 
 def new_figure(w: float, h: float) -> Figure:

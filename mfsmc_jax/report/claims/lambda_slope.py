@@ -343,7 +343,7 @@ def figure(result: ClaimResult, folder: Path) -> Path | None:
             ax.grid(alpha=0.3)
             if col == 0:
                 ax.set_ylabel("fraction stable", fontsize=8)
-                ax.legend(title="delay" if role == "lambda:delay" else "noise", fontsize=6, title_fontsize=6)
+                ax.legend(title="delay" if role == "lambda:delay" else "noise", fontsize=8, title_fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("λ [1/s]")
     return save(fig, folder, CLAIM.key)

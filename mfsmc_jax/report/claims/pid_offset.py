@@ -386,6 +386,6 @@ def figure(result: ClaimResult, folder: Path) -> Path | None:
     ax.set_xlabel("predicted -τ·b [rad]")
     ax.set_ylabel("final true angle [rad]")
     ax.set_title("(a) PID on a hover (hollow: not settled)", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return save(fig, folder, CLAIM.key)

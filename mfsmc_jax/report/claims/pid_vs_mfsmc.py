@@ -33,6 +33,7 @@ import pandas as pd
 from mfsmc_jax.controllers.pid_design import design_margins, pole_placement_pid
 from mfsmc_jax.names import DOF_SYMBOL, DOF_UNIT, DOFS
 from mfsmc_jax.params import replace_path
+from mfsmc_jax.plotting.common import law_style
 from mfsmc_jax.report.claim import Check, Claim, ClaimResult, missing
 from mfsmc_jax.report.markdown import Section, frac, half, mark, num, sources
 from mfsmc_jax.report.paper import ESTIMATED
@@ -388,17 +389,22 @@ def figure(result: ClaimResult, folder: Path) -> Path | None:
     from matplotlib.ticker import MaxNLocator
 
     laws, rms = result.data["laws"], result.data["rms"]
-    fig = new_figure(7.6, 2.4)
-    axes = fig.subplots(1, 4)
+    fig = new_figure(7.6, 5.0)
+    axes = fig.subplots(2, 2, sharey=True).ravel()
     for ax, dof in zip(axes, DOFS):
-        for law in laws:
+        for i, law in enumerate(laws):  # near-equal laws: each its own dash and marker
             v = np.sort(rms[(law, dof)])
-            ax.step(v, np.arange(1, v.size + 1) / max(v.size, 1), where="post", label=law)
+            y = np.arange(1, v.size + 1) / max(v.size, 1)
+            ax.plot(
+                v, y, drawstyle="steps-post", label=law if dof == DOFS[0] else None, **law_style(i, len(laws))
+            )
         ax.set_xlim(left=0)
-        ax.xaxis.set_major_locator(MaxNLocator(3))
-        ax.tick_params(labelsize=7)
-        ax.set_xlabel(f"RMS {DOF_SYMBOL[dof]} [{DOF_UNIT[dof]}]", fontsize=8)
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
+        ax.tick_params(labelsize=8)
+        ax.set_xlabel(f"RMS {DOF_SYMBOL[dof]} [{DOF_UNIT[dof]}]", fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("ECDF")
-    axes[0].legend(fontsize=6)
+    for ax in axes[::2]:
+        ax.set_ylabel("ECDF", fontsize=9)
+    fig.legend(loc="outside lower center", ncols=len(laws), fontsize=8, frameon=False)
     return save(fig, folder, CLAIM.key)

@@ -66,6 +66,39 @@ def test_every_sweep_figure_passes_the_review(table, tmp_path, monkeypatch):
     assert not bad, bad
 
 
+def test_margin_and_tune_figures_pass_the_review(tmp_path, monkeypatch):
+    from mfsmc_jax.plotting.margin import margin_figure
+    from mfsmc_jax.plotting.tune import convergence_figure
+
+    lam = [0.5, 1.0, 2.0]
+    rows = [
+        dict(controller=law, **{"mfsmc.lam": v}, critical=c, critical_lo=c - 0.01, critical_hi=c + 0.01)
+        for law, shift in (("mfsmc_state", 0.0), ("mfsmc_input", 0.001))  # near-equal laws
+        for v, c in zip(lam, [0.2 + shift, 0.15 + shift, 0.1 + shift])
+    ]
+    margins = pd.DataFrame(rows).assign(
+        crossing="found", stable_lo=1.0, stable_hi=0.0, flights=16, lin_critical=np.nan, lin_crossing="none"
+    )
+    n = np.arange(1, 9)
+    history = pd.DataFrame(
+        {
+            "flights": 48 * n,
+            "best_cost": 1 / n,
+            "pop_mean": 2 / n,
+            "pop_min": 1.1 / n,
+            "pid.phi.kp": 0.5 + 0.01 * n,
+        }
+    )
+    with reviewing(monkeypatch) as seen:
+        margin_figure(
+            margins, "delay.input", lo=0.0, hi=0.4, title="margins: critical input delay"
+        ).figure.savefig(tmp_path / "m.png", dpi=150)
+        convergence_figure(history, ["pid.phi.kp"], [0.0], [1.0], title="tune pid").figure.savefig(
+            tmp_path / "t.png", dpi=150
+        )
+    assert len(seen) == 2 and not {f: p for f, p in seen if p}, seen
+
+
 def test_the_review_catches_what_it_is_for():
     """A legend dropped on the title and on the curves, 6 pt text, two laws drawn alike."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -29,6 +29,10 @@ Overrides are ``key=value`` strings with dotted keys (``delay.input=0.005``, ``d
 ``controller=pid``, ``trajectory.z.steps.0.amp=0.3``, ``pid.design=pole_placement``); the value
 is read as a TOML value, and a bare word that is not one is taken as a string.
 
+A ``[noise]`` table (``seed``, ``flight``) names the sensor noise the file's flight flies: that of
+flight ``flight`` of a sweep with master seed ``seed`` (``mfsmc-jax simulate`` reads it,
+:func:`scenario_noise`; falsify's ``worst.toml`` carries one), so the file alone re-flies it.
+
 Every mistake raises :class:`ConfigError` before anything compiles, with a message that names the
 key, the value and what is allowed. :func:`validate_value` checks one ``(path, value)`` pair and
 :func:`check_consistency` the rules between keys, for reuse by a sweep engine on its axis values.
@@ -63,6 +67,7 @@ from mfsmc_jax.params import (
     limits_for,
     replace_path,
 )
+from mfsmc_jax.streams import FLIGHT_RANGE, SEED_RANGE, flight_allowed, seed_allowed
 
 # Trajectory component tuples: the field name in DofTrajectory -> the component type.
 COMPONENTS: dict[str, type] = {"steps": Step, "ramps": Ramp, "sines": Sine}
@@ -390,17 +395,18 @@ def check_consistency(params: Params, config: SimConfig) -> None:
 # Files and overrides
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """The raw table of a TOML file; a missing file or bad syntax raises ConfigError (file:line)."""
+def read_toml(path: str | Path, kind: str = "scenario file") -> dict[str, Any]:
+    """The raw table of a TOML file (``kind``: what it should be, for the messages); a missing
+    file or bad syntax raises ConfigError (file:line)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigError(f"{path}: scenario file not found") from None
+        raise ConfigError(f"{path}: {kind} not found") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not a UTF-8 text file") from None
     except OSError as e:
-        raise ConfigError(f"{path}: cannot read scenario file ({e.strerror})") from None
+        raise ConfigError(f"{path}: cannot read {kind} ({e.strerror})") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -429,7 +435,13 @@ def parse_override(text: str) -> tuple[str, Any]:
         )
     try:
         value = tomllib.loads(f"value = {raw}")["value"]
-    except tomllib.TOMLDecodeError:
+    except tomllib.TOMLDecodeError as e:
+        if raw[:1] in "[{\"'" or raw[-1:] in "]}\"'":  # meant as an array, table or string
+            message = re.sub(r"\s*\(at (line \d+, column \d+|end of document)\)$", "", str(e))
+            raise ConfigError(
+                f"--set {text}: the value {raw} is malformed TOML ({message}); allowed: a TOML value, "
+                f'e.g. 0.3, [0.3, 0.5], {{ amp = 0.3 }} or "text" (quote the whole KEY=VALUE for the shell)'
+            ) from None
         value = raw  # a bare word such as controller=pid
     return key, value
 
@@ -508,6 +520,47 @@ def scenario_from_table(
     return params, config
 
 
+class NoiseKey(NamedTuple):
+    """A scenario's ``[noise]`` table: the noise of flight ``flight`` of master seed ``seed``."""
+
+    seed: int
+    flight: int
+
+
+NOISE_TABLE_KEYS = ("seed", "flight")
+
+
+def noise_from_table(table: Any) -> NoiseKey:
+    """The validated ``[noise]`` table of a scenario file."""
+    if not isinstance(table, Mapping):
+        raise fail("noise", table, None, "a table [noise] with seed and flight")
+    for key in table:
+        if key not in NOISE_TABLE_KEYS:
+            raise unknown_key_error(f"noise.{key}", table[key], "noise", NOISE_TABLE_KEYS)
+    limits = {"seed": (SEED_RANGE, seed_allowed), "flight": (FLIGHT_RANGE, flight_allowed)}
+    values = {}
+    for key, (allowed, ok) in limits.items():
+        if key not in table:
+            raise fail(f"noise.{key}", None, "missing", allowed)
+        if not ok(table[key]):
+            raise fail(f"noise.{key}", table[key], None, allowed)
+        values[key] = int(table[key])
+    return NoiseKey(**values)
+
+
+def scenario_noise(path: str | Path | None) -> NoiseKey | None:
+    """The ``[noise]`` table of a scenario file, None when it has none (or no file)."""
+    if path is None:
+        return None
+    table = read_toml(path)
+    if "noise" not in table or "sweep" in table or "scenario" in table:
+        return None
+    try:
+        return noise_from_table(table["noise"])
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+
+
 def load_scenario(path: str | Path | None = None, overrides: Iterable[str] = ()) -> tuple[Params, SimConfig]:
     """Parameters and static settings of a scenario file (or the defaults), then the overrides.
 
@@ -525,6 +578,9 @@ def load_scenario(path: str | Path | None = None, overrides: Iterable[str] = ())
             f"scenario file, whose top-level keys are settings and parameter tables (e.g. "
             f"sweeps/default.toml); run a sweep config with `mfsmc-jax sweep {path} --out DIR`"
         )
+    if "noise" in table:  # the flight's noise key, not a setting (scenario_noise)
+        table = {k: v for k, v in table.items() if k != "noise"}
+        scenario_noise(path)  # a bad [noise] table fails here too
     return scenario_from_table(table, overrides, source=None if path is None else str(path))
 
 

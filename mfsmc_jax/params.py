@@ -110,6 +110,7 @@ class ModelParams(NamedTuple):
     tau: float = 0.3  # s
     delay: float = 0.003  # s
     uncertainty: float = 0.2  # fraction, in [0, 1)
+    kt: float = 0.25  # kg/s, the translational drag the reference filter assumes (plant.kt's default)
 
 
 class PIDAxis(NamedTuple):
@@ -315,6 +316,7 @@ LEVANT_GAINS = (1.1, 1.5, 2.0, 3.0, 5.0, 8.0)
 MAX_SMD_ORDER = len(LEVANT_GAINS) - 1
 
 FEEDBACK_MODES = ("estimated", "true")
+REFERENCE_FILTERS = ("none", "estimator")
 BOUNDARY_LAYERS = ("paper", "slotine")
 HOSM_ORDERS = (2, 3)
 
@@ -336,6 +338,9 @@ class SimConfig:
         boundary_layer: ``"paper"`` (Eq. 8 read literally, ``K - phi' = lam phi``) or
             ``"slotine"`` (Slotine & Li: the layer follows K evaluated on the desired trajectory).
         hosm_order: relative degree r assumed by the HOSM law (2 or 3).
+        reference_filter: ``"none"`` (every law reads the desired trajectory) or ``"estimator"``
+            (it reads the trajectory passed through the estimator's nominal model, a
+            two-degree-of-freedom option for any law: :mod:`mfsmc_jax.flight.prefilter`).
     """
 
     controller: str = "pid"
@@ -347,6 +352,7 @@ class SimConfig:
     feedback: str = "estimated"
     boundary_layer: str = "paper"
     hosm_order: int = 2
+    reference_filter: str = "none"
 
     @property
     def dt(self) -> float:
@@ -537,6 +543,7 @@ LIMITS: dict[str, Interval] = {
     "model.uncertainty": Interval(0.0, 0.99),
     "model.delay": NONNEG,
     "model.g": NONNEG,
+    "model.kt": NONNEG,
     "model.*": POSITIVE,
     "mfsmc.sigma": NONNEG,
     "smc.sigma": NONNEG,

@@ -255,6 +255,8 @@ class RollValues(NamedTuple):
     kd: float  # N m s/rad
     tau_d: float  # s
     w: float  # the derivative's gyro weight (pid.phi.measured_rate)
+    cw: float  # the derivative's set-point weight (pid.phi.rate_weight)
+    c_nom: float  # 1/s, model.kt / model.mass: the drag rate the reference filter assumes
     b_hat: float  # 1/(kg m^2), sqrt(1 - unc^2)/model.Ix
     tau_m: float  # s, the controllers' actuator lag
     d_m: float  # s, the controllers' assumed delay
@@ -274,6 +276,8 @@ def roll_values(params=None) -> RollValues:
         kd=p.pid.phi.kd,
         tau_d=p.pid.phi.tau_d,
         w=p.pid.phi.measured_rate,
+        cw=p.pid.phi.rate_weight,
+        c_nom=p.model.kt / p.model.mass,
         b_hat=math.sqrt(1.0 - p.model.uncertainty**2) / p.model.Ix,
         tau_m=p.model.tau,
         d_m=p.model.delay,
@@ -298,8 +302,10 @@ def _blocks(
     derivative_filter=True,
     extrapolation="pade",
     control_rate=CONTROL_RATE,
+    tracking=False,
 ):
-    """Every block of the loop except the input delay; the rotor lag's input is signal ``v``."""
+    """Every block of the loop except the input delay; the rotor lag's input is signal ``v``.
+    ``tracking``: the PID also reads a reference ``r`` and its rate ``rd`` (signals)."""
     _check(law, extrapolation)
     r = roll_values(params)
     bl = [
@@ -355,7 +361,23 @@ def _blocks(
         bl.append(_static("est_acc", {"phidd": 1.0}, "phidd_hat"))
 
     if law == "pid":
-        if derivative_filter:
+        if derivative_filter and tracking:
+            # with a reference r (rate rd, set-point weight cw): e = r - phi_hat,
+            # u = kp e + int(ki e) + kd (cw rd - D), D = s/(td s + 1) y_D
+            td, w = r.tau_d, r.w
+            bl.append(
+                _block(
+                    "pid",
+                    [[0, 0], [0, -1 / td]],
+                    [[-r.ki, 0, r.ki, 0], [(1 - w) / td, w / td, 0, 0]],
+                    [[1.0, r.kd / td]],
+                    [[-r.kp - (1 - w) * r.kd / td, -w * r.kd / td, r.kp, r.kd * r.cw]],
+                    ("phi_hat", "phi", "r", "rd"),
+                    ("u",),
+                    ("pid.int", "pid.dfilt"),
+                )
+            )
+        elif derivative_filter:
             td = r.tau_d
             # dfilt follows y_D = (1 - w) phi_hat + w phi through the filter: kd (y_D - dfilt)/td
             # is kd s/(td s + 1) y_D
@@ -442,6 +464,40 @@ def roll_loop(law: str, delay: float, lam: float = 1.0, params=None, pade_order:
     bl = _blocks(law, lam, params, pade_order, **options)
     bl.insert(0, _delay_block("input_delay", delay, pade_order, "u", "v"))
     return _close(bl, ["w"], ["phi", "phi_hat", "u", "U2"])
+
+
+def reference_filter(params=None):
+    """The reference filter (``reference_filter = "estimator"``) as a transfer function
+    (control.TransferFunction), built from the complementary filter's own formula with the
+    nominal drag lag: ``F(s) = (cf s + c_nom/(s + c_nom)) / (cf s + 1)``, ``c_nom = model.kt /
+    model.mass``. It is the estimator's response ``phi_hat / phi`` of :func:`loop_transfer` with
+    the nominal drag in place of the plant's; ``F(0) = 1``."""
+    r = roll_values(params)
+    s = control.tf("s")
+    return (r.cf * s + r.c_nom / (s + r.c_nom)) / (r.cf * s + 1)
+
+
+def tracking_loop(delay: float, params=None, pade_order: int = 10):
+    """Closed-loop state-space model of the PID roll loop tracking a reference: inputs ``r``
+    [rad] and its rate ``rd`` [rad/s] as the PID reads them (the desired trajectory, or the
+    filtered one) and the disturbance moment ``w`` [N m], outputs ``phi`` and ``phi_hat``
+    [rad]. Same blocks as :func:`roll_loop`."""
+    bl = _blocks("pid", 1.0, params, pade_order, tracking=True)
+    bl.insert(0, _delay_block("input_delay", delay, pade_order, "u", "v"))
+    return _close(bl, ["r", "rd", "w"], ["phi", "phi_hat"])
+
+
+def track(t, r, rd, delay: float, params=None, prefilter: bool = False, pade_order: int = 10):
+    """True roll [rad] of the PID loop at the times ``t`` [s] for the reference samples ``r``,
+    ``rd`` (:func:`tracking_loop`, from rest); ``prefilter``: the PID reads ``F r`` and
+    ``F rd`` (:func:`reference_filter`) instead, F applied to each sample sequence by
+    ``control.forced_response``."""
+    if prefilter:
+        F = reference_filter(params)
+        r = control.forced_response(F, t, r).outputs
+        rd = control.forced_response(F, t, rd).outputs
+    loop = tracking_loop(delay, params, pade_order)
+    return control.forced_response(loop, t, np.vstack([r, rd, np.zeros_like(r)])).outputs[0]
 
 
 def open_loop(law: str, lam: float = 1.0, params=None, pade_order: int = 10, **options):

@@ -28,6 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "flight.noise",
         "flight.sensors",
         "flight.estimator",
+        "flight.prefilter",
         "flight.metrics",
     ),
     ("controllers",),

@@ -53,6 +53,7 @@ from mfsmc_jax.params import (
     MAX_SMD_ORDER,
     NONNEG,
     POSITIVE,
+    REFERENCE_FILTERS,
     Interval,
     Params,
     Ramp,
@@ -128,6 +129,7 @@ _SETTING_RULES: dict[str, Callable[[str, Any], Any]] = {
     "feedback": lambda k, v: _check_choice(k, v, FEEDBACK_MODES, "feedback"),
     "boundary_layer": lambda k, v: _check_choice(k, v, BOUNDARY_LAYERS, "boundary layer"),
     "hosm_order": lambda k, v: _check_integer(k, v, min(HOSM_ORDERS), max(HOSM_ORDERS)),
+    "reference_filter": lambda k, v: _check_choice(k, v, REFERENCE_FILTERS, "reference filter"),
 }
 
 

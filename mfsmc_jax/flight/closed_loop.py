@@ -6,7 +6,8 @@ One tick k (t_k = k T)::
     noise_k = normals(flight key, k)                           counter-based (flight/noise.py)
     meas_k  = sensors(plant(t_k), noise_k)                     each sensor on its own ticks
     est_k   = estimator(meas_k)
-    U_k     = controller(est_k, ref_k)                         U1..U4
+    rl_k    = prefilter(ref_k)                                 ref_k itself unless reference_filter
+    U_k     = controller(est_k, rl_k)                          U1..U4
     Tcmd_k  = saturate(unmix(U_k))                             per rotor, [0, t_max]
     plant(t_{k+1}) = RK4 over [t_k, t_{k+1}) with the delayed command u(t - d)
     metrics += true and estimated errors at t_k, effort, saturation, divergence
@@ -38,7 +39,7 @@ import jax.numpy as jnp
 
 from mfsmc_jax import controllers
 from mfsmc_jax.controllers.common import ControlInputs
-from mfsmc_jax.flight import estimator, metrics, noise, plant, sensors
+from mfsmc_jax.flight import estimator, metrics, noise, plant, prefilter, sensors
 from mfsmc_jax.flight.plant import PlantState, Rotors
 from mfsmc_jax.flight.trajectory import Reference, reference
 from mfsmc_jax.names import DOFS, STATE_NAMES
@@ -57,6 +58,7 @@ class Carry(NamedTuple):
     est: estimator.EstimatorState
     ctrl: Any
     acc: metrics.Accumulators
+    pref: Any = ()  # the reference filter's state (flight/prefilter.py); () when it is off
 
 
 class TickInputs(NamedTuple):
@@ -143,6 +145,7 @@ def initial_carry(params: Params, config: SimConfig) -> Carry:
         est=estimator.init(estimator.EstimatorStart(s0, held), params, config),
         ctrl=law.init(_initial_estimate(s0), params, config),
         acc=metrics.init(plant.mix(trim, params.plant)),
+        pref=prefilter.init(s0.z, config),
     )
 
 
@@ -170,7 +173,8 @@ def make_step(params: Params, config: SimConfig, differentiator=None, open_windo
         est, est_state = estimator.step(c.est, meas, params, config, differentiator)
         if config.feedback == "true":
             est = true_estimate(s, accel)
-        U, ctrl = law.step(c.ctrl, ControlInputs(est, ref), params, config)
+        law_ref, pref = prefilter.step(c.pref, ref, params, config)
+        U, ctrl = law.step(c.ctrl, ControlInputs(est, law_ref), params, config)
         cmd, saturated = plant.saturate(plant.unmix(U, params.plant), params.plant)
         cmd_before, cmd_after, line = plant.delay_push_read(c.delay, cmd, m_delay)
 
@@ -202,7 +206,7 @@ def make_step(params: Params, config: SimConfig, differentiator=None, open_windo
         frozen = acc.diverged
         nxt = PlantState(*(jnp.where(frozen, a, b) for a, b in zip(s, nxt)))
         row = TraceRow(t, s, est, refs, U)
-        return Carry(nxt, plant.trig(nxt), line, held, est_state, ctrl, acc), row
+        return Carry(nxt, plant.trig(nxt), line, held, est_state, ctrl, acc, pref), row
 
     return step
 

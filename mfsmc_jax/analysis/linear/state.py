@@ -157,7 +157,8 @@ def _flight_entries(config: SimConfig) -> list[Entry]:
     """The flight components' tags, in layout order within each channel: the plant's rigid body
     (less x, y: they feed nothing back and would only add eigenvalues at exactly 1), rotors and
     delay line in U-coordinates, the held sensor values, the estimator's states, the metrics
-    accumulators (an output) and the carried sines and cosines (derived)."""
+    accumulators (an output), the carried sines and cosines (derived) and the reference filter's
+    state (a constant: it lies on the reference path, not in the loop; at rest on a hover)."""
     Z, PHI, TH, PSI = range(4)
     out: list[Entry] = []
 
@@ -191,6 +192,7 @@ def _flight_entries(config: SimConfig) -> list[Entry]:
     for i in range(config.smd_order + 1):
         add(f"est.smd[{i}]", coordinate(Z))
     add("acc", Linear(OUTPUT))
+    add("pref", Linear(CONSTANT))  # the reference filter: a reference path, outside the loop
     return out
 
 

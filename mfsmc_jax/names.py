@@ -42,6 +42,9 @@ METRIC_FAMILIES = (
     MetricFamily(
         "rms_est", DOFS, "{u}", "error", "RMS error (estimated)", "RMS estimated {name} error [{unit}]"
     ),
+    MetricFamily(
+        "rms_obs", DOFS, "{u}", "error", "RMS estimation error", "RMS {name} estimate - true [{unit}]"
+    ),
     MetricFamily("max", DOFS, "{u}", "error", "max |error| (true)", "max |{name} error| [{unit}]"),
     MetricFamily("final", DOFS, "{u}", "error", "final error (true)", "final {name} error [{unit}]"),
     MetricFamily("effort", CHANNELS, "{u}", "effort", "RMS effort", "RMS effort, {name} [{unit}]"),
@@ -91,7 +94,7 @@ METRIC_TABLE_BLOCKS: tuple[tuple[tuple[str, ...], tuple[str, ...], dict[str, str
         (
             DOFS,
             tuple(f"{d} [{DOF_UNIT[d]}]" for d in DOFS),
-            ("rms", "rms_est", "max", "final", "growth", "tail_std", "t_limit", "tail_frac"),
+            ("rms", "rms_est", "rms_obs", "max", "final", "growth", "tail_std", "t_limit", "tail_frac"),
         ),
         (CHANNELS, tuple(f"{c} [{CHANNEL_UNIT[c]}]" for c in CHANNELS), ("effort", "chatter")),
         (DOFS, DOFS, ("osc", "bl_width", "in_layer")),  # no units in the header: they differ by row

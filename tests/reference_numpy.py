@@ -435,6 +435,7 @@ def simulate_numpy(
     hover = pl.m * pl.g
     n_eval = np.zeros(B)
     sq_true, sq_est, sq_eff = np.zeros((4, B)), np.zeros((4, B)), np.zeros((4, B))
+    sq_obs = np.zeros((4, B))
     max_true, last_true = np.zeros((4, B)), np.zeros((4, B))
     n_sat = np.zeros(B)
     u_prev = pl.mix(X[12:16])  # the trim input before the first tick
@@ -545,6 +546,7 @@ def simulate_numpy(
             n_eval += w
             sq_true += w * err0**2
             sq_est += w * est0**2
+            sq_obs += w * np.where(alive, y - X[2:6], 0.0) ** 2
             sq_eff += w * np.where(alive, effort, 0.0) ** 2
             in_final = alive & (t >= final_from)
             fin_tv += (in_final & fin_started) * np.where(alive, np.abs(err - last_true), 0.0)
@@ -576,7 +578,7 @@ def simulate_numpy(
 
     cnt = np.maximum(n_eval, 1.0)
     out = {}
-    for prefix, sums in (("rms_", sq_true), ("rms_est_", sq_est)):
+    for prefix, sums in (("rms_", sq_true), ("rms_est_", sq_est), ("rms_obs_", sq_obs)):
         for i, d in enumerate(DOFS):
             out[prefix + d] = np.sqrt(sums[i] / cnt)
     for i, d in enumerate(DOFS):

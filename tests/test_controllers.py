@@ -174,6 +174,8 @@ def test_law_contract(contract_run):
             continue  # NaN: no boundary layer, or too short to fit growth; inf: nothing fails
         assert np.all(np.isfinite(getattr(m, field))), f"{law}: {field} = {getattr(m, field)}"
     assert not m.diverged.any(), f"{law}: diverged at {m.t_fail}"
+    for dof in DOFS:  # perfect feedback: the estimate the law reads is the truth
+        assert np.all(getattr(m, f"rms_obs_{dof}") == 0.0), (law, dof)
 
     # Different gains give different flights: the law reads its gain as a traced leaf.
     assert len(set(np.round(m.rms_phi[:n], 12))) == n, f"{law}: gain has no effect"

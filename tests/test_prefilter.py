@@ -82,6 +82,20 @@ def test_pid_roll_loop_with_filter_matches_python_control(roll_flight):
     assert np.max(np.abs(phi - without)) > 4 * LOOP_TOL
 
 
+def test_rms_obs_is_the_estimate_minus_truth(roll_flight):
+    """The metric the error budget reads for the estimate's own error, against the trace (every
+    tick of the window [metrics.eval_start, eval_end]); 1e-3 relative: float32 sums of 4000
+    squares."""
+    params, _, res = roll_flight
+    tr, m = res.trace, res.metrics
+    t = np.asarray(tr.t)
+    inside = (t >= float(params.metrics.eval_start)) & (t <= float(params.metrics.eval_end))
+    for dof in ("z", "phi", "theta", "psi"):
+        err = np.asarray(getattr(tr.est, dof), np.float64) - np.asarray(getattr(tr.plant, dof), np.float64)
+        want = np.sqrt(np.mean(err[inside] ** 2))
+        assert float(getattr(m, f"rms_obs_{dof}")) == pytest.approx(want, rel=1e-3), dof
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("law", list(controllers.LAWS))
 def test_every_law_flies_with_the_filter(law):

@@ -3,7 +3,8 @@
 The paper's figure of merit is the RMS (quadratic mean) of the TRUE tracking errors of z, phi,
 theta and psi (section 4.4); they are accumulated over the evaluation window
 ``[metrics.eval_start, metrics.eval_end]`` at the control ticks, until the flight diverges.
-Also kept: the RMS of the estimated errors (what the controller sees), the largest and the final
+Also kept: the RMS of the estimated errors (what the controller sees), the RMS of the
+estimation errors (estimate minus true state, ``rms_obs``: zero with ``feedback = "true"``), the largest and the final
 true errors, the RMS control effort (U1 about the true hover thrust, U2..U4 about zero), and the
 fraction of ticks in which at least one rotor command was clipped.
 
@@ -71,6 +72,7 @@ class Accumulators(NamedTuple):
     n_eval: jnp.ndarray  # ticks counted in the window
     sq_true: tuple  # sums of squared true errors, per DOF
     sq_est: tuple  # sums of squared estimated errors, per DOF
+    sq_obs: tuple  # sums of squared estimation errors (estimate - true), per DOF
     max_true: tuple  # max |true error| per DOF (whole flight)
     last_true: tuple  # true error at the latest tick before divergence, per DOF
     sq_effort: tuple  # sums of squared (U1 - m g, U2, U3, U4)
@@ -120,6 +122,10 @@ class FlightMetrics(NamedTuple):
     rms_est_phi: jnp.ndarray
     rms_est_theta: jnp.ndarray
     rms_est_psi: jnp.ndarray
+    rms_obs_z: jnp.ndarray
+    rms_obs_phi: jnp.ndarray
+    rms_obs_theta: jnp.ndarray
+    rms_obs_psi: jnp.ndarray
     max_z: jnp.ndarray
     max_phi: jnp.ndarray
     max_theta: jnp.ndarray
@@ -183,6 +189,7 @@ def init(u0: tuple) -> Accumulators:
         n_eval=z,
         sq_true=four,
         sq_est=four,
+        sq_obs=four,
         max_true=four,
         last_true=four,
         sq_effort=four,
@@ -313,6 +320,7 @@ def update(acc: Accumulators, sig: TickSignals, diverged_now, mp: MetricParams, 
         n_eval=acc.n_eval + w,
         sq_true=tuple(a + w * safe(e) ** 2 for a, e in zip(acc.sq_true, true_err)),
         sq_est=tuple(a + w * safe(e) ** 2 for a, e in zip(acc.sq_est, est_err)),
+        sq_obs=tuple(a + w * safe(e - x) ** 2 for a, e, x in zip(acc.sq_obs, est_err, true_err)),
         max_true=tuple(
             jnp.where(alive, jnp.maximum(a, jnp.abs(e)), a) for a, e in zip(acc.max_true, true_err)
         ),
@@ -375,6 +383,7 @@ def finalize(acc: Accumulators, dt: float, final_window, mp: MetricParams, t_end
     per_dof = {
         "rms": rms(acc.sq_true),
         "rms_est": rms(acc.sq_est),
+        "rms_obs": rms(acc.sq_obs),
         "max": acc.max_true,
         "final": acc.last_true,
         "bl_width": layer,

@@ -12,4 +12,5 @@ PAPER_BIAS = 0.01  # rad/s, paper 4.3: gyro bias
 PAPER_CF_TAU = 1.0  # s, paper 4.1: complementary filter time constant
 PAPER_LAM = 1.0  # paper 4.3: "its current value of 1"
 MFSMC_LAWS = ("mfsmc_input", "mfsmc_state")  # the paper's two MFSMC laws (4.2), by controller name
-ESTIMATED = (("feedback", "estimated"),)  # the paper's feedback: the estimator's, not the truth
+# the paper's feedback: the estimator's, not the truth, and the law reads the desired trajectory
+ESTIMATED = (("feedback", "estimated"), ("reference_filter", "none"))

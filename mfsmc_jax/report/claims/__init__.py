@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from mfsmc_jax.report.claim import Claim
 from mfsmc_jax.report.claims import (
+    error_budget,
     hosm,
     lambda_slope,
     mfsmc_offset,
@@ -36,6 +37,7 @@ MODULES = (
     lambda_slope,  # (d)
     hosm,  # (e)
     pid_vs_mfsmc,  # (f)
+    error_budget,  # (f') claim (f) with the reference filter for every law; the error budgets
 )
 
 # "How to read this" sums up the claims' tolerances in this order (the two offset definitions

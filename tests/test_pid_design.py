@@ -188,3 +188,33 @@ def test_estimator_zero_pair_is_the_structural_limit():
     c = P.plant.kt / P.model.mass
     np.testing.assert_allclose(z.real, -c / 2.0)
     assert -1.0 / z.real[0] == pytest.approx(3.43, abs=0.01)
+
+
+def test_true_output_step_matches_python_control():
+    """The settling target's step response (``D.reference_step``) against the same continuous
+    equivalent assembled with python-control's own algebra from the module docstring: plant
+    ``b/((tau s + 1) s^2)``, ``E`` of the complementary filter with the drag lag, the PID's loop
+    ``kp + ki/s + kd s/(td s + 1)`` on the estimate and set-point path ``kp + ki/s + c kd s``,
+    delay ``d_eff + T/2`` as ``control.pade(d, 2)``; with and without the reference filter. To
+    1e-6 of the unit step (the same model, two assemblies)."""
+    control = pytest.importorskip("control")
+    p = default_params()
+    ch = D.channel_models(p)["phi"]
+    a = p.pid.phi
+    s = control.tf("s")
+    d = ch.delay + ch.dt / 2.0
+    pade = control.tf(*control.pade(d, 2))
+    plant = ch.b / ((ch.tau * s + 1) * s * s) * pade
+    E = control.tf(list(ch.est_num), list(ch.est_den))
+    c_y = a.kp + a.ki / s + a.kd * s / (a.tau_d * s + 1)
+    c_r = a.kp + a.ki / s + a.rate_weight * a.kd * s
+    t = np.arange(0.0, 30.0, 0.01)
+    for filtered in (False, True):
+        T = plant * c_r / (1 + plant * c_y * E) * (E if filtered else 1)
+        want = control.step_response(control.minreal(T, verbose=False), t).outputs
+        got = D.reference_step(ch, a, t, prefilter=filtered)
+        assert np.max(np.abs(got - want)) <= 1e-6, filtered
+    # the settling time reads that response: the last exit from the 2% band
+    y = D.reference_step(ch, a, t)
+    ts = D.settling_time(ch, a, horizon=29.99)
+    assert np.all(np.abs(y[t >= ts] - 1.0) <= 0.02) and abs(y[np.searchsorted(t, ts) - 1] - 1.0) > 0.02

@@ -277,6 +277,60 @@ def closed_loop_poles(ch: ChannelModel, axis: PIDAxis) -> np.ndarray:
     return np.roots(np.polyadd(den, num))
 
 
+def _reference_loop(ch: ChannelModel, axis: PIDAxis) -> tuple[np.ndarray, np.ndarray]:
+    """``(num, den)``: the continuous equivalent's TRUE output over the reference, with the PID's
+    set-point path ``kp + ki/s + kd c s`` (c = ``rate_weight``, the reference's analytic rate)
+    against the loop of :func:`closed_loop_poles`: ``P H C_r / (1 + L)`` (polynomials, highest
+    power first)."""
+    kp, ki, kd, td, wr = axis.kp, axis.ki, axis.kd, axis.tau_d, axis.measured_rate
+    d = ch.delay + ch.dt / 2.0
+    pade_num = [d * d / 12.0, -d / 2.0, 1.0]
+    pade_den = [d * d / 12.0, d / 2.0, 1.0]
+    n1 = np.polyadd(np.polymul([kp, ki], [td, 1.0]), [(1.0 - wr) * kd, 0.0, 0.0])
+    n2 = [wr * kd, 0.0, 0.0]
+    d1 = [td, 1.0, 0.0]
+    g_den = np.polymul(np.polymul([ch.tau, 1.0], [1.0, 0.0]), [1.0, ch.drag])
+    ctrl = np.polyadd(
+        np.polymul(np.polymul(n1, ch.est_num), ch.rate_den),
+        np.polymul(np.polymul(n2, ch.rate_num), ch.est_den),
+    )
+    loop_den = np.polymul(np.polymul(d1, ch.est_den), ch.rate_den)
+    den = np.polyadd(
+        np.polymul(np.polymul(loop_den, g_den), pade_den), np.polymul(np.polymul(ctrl, [ch.b]), pade_num)
+    )
+    setpoint = np.polymul([axis.rate_weight * kd, kp, ki], [td, 1.0])  # C_r s (td s + 1)
+    num = np.polymul(np.polymul(np.polymul(setpoint, np.polymul(ch.est_den, ch.rate_den)), [ch.b]), pade_num)
+    return num, den
+
+
+def reference_step(ch: ChannelModel, axis: PIDAxis, t, prefilter: bool = False) -> np.ndarray:
+    """The TRUE output's response to a unit reference step at the times ``t`` [s], on the
+    continuous equivalent (module docstring). ``prefilter``: the reference passes through the
+    estimator's model first (``reference_filter = "estimator"``: ``E(s)`` for roll and pitch,
+    identity for z and yaw)."""
+    from scipy import signal
+
+    num, den = _reference_loop(ch, axis)
+    if prefilter and ch.name in ("phi", "theta"):
+        num = np.polymul(num, ch.est_num)
+        den = np.polymul(den, ch.est_den)
+    return signal.step(signal.lti(num, den), T=np.asarray(t, float))[1]
+
+
+def settling_time(
+    ch: ChannelModel, axis: PIDAxis, band: float = 0.02, horizon: float = 60.0, prefilter: bool = False
+) -> float:
+    """The last time [s] the true output's unit-step response is outside ``1 +- band``
+    (:func:`reference_step`, on ``[0, horizon]`` at 0.01 s; ``inf`` if still outside at the end
+    or unstable)."""
+    t = np.arange(0.0, horizon + 1e-9, 0.01)
+    y = reference_step(ch, axis, t, prefilter)
+    out = np.nonzero(~(np.abs(y - 1.0) <= band))[0]
+    if out.size == 0:
+        return 0.0
+    return math.inf if out[-1] >= t.size - 1 else float(t[out[-1] + 1])
+
+
 _W = np.logspace(-3, math.log10(0.95 * math.pi * 400.0), 900)
 
 
@@ -348,8 +402,10 @@ _TD = np.logspace(-1.5, 1.5, 25)  # Td * w_c
 _TI = np.logspace(-0.3, 2.0, 18)  # Ti * w_c
 
 
-def _feasible(ch, wc, tau_d, wr, pm, gm, tmax):
-    """The feasible candidate with the largest ki at crossover ``wc``, or None."""
+def _feasible(ch, wc, tau_d, wr, pm, gm, tmax, settle=None):
+    """The feasible candidate with the largest ki at crossover ``wc``, or None. ``settle``:
+    ``(max_settling [s], band, rate_weight, filtered)``, the settling target on the true output
+    (or None)."""
     td, ti = np.meshgrid(_TD / wc, _TI / wc, indexing="ij")
     td, ti = td.ravel(), ti.ravel()
     at = np.array([wc])
@@ -362,14 +418,18 @@ def _feasible(ch, wc, tau_d, wr, pm, gm, tmax):
         axis = PIDAxis(float(kp[k]), float(kp[k] / ti[k]), float(kp[k] * td[k]), tau_d, measured_rate=wr)
         re = np.real(closed_loop_poles(ch, axis))
         if np.all(re < 0) and np.max(-1.0 / re) <= tmax:
+            if settle is not None:
+                limit, band, c, filtered = settle
+                if settling_time(ch, axis._replace(rate_weight=c), band, 4.0 * limit, filtered) > limit:
+                    continue
             return axis
     return None
 
 
-def _design_channel(ch, tau_d, wr, pm, gm, tmax):
+def _design_channel(ch, tau_d, wr, pm, gm, tmax, settle=None):
     grid = np.logspace(math.log10(30.0), -2, 36)  # rad/s, from fast to slow
     for j, wc in enumerate(grid):
-        found = _feasible(ch, wc, tau_d, wr, pm, gm, tmax)
+        found = _feasible(ch, wc, tau_d, wr, pm, gm, tmax, settle)
         if found is None:
             continue
         if j == 0:
@@ -377,13 +437,16 @@ def _design_channel(ch, tau_d, wr, pm, gm, tmax):
         lo, hi = math.log(wc), math.log(grid[j - 1])
         for _ in range(9):
             mid = 0.5 * (lo + hi)
-            f = _feasible(ch, math.exp(mid), tau_d, wr, pm, gm, tmax)
+            f = _feasible(ch, math.exp(mid), tau_d, wr, pm, gm, tmax, settle)
             if f is None:
                 hi = mid
             else:
                 lo, found = mid, f
         return found
-    raise ValueError(f"{ch.name}: no PID meets the targets (pm {pm} deg, gm {gm} dB, slowest pole {tmax} s)")
+    also = "" if settle is None else f", true-output settling {settle[0]} s to {settle[1]:.0%}"
+    raise ValueError(
+        f"{ch.name}: no PID meets the targets (pm {pm} deg, gm {gm} dB, slowest pole {tmax} s{also})"
+    )
 
 
 def loop_shaped_design(
@@ -397,6 +460,9 @@ def loop_shaped_design(
     rate_weight: float = 1.0,
     measured_rate: Mapping[str, float] | None = None,
     channels: tuple[str, ...] = CHANNELS,
+    max_settling: float | None = None,
+    settling_band: float = 0.02,
+    settling_filtered: bool = False,
 ) -> Design:
     """Loop-shaped gains and their achieved margins (module docstring for the maths).
 
@@ -414,6 +480,12 @@ def loop_shaped_design(
         measured_rate: the derivative's source weight ``w`` per channel (default
             :data:`MEASURED_RATE`: 0, the estimate's difference); channels left out take 0.
         channels: the channels to design; the others keep :func:`pole_placement_pid`.
+        max_settling: a time-domain target on what the reference excites [s]: the TRUE output's
+            unit-step response (:func:`settling_time`, the set-point path with ``rate_weight``)
+            stays within ``1 +- settling_band`` after it; None (the default) for none.
+        settling_band: the band of ``max_settling`` (fraction of the step).
+        settling_filtered: the settling target with the reference filter in front (the PID
+            flown with ``reference_filter = "estimator"``).
     """
     p = default_params() if params is None else params
     models = channel_models(p, control_rate)
@@ -422,7 +494,15 @@ def loop_shaped_design(
     gains = {
         name: (
             _design_channel(
-                models[name], tau_d, source.get(name, 0.0), phase_margin, gain_margin_db, max_time_constant
+                models[name],
+                tau_d,
+                source.get(name, 0.0),
+                phase_margin,
+                gain_margin_db,
+                max_time_constant,
+                None
+                if max_settling is None
+                else (max_settling, settling_band, rate_weight, settling_filtered),
             )._replace(rate_weight=rate_weight)
             if name in channels
             else getattr(base, name)
@@ -435,6 +515,12 @@ def loop_shaped_design(
         "gain_margin_db": gain_margin_db,
         "max_time_constant": max_time_constant,
     }
+    if max_settling is not None:
+        targets |= {
+            "max_settling": max_settling,
+            "settling_band": settling_band,
+            "settling_filtered": float(settling_filtered),
+        }
     return Design(pid, design_margins(p, pid, control_rate), targets)
 
 

@@ -291,8 +291,11 @@ def verdict_of(r: report.Report, key: str) -> str:
 def test_every_folder_is_found_by_its_marker(rep, dirs):
     assert set(rep.runs) == set(dirs)
     assert all(run.found_by == "marker" for run in rep.runs.values())
-    assert [c.claim.letter for c in rep.claims] == list("abcdef")
+    assert [c.claim.letter for c in rep.claims] == list("abcdef") + ["f′"]
     for c in rep.claims:
+        if c.claim.key not in dirs:  # its main sweep is not in this tiny set (error_budget)
+            assert c.verdict == report.NOT_EVALUATED
+            continue
         assert c.verdict in (report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED)
         assert f"## ({c.claim.letter}) " in rep.markdown
         assert f"**Verdict: {c.shown_verdict}.**" in rep.markdown
@@ -328,7 +331,7 @@ def test_verdicts_from_partial_inputs_are_marked(rep, dirs):
         assert names == expected
         in_verdict = {r.name for r in roles if r.verdict} - set(dirs)
         marked = "partial inputs" in c.shown_verdict
-        assert marked == bool(in_verdict), c.claim.key
+        assert marked == (bool(in_verdict) and c.verdict != report.NOT_EVALUATED), c.claim.key
         if in_verdict:
             assert f"{len(in_verdict)} of its sweeps missing" in c.shown_verdict
         assert all(f"`{n}`" in rep.markdown for n in expected)

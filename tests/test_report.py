@@ -293,7 +293,7 @@ def test_every_folder_is_found_by_its_marker(rep, dirs):
     assert all(run.found_by == "marker" for run in rep.runs.values())
     assert [c.claim.letter for c in rep.claims] == list("abcdef") + ["f′"]
     for c in rep.claims:
-        if c.claim.key not in dirs:  # its main sweep is not in this tiny set (error_budget)
+        if c.claim.key == "error_budget":  # its sweeps are not in this tiny set
             assert c.verdict == report.NOT_EVALUATED
             continue
         assert c.verdict in (report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED)
@@ -332,7 +332,7 @@ def test_verdicts_from_partial_inputs_are_marked(rep, dirs):
         in_verdict = {r.name for r in roles if r.verdict} - set(dirs)
         marked = "partial inputs" in c.shown_verdict
         assert marked == (bool(in_verdict) and c.verdict != report.NOT_EVALUATED), c.claim.key
-        if in_verdict:
+        if in_verdict and c.verdict != report.NOT_EVALUATED:
             assert f"{len(in_verdict)} of its sweeps missing" in c.shown_verdict
         assert all(f"`{n}`" in rep.markdown for n in expected)
     assert {c.claim.key for c in rep.claims if "partial" not in c.shown_verdict} >= {

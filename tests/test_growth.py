@@ -281,6 +281,22 @@ def test_old_tables_without_growth_columns_still_classify():
     assert stability.classify(t).iloc[0] == "marginal"
 
 
+def test_surely_reads_the_interval_or_a_repeated_flight():
+    """7/8 stable is surely stable (Wilson lower bound 0.53), 6/8 is not (0.41); two copies of one
+    flight (a configuration without randomness) are as sure as their one flight."""
+    s, u = "stable", "unstable"
+    assert stability.group_stability([s] * 7 + [u]).surely("stable")
+    assert not stability.group_stability([s] * 6 + [u] * 2).surely("stable")
+    assert not stability.group_stability([s, s]).surely("stable")
+    twins = pd.DataFrame({"rms_z": [0.1, 0.1], "rms_phi": [np.nan, np.nan]})
+    assert stability.repeated_flights(twins) and not stability.repeated_flights(
+        twins.assign(rms_z=[0.1, 0.2])
+    )
+    assert stability.group_stability([s, s], repeated=True).surely("stable")
+    assert stability.group_stability([u, u], repeated=True).surely_not_stable()
+    assert not stability.group_stability([s, u], repeated=True).surely_not_stable()
+
+
 def test_the_group_rule_on_hand_made_status_lists():
     """stable when more than half are stable, else the class more than half have, else mixed."""
     s, m, u = "stable", "marginal", "unstable"

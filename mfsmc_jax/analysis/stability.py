@@ -192,6 +192,9 @@ class GroupStability:
         n: the group's flights.
         counts: flights per status (every status of :data:`STATUSES`, and any other one held).
         lo, hi: the 95% Wilson interval of the stable fraction ``counts["stable"] / n``.
+        repeated: the flights are one flight repeated (a configuration without randomness,
+            e.g. perfect feedback without noise: every seed the same metrics), so the class is
+            known without sampling error and "surely" means "all of them".
     """
 
     status: str
@@ -199,6 +202,7 @@ class GroupStability:
     counts: dict[str, int]
     lo: float
     hi: float
+    repeated: bool = False
 
     @property
     def fraction(self) -> float:
@@ -207,12 +211,18 @@ class GroupStability:
 
     def surely(self, status: str) -> bool:
         """More than half of the flights are ``status`` at 95% confidence: the Wilson lower bound
-        of that status's fraction is above :data:`STABLE_SIDE` (False for no flights)."""
+        of that status's fraction is above :data:`STABLE_SIDE` (False for no flights); for
+        ``repeated`` flights, all of them are."""
+        if self.repeated:
+            return bool(self.n) and self.counts.get(status, 0) == self.n
         return bool(self.n) and wilson(self.counts.get(status, 0), self.n)[0] > STABLE_SIDE
 
     def surely_not_stable(self) -> bool:
         """At most half of the flights are stable at 95% confidence: the Wilson upper bound of the
-        stable fraction is below :data:`STABLE_SIDE` (False for no flights)."""
+        stable fraction is below :data:`STABLE_SIDE` (False for no flights); for ``repeated``
+        flights, none is stable."""
+        if self.repeated:
+            return bool(self.n) and self.counts.get("stable", 0) == 0
         return bool(self.n) and self.hi < STABLE_SIDE
 
     def text(self) -> str:
@@ -222,14 +232,26 @@ class GroupStability:
         return f"{self.status} ({self.counts['stable']}/{self.n} stable [{self.lo:.2f}, {self.hi:.2f}])"
 
 
-def group_stability(statuses: Iterable[str]) -> GroupStability:
+def group_stability(statuses: Iterable[str], repeated: bool = False) -> GroupStability:
     """The class of a group of flights with its counts and the Wilson interval of its stable
-    fraction."""
+    fraction; ``repeated``: the flights are one flight repeated (:func:`repeated_flights`)."""
     s = list(statuses)
     counts = status_counts(s)
     for extra in pd.unique(pd.Series(s, dtype=object)):
         counts.setdefault(str(extra), sum(x == extra for x in s))
-    return GroupStability(group_class(s), len(s), counts, *wilson(counts["stable"], len(s)))
+    return GroupStability(group_class(s), len(s), counts, *wilson(counts["stable"], len(s)), repeated)
+
+
+def repeated_flights(
+    rows: pd.DataFrame, columns: Iterable[str] = ("rms_z", "rms_phi", "rms_theta", "rms_psi")
+) -> bool:
+    """Whether ``rows`` are one flight repeated: two or more rows whose ``columns`` are all equal
+    (bit for bit; NaN equal to NaN), as a configuration without randomness flies on every seed."""
+    cols = [c for c in columns if c in rows]
+    if len(rows) < 2 or not cols:
+        return False
+    v = rows[cols].to_numpy(dtype=float)
+    return bool(np.all((v == v[0]) | (np.isnan(v) & np.isnan(v[0]))))
 
 
 def stable_fraction(statuses: Iterable[str]) -> float:

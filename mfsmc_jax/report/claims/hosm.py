@@ -27,7 +27,7 @@ from typing import cast
 
 import pandas as pd
 
-from mfsmc_jax.analysis.stability import group_stability
+from mfsmc_jax.analysis.stability import group_stability, repeated_flights
 from mfsmc_jax.report.claim import (
     REPRODUCED,
     Check,
@@ -104,7 +104,7 @@ def groups(run: Run) -> list[dict]:
                 "delay": float(dv),
                 "noise": float(nv),
                 "n": len(g),
-                "counts": (gs := group_stability(g["status"])).counts,
+                "counts": (gs := group_stability(g["status"], repeated_flights(g))).counts,
                 "status": gs.status,
                 "group": gs,
                 "diverged": len(g) - len(ok),
@@ -135,9 +135,9 @@ def hosm_checks(est: Run | None, true: Run | None, label: str) -> list[Check]:
         if not base or not near:
             continue
         evaluable = True
-        lost = [g for g in near if g["status"] != "stable"]
-        if base[0]["status"] != "stable":
-            parts.append(f"{name}: already {cls(base[0])} at 0 ms")
+        lost = [g for g in near if g["group"].surely_not_stable()]
+        if not base[0]["group"].surely("stable"):
+            parts.append(f"{name}: not surely stable at 0 ms, {cls(base[0])}")
         elif lost:
             hits += 1
             parts.append(
@@ -161,8 +161,8 @@ def hosm_checks(est: Run | None, true: Run | None, label: str) -> list[Check]:
         if not e:
             continue
         evaluable = True
-        worse = [g for g in e if g["status"] != "stable"]
-        if t["status"] == "stable" and worse:
+        worse = [g for g in e if g["group"].surely_not_stable()]
+        if t["group"].surely("stable") and worse:
             hits += 1
             parts.append(f"{num(d * 1e3)} ms: perfect feedback {cls(t)}, estimator {cls(worse[0])}")
     if evaluable and not hits:

@@ -110,7 +110,7 @@ def groups(run: Run) -> list[dict]:
             row[f"fin_{a}"] = mean_ci(ok[f"final_{a}"])
             row[f"est_{a}"] = mean_ci(ok[f"rms_est_{a}"])
             row[f"rms_{a}"] = mean_ci(ok[f"rms_{a}"])
-        row["match"] = row["status"] == "stable" and all(
+        row["match"] = row["group"].surely("stable") and all(
             offset_ok(row[f"fin_{a}"].mean, row[f"pred_{a}"]) for a in ANGLES
         )
         out.append(row)

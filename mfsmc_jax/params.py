@@ -41,6 +41,8 @@ class QuadParams(NamedTuple):
     g: float = 9.81  # m/s^2
     kt: float = 0.25  # kg/s, linear translational drag A_x = kt xd / m (Luukkonen 2011)
     kr: float = 5.567e-4  # N m s^2, quadratic rotational drag A_p = kr phid|phid| / Ix
+    kt_axial: float = 0.0  # kg/s, extra linear drag along the body z axis (body-frame form, docs/model.md §1)
+    kr_lin: float = 0.0  # N m s, linear roll and pitch rate damping A_p += kr_lin phid / Ix (rotor drag)
     t_max: float = 2.4  # N, per-rotor thrust limit (about 2.3x hover thrust per rotor)
     mass_scale: float = 1.0  # true mass / nominal mass
     inertia_scale: float = 1.0  # true inertia / nominal inertia (all three axes)
@@ -525,6 +527,8 @@ LIMITS: dict[str, Interval] = {
     "plant.g": NONNEG,
     "plant.kt": NONNEG,
     "plant.kr": NONNEG,
+    "plant.kt_axial": NONNEG,
+    "plant.kr_lin": NONNEG,
     "plant.*": POSITIVE,
     "actuator.tau": POSITIVE,
     "delay.input": NONNEG,

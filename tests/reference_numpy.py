@@ -216,6 +216,7 @@ class _Plant:
         a = p.arm / math.sqrt(2.0)
         self.scale = _rows((1.0, a, a, p.ct / p.cf), batch)  # U = scale * (SIGNS @ T)
         self.g, self.kt, self.kr, self.t_max = p.g, p.kt, p.kr, p.t_max
+        self.kt_axial, self.kr_lin = p.kt_axial, p.kr_lin
         self.tau = act.tau
         # Channel limits: U1 in [0, 4 Tmax]; each moment from two rotors at Tmax, two at 0.
         self.hi = _rows((2.0, a, a, p.ct / p.cf), batch) * 2.0 * p.t_max
@@ -235,10 +236,13 @@ class _Plant:
         ex, ey, ez = _rotate_to_earth((0.0, 0.0, 1.0), X[3], X[4], X[5])
         c = self.kt / self.m
         lin = np.stack((f * ex - c * X[6], f * ey - c * X[7], f * ez - self.g - c * X[8]))
+        # body-frame drag along the rotor axis b3 = (ex, ey, ez): kt_axial (b3 . v) b3 / m
+        lin = lin - (self.kt_axial / self.m) * (ex * X[6] + ey * X[7] + ez * X[8]) * np.stack((ex, ey, ez))
         w = X[9:12]
         Ix, Iy, Iz = self.inertia
         coupling = np.stack(((Iy - Iz) * w[1] * w[2], (Iz - Ix) * w[0] * w[2], (Ix - Iy) * w[0] * w[1]))
-        ang = (U[1:4] + coupling - self.kr * w * np.abs(w)) / self.inertia
+        damping = self.kr * w * np.abs(w) + self.kr_lin * w * np.array([[1.0], [1.0], [0.0]])
+        ang = (U[1:4] + coupling - damping) / self.inertia
         return lin, ang
 
     def thrust_at(self, T0, before, after, t_switch, t):

@@ -191,6 +191,46 @@ def test_free_fall_with_drag_matches_closed_form(x64):
     assert float(s.zd) == pytest.approx(-P.g, abs=1e-12)
 
 
+def test_body_frame_drag_and_linear_rate_damping(x64, rng):
+    """The options ``kt_axial`` and ``kr_lin`` against the matrix form they document: linear
+    drag ``R diag(kt, kt, kt + kt_axial) R^T v`` (rotation matrix built here from the ZYX angles)
+    and ``kr_lin`` on roll and pitch only; both zero give the isotropic default bit for bit."""
+    p = P._replace(kt_axial=0.16, kr_lin=4e-3)
+    for _ in range(3):
+        ang, vel, rates = rng.normal(size=3) * 0.4, rng.normal(size=3), rng.normal(size=3)
+        T = rng.uniform(0.5, 1.5, size=4)
+        s = _state(
+            phi=ang[0],
+            theta=ang[1],
+            psi=ang[2],
+            xd=vel[0],
+            yd=vel[1],
+            zd=vel[2],
+            phid=rates[0],
+            thetad=rates[1],
+            psid=rates[2],
+            T=tuple(T),
+        )
+        acc = np.array([float(a) for a in plant.rigid_body_accelerations(s, p)])
+        base = np.array([float(a) for a in plant.rigid_body_accelerations(s, P)])
+        c, sn = np.cos(ang), np.sin(ang)
+        Rx = np.array([[1, 0, 0], [0, c[0], -sn[0]], [0, sn[0], c[0]]])
+        Ry = np.array([[c[1], 0, sn[1]], [0, 1, 0], [-sn[1], 0, c[1]]])
+        Rz = np.array([[c[2], -sn[2], 0], [sn[2], c[2], 0], [0, 0, 1]])
+        R = Rz @ Ry @ Rx
+        K = np.diag([p.kt, p.kt, p.kt + p.kt_axial])
+        # the default's isotropic drag kt v is in base; the option adds R K R^T v - kt v
+        extra = -(R @ K @ R.T @ vel - p.kt * vel) / p.mass
+        np.testing.assert_allclose(acc[:3] - base[:3], extra, rtol=1e-12, atol=1e-15)
+        damp = -p.kr_lin * rates[:2] / np.array([P.Ix, P.Iy])
+        np.testing.assert_allclose(acc[3:5] - base[3:5], damp, rtol=1e-12, atol=1e-15)
+        assert acc[5] == base[5]
+    zero = np.array(
+        [float(a) for a in plant.rigid_body_accelerations(s, P._replace(kt_axial=0.0, kr_lin=0.0))]
+    )
+    assert np.array_equal(zero, base)
+
+
 # --------------------------------------------------------------------------------------------
 # Mixing, directions, saturation
 
@@ -456,3 +496,17 @@ def test_delay_split_of_whole_periods_in_float32():
         assert float(switch) < 1e-6 * DT
     m, switch = plant.delay_split(jnp.float32(0.003), DT)  # the paper's 3 ms = 1.2 periods
     assert int(m) == 1 and float(switch) == pytest.approx(0.2 * DT, rel=1e-4)
+
+
+def test_numpy_reference_plant_has_the_drag_options(x64, rng):
+    """tests/reference_numpy.py's plant stays in step with the options (kt_axial, kr_lin)."""
+    import reference_numpy
+
+    p = P._replace(kt_axial=0.16, kr_lin=4e-3)
+    ref = reference_numpy._Plant(p, ACT, 1)
+    v = np.concatenate(
+        [rng.normal(size=3), rng.normal(size=3) * 0.4, rng.normal(size=6), rng.uniform(0.5, 1.5, 4)]
+    )
+    lin, ang = ref.accelerations(v[:, None])
+    acc = np.array([float(a) for a in plant.rigid_body_accelerations(PlantState(*v), p)])
+    np.testing.assert_allclose(np.concatenate([lin[:, 0], ang[:, 0]]), acc, rtol=1e-12, atol=1e-14)

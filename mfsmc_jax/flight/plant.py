@@ -165,6 +165,10 @@ def rotate_trig(tr: Trig, dphi, dtheta, dpsi) -> Trig:
 def accelerations(s: PlantState, T: Rotors, p: QuadParams, tr: Trig | None = None):
     """(xdd, ydd, zdd, phidd, thetadd, psidd) of Eqs. 15-16 with drag, for rotor thrusts ``T``.
 
+    Drag (docs/model.md §1): translational ``kt v / m`` plus ``kt_axial (b3 . v) b3 / m`` along
+    the body z axis ``b3`` (the thrust direction); rotational ``kr w |w|`` on every axis plus the
+    linear ``kr_lin w`` on roll and pitch.
+
     ``tr``: the sines and cosines of ``s``'s angles, when the caller has them.
     """
     U = mix(T, p)
@@ -173,11 +177,17 @@ def accelerations(s: PlantState, T: Rotors, p: QuadParams, tr: Trig | None = Non
     sphi, cphi, sth, cth, spsi, cpsi = trig(s) if tr is None else tr
     f = U.U1 / m
     drag = p.kt / m
-    xdd = f * (sphi * spsi + cphi * sth * cpsi) - drag * s.xd
-    ydd = f * (-sphi * cpsi + cphi * sth * spsi) - drag * s.yd
-    zdd = f * (cphi * cth) - p.g - drag * s.zd
-    phidd = (U.U2 + (Iy - Iz) * s.thetad * s.psid - p.kr * s.phid * jnp.abs(s.phid)) / Ix
-    thetadd = (U.U3 + (Iz - Ix) * s.phid * s.psid - p.kr * s.thetad * jnp.abs(s.thetad)) / Iy
+    bx, by, bz = sphi * spsi + cphi * sth * cpsi, -sphi * cpsi + cphi * sth * spsi, cphi * cth
+    # Body-frame drag R diag(kt, kt, kt + kt_axial) R^T v = kt v + kt_axial (b3 . v) b3; with
+    # kt_axial = 0 (the default) the extra term is exactly zero: the isotropic earth-frame form.
+    axial = p.kt_axial / m * (bx * s.xd + by * s.yd + bz * s.zd)
+    xdd = f * bx - drag * s.xd - axial * bx
+    ydd = f * by - drag * s.yd - axial * by
+    zdd = f * bz - p.g - drag * s.zd - axial * bz
+    rot_x = p.kr * s.phid * jnp.abs(s.phid) + p.kr_lin * s.phid
+    rot_y = p.kr * s.thetad * jnp.abs(s.thetad) + p.kr_lin * s.thetad
+    phidd = (U.U2 + (Iy - Iz) * s.thetad * s.psid - rot_x) / Ix
+    thetadd = (U.U3 + (Iz - Ix) * s.phid * s.psid - rot_y) / Iy
     psidd = (U.U4 + (Ix - Iy) * s.phid * s.thetad - p.kr * s.psid * jnp.abs(s.psid)) / Iz
     return xdd, ydd, zdd, phidd, thetadd, psidd
 

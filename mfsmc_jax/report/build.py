@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from mfsmc_jax.report import claims as registry
+from mfsmc_jax.report import robustness
 from mfsmc_jax.report.claim import ClaimResult
 from mfsmc_jax.report.markdown import render
 from mfsmc_jax.report.runs import Run, load_runs, sweep_command
@@ -20,6 +21,7 @@ class Report:
     claims: list[ClaimResult]
     runs: dict[str, Run]
     figures: dict[str, Path]
+    robustness: list = dataclasses.field(default_factory=list)  # robustness.ClaimRobustness
 
     @property
     def missing(self) -> list:
@@ -63,7 +65,7 @@ def build_report(
     sweep_dirs: Sequence[str | Path] = ("sweeps/paper", "sweeps/paper/tune"),
 ) -> Report:
     """Read the results folders and build the report (writes figures when ``figure_dir``)."""
-    runs = load_runs(dirs)
+    runs = load_runs(dirs, robustness.all_roles())
     results = [m.evaluate(runs) for m in registry.MODULES]
     for module, result in zip(registry.MODULES, results):
         result.missing = [r for r in module.ROLES if r.name not in runs]
@@ -71,8 +73,19 @@ def build_report(
     cmds = [sweep_command(r, [Path(d) for d in sweep_dirs]) for r in runs.values()]
     cmds.append(report_command(runs, out, figure_dir))
     base = Path(out).parent if out is not None else Path(".")
-    markdown = render(results, runs, figs, cmds, registry.tolerances(), base)
-    return Report(markdown, results, runs, figs)
+    robust = robustness.evaluate(runs)
+    rob_runs = [r for name, r in runs.items() if name in robustness.ROLES]
+    markdown = render(
+        results,
+        runs,
+        figs,
+        cmds,
+        registry.tolerances(),
+        base,
+        columns=[("across the unknowns", robustness.summary_cells(robust))],
+        sections=[("How robust are these conclusions", robustness.render(robust, results, runs), rob_runs)],
+    )
+    return Report(markdown, results, runs, figs, robust)
 
 
 def write_report(

@@ -109,6 +109,8 @@ def render(
     commands: Sequence[str],
     tolerances: Sequence[str],
     link_base: Path,
+    columns: Sequence[tuple[str, Mapping[str, str]]] = (),
+    sections: Sequence[tuple[str, Sequence[str], Sequence[Any]]] = (),
 ) -> str:
     """The report's Markdown.
 
@@ -119,6 +121,8 @@ def render(
         commands: the shell lines that regenerate the sweeps and the report.
         tolerances: the claims' tolerance phrases, for "How to read this".
         link_base: the folder the figure links are relative to (the report's).
+        columns: extra summary-table columns, (header, claim key -> cell).
+        sections: extra sections after the claims, (title, Markdown blocks, the runs they read).
     """
 
     def link(p: Path) -> str:
@@ -138,7 +142,7 @@ def render(
     L.append("## Summary\n")
     L.append(
         md_table(
-            ["claim", "paper", "verdict", "checks passed", "key numbers"],
+            ["claim", "paper", "verdict", "checks passed", "key numbers", *(h for h, _ in columns)],
             [
                 [
                     f"({c.claim.letter}) {c.claim.title}",
@@ -146,6 +150,7 @@ def render(
                     bold(c.shown_verdict),
                     f"{sum(1 for k in c.checks if k.passed)}/{sum(1 for k in c.checks if k.passed is not None)}",
                     c.key_numbers,
+                    *(cells.get(c.claim.key, "-") for _, cells in columns),
                 ]
                 for c in results
             ],
@@ -200,7 +205,10 @@ def render(
         if c.explain:
             L.append("### Explanation and explanation tests\n")
             L.extend(b + "\n" for b in c.explain)
-    used = {id(r) for c in results for r in c.runs}
+    for title, blocks, _ in sections:
+        L.append(f"## {title}\n")
+        L.extend(b + "\n" for b in blocks)
+    used = {id(r) for c in results for r in c.runs} | {id(r) for *_, rs in sections for r in rs}
     L.append("## Sweeps\n")
     L.append(
         md_table(

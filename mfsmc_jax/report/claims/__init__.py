@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from mfsmc_jax.report.claim import Claim
 from mfsmc_jax.report.claims import (
+    fig1,
+    hardware,
     hosm,
     lambda_slope,
     mfsmc_offset,
@@ -36,6 +38,8 @@ MODULES = (
     lambda_slope,  # (d)
     hosm,  # (e)
     pid_vs_mfsmc,  # (f)
+    fig1,  # (g)
+    hardware,  # (h)
 )
 
 # "How to read this" sums up the claims' tolerances in this order (the two offset definitions

@@ -190,6 +190,41 @@ seeds = 8
 seed = 10
 chunk_size = {CHUNK}
 """,
+    "fig1": f"""
+[scenario]
+duration = {DURATION}
+[scenario.metrics]
+eval_start = 0.5
+[sweep]
+controllers = ["pid"]
+seeds = 4
+seed = 11
+chunk_size = {CHUNK}
+[sweep.grid]
+"plant.kt" = [0.25, 1.0]
+""",
+    "hardware:noise": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = ["pid", "mfsmc_state"]
+seeds = 4
+seed = 12
+chunk_size = {CHUNK}
+[sweep.grid]
+"sensors.noise_scale" = [1.0, 10.0]
+""",
+    "robust:mfsmc_pair.kt": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = {MFSMC}
+seeds = 4
+seed = 13
+chunk_size = {CHUNK}
+[sweep.grid]
+"plant.kt" = [0.25, 1.0]
+""",
 }
 # A tiny tune run for claim (f)'s tuning table: batches of 8 flights (population 4 x 2 seeds, and
 # 2 gain sets x 4 held-out seeds), the sweeps' kernel size; held-out seed 10 = pid_vs_mfsmc's.
@@ -291,7 +326,7 @@ def verdict_of(r: report.Report, key: str) -> str:
 def test_every_folder_is_found_by_its_marker(rep, dirs):
     assert set(rep.runs) == set(dirs)
     assert all(run.found_by == "marker" for run in rep.runs.values())
-    assert [c.claim.letter for c in rep.claims] == list("abcdef")
+    assert [c.claim.letter for c in rep.claims] == list("abcdefgh")
     for c in rep.claims:
         assert c.verdict in (report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED)
         assert f"## ({c.claim.letter}) " in rep.markdown
@@ -521,6 +556,34 @@ def test_claim_f_tuning_table_matches_the_tune_folder(rep, dirs):
     own = held[held.gains == "start"].set_index("flight")
     for col in ("rms_z", "rms_phi", "max_theta", "final_psi"):
         assert np.all(own[col].to_numpy() != main_pid.loc[own.index, col].to_numpy())
+
+
+def test_robustness_section_reads_each_value_as_the_claims_main_sweep(rep, dirs, tmp_path):
+    """The robustness line of claim (b) over kt: each value's verdict is the one the claim
+    gives to a main-role folder holding only that value's flights (kt column at the default),
+    and the section and the summary column show it."""
+    from mfsmc_jax.report.claims import mfsmc_pair
+
+    line = next(r for r in rep.robustness if r.target.claim == "mfsmc_pair").lines[0]
+    assert [p.value for p in line.points] == [0.25, 1.0]
+    src = dirs["robust:mfsmc_pair.kt"]
+    for p in line.points:
+        folder = edited_copy(src, tmp_path / f"kt{p.value}", lambda t, v=p.value: None)
+        t = pd.read_parquet(folder / "results.parquet")
+        t = t[np.isclose(t["plant.kt"], p.value)].assign(**{"plant.kt": 0.25})
+        t.to_parquet(folder / "results.parquet")
+        toml = folder / "sweep.toml"
+        toml.write_text(
+            toml.read_text().replace("# paper-claim: robust:mfsmc_pair.kt", "# paper-claim: mfsmc_pair")
+        )
+        alone = report.load_run(folder)
+        assert alone.role.name == "mfsmc_pair"
+        assert mfsmc_pair.evaluate({"mfsmc_pair": alone}).verdict == p.verdict
+    assert "## How robust are these conclusions" in rep.markdown
+    rows = md_table(rep.markdown, "r-mfsmc_pair")
+    assert rows[0]["constant"] == "drag kt [kg/s]" and rows[0]["default"] == "0.25"
+    head = rep.markdown.split("## Summary\n\n")[1].splitlines()[0]
+    assert head.endswith("| across the unknowns |")
 
 
 def test_summary_counts_match_the_checks(rep):

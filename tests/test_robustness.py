@@ -178,7 +178,7 @@ def test_hardware_pattern_needs_all_four_conditions(tmp_path):
     grid = {"sensors.noise_scale": [1.0, 3.0, 10.0]}
     run = make_run(tmp_path, "hardware:noise", grid, ["pid", "mfsmc_state"], 6, hardware_cols(10.0))
     res = hardware.evaluate({"hardware:noise": run})
-    assert [c.passed for c in res.checks] == [True, True]
+    assert [c.passed for c in res.checks] == [True]
     assert "(first at 10)" in res.checks[0].text and res.verdict == REPRODUCED
     # not poor enough: the same ratios at only 1.5x the nominal RMS
     mild = run.table.copy()
@@ -186,11 +186,14 @@ def test_hardware_pattern_needs_all_four_conditions(tmp_path):
     for c in ("rms_z", "rms_phi", "rms_theta"):
         mild.loc[hot, c] = mild.loc[hot, c] * 1.5 / 5.0
     res = hardware.evaluate({"hardware:noise": Run(**{**run.__dict__, "table": mild})})
-    assert [c.passed for c in res.checks] == [False, True]
+    assert [c.passed for c in res.checks] == [False]
+    assert (
+        "The ratios alone (conditions 1-3, without 'both poorly') at: all sensor noise 10" in res.explain[0]
+    )
     # the pattern already at the nominal: the degradation does not produce it
     run0 = make_run(tmp_path, "hardware:noise", grid, ["pid", "mfsmc_state"], 6, hardware_cols(0.0))
     res0 = hardware.evaluate({"hardware:noise": run0})
-    assert res0.checks[1].passed is False and res0.verdict in (PARTLY, NOT_REPRODUCED)
+    assert res0.checks[0].passed is False and res0.verdict == NOT_REPRODUCED
 
 
 @pytest.mark.parametrize("short", list(robustness.UNKNOWNS))

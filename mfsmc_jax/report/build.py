@@ -62,7 +62,7 @@ def build_report(
     dirs: Sequence[str | Path],
     out: str | Path | None = None,
     figure_dir: str | Path | None = None,
-    sweep_dirs: Sequence[str | Path] = ("sweeps/paper", "sweeps/paper/tune"),
+    sweep_dirs: Sequence[str | Path] = ("sweeps/paper", "sweeps/paper/tune", "sweeps/paper/robust"),
 ) -> Report:
     """Read the results folders and build the report (writes figures when ``figure_dir``)."""
     runs = load_runs(dirs, robustness.all_roles())

@@ -14,10 +14,12 @@ Rule, fixed before the data were seen. At a grid point, with the two laws on the
 (pairs by flight id in which neither diverged, at least half the pairs), the PATTERN holds when
 (1) altitude: the paired ratio of RMS z, MFSMC / PID, has its 95% bootstrap interval below 1;
 (2, 3) roll, pitch: the ratio's interval above 1; (4) both poorly: each law's mean RMS roll and
-pitch at least :data:`POOR_FACTOR` times its own at the nominal point. Checks: per degradation
-sweep, the pattern holds at one of its degraded points (reported with the first such value) and
+pitch at least :data:`POOR_FACTOR` times its own at the nominal point. One check per degradation
+sweep: the pattern holds at one of its degraded points (reported with the first such value) and
 its ratios (1)-(3) do not all hold at its nominal point already (condition (4) cannot hold
-there).
+there). (The first version had these as two checks; merged after the first data were seen,
+because the nominal half passes whatever the degradation does and made "partly" out of no
+pattern at all. The tolerances were not changed.)
 """
 
 from __future__ import annotations
@@ -116,7 +118,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         "[95% paired bootstrap]; the first row of each degradation is the nominal (the paper's "
         "simulation)."
     )
-    rows, checks, found = [], [], {}
+    rows, checks, found, ratios = [], [], {}, {}
     for k, run in used.items():
         what, axes = DEGRADATIONS[k]
         ps = points(run, axes)
@@ -137,25 +139,20 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             )
         hit = [p for p in ps[1:] if p["pattern"]]
         found[k] = hit[0]["key"] if hit else None
-        axes_text = " / ".join(axes)
+        ratios[k] = [p["key"] for p in ps[1:] if p["enough"] and p["alt"] and p["att"]]
+        nom = ps[0]
+        nominal_free = not (nom["alt"] and nom["att"])
         checks.append(
             Check(
-                f"{what} ({axes_text}): the pattern appears at a degraded point"
+                f"{what} ({' / '.join(axes)}): the pattern appears at a degraded point"
                 + (
                     f" (first at {' / '.join(num(v) for v in hit[0]['key'])})"
                     if hit
                     else " (none of " + ", ".join(" / ".join(num(v) for v in p["key"]) for p in ps[1:]) + ")"
-                ),
-                bool(hit),
-            )
-        )
-        nom = ps[0]
-        checks.append(
-            Check(
-                f"{what}: at the nominal point the ratios do not already show it (MFSMC better in z "
-                f"and PID in roll and pitch: {mark(nom['alt'])}, {mark(nom['att'])}), so the "
-                "degradation produces it",
-                not (nom["alt"] and nom["att"]),
+                )
+                + " and its ratios are not already there at the nominal point (MFSMC better in z: "
+                f"{mark(nom['alt'])}, PID better in roll and pitch: {mark(nom['att'])})",
+                bool(hit) and nominal_free,
             )
         )
     s.table(
@@ -182,6 +179,15 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             ", ".join(f"{DEGRADATIONS[k][0]} (from {' / '.join(num(v) for v in found[k])})" for k in hits)
             if hits
             else "none"
+        )
+        + ". The ratios alone (conditions 1-3, without 'both poorly') at: "
+        + (
+            "; ".join(
+                f"{DEGRADATIONS[k][0]} {', '.join(' / '.join(num(v) for v in key) for key in ks)}"
+                for k, ks in ratios.items()
+                if ks
+            )
+            or "none"
         )
         + ". Not tested: a delay of the angle estimate itself (no scenario key), missed samples, "
         "vibration as a coloured (not white) disturbance."

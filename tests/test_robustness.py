@@ -91,6 +91,7 @@ def test_fig1_verdict_and_drag_range_follow_the_tail(tmp_path):
     assert [c.passed for c in res.checks] == [False, False, True, True]
     assert res.verdict == PARTLY
     assert "Fig. 1 is reproduced at kt = 0.5, 1 of 0.1, 0.25, 0.5, 1 kg/s" in " ".join(res.explain)
+    assert "φ at kt = 0.5, 1; θ at kt = 0.5, 1; ψ at kt = 0.1, 0.25, 0.5, 1" in " ".join(res.explain)
     good = make_run(tmp_path, "fig1", {"plant.kt": [0.25]}, ["pid"], 4, fig1_tail(lambda kt: -0.0095))
     assert fig1.evaluate({"fig1": good}).verdict == REPRODUCED
     # the window RMS counts too: a tail at -0.01 at the end that rings (RMS 0.03) fails

@@ -246,7 +246,7 @@ def _changed(a: Point, b: Point) -> str:
     for i, (pa, pb) in enumerate(zip(a.passed, b.passed)):
         if pa != pb:
             text = b.texts[i]
-            cut = text.split(":")[0]
+            cut = text.split(":")[0].split(" (")[0]
             out.append(f"check {i + 1} ({cut[:70]}) {'passes' if pb else 'fails' if pb is False else 'n/a'}")
     return "; ".join(out)
 

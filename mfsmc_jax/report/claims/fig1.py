@@ -151,7 +151,15 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         x.text(
             "Drag range: Fig. 1 is reproduced at kt = "
             + (", ".join(good) if good else "none")
-            + f" of {', '.join(num(g['kt']) for g in gs)} kg/s."
+            + f" of {', '.join(num(g['kt']) for g in gs)} kg/s. Per angle (its value at the end and "
+            "window RMS within the tolerance): "
+            + "; ".join(
+                f"{DOF_SYMBOL[a]} at kt = {', '.join(num(g['kt']) for g in gs if g['angle_ok'][a]) or 'none'}"
+                for a in ANGLES
+            )
+            + "; estimates within the tolerance at kt = "
+            + (", ".join(num(g["kt"]) for g in gs if g["est_ok"]) or "none")
+            + "."
         )
     x.text(
         "Why roll and pitch can miss it: with translational drag the accelerometer's angle lags "

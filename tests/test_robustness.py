@@ -131,6 +131,7 @@ def test_robustness_line_reuses_the_claims_verdict(tmp_path):
     sliced = robustness.at_value(noisy, "sensors.noise_scale", 2.0, ROLES["fig1"])
     assert set(sliced.table["sensors.noise_scale"]) == {1.0} and len(sliced.table) == 4
     assert "flips at kt 0.5: reproduced" in r.summary()
+    assert robustness.changed_checks(kt.points[1], kt.points[2]) == [0, 1]
     assert {m for m in r.missing} == {"robust:fig1.tau_a", "robust:fig1.cf_tau", "robust:fig1.kr_lin"}
 
 

@@ -176,6 +176,11 @@ class Line:
         return sorted((p for p in self.points if p.verdict != verdict), key=distance)
 
 
+def changed_checks(ref: Point, p: Point) -> list[int]:
+    """Positions (0-based) of the checks whose outcome at ``p`` differs from ``ref``'s."""
+    return [i for i, (a, b) in enumerate(zip(ref.passed, p.passed)) if a != b]
+
+
 @dataclasses.dataclass
 class ClaimRobustness:
     target: Target
@@ -187,12 +192,20 @@ class ClaimRobustness:
         """One cell for the summary table."""
         if self.default is None:
             return "not run" if not self.lines else "no default point"
-        flips = []
+        flips, moved = [], []
         for ln in self.lines:
             f = ln.flips(self.default.verdict)
             if f:
                 flips.append(f"{ln.unknown.short} {num(f[0].value)}: {f[0].verdict}")
-        text = "holds at every tested value" if not flips else "flips at " + "; ".join(flips)
+            elif any(changed_checks(self.default, p) for p in ln.points):
+                moved.append(
+                    ln.unknown.short
+                    + " "
+                    + ", ".join(num(p.value) for p in ln.points if changed_checks(self.default, p))
+                )
+        text = "verdict holds at every tested value" if not flips else "flips at " + "; ".join(flips)
+        if moved:
+            text += "; same verdict, other checks passing at " + "; ".join(moved)
         if self.missing:
             text += f" ({len(self.missing)} of {len(self.missing) + len(self.lines)} sweeps missing)"
         return text
@@ -264,7 +277,9 @@ def render(
         "plausible value, the others at their defaults (`mfsmc_jax/report/robustness.py`; "
         "sweeps `sweeps/paper/robust/`, reduced seeds and grids: docs/robustness.md). "
         "'Holds over' is the tested interval around the default with the defaults' verdict; "
-        "'flips at' the nearest tested value with another verdict. The constants' sources and "
+        "'flips at' the nearest tested value with another verdict; 'checks changed' the values "
+        "at which some check (numbered as in the claim's section) passes or fails otherwise than "
+        "at the defaults, verdict changed or not. The constants' sources and "
         "plausible ranges: docs/model.md, constants table. Cost: "
         f"{flights} flights in {sum(1 for n in runs if n in ROLES)} folders, {num(seconds, 3)} s "
         "of sweep run time as recorded in their manifests (compile included)."
@@ -322,13 +337,28 @@ def render(
                     )
                     if flips
                     else "none",
+                    "; ".join(
+                        f"{num(p.value)}: {', '.join(str(i + 1) for i in changed_checks(r.default, p))}"
+                        for p in ln.points
+                        if r.default and changed_checks(r.default, p)
+                    )
+                    or "none",
                     f"`{ln.source}`",
                 ]
             )
         s.table(
             f"r-{r.target.claim}",
             f"{head}{r.target.claim}: verdict at each tested value (checks passed / evaluated)",
-            ["constant", "default", "source", "tested: verdict", "holds over", "flips at", "folder"],
+            [
+                "constant",
+                "default",
+                "source",
+                "tested: verdict",
+                "holds over",
+                "flips at",
+                "checks changed (value: check numbers)",
+                "folder",
+            ],
             trows,
         )
         if r.missing:

@@ -23,7 +23,7 @@ import numpy as np
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--start", type=float, default=9.0)
     ap.add_argument("--out", default="benchmarks/roll_tail.json")

@@ -167,7 +167,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         "complementary filter passes that lag into the estimate; the PID drives the ESTIMATE to "
         "its reference, so after the manoeuvres the true angle is left off by a tail that "
         "decays with the closed loop's slowest visible pole pair (at the defaults "
-        "-0.216 ± 0.686j rad/s, time constant 4.6 s, docs/robustness.md), not with the "
+        "-0.216 ± 0.686j rad/s, time constant 4.6 s; benchmarks/roll_tail.py fits the tail to it), not with the "
         "estimator's zeros (-0.29 ± 0.71j, 3.4 s: zeros shape how much of the reference reaches "
         "that pair, they carry no decay of their own). More drag shortens the lag and "
         "shrinks the tail; the value at 10 s and the window RMS differ where the tail still "

@@ -261,7 +261,7 @@ def _changed(a: Point, b: Point) -> str:
             text = b.texts[i]
             cut = text.split(":")[0].split(" (")[0]
             out.append(f"check {i + 1} ({cut[:70]}) {'passes' if pb else 'fails' if pb is False else 'n/a'}")
-    return "; ".join(out)
+    return "; ".join(out[:3]) + (f"; {len(out) - 3} more" if len(out) > 3 else "")
 
 
 def render(

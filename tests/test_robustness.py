@@ -24,14 +24,14 @@ from mfsmc_jax.report.runs import Run
 ANG = ("phi", "theta", "psi")
 
 
-def make_run(tmp: Path, role: str, grid: dict, laws: list[str], seeds: int, columns) -> Run:
+def make_run(tmp: Path, role: str, grid: dict, laws: list[str], seeds: int, columns, extra: str = "") -> Run:
     """A Run of ``role`` whose table has one row per (law, grid point, seed); ``columns(law,
-    point, seed)`` gives the metric values of a row (a dict)."""
+    point, seed)`` gives the metric values of a row (a dict); ``extra``: scenario tables."""
     axes = "\n".join(f'"{k}" = {list(v)}' for k, v in grid.items())
     cfg = tmp / f"{role.replace(':', '-')}.toml"
     cfg.write_text(
-        f"[scenario]\nduration = 10.0\n[scenario.metrics]\neval_start = 8.5\n[sweep]\ncontrollers = {laws!r}\n"
-        f"seeds = {seeds}\n[sweep.grid]\n{axes}\n".replace("'", '"')
+        f"[scenario]\nduration = 10.0\n[scenario.metrics]\neval_start = 8.5\n{extra}[sweep]\n"
+        f"controllers = {laws!r}\nseeds = {seeds}\n[sweep.grid]\n{axes}\n".replace("'", '"')
     )
     sw = load_sweep(cfg)
     keys = list(grid)
@@ -135,6 +135,34 @@ def test_robustness_line_reuses_the_claims_verdict(tmp_path):
     assert {m for m in r.missing} == {"robust:fig1.tau_a", "robust:fig1.cf_tau", "robust:fig1.kr_lin"}
 
 
+def test_joint_draw_is_read_at_the_nominal_constants(tmp_path):
+    """A joint-sample folder sets the unknowns in its scenario: the claim must read its flights
+    at the defaults (here kt, which the fig1 claim reads to pick its default point)."""
+    main = make_run(tmp_path, "fig1", {"plant.kt": [0.25]}, ["pid"], 4, fig1_tail(lambda kt: -0.01))
+    # the joint folder has no kt axis (a grid axis is needed here: noise at 1)
+    world = make_run(
+        tmp_path,
+        "robust:fig1.joint0",
+        {"sensors.noise_scale": [1.0]},
+        ["pid"],
+        4,
+        fig1_tail(lambda kt: -0.07),
+        extra="[scenario.plant]\nkt = 0.6\nkr_lin = 0.004\n",
+    )
+    assert float(world.sweep.params.plant.kt) == 0.6
+    seen = robustness.at_defaults(world, ROLES["fig1"], list(robustness.UNKNOWNS.values()))
+    assert float(seen.sweep.params.plant.kt) == 0.25 and float(seen.sweep.params.plant.kr_lin) == 0.0
+    (r,) = [
+        x
+        for x in robustness.evaluate({"fig1": main, "robust:fig1.joint0": world})
+        if x.target.claim == "fig1"
+    ]
+    (w,) = r.worlds
+    assert w.values["kt"] == 0.6 and w.point.verdict == PARTLY  # the -0.07 tail fails roll and pitch
+    assert r.default is not None and r.default.verdict == REPRODUCED
+    assert "joint draws: the defaults' verdict in 0 of 1" in r.summary()
+
+
 def test_robustness_section_and_summary_column_render(tmp_path):
     main = make_run(tmp_path, "fig1", {"plant.kt": [0.1, 0.25, 0.5]}, ["pid"], 4, fig1_tail(drag_tail))
     rob = robustness.evaluate({"fig1": main})
@@ -198,7 +226,7 @@ def test_hardware_pattern_needs_all_four_conditions(tmp_path):
     assert res0.checks[0].passed is False and res0.verdict == NOT_REPRODUCED
 
 
-@pytest.mark.parametrize("short", list(robustness.UNKNOWNS))
+@pytest.mark.parametrize("short", [*robustness.UNKNOWNS, "joint*"])
 def test_every_robustness_config_matches_its_role(short):
     """Each shipped sweeps/paper/robust/*.toml parses, names a known role by its marker, and has
     the grid axes that role requires (the report would refuse it otherwise)."""

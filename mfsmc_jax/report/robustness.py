@@ -34,7 +34,7 @@ from types import ModuleType
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax.params import get_path
+from mfsmc_jax.params import default_params, get_path, replace_path
 from mfsmc_jax.report import claims as registry
 from mfsmc_jax.report.claim import NOT_EVALUATED, ClaimResult
 from mfsmc_jax.report.markdown import Section, md_table, num
@@ -109,7 +109,32 @@ def _roles() -> dict[str, Role]:
     return out
 
 
-ROLES: dict[str, Role] = _roles()
+# The joint sample: JOINT worlds, each a draw of every unknown from its plausible range (written
+# into sweeps/paper/robust/<claim>.joint<k>.toml by hand from the generator in docs/robustness.md),
+# for the claims whose one-at-a-time lines moved most.
+JOINT = 4
+JOINT_TARGETS = ("lambda", "pid_vs_mfsmc", "fig1")
+
+
+def joint_name(claim: str, k: int) -> str:
+    return f"robust:{claim}.joint{k}"
+
+
+def _joint_roles() -> dict[str, Role]:
+    out = {}
+    for t in TARGETS:
+        if t.claim not in JOINT_TARGETS:
+            continue
+        main = registry.ROLES[t.main]
+        for k in range(JOINT):
+            name = joint_name(t.claim, k)
+            out[name] = dataclasses.replace(
+                main, name=name, purpose=f"claim {t.claim}, joint draw {k} of the unknowns"
+            )
+    return out
+
+
+ROLES: dict[str, Role] = {**_roles(), **_joint_roles()}
 
 
 def all_roles() -> dict[str, Role]:
@@ -128,6 +153,17 @@ def at_value(run: Run, path: str, value: float, role: Role) -> Run:
     table = run.table[close_to(run.table[path], value)].reset_index(drop=True)
     table = table.assign(**{path: float(get_path(run.sweep.params, path))})
     return dataclasses.replace(run, role=role, table=table)
+
+
+def at_defaults(run: Run, role: Role, unknowns: Sequence[Unknown]) -> Run:
+    """``run`` as a run of ``role`` with the scenario's values of ``unknowns`` set back to the
+    package defaults (a joint-sample folder sets them in its [scenario]): the claim reads the
+    flights as flown at its nominal constants."""
+    base = default_params()
+    params = run.sweep.params
+    for u in unknowns:
+        params = replace_path(params, u.path, float(get_path(base, u.path)))
+    return dataclasses.replace(run, role=role, sweep=dataclasses.replace(run.sweep, params=params))
 
 
 @dataclasses.dataclass
@@ -182,11 +218,22 @@ def changed_checks(ref: Point, p: Point) -> list[int]:
 
 
 @dataclasses.dataclass
+class World:
+    """One joint draw: the unknowns' values in it and the claim's verdict there."""
+
+    index: int
+    values: dict[str, float]  # unknown short name -> value
+    point: Point
+    source: str
+
+
+@dataclasses.dataclass
 class ClaimRobustness:
     target: Target
     default: Point | None  # the verdict at the defaults (reduced sweep)
     lines: list[Line]
     missing: list[str]  # robustness roles not given
+    worlds: list[World] = dataclasses.field(default_factory=list)
 
     def summary(self) -> str:
         """One cell for the summary table."""
@@ -204,6 +251,9 @@ class ClaimRobustness:
                     + ", ".join(num(p.value) for p in ln.points if changed_checks(self.default, p))
                 )
         text = "verdict holds at every tested value" if not flips else "flips at " + "; ".join(flips)
+        if self.worlds:
+            same = sum(w.point.verdict == self.default.verdict for w in self.worlds)
+            text += f"; joint draws: the defaults' verdict in {same} of {len(self.worlds)}"
         if moved:
             text += "; same verdict, other checks passing at " + "; ".join(moved)
         if self.missing:
@@ -249,7 +299,17 @@ def evaluate(runs: Mapping[str, Run]) -> list[ClaimRobustness]:
             if at and at[0].verdict != NOT_EVALUATED:
                 default = at[0]
                 break
-        out.append(ClaimRobustness(t, default, lines, missing))
+        worlds = []
+        module, role = _module(t.claim), registry.ROLES[t.main]
+        for k in range(JOINT if t.claim in JOINT_TARGETS else 0):
+            run = runs.get(joint_name(t.claim, k))
+            if run is None:
+                continue
+            res = evaluate_at(module, t.main, at_defaults(run, role, list(UNKNOWNS.values())))
+            vals = {u.short: float(get_path(run.sweep.params, u.path)) for u in UNKNOWNS.values()}
+            pt = Point(float(k), res.verdict, [c.passed for c in res.checks], [c.text for c in res.checks])
+            worlds.append(World(k, vals, pt, run.label))
+        out.append(ClaimRobustness(t, default, lines, missing, worlds))
     return out
 
 
@@ -363,6 +423,25 @@ def render(
         )
         if r.missing:
             s.text("Not run: " + ", ".join(f"`{m}`" for m in r.missing) + ".")
+        if r.worlds:
+            s.table(
+                f"r-{r.target.claim}-joint",
+                f"{head}{r.target.claim}: joint draws of every unknown (verdict; checks passed / evaluated)",
+                ["draw", *(u.label for u in UNKNOWNS.values()), "verdict", "checks changed", "folder"],
+                [
+                    [
+                        w.index,
+                        *(num(w.values[u], 3) for u in UNKNOWNS),
+                        f"{w.point.verdict} ({sum(1 for k in w.point.passed if k)}/"
+                        f"{sum(1 for k in w.point.passed if k is not None)})",
+                        ", ".join(str(i + 1) for i in changed_checks(r.default, w.point))
+                        if r.default
+                        else "-",
+                        f"`{w.source}`",
+                    ]
+                    for w in r.worlds
+                ],
+            )
     return s.blocks
 
 

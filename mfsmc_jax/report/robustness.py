@@ -183,11 +183,9 @@ class Line:
     points: list[Point]
     source: str  # folder label
 
-    def holds(self, verdict: str) -> tuple[float, float] | None:
+    def holds(self, verdict: str) -> tuple[float, float]:
         """The tested interval around the default over which the verdict stays ``verdict`` (the
-        default itself counts as holding it); None when no tested value has it."""
-        if not any(p.verdict == verdict for p in self.points):
-            return None
+        default itself counts as holding it: ``(default, default)`` when its neighbours flip)."""
         vs = sorted(self.points, key=lambda p: p.value)
         lo = hi = self.default
         for p in reversed([p for p in vs if p.value < self.default]):

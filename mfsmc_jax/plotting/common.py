@@ -51,6 +51,8 @@ LABELS: dict[str, str] = {
     "plant.inertia_scale": "true / nominal inertia [-]",
     "plant.kt": "translational drag kt [kg/s]",
     "plant.kr": "rotational drag kr [N m s^2]",
+    "plant.kt_axial": "axial drag kt_axial [kg/s]",
+    "plant.kr_lin": "roll/pitch rate damping kr_lin [N m s]",
     "plant.t_max": "rotor thrust limit [N]",
     "model.tau": "modelled rotor lag [s]",
     "model.delay": "modelled input delay [s]",

@@ -432,7 +432,7 @@ def render(
                         *(num(w.values[u], 3) for u in UNKNOWNS),
                         f"{w.point.verdict} ({sum(1 for k in w.point.passed if k)}/"
                         f"{sum(1 for k in w.point.passed if k is not None)})",
-                        ", ".join(str(i + 1) for i in changed_checks(r.default, w.point))
+                        (", ".join(str(i + 1) for i in changed_checks(r.default, w.point)) or "none")
                         if r.default
                         else "-",
                         f"`{w.source}`",

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from mfsmc_jax.report import claims as registry
+from mfsmc_jax.report import robustness
 from mfsmc_jax.report.claim import ClaimResult
 from mfsmc_jax.report.markdown import render
 from mfsmc_jax.report.runs import Run, load_runs, missing_command, sweep_command
@@ -21,6 +22,7 @@ class Report:
     runs: dict[str, Run]
     figures: dict[str, Path]
     make_missing: dict[str, str] = dataclasses.field(default_factory=dict)  # role -> its command
+    robustness: list = dataclasses.field(default_factory=list)  # robustness.ClaimRobustness
 
     @property
     def missing(self) -> list:
@@ -61,10 +63,10 @@ def build_report(
     dirs: Sequence[str | Path],
     out: str | Path | None = None,
     figure_dir: str | Path | None = None,
-    sweep_dirs: Sequence[str | Path] = ("sweeps/paper", "sweeps/paper/tune"),
+    sweep_dirs: Sequence[str | Path] = ("sweeps/paper", "sweeps/paper/tune", "sweeps/paper/robust"),
 ) -> Report:
     """Read the results folders and build the report (writes figures when ``figure_dir``)."""
-    runs = load_runs(dirs)
+    runs = load_runs(dirs, robustness.all_roles())
     results = [m.evaluate(runs) for m in registry.MODULES]
     for module, result in zip(registry.MODULES, results):
         result.missing = [r for r in module.ROLES if r.name not in runs]
@@ -74,8 +76,20 @@ def build_report(
     base = Path(out).parent if out is not None else Path(".")
     dirs_ = [Path(d) for d in sweep_dirs]
     make = {r.name: missing_command(r, dirs_) for c in results for r in c.missing}
-    markdown = render(results, runs, figs, cmds, registry.tolerances(), base, make)
-    return Report(markdown, results, runs, figs, make)
+    robust = robustness.evaluate(runs)
+    rob_runs = [r for name, r in runs.items() if name in robustness.ROLES]
+    markdown = render(
+        results,
+        runs,
+        figs,
+        cmds,
+        registry.tolerances(),
+        base,
+        make,
+        columns=[("across the unknowns", robustness.summary_cells(robust))],
+        sections=[("How robust are these conclusions", robustness.render(robust, results, runs), rob_runs)],
+    )
+    return Report(markdown, results, runs, figs, make, robust)
 
 
 def write_report(

@@ -21,6 +21,8 @@ from __future__ import annotations
 from mfsmc_jax.report.claim import Claim
 from mfsmc_jax.report.claims import (
     error_budget,
+    fig1,
+    hardware,
     hosm,
     lambda_slope,
     mfsmc_offset,
@@ -38,6 +40,8 @@ MODULES = (
     hosm,  # (e)
     pid_vs_mfsmc,  # (f)
     error_budget,  # (f') claim (f) with the reference filter for every law; the error budgets
+    fig1,  # (g)
+    hardware,  # (h)
 )
 
 # "How to read this" sums up the claims' tolerances in this order (the two offset definitions

@@ -24,6 +24,15 @@ def test_help_has_no_doubled_percent(command, capsys):
     assert "%%" not in capsys.readouterr().out
 
 
+@pytest.fixture
+def backend_up(monkeypatch):
+    """The commands run in this process, whose JAX backend may be up already with its own device
+    count (another test of the worker): choosing the device count is left out."""
+    from mfsmc_jax.engine import parallel
+
+    monkeypatch.setattr(parallel, "use_cpu_devices", lambda n=None: None)
+
+
 @pytest.mark.parametrize(
     "argv, part",
     [
@@ -38,7 +47,7 @@ def test_help_has_no_doubled_percent(command, capsys):
         (["simulate", "--set", "trajectory.z.steps.0.amp=abc"], "allowed: a finite number\n"),
     ],
 )
-def test_messages_name_the_file_kind_and_the_command(argv, part, capsys, monkeypatch):
+def test_messages_name_the_file_kind_and_the_command(argv, part, capsys, monkeypatch, backend_up):
     monkeypatch.chdir(ROOT)
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
@@ -47,7 +56,7 @@ def test_messages_name_the_file_kind_and_the_command(argv, part, capsys, monkeyp
     assert "[-inf, inf)" not in err
 
 
-def test_falsify_given_a_tune_config_names_tune(capsys, monkeypatch, tmp_path):
+def test_falsify_given_a_tune_config_names_tune(capsys, monkeypatch, tmp_path, backend_up):
     monkeypatch.chdir(ROOT)
     argv = ["falsify", "sweeps/tune_pid_roll.toml", "--controller", "pid", "--out", str(tmp_path / "f")]
     assert cli.main(argv) == 2

@@ -48,9 +48,9 @@ windows: 0.100). Each fit also gives the standard error of its slope from the re
 slow for the span (whose log spread is a curve, not a line) both show in it. Slow modes: at 0.1 Hz
 (the PID's own ringing) the fit is within 16 % of sigma over a 30 s span (3 periods); over a 10 s
 span (one period) it can take the wrong sign (sigma = +-0.05 read -+0.022), with se 0.03 to 0.08
-/s. The fit cannot refuse such a mode by its own statistics: the noise alone gives noisy 20 s
-hovers se 0.05 to 0.1 /s (30 s: 0.02 to 0.06), as large as a slow mode's, so a slope within about
-2 se of the growth threshold is not resolved either way (docs/stability.md). For the tail numbers below the final, possibly partial, window
+/s. The noise alone gives noisy 20 s hovers se 0.05 to 0.1 /s (30 s: 0.02 to 0.06), as large as
+a slow mode's, so se cannot tell the two apart; a slope within 2 se of the growth threshold is
+not resolved either way, and :mod:`mfsmc_jax.analysis.stability` calls it so. For the tail numbers below the final, possibly partial, window
 counts when it holds at least half a window of ticks (for a flight that diverged, the window it
 diverged in, with its ticks before divergence).
 ``tail_std_<dof>`` is that standard deviation in the last window (compared with the noise floor),

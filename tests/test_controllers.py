@@ -277,6 +277,22 @@ def test_f_hat_is_true_drift():
         assert worst <= 16 * EPS32, f"{dof}: |f_hat - f| = {worst / EPS32:.1f} ulps of the terms"
 
 
+def _model_and_applied_inputs(params, key, config):
+    """One flight: ``(ticks with a clipped rotor, diverged, (the actuator model's U per tick,
+    the plant's applied U per tick))``."""
+    tick = closed_loop.make_tick(params, key, config)
+
+    def body(c, k):
+        c, _ = tick(c, k)
+        s = c.plant
+        applied = plant.mix(Rotors(s.T1, s.T2, s.T3, s.T4), params.plant)
+        return c, (jnp.stack(c.ctrl.act.now), jnp.stack(applied))
+
+    c0 = closed_loop.initial_carry(params, config)
+    carry, out = jax.lax.scan(body, c0, jnp.arange(config.n_ticks))
+    return carry.acc.n_sat, carry.acc.diverged, out
+
+
 def test_actuator_model_matches_applied_inputs():
     """With a model equal to the plant, the state-based MFSMC's ``act.now`` is the applied input.
 
@@ -299,19 +315,7 @@ def test_actuator_model_matches_applied_inputs():
     cases = (p, replace_path(p, "model.tau", 0.3), replace_path(p, "model.delay", 0.0))
     key = jax.random.key(SEED)
 
-    def run(params):
-        tick = closed_loop.make_tick(params, key, config)
-
-        def body(c, k):
-            c, _ = tick(c, k)
-            s = c.plant
-            applied = plant.mix(Rotors(s.T1, s.T2, s.T3, s.T4), params.plant)
-            return c, (jnp.stack(c.ctrl.act.now), jnp.stack(applied))
-
-        c0 = closed_loop.initial_carry(params, config)
-        carry, out = jax.lax.scan(body, c0, jnp.arange(config.n_ticks))
-        return carry.acc.n_sat, carry.acc.diverged, out
-
+    run = functools.partial(_model_and_applied_inputs, key=key, config=config)
     n_sat, diverged, (model_u, true_u) = jax.jit(jax.vmap(run))(stack(cases))
     assert not np.any(diverged) and not np.any(n_sat)
     a = p.plant.arm / math.sqrt(2.0)
@@ -382,19 +386,7 @@ def test_actuator_model_matches_applied_inputs_under_saturation():
     )
     key = jax.random.key(SEED)
 
-    def run(params):
-        tick = closed_loop.make_tick(params, key, config)
-
-        def body(c, k):
-            c, _ = tick(c, k)
-            s = c.plant
-            applied = plant.mix(Rotors(s.T1, s.T2, s.T3, s.T4), params.plant)
-            return c, (jnp.stack(c.ctrl.act.now), jnp.stack(applied))
-
-        c0 = closed_loop.initial_carry(params, config)
-        carry, out = jax.lax.scan(body, c0, jnp.arange(config.n_ticks))
-        return carry.acc.n_sat, carry.acc.diverged, out
-
+    run = functools.partial(_model_and_applied_inputs, key=key, config=config)
     n_sat, diverged, (model_u, true_u) = jax.jit(run)(p)
     print(f"\nsaturated ticks: {int(n_sat)} of {config.n_ticks}")
     assert int(n_sat) > 0 and not bool(diverged)

@@ -207,6 +207,7 @@ def _row(**kw):
         "diverged": False,
         **{f"osc_{d}": 0.0 for d in stability.DOFS},
         **{f"growth_{d}": 0.0 for d in stability.DOFS},
+        **{f"growth_se_{d}": 0.0 for d in stability.DOFS},
         **{f"tail_std_{d}": 0.0 for d in stability.DOFS},
         **{f"t_limit_{d}": math.inf for d in stability.DOFS},
         **{f"tail_frac_{d}": 0.0 for d in stability.DOFS},
@@ -267,9 +268,7 @@ def test_growth_within_two_standard_errors_of_the_threshold_is_unresolved():
             _row(growth_phi=0.1, growth_se_phi=0.03, tail_std_phi=0.001),  # below the floor
         ]
     )
-    for d in stability.DOFS:
-        rows[f"growth_se_{d}"] = rows.get(f"growth_se_{d}", 0.0)
-    status, cause = stability.classify_causes(rows.fillna(0.0))
+    status, cause = stability.classify_causes(rows)
     assert list(status) == ["unstable", "marginal", "unstable", "stable"]
     assert list(cause) == ["growing phi", "growth unresolved phi", "drifting phi", ""]
     legacy = rows.drop(columns=[f"growth_se_{d}" for d in stability.DOFS])

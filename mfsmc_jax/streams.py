@@ -78,11 +78,13 @@ def root(seed, tag: int):
 
 
 def root_data(seed: int, tag: int):
-    """:func:`root` as its raw key data, a NumPy ``uint32[2]``."""
-    import jax
+    """:func:`root` as its raw key data, a NumPy ``uint32[2]``: ``fold_in((0, seed), tag)``,
+    hashed in NumPy (:func:`fold_in_numpy`), so that no JAX call queues behind running kernels."""
     import numpy as np
 
-    return np.asarray(jax.random.key_data(root(int(seed), tag)), dtype=np.uint32)
+    if not seed_allowed(int(seed)):
+        raise ValueError(f"seed {seed!r}: allowed {SEED_RANGE}")
+    return np.array(fold_in_numpy(0, int(seed), tag), dtype=np.uint32)
 
 
 def flight_key(seed, flight_id, tag: int = NOISE):
@@ -107,6 +109,16 @@ def axis_root(seed: int, path: str, tag: int = AXES):
     return jax.random.fold_in(jax.random.fold_in(root(seed, tag), w0), w1)
 
 
+def axis_root_data(seed: int, path: str, tag: int = AXES):
+    """:func:`axis_root` as its raw key data, a NumPy ``uint32[2]`` (hashed in NumPy)."""
+    import numpy as np
+
+    w0, w1 = path_words(path)
+    k = root_data(seed, tag)
+    k = fold_in_numpy(k[0], k[1], w0)
+    return np.array(fold_in_numpy(k[0], k[1], w1), dtype=np.uint32)
+
+
 def unit_uniform(w1, w2):
     """Uniforms in ``(0, 1)`` from two 32-bit words each (NumPy, float64): 52 bits ``k`` (all of
     ``w1``, the top 20 of ``w2``) and ``u = (k + 1/2) / 2**52``, exact in float64, never 0 or 1,
@@ -117,6 +129,37 @@ def unit_uniform(w1, w2):
         np.asarray(w2, dtype=np.uint64) >> np.uint64(12)
     )
     return (k.astype(np.float64) + 0.5) / 2.0**52
+
+
+def threefry2x32_numpy(k1, k2, x1, x2):
+    """Threefry-2x32-20 in NumPy, the same words as :func:`mfsmc_jax.flight.noise.threefry2x32`
+    (uint32 arrays, broadcast together): for host-side draws that must not queue behind the
+    kernels running on the JAX devices (a sweep's random axes). ``tests/test_streams.py`` checks
+    it against ``jax.random.fold_in`` and the JAX hash."""
+    import numpy as np
+
+    k1, k2, x1, x2 = (np.asarray(v, dtype=np.uint32) for v in (k1, k2, x1, x2))
+    x1, x2 = np.broadcast_arrays(x1, x2)
+    ks = (k1, k2, k1 ^ k2 ^ np.uint32(0x1BD11BDA))
+    rot = ((13, 15, 26, 6), (17, 29, 16, 24))
+    with np.errstate(over="ignore"):
+        x1, x2 = x1 + ks[0], x2 + ks[1]
+        for i in range(5):
+            for r in rot[i % 2]:
+                x1 = x1 + x2
+                x2 = x1 ^ ((x2 << np.uint32(r)) | (x2 >> np.uint32(32 - r)))
+            x1 = x1 + ks[(i + 1) % 3]
+            x2 = x2 + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return x1, x2
+
+
+def fold_in_numpy(k1, k2, data):
+    """``jax.random.fold_in`` of the Threefry key ``(k1, k2)`` with 32-bit ``data`` (arrays
+    broadcast), in NumPy: the hash of the counter ``(0, data)``; returns the new key's words."""
+    import numpy as np
+
+    data = np.asarray(data, dtype=np.uint32)
+    return threefry2x32_numpy(k1, k2, np.zeros_like(data), data)
 
 
 def standard_normal(u):

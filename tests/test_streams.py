@@ -108,6 +108,25 @@ def test_a_root_is_the_threefry_hash_of_its_tag():
             assert data(streams.root(seed, tag)) == (int(w[0]), int(w[1]))
 
 
+def test_the_numpy_hash_and_roots_are_jaxs():
+    """The host-side hash (streams.threefry2x32_numpy: a sweep's axis draws and every root, so that
+    they never queue behind running kernels) gives JAX's words: the cipher on random counters and
+    keys, ``fold_in``, every role's root and an axis root, for seeds at the range's ends."""
+    w = np.random.default_rng(1).integers(0, 2**32, (4, 4096), dtype=np.uint64).astype(np.uint32)
+    for ours, theirs in zip(streams.threefry2x32_numpy(*w), threefry2x32(*w)):
+        np.testing.assert_array_equal(ours, np.asarray(theirs))
+    for seed in (0, 9, 2**31, 2**32 - 1):
+        for tag in streams.TAGS.values():
+            assert tuple(int(v) for v in streams.root_data(seed, tag)) == data(streams.root(seed, tag))
+        k = streams.root_data(seed, 1)
+        ids = np.array([0, 1, 77, 2**31 + 5], dtype=np.uint32)
+        folded = np.stack(streams.fold_in_numpy(k[0], k[1], ids), axis=1)
+        expected = [data(streams.flight_key(seed, int(i))) for i in ids]
+        assert [tuple(int(v) for v in row) for row in folded] == expected
+        root = streams.axis_root_data(seed, "plant.mass_scale")
+        assert tuple(int(v) for v in root) == data(streams.axis_root(seed, "plant.mass_scale"))
+
+
 def test_the_engines_keys_are_the_noise_role():
     sw = sweep({"plant.mass_scale": {"uniform": [0.9, 1.1]}}, seed=3)
     for i in (0, 7):

@@ -47,7 +47,7 @@ def add_parser(subparsers) -> None:
         "--chunk-size",
         type=positive_int,
         metavar="N",
-        help="flights per compiled call (default: the config's, else 512; on --resume: the sweep's)",
+        help="flights per compiled call (default: the config's, else 4096; on --resume: the sweep's)",
     )
     add_devices(p)
     add_overrides(

@@ -8,7 +8,7 @@ Config layout::
     controllers = ["pid", "mfsmc_state", "mfsmc_input"]
     seeds = 16                       # noise seeds per grid point
     seed = 0                         # master seed
-    chunk_size = 512                 # flights per compiled call (optional)
+    chunk_size = 4096                # flights per compiled call (optional; default 4096)
     [sweep.grid]                     # full factorial over these axes
     "mfsmc.lam" = { linspace = [0.5, 4.0, 15] }
     "delay.input" = [0.0, 0.003, 0.006, 0.01]
@@ -57,6 +57,10 @@ MODEL_ONLY = ("model.tau", "model.delay", "model.uncertainty", "model.Ix", "mode
 SWEEP_KEYS = ("controllers", "seeds", "seed", "chunk_size", "grid", "random", "classify", "linear")
 # Laws that the linear analysis (mfsmc_jax.analysis.linear) serves; kept here so that validating a sweep
 # does not import JAX. tests/test_linear.py checks it equals linear.SUPPORTED.
+# Flights per chunk by default: wide enough that a chunk's host work (drawing, classifying,
+# writing) is a few percent of its kernel time, and the kernel runs its full-speed sub-batches
+# (docs/performance.md, "Sweeps end to end"); small enough that a Ctrl-C waits seconds.
+DEFAULT_CHUNK_SIZE = 4096
 LINEARISABLE = ("pid", "mfsmc_input", "mfsmc_state", "smc")
 
 
@@ -353,7 +357,7 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
     seed = sw.get("seed", 0)
     if not seed_allowed(seed):
         raise fail("sweep.seed", seed, None, SEED_RANGE)
-    chunk = _int_setting(sw, "chunk_size", 512, 1)
+    chunk = _int_setting(sw, "chunk_size", DEFAULT_CHUNK_SIZE, 1)
 
     axes_grid, axes_random = [], []
     for kind, table in (("grid", sw.get("grid", {})), ("random", sw.get("random", {}))):

@@ -16,10 +16,13 @@ The number of CPU devices must be chosen before JAX starts its backend:
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
+import threading
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import numpy as np
@@ -76,18 +79,53 @@ def device_kernels(config: SimConfig, n_devices: int, args) -> list:
     """``kernel`` (:func:`flight_kernel`) compiled ahead of time for each of the first
     ``n_devices`` local devices, for one device's share ``args = (params, flight_ids, root)``
     (shapes and dtypes only are read). One program per device: on CPU an executable is bound to
-    the device it was compiled for, so ``n`` devices cost ``n`` compiles (or loads from the
-    persistent cache), one after the other (XLA's compile already uses every core)."""
+    the device it was compiled for. XLA compiles it once: with the persistent compilation cache
+    on (:func:`mfsmc_jax.runtime.enable_compilation_cache`), the other devices load device 0's
+    executable from it (:func:`_one_program_for_all_devices`); without the cache each device
+    compiles its own (XLA's compile already uses every core, so one after the other)."""
     devices = jax.local_devices()[:n_devices]
     if len(devices) < n_devices:
         raise ValueError(f"asked for {n_devices} devices, JAX has {len(jax.local_devices())}")
     kernel = flight_kernel(config)
     out = []
-    for d in devices:
-        sharding = jax.sharding.SingleDeviceSharding(d)
-        spec = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=sharding), args)
-        out.append(kernel.lower(*spec).compile())
+    with _one_program_for_all_devices():
+        for d in devices:
+            sharding = jax.sharding.SingleDeviceSharding(d)
+            spec = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=sharding), args)
+            out.append(kernel.lower(*spec).compile())
     return out
+
+
+@contextlib.contextmanager
+def _one_program_for_all_devices():
+    """Within: the persistent cache's key of a CPU program leaves out which device it runs on, as
+    JAX's own key does on GPU (``jax._src.cache_key``, ``strip_device_assignment``), so device
+    1's compile of the one-device kernel is a cache hit on device 0's executable, loaded for
+    device 1 (the same machine code, so the same numbers: tests/test_streams.py compares devices
+    bit for bit). Halves a 2-device sweep's compile (docs/performance.md). A JAX without that
+    private function: no change (each device compiles)."""
+    try:
+        from jax._src import cache_key
+    except ImportError:  # pragma: no cover - another JAX
+        yield
+        return
+    original = getattr(cache_key, "_hash_serialized_compile_options", None)
+    if original is None or jax.default_backend() != "cpu":  # pragma: no cover
+        yield
+        return
+
+    def stripped(hash_obj, options, strip_device_assignment=False):
+        return original(hash_obj, options, strip_device_assignment=True)
+
+    with _KEY_LOCK:
+        cache_key._hash_serialized_compile_options = stripped
+        try:
+            yield
+        finally:
+            cache_key._hash_serialized_compile_options = original
+
+
+_KEY_LOCK = threading.Lock()
 
 
 def cache_bytes() -> int:
@@ -150,7 +188,26 @@ def run_batch(params: Params, flight_ids, master_seed: int | Stream, config: Sim
     flights' state then stays in the cache, where one wide call would stream it through memory
     every tick. A flight's metrics do not depend on the batch it is in, nor on the device count,
     so neither do the results (bit for bit).
+
+    ``run_batch(...) == collect_batch(dispatch_batch(...))``: :func:`dispatch_batch` returns as
+    soon as the calls are queued on the devices, so a caller can do host work meanwhile.
     """
+    return collect_batch(dispatch_batch(params, flight_ids, master_seed, config, n_devices))
+
+
+class Dispatched(NamedTuple):
+    """A batch queued on the devices (:func:`dispatch_batch`): ``outs``, each kernel call's
+    metrics (device arrays, in flight order), and ``n``, the batch's flights before padding."""
+
+    outs: list
+    n: int
+
+
+def dispatch_batch(
+    params: Params, flight_ids, master_seed: int | Stream, config: SimConfig, n_devices: int = 1
+) -> Dispatched:
+    """Queue a batch's kernel calls (:func:`run_batch`) and return without waiting for them
+    (compiling the kernel first, if this process has not)."""
     ids = np.asarray(flight_ids, dtype=np.int32)
     n = ids.shape[0]
     # a sub-batch holds at least MIN_SUB_BATCH flights per device: smaller batches need no look
@@ -180,6 +237,12 @@ def run_batch(params: Params, flight_ids, master_seed: int | Stream, config: Sim
             COMPILE_SECONDS[key] = time.perf_counter() - started
         d = (a // share) % n_devices
         outs.append(_COMPILED[key][d](*jax.device_put(args, devices[d])))  # asynchronous: calls queue up
+    return Dispatched(outs, n)
+
+
+def collect_batch(batch: Dispatched):
+    """The metrics of a dispatched batch as NumPy arrays (waits for its kernel calls)."""
+    outs, n = batch
     out = outs[0] if len(outs) == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *outs)
     return jax.tree.map(lambda x: np.asarray(x)[:n], out)
 

@@ -17,10 +17,9 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Protocol, cast
+from typing import NamedTuple, Protocol, cast
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
@@ -36,9 +35,8 @@ from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for call
     sweep_from_table,
 )
 from mfsmc_jax.engine import results, timing
-from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids
-from mfsmc_jax.engine.parallel import compile_seconds, flight_key, run_batch
-from mfsmc_jax.flight.noise import threefry2x32
+from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids, pad_table
+from mfsmc_jax.engine.parallel import Dispatched, collect_batch, compile_seconds, dispatch_batch, flight_key
 from mfsmc_jax.flight.trajectory import reference
 from mfsmc_jax.params import Params, replace_path
 from mfsmc_jax.runtime import Interrupted, build_versions, finished_value, run_interruptibly
@@ -54,18 +52,14 @@ def grid_points(sweep: Sweep) -> list[tuple[float, ...]]:
 def axis_words(sweep: Sweep, path: str, flight_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The two 32-bit words of each flight's draw of random axis ``path``: Threefry-2x32 of the
     counter ``(0, 0)`` under the key ``fold_in(axis_root, flight_id)``
-    (:func:`mfsmc_jax.streams.axis_root` of the sweep's seed, its axes tag and the path)."""
-    k = jax.random.key_data(streams.axis_root(sweep.seed, path, sweep.axes_tag))
-    w1, w2 = _draw_words(k, jnp.asarray(flight_ids, dtype=jnp.uint32))
-    return np.asarray(w1, dtype=np.uint32), np.asarray(w2, dtype=np.uint32)
-
-
-@jax.jit
-def _draw_words(root, ids):
-    """Threefry-2x32 of the counter ``(0, 0)`` under ``fold_in(root, i)`` for each id ``i``."""
-    keys = jax.random.key_data(jax.vmap(lambda i: jax.random.fold_in(jax.random.wrap_key_data(root), i))(ids))
-    zero = jnp.zeros(ids.shape, jnp.uint32)
-    return threefry2x32(keys[:, 0], keys[:, 1], zero, zero)
+    (:func:`mfsmc_jax.streams.axis_root` of the sweep's seed, its axes tag and the path). Drawn
+    in NumPy (:func:`mfsmc_jax.streams.threefry2x32_numpy`, the same words as JAX's): a JAX call
+    would queue behind the kernel calls already running on the devices."""
+    k = streams.axis_root_data(sweep.seed, path, sweep.axes_tag)
+    ids = np.asarray(flight_ids).astype(np.uint32)
+    f1, f2 = streams.fold_in_numpy(k[0], k[1], ids)
+    zero = np.zeros_like(ids)
+    return streams.threefry2x32_numpy(f1, f2, zero, zero)
 
 
 def random_values(sweep: Sweep, flight_ids: np.ndarray) -> dict[str, np.ndarray]:
@@ -157,21 +151,45 @@ def chunks(sweep: Sweep, chunk_size: int) -> list[tuple[str, int, int]]:
     return [(c, a, min(a + chunk_size, f)) for c in sweep.controllers for a in range(0, f, chunk_size)]
 
 
-def run_chunk(sweep: Sweep, controller: str, start: int, stop: int, chunk_size: int, n_devices: int):
-    """The results rows of flights ``start..stop-1`` of one law (padded to ``chunk_size``)."""
+class StartedChunk(NamedTuple):
+    """A chunk whose kernel calls are queued (:func:`start_chunk`): its law, flight table (``n``
+    rows), padded parameters and the dispatched batch."""
+
+    controller: str
+    table: pd.DataFrame
+    params: Params
+    batch: Dispatched
+
+
+def start_chunk(
+    sweep: Sweep, controller: str, start: int, stop: int, chunk_size: int, n_devices: int
+) -> StartedChunk:
+    """Draw flights ``start..stop-1`` of one law (padded to ``chunk_size``) and queue their kernel
+    calls; returns without waiting for them (:func:`~mfsmc_jax.engine.parallel.dispatch_batch`)."""
     ids = np.arange(start, stop)
     table = flight_table(sweep, ids)
-    padded = pad_ids(ids, chunk_size) if len(ids) < chunk_size else ids
-    ptable = flight_table(sweep, padded) if len(padded) != len(ids) else table
-    m = run_batch(batched_params(sweep, ptable), padded, sweep.noise, sweep.config_for(controller), n_devices)
-    rows = table.copy()
-    rows.insert(0, "controller", controller)
+    padded = pad_ids(ids, chunk_size)  # the padding's rows: copies of the last flight's
+    p = batched_params(sweep, pad_table(table, chunk_size))
+    batch = dispatch_batch(p, padded, sweep.noise, sweep.config_for(controller), n_devices)
+    return StartedChunk(controller, table, p, batch)
+
+
+def finish_chunk(sweep: Sweep, started: StartedChunk) -> pd.DataFrame:
+    """The results rows of a started chunk (waits for its kernel calls)."""
+    m = collect_batch(started.batch)
+    rows = started.table.copy()
+    rows.insert(0, "controller", started.controller)
     add_metrics(rows, m)
     if sweep.linear:
-        lin = linear.analyse(batched_params(sweep, ptable), sweep.config_for(controller))
+        lin = linear.analyse(started.params, sweep.config_for(started.controller))
         for name, values in lin.items():
-            rows[name] = np.asarray(values)[: len(ids)].astype(np.float64)
+            rows[name] = np.asarray(values)[: len(rows)].astype(np.float64)
     return add_status(rows, sweep.classify)
+
+
+def run_chunk(sweep: Sweep, controller: str, start: int, stop: int, chunk_size: int, n_devices: int):
+    """The results rows of flights ``start..stop-1`` of one law (padded to ``chunk_size``)."""
+    return finish_chunk(sweep, start_chunk(sweep, controller, start, stop, chunk_size, n_devices))
 
 
 class Progress:
@@ -304,9 +322,14 @@ class ChunkEngine(Protocol):
 
 
 class LocalEngine:
-    """This process's devices, one chunk at a time in a worker thread (so that Ctrl-C is heard
-    while a kernel runs); announces each law's compile and records the speed it measured
-    (:mod:`mfsmc_jax.engine.timing`) for later estimates."""
+    """This process's devices, in a worker thread (so that Ctrl-C is heard while a kernel runs);
+    announces each law's compile and records the speed it measured
+    (:mod:`mfsmc_jax.engine.timing`) for later estimates.
+
+    Pipelined: each step queues the next chunk's kernel calls (:func:`start_chunk`) before it
+    waits for the last chunk's and turns them into rows (:func:`finish_chunk`), so the devices
+    never wait for the host's drawing, classifying and writing. A Ctrl-C lets the step in flight
+    finish, then waits for the chunk it queued too, and both are saved."""
 
     def __init__(self, n_devices: int = 1):
         self.n_devices = n_devices
@@ -314,49 +337,79 @@ class LocalEngine:
     def describe(self) -> str:
         return f"{self.n_devices} x {jax.local_devices()[0].device_kind} ({jax.default_backend()})"
 
-    def run(self, sweep, todo, chunk_size, log, bar):
+    def run(
+        self,
+        sweep: Sweep,
+        todo: list[tuple[str, int, int]],
+        chunk_size: int,
+        log: Callable[[str], None],
+        bar: Progress,
+    ) -> Iterator[tuple[tuple[str, int, int], pd.DataFrame]]:
         n_ticks, n_devices = sweep.config.n_ticks, self.n_devices
         first: dict[str, float] = {}  # law -> seconds its kernel took to compile in this run
         steady: dict[str, list[float]] = {}  # law -> ticks/s per device of its chunks (no compile)
+        pending: tuple[tuple[str, int, int], StartedChunk] | None = None  # queued on the devices
+        last = time.perf_counter()  # when the previous chunk finished (or the run began)
+        steps: list[tuple[str, int, int] | None] = [*todo, None]  # None: only finish the last
         try:
-            for law, a, b in todo:
-                if law not in first:
-                    known = timing.lookup(law, chunk_size)
-                    last = f"; {known.compile_s:.0f} s last time on this machine" if known else ""
+            for step in steps:
+                compiling = step is not None and step[0] not in first
+                if step is not None and compiling:
+                    known = timing.lookup(step[0], chunk_size)
+                    was = f"; {known.compile_s:.0f} s last time on this machine" if known else ""
                     bar.pause()
                     log(
-                        f"compiling the {law} kernel for chunks of {chunk_size} flights (its first chunk includes it{last})"
+                        f"compiling the {step[0]} kernel for chunks of {chunk_size} flights "
+                        f"(its first chunk includes it{was})"
                     )
-                started = time.perf_counter()
+                in_flight = ([pending[0]] if pending else []) + ([step] if step else [])
 
-                def describe(law=law, a=a, b=b, started=started) -> str:
+                def describe(in_flight=in_flight, last=last, compiling=compiling) -> str:
+                    law, a, b = in_flight[0]
                     rate = steady.get(law)
                     left = ""
                     if rate:
-                        need = chunk_size * n_ticks / (rate[-1] * n_devices) - (time.perf_counter() - started)
+                        need = chunk_size * n_ticks / (rate[-1] * n_devices) - (time.perf_counter() - last)
                         left = f", about {max(0.0, need):.0f} s more"
-                    elif law not in first:
+                    elif law not in first or (len(in_flight) == 1 and compiling):
                         left = ", compiling its kernel first"
-                    return f"the chunk in flight ({law} flights {a}..{b - 1}{left})"
+                    more = ""
+                    if len(in_flight) > 1:
+                        more = f" and the next, flights {in_flight[1][1]}..{in_flight[1][2] - 1}"
+                    return f"the chunk in flight ({law} flights {a}..{b - 1}{left}){more}"
 
-                def compute(law=law, a=a, b=b):
-                    return run_chunk(sweep, law, a, b, chunk_size, n_devices)
+                def compute(step=step, pending=pending):
+                    nxt = start_chunk(sweep, *step, chunk_size, n_devices) if step else None
+                    rows = finish_chunk(sweep, pending[1]) if pending else None
+                    return nxt, rows
 
                 try:
-                    rows = run_interruptibly(compute, describe, log)
+                    nxt, rows = run_interruptibly(compute, describe, log)
                 except Interrupted as e:
                     if e.finished:
-                        yield (law, a, b), e.value
+                        nxt, rows = e.value
+                        if pending and rows is not None:
+                            yield pending[0], rows
+                        if (
+                            step is not None and nxt is not None
+                        ):  # queued by the interrupted step: save it too
+                            yield step, run_interruptibly(lambda n=nxt: finish_chunk(sweep, n), describe, log)
                     raise
-                seconds = time.perf_counter() - started
-                if law not in first:
-                    compile_s = compile_seconds(sweep.config_for(law), n_devices, chunk_size) or 0.0
-                    first[law] = compile_s
-                    seconds -= compile_s
+                now = time.perf_counter()
+                spent_compiling = 0.0
+                if step is not None and compiling:
+                    spent_compiling = compile_seconds(sweep.config_for(step[0]), n_devices, chunk_size) or 0.0
+                    first[step[0]] = spent_compiling
                     bar.pause()
-                    log(f"compiled the {law} kernel in {compile_s:.1f} s")
-                steady.setdefault(law, []).append(chunk_size * n_ticks / (max(seconds, 1e-6) * n_devices))
-                yield (law, a, b), rows
+                    log(f"compiled the {step[0]} kernel in {spent_compiling:.1f} s")
+                if pending and rows is not None:
+                    # the time since the last chunk finished, less a compile made meanwhile
+                    seconds = now - last - spent_compiling
+                    law = pending[0][0]
+                    steady.setdefault(law, []).append(chunk_size * n_ticks / (max(seconds, 1e-6) * n_devices))
+                    yield pending[0], rows
+                last = time.perf_counter()
+                pending = (step, nxt) if step is not None and nxt is not None else None
         finally:
             for law, compile_s in first.items():  # what this machine did, for later estimates
                 rates = steady.get(law)

@@ -23,8 +23,9 @@ oscillation, divergence), without the growth fit (``growth_*``, ``tail_*``, ``t_
 Checks before timing: fed the NumPy reference's standard normals, the float64 port's metrics
 equal the reference's on 4 flights to 1e-9 relative (the reference itself agrees with the JAX
 kernel to float32 round-off: tests/test_reference_numpy.py). Prints Numba ticks/s for both
-dtypes (best of ``--repeats``, after the compile), the JAX kernel's (``run_batch`` on all
-devices, same batch and duration, best of ``--repeats``) and ``ratio JAX/Numba at batch 4096:
+dtypes and the JAX kernel's (``run_batch`` on all devices, same batch and duration), each the
+best of ``--repeats`` runs after the compile, the contenders' runs alternating so that the
+machine's load hits them alike; then ``ratio JAX/Numba at batch 4096:
 <x>x`` (against the faster Numba dtype). The measured figures: ``docs/performance.md``.
 """
 
@@ -558,40 +559,38 @@ def main() -> None:
 
     cfg = mj.SimConfig(controller="pid", duration=args.duration)
     b, ticks = args.batch, args.batch * cfg.n_ticks
+    n_dev = len(jax.local_devices())
     print(
         f"batch {b}, {cfg.n_ticks} ticks per flight, numba {numba.__version__} on {numba.get_num_threads()} threads"
     )
-    numba_rate = {}
+    contenders = {}  # name -> a call that flies the batch once
     for dtype, kernel in kernels.items():
-        t0 = time.perf_counter()
-        run_numba(kernel, base, cfg, 8, dtype)  # compile
-        comp = time.perf_counter() - t0
-        runs = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            m = run_numba(kernel, base, cfg, b, dtype)
-            runs.append(time.perf_counter() - t0)
-        numba_rate[dtype] = ticks / min(runs)
-        print(
-            f"  Numba {np.dtype(dtype).name}: compile {comp:.1f} s, {numba_rate[dtype]:,.0f} ticks/s "
-            f"(diverged {int(m['diverged'].sum())} of {b})"
+        contenders[f"Numba pid {np.dtype(dtype).name}"] = lambda k=kernel, d=dtype: run_numba(
+            k, base, cfg, b, d
         )
-    best_numba = max(numba_rate.values())
-    n_dev = len(jax.local_devices())
+    params = jax.tree.map(lambda x: np.full((b,), x, np.float32), base)
     for law in args.controllers:
         lcfg = mj.SimConfig(controller=law, duration=args.duration)
-        params = jax.tree.map(lambda x: np.full((b,), x, np.float32), base)
-        ids = np.arange(b)
-        run_batch(params, ids, 0, lcfg, n_dev)
-        runs = []
-        for _ in range(args.repeats):
+        contenders[f"JAX {law} float32"] = lambda c=lcfg: run_batch(params, np.arange(b), 0, c, n_dev)
+    for name, fly in contenders.items():  # compile (Numba: the float64 kernel is compiled already)
+        t0 = time.perf_counter()
+        fly()
+        print(f"  {name}: first call {time.perf_counter() - t0:.1f} s (compile and one run)")
+    # the runs alternate, so that a change of the machine's load hits every contender alike
+    runs: dict[str, list[float]] = {name: [] for name in contenders}
+    for _ in range(args.repeats):
+        for name, fly in contenders.items():
             t0 = time.perf_counter()
-            run_batch(params, ids, 0, lcfg, n_dev)
-            runs.append(time.perf_counter() - t0)
-        rate = ticks / min(runs)
-        print(f"  JAX {law} (float32, {n_dev} devices): {rate:,.0f} ticks/s")
+            fly()
+            runs[name].append(time.perf_counter() - t0)
+    rate = {name: ticks / min(r) for name, r in runs.items()}
+    for name, r in rate.items():
+        print(f"  {name}: {r:,.0f} ticks/s (best of {args.repeats})")
+    best_numba = max(v for k, v in rate.items() if k.startswith("Numba"))
+    for law in args.controllers:
         print(
-            f"ratio JAX/Numba at batch {b}: {rate / best_numba:.2f}x  ({law} against Numba's PID, its faster dtype)"
+            f"ratio JAX/Numba at batch {b}: {rate[f'JAX {law} float32'] / best_numba:.2f}x  "
+            f"({law} against Numba's PID in its faster dtype)"
         )
     print(f"load after: {os.getloadavg()[0]:.2f}")
 

@@ -165,17 +165,17 @@ def report(r: dict) -> None:
     e2e = ticks / wall
     s = dict(r["spent"])
     host = s.pop("chunk host (all)", 0.0)
+    # the compile happens inside the first dispatch (or, in an engine without it, the first run_batch)
+    pipelined = "dispatch" in s
+    kernel = s.get("kernel (waited)", 0.0)
+    dispatch = s.get("dispatch", 0.0)
     parts = {
         "start-up": r["startup"],
         "compile": r["compile"],
         "axis draws": s.get("axis draws", 0.0),
-        "kernel (waited)": s.get("kernel (waited)", 0.0) - r["compile"],
-        "dispatch": s.get("dispatch", 0.0),
-        "host per chunk": host
-        - s.get("dispatch", 0.0)
-        - s.get("axis draws", 0.0)
-        - s.get("classification", 0.0)
-        - s.get("kernel (waited)", 0.0),
+        "kernel (waited)": kernel if pipelined else kernel - r["compile"],
+        "dispatch": dispatch - r["compile"] if pipelined else 0.0,
+        "host per chunk": host - dispatch - s.get("axis draws", 0.0) - s.get("classification", 0.0) - kernel,
         "writing": s.get("writing", 0.0),
         "classification": s.get("classification", 0.0),
         "merge": s.get("merge", 0.0),
@@ -187,7 +187,7 @@ def report(r: dict) -> None:
     )
     print(f"kernel ticks/s: {r['kernel_ticks_s']:,.0f}")
     print(
-        f"end-to-end ticks/s: {e2e:,.0f}  (wall {wall:.1f} s; the process seen from outside {r['command']:.1f} s)"
+        f"end-to-end ticks/s: {e2e:,.0f}  (wall {wall:.1f} s; the child process with the kernel-alone runs: {r['command']:.1f} s)"
     )
     print(f"end-to-end / kernel: {e2e / r['kernel_ticks_s']:.2f}")
     print(

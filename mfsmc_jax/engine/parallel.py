@@ -40,6 +40,9 @@ MIN_PER_DEVICE = 2
 # The fewest flights per device in one kernel call when a batch is split: smaller calls cost more
 # in per-call overhead than keeping their state in the cache saves.
 MIN_SUB_BATCH = 512
+# A search's generation of at most this many flights runs on one device (devices_for): split over
+# two, its calls cost more in dispatch and synchronisation than the second core gives back.
+ONE_DEVICE_BATCH = 64
 
 # The kernels run_batch compiled ahead of time in this process, by (config, devices, batch size,
 # parameter tree structure), and how long each compile took [s].
@@ -126,6 +129,12 @@ def _one_program_for_all_devices():
 
 
 _KEY_LOCK = threading.Lock()
+
+
+def devices_for(n: int, n_devices: int) -> int:
+    """The devices a batch of ``n`` flights is split over: one for at most ``ONE_DEVICE_BATCH``
+    flights, else ``n_devices`` (a flight's metrics do not depend on the device count)."""
+    return 1 if n <= ONE_DEVICE_BATCH else n_devices
 
 
 def cache_bytes() -> int:

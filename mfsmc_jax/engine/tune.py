@@ -41,7 +41,7 @@ from mfsmc_jax.config import scenario_dict
 from mfsmc_jax.config.tune import COST_METRICS, Tune
 from mfsmc_jax.engine import cluster, results
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_flights
-from mfsmc_jax.engine.parallel import run_batch
+from mfsmc_jax.engine.parallel import devices_for, run_batch
 from mfsmc_jax.engine.sweep import batched_params, flight_table
 from mfsmc_jax.params import replace_path
 from mfsmc_jax.runtime import Interrupted, run_interruptibly
@@ -106,7 +106,8 @@ class FlightEvaluator:
             p = replace_path(p, path, np.repeat(gains[:, j], f).astype(np.float32))
         ids = np.tile(self.ids, pop)
         if self.engine is None:
-            m = run_batch(p, ids, self.tune.sweep.noise, self.config, self.n_devices)
+            devices = devices_for(len(ids), self.n_devices)  # a small generation: one device
+            m = run_batch(p, ids, self.tune.sweep.noise, self.config, devices)
         else:
             m = self._fly_on_cluster(p, ids)
         rows = pd.DataFrame({"candidate": np.repeat(np.arange(pop), f), "flight": ids})

@@ -114,16 +114,36 @@ def simulator(args, saved: list[dict], save) -> list[dict]:
     # the nominal case's crude flights, reweighted to the rare law of the mass, stand in
     plan = [c for c in plan if c[0] in args.cases]
     nominal_flights = None
-    redo = {(c, m) for c in args.cases for m in args.methods} | {("rare", "crude reweighted")}
-    rows = [r for r in saved if (r["case"], r["method"]) not in redo]
+    dofs = sorted(args.score_dofs)
+    redo = {
+        (c, m, tuple(dofs if m != "crude" else ["phi", "psi", "theta", "z"]))
+        for c in args.cases
+        for m in args.methods
+    }
+    redo |= {("rare", "crude reweighted", ("phi", "psi", "theta", "z"))}
+
+    def key(r: dict) -> tuple:
+        return (r["case"], r["method"], tuple(sorted(r.get("score_dofs", ["z", "phi", "theta", "psi"]))))
+
+    rows = [r for r in saved if key(r) not in redo]
     for case, overrides, crude_n, budget in plan:
         reference = None
+        if case == "rare" and args.truth:
+            reference = truth_row(Path(args.truth))
+            rows = [r for r in rows if r["method"] != "crude, 10^6 flights"] + [reference]
+            save(rows)
+            print(
+                f"rare     crude ({reference['flights']} flights, --truth): p = {reference['p']:.4g} "
+                f"[{reference['ci_low']:.4g}, {reference['ci_high']:.4g}] (+-{100 * reference['half_width']:.0f}%)",
+                flush=True,
+            )
         for method in args.methods:
             if method == "crude" and not crude_n:
                 continue
             b = crude_n if method == "crude" else budget
             target = 1e-9 if method == "crude" else 0.15
-            job = load_estimate(config, args.controller, method, b, target, args.seed, overrides)
+            score = [] if method == "crude" else [f"estimate.score_dofs={json.dumps(args.score_dofs)}"]
+            job = load_estimate(config, args.controller, method, b, target, args.seed, overrides + score)
             started = time.perf_counter()
             run = engine.run(job, None, n_dev)
             if case == "nominal" and method == "crude":
@@ -133,6 +153,7 @@ def simulator(args, saved: list[dict], save) -> list[dict]:
             row = {
                 "case": case,
                 "method": method,
+                "score_dofs": job.settings["score_dofs"],
                 "controller": args.controller,
                 "duration": args.duration,
                 "p": e.p,
@@ -188,6 +209,26 @@ def simulator(args, saved: list[dict], save) -> list[dict]:
     return rows
 
 
+def truth_row(folder: Path) -> dict:
+    """The rare case's ground truth: the ``estimate.json`` of a crude run of the rare law with
+    ``--truth`` flights (10^6), made by the CLI (the module docstring's command)."""
+    e = json.loads((folder / "estimate.json").read_text())
+    p = float(e["p_fail"])
+    return {
+        "case": "rare",
+        "method": "crude, 10^6 flights",
+        "score_dofs": ["z", "phi", "theta", "psi"],
+        "p": p,
+        "ci_low": float(e["ci_low"]),
+        "ci_high": float(e["ci_high"]),
+        "cov": float(e["cov"]),
+        "half_width": max(p - e["ci_low"], e["ci_high"] - p) / p if p > 0 else math.inf,
+        "flights": int(e["flights"]),
+        "failures": int(e.get("failures", round(p * e["flights"]))),
+        "seed": e.get("seed"),
+    }
+
+
 def reweighted(nominal, rare_job) -> dict:
     """The rare case's P from the nominal case's crude flights: the two laws differ in the mass
     only, so ``mean(1{failed} f_rare(m) / f_nominal(m))`` over the nominal flights is an unbiased
@@ -234,6 +275,10 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", default=["crude", "importance", "subset"])
     ap.add_argument("--cases", nargs="+", default=["nominal", "rare"], choices=["nominal", "rare"])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "rare_events.json"))
+    ap.add_argument(
+        "--score-dofs", nargs="+", default=["z", "phi", "theta", "psi"], help="[estimate] score_dofs"
+    )
+    ap.add_argument("--truth", default="", help="folder of the rare law's crude 10^6-flight estimate")
     args = ap.parse_args()
     out = Path(args.out)
     record = json.loads(out.read_text()) if out.exists() else {}

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -194,3 +195,14 @@ def test_mistake_in_a_real_process_has_no_traceback(tmp_path):
 def test_help_exits_0(capsys):
     assert cli.main(["simulate", "--help"]) == 0
     assert "--trace-every" in capsys.readouterr().out
+
+
+def test_every_help_text_prints(capsys):
+    """The top-level --help and every command's (argparse %-formats help strings: a lone "%"
+    in one made `mfsmc-jax --help` a traceback)."""
+    assert cli.main(["--help"]) == 0
+    commands = re.findall(r"^    (\w+)", capsys.readouterr().out, flags=re.M)
+    assert {"simulate", "sweep", "estimate", "sensitivity"} <= set(commands)
+    for command in commands:
+        assert cli.main([command, "--help"]) == 0, command
+        assert "usage:" in capsys.readouterr().out

@@ -168,6 +168,11 @@ def test_the_event_score_is_the_event():
     assert s[0] < 1 and s[1] == pytest.approx(math.sqrt(1.2**2 + 2 * (0.1 / 1.2) ** 2)) and s[2] == 1.0
     s = rare.event_scores(rows, rare.Event("threshold", "max_z", 0.15), 5.0, 1.2, Classify())
     np.testing.assert_allclose(s, [0.1 / 0.15, 40.0, 0.2 / 0.15])
+    # score_dofs: only the named DOFs' terms, the event itself unchanged
+    s = rare.event_scores(rows, rare.Event("unstable"), 5.0, 1.2, Classify(), dofs=("z",))
+    assert s[0] == pytest.approx(0.1 / 5.0) and s[1] == pytest.approx(1.2) and s[2] == 1.0
+    s = rare.event_scores(rows, rare.Event("diverged"), 5.0, 1.2, Classify(), dofs=("phi",))
+    assert s[0] == pytest.approx(0.1 / 1.2) and s[1] == 1.0 and s[2] == pytest.approx(0.1 / 1.2)
 
 
 def test_the_example_config_validates():
@@ -186,6 +191,9 @@ def test_the_example_config_validates():
         (["estimate.batch=1"], "estimate.batch"),
         (['estimate.methd="crude"'], "estimate.methd"),
         (['sweep.grid."plant.mass_scale"=[0.9, 1.0]'], "sweep.grid"),
+        (['estimate.score_dofs=["x"]'], "estimate.score_dofs"),
+        (["estimate.score_dofs=[]"], "estimate.score_dofs"),
+        (['estimate.score_dofs=["z", "z"]'], "estimate.score_dofs"),
     ],
 )
 def test_bad_input_is_one_config_error_naming_the_key(extra, key):

@@ -88,7 +88,12 @@ ALMOST = float(np.nextafter(THRESHOLD, 0.0))  # the largest score of a flight th
 
 
 def event_scores(
-    rows: pd.DataFrame, event: Event, z_limit: float, tilt_limit: float, c: Classify
+    rows: pd.DataFrame,
+    event: Event,
+    z_limit: float,
+    tilt_limit: float,
+    c: Classify,
+    dofs: Sequence[str] = DOFS,
 ) -> np.ndarray:
     """The continuous score of each flight (rows with the metric columns, ``status``), whose
     event ``score >= 1`` is exactly the failure event.
@@ -103,9 +108,13 @@ def event_scores(
     flights of ``sweeps/estimate_mass.toml`` the largest ratio of a flight that did not fail was
     nearly always a noise-level roll trend near 0.1, flat in the parameters, and the
     cross-entropy levels stalled; the root sum of squares keeps the altitude drift that precedes
-    the failures, rank correlation with the mass -0.57 against -0.03). Then ``max(r, 1)`` for a
-    flight of the event and ``min(r, 1 - 2^-53)`` for the others, so that ``score >= 1`` is the
-    event itself (subset simulation's levels nest inside it)."""
+    the failures, rank correlation with the mass -0.57 against -0.03). ``dofs``: the degrees of
+    freedom whose terms (peak error and rules) enter ``r`` (``[estimate] score_dofs``; default
+    all four): a law known to fail in one DOF gets a score that orders the flights by their
+    distance to that failure instead of the other DOFs' noise-level terms. Then ``max(r, 1)`` for
+    a flight of the event and ``min(r, 1 - 2^-53)`` for the others, so that ``score >= 1`` is the
+    event itself whatever ``dofs`` (subset simulation's levels nest inside it; the estimators stay
+    unbiased, only their efficiency depends on the score)."""
     if event.kind == "threshold":
         v = rows[event.metric].to_numpy(dtype=np.float64)
         return np.where(np.isfinite(v), v / event.threshold, np.inf)
@@ -113,10 +122,11 @@ def event_scores(
     def col(name: str) -> np.ndarray:
         return rows[name].to_numpy(np.float64) if name in rows else np.zeros(len(rows))
 
-    parts = [col("max_z") / z_limit, col("max_phi") / tilt_limit, col("max_theta") / tilt_limit]
+    peaks = {"z": ("max_z", z_limit), "phi": ("max_phi", tilt_limit), "theta": ("max_theta", tilt_limit)}
+    parts = [col(peaks[dof][0]) / peaks[dof][1] for dof in dofs if dof in peaks]
     if event.kind == "unstable":
         with np.errstate(divide="ignore", invalid="ignore"):
-            for dof in DOFS:
+            for dof in dofs:
                 floor = c.floor_z if dof == "z" else c.floor_att
                 growing = np.minimum(
                     np.nan_to_num(col(f"growth_{dof}"), nan=0.0) / c.growth_rate,

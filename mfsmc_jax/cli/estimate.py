@@ -77,10 +77,10 @@ def run_estimate(args: argparse.Namespace) -> int:
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "estimate",
-        help="the probability that a law fails under uncertain parameters and noise, with its 95% interval",
+        help="the probability that a law fails under uncertain parameters and noise, with its 95%% interval",
         description="Estimate P(failure) of one control law when the parameters of the config's "
         "[sweep.random] table are drawn from their (truncated) laws and every flight flies its own "
-        "noise, with a 95%% confidence interval: crude Monte Carlo (Clopper-Pearson), importance "
+        "noise, with a 95% confidence interval: crude Monte Carlo (Clopper-Pearson), importance "
         "sampling (cross-entropy, defensive Gaussian mixture) or subset simulation (Au & Beck). An "
         "optional [estimate] table sets the failure event (default: status unstable; or e.g. "
         "'max_z > 0.5') and the method's settings (see mfsmc_jax/config/estimate.py and "

@@ -24,7 +24,7 @@ def add_parser(subparsers) -> None:
         "sensitivity",
         help="Sobol' indices: which uncertain parameter drives a law's errors and failures",
         description="Global variance-based sensitivity of one control law: Sobol' first-order (S1) "
-        "and total (ST) indices, with 95%% bootstrap intervals, of per-flight metrics to each "
+        "and total (ST) indices, with 95% bootstrap intervals, of per-flight metrics to each "
         "uncertain parameter of a sweep config's [sweep.random] table (its distributions; min/max "
         "truncate) and to the sensor noise. A Saltelli design of n (d + 3) flights (scrambled "
         "Sobol' points, scipy.stats.qmc; the indices by scipy.stats.sobol_indices). Writes "

@@ -23,6 +23,7 @@ Config layout (``sweeps/estimate_mass.toml`` is a worked example)::
     p0 = 0.1                         # subset: level probability
     correlation = 0.8                # subset: r of the conditional-sampling candidate
     max_levels = 20                  # subset: levels at most
+    score_dofs = ["z", "phi", "theta", "psi"]   # the DOFs whose terms make the score (below)
 
 **The distribution** is ``[sweep.random]`` (at least one axis; no ``[sweep.grid]``: a grid is not
 a distribution), each axis' law truncated to its ``min``/``max``
@@ -35,7 +36,11 @@ the noise.
 :func:`mfsmc_jax.analysis.stability.classify_causes` with ``[sweep.classify]``; the default),
 ``"diverged"`` (a divergence limit hit), or ``"<metric> > <x>"`` with a metric column of the
 flights (:class:`~mfsmc_jax.flight.metrics.FlightMetrics`, e.g. ``max_z > 0.5``) and ``x > 0``.
-The continuous score behind each is :func:`mfsmc_jax.analysis.rare.event_scores`.
+The continuous score behind each is :func:`mfsmc_jax.analysis.rare.event_scores`; for
+``unstable`` and ``diverged`` it combines per-DOF terms, and ``score_dofs`` (a non-empty list of
+``z``, ``phi``, ``theta``, ``psi``) keeps only those DOFs' terms: the event is unchanged (a flight
+fails or not whatever the score), only the samplers' efficiency is (importance sampling's
+adaptation and subset simulation's levels follow the score).
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ from mfsmc_jax.analysis.rare import METHODS, Event
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, fail, unknown_key_error
 from mfsmc_jax.config.sweep import Sweep, sweep_from_table
-from mfsmc_jax.names import METRIC_NAMES
+from mfsmc_jax.names import DOFS, METRIC_NAMES
 from mfsmc_jax.streams import SEED_RANGE, seed_allowed
 
 DEFAULTS: dict[str, Any] = {
@@ -68,6 +73,7 @@ DEFAULTS: dict[str, Any] = {
     "p0": 0.1,
     "correlation": 0.8,
     "max_levels": 20,
+    "score_dofs": list(DOFS),
 }
 ESTIMATE_KEYS = tuple(DEFAULTS)
 # key -> (kind, low, high): the rule of each numeric key ("open": > low; "open01": in (low, high))
@@ -159,6 +165,13 @@ def _setting(key: str, value: Any) -> Any:
     if key == "event":
         parse_event(value)
         return value
+    if key == "score_dofs":
+        allowed = "a non-empty list of " + ", ".join(f'"{d}"' for d in DOFS) + ' (e.g. ["z"])'
+        if not isinstance(value, list) or not value or any(v not in DOFS for v in value):
+            raise fail("estimate.score_dofs", value, None, allowed)
+        if len(set(value)) < len(value):
+            raise fail("estimate.score_dofs", value, "a DOF named twice", allowed)
+        return [d for d in DOFS if d in value]
     if key == "method":
         if value not in METHODS:
             raise fail("estimate.method", value, None, "one of " + ", ".join(METHODS))

@@ -110,7 +110,9 @@ class FlightScore:
         )
         for j in range(z.shape[1]):
             rows.insert(1 + j, f"z{j}", z[:, j])
-        rows["score"] = rare.event_scores(rows, self.job.event, *self.limits)
+        rows["score"] = rare.event_scores(
+            rows, self.job.event, *self.limits, dofs=tuple(self.job.settings["score_dofs"])
+        )
         rows["failed"] = rows["score"] >= rare.THRESHOLD
         return rows
 

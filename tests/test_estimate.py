@@ -106,6 +106,54 @@ def test_subset_with_the_noise_redrawn_in_each_step_is_unbiased():
     assert coverage(est, 1e-3) >= 0.85 and mean_within(est, 1e-3)
 
 
+def test_the_smoothed_score_is_the_least_squares_quadratic():
+    rng = np.random.default_rng(0)
+    z = rng.standard_normal((200, 3))
+    q = lambda x: 0.3 - 0.2 * x[:, 0] + 0.1 * x[:, 1] * x[:, 2] + 0.05 * x[:, 2] ** 2  # noqa: E731
+    grid = rng.standard_normal((7, 3))
+    np.testing.assert_allclose(rare.smoothed_scores(z, q(z), grid), q(grid), atol=1e-12)
+    # capped at SMOOTH_CAP (inf and NaN count as it): a constant fit of capped values
+    s = np.array([0.0, np.inf, np.nan, 1.0] * 10)
+    ones = np.zeros((40, 0))
+    np.testing.assert_allclose(rare.smoothed_scores(ones, s, ones[:1]), [(0 + 2 + 2 + 1) / 4])
+
+
+def distracted_plane(p: float, distractor: float = 0.6):
+    """The failure ``z1 + z2 > b`` (``P = p``, no noise in it), but a score like a flight's
+    (:func:`mfsmc_jax.analysis.rare.event_scores`): the root sum of squares of ``(z1 + z2) / b``
+    and a noise term ``distractor |e|`` that never fails, below 1 unless the flight failed."""
+    b = math.sqrt(2) * float(ndtri(1 - p))
+
+    def score(z: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        w1, w2 = streams.threefry2x32_numpy(7, 11, np.asarray(ids, dtype=np.uint32), 0)
+        e = streams.standard_normal(streams.unit_uniform(w1, w2))
+        r = np.hypot(np.maximum(z[:, 0] + z[:, 1], 0) / b, distractor * e)
+        fail = z[:, 0] + z[:, 1] > b
+        return np.where(fail, np.maximum(r, 1.0), np.minimum(r, rare.ALMOST))
+
+    return score
+
+
+def test_importance_adapting_on_the_smoothed_score_sees_through_a_noisy_score():
+    """A score whose top decile is a noise term unrelated to the failure (as on the simulator's
+    3 s flights): adapting on the score's fit over z covers the probability, in fewer flights
+    than adapting on the scores (criteria fixed before the run)."""
+
+    def run(smooth: bool):
+        out = []
+        for seed in range(30):
+            rec = rare.Recorder(distracted_plane(1e-4), 2)
+            e = rare.importance(
+                rec, rare.Draws(seed, 2026), budget=20000, target_cov=0.2, n=500, smooth=smooth
+            )
+            out.append(e)
+        return out
+
+    smooth, plain = run(True), run(False)
+    assert coverage(smooth, 1e-4) >= 0.85 and mean_within(smooth, 1e-4)
+    assert np.mean([e.flights for e in smooth]) < np.mean([e.flights for e in plain])
+
+
 def test_importance_weights_are_bounded_by_the_defensive_share():
     rec = rare.Recorder(plane(1e-4), 2)
     e = rare.importance(rec, rare.Draws(3, 4), budget=6000, target_cov=0.1, n=500, alpha=0.1)
@@ -194,6 +242,7 @@ def test_the_example_config_validates():
         (['estimate.score_dofs=["x"]'], "estimate.score_dofs"),
         (["estimate.score_dofs=[]"], "estimate.score_dofs"),
         (['estimate.score_dofs=["z", "z"]'], "estimate.score_dofs"),
+        (["estimate.smooth=1"], "estimate.smooth"),
     ],
 )
 def test_bad_input_is_one_config_error_naming_the_key(extra, key):

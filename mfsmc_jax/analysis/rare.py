@@ -375,37 +375,60 @@ def importance(
     max_adapt: int = 15,
     min_ess: float = 30.0,
     min_std: float = 1.0,
+    smooth: bool = False,
+    min_refit: float = 10.0,
 ) -> Estimate:
     """Cross-entropy adaptive importance sampling (module docstring), ``n`` draws per
     generation. Adaptation: at most ``max_adapt`` generations (and never more than half the
     budget); the proposal's standard deviations are kept at ``min_std`` or more (an eigenvalue
-    floor of its covariance)."""
+    floor of its covariance).
+
+    ``smooth``: a generation's elites are its top ``rho`` by the score's least-squares fit over
+    ``z`` (:func:`smoothed_scores`, from every generation so far) instead of by the scores. With
+    noise per flight the score is random given ``z``, and where the noise moves a score term that
+    has little to do with the failure a generation's top scores are mostly lucky noise: the
+    levels stall (measured: ``docs/reliability.md``). The levels, and so the end of the
+    adaptation (a generation with ``rho n`` failures or more), stay the real scores'; then the
+    proposal is fitted once to the real failures of all generations, each weighted ``phi / q`` by
+    the proposal that drew it (a consistent estimate of ``z``'s law given failure, the
+    cross-entropy optimum), when their effective number is at least ``min_refit``. The fit only
+    steers the adaptation: the estimate uses the frozen proposal's flights' own failures, so it
+    stays unbiased either way."""
     d = rec.d
     prop = Proposal(np.zeros(d), np.eye(d), alpha)
     history: list[dict[str, float]] = []
     levels: list[float] = []
+    seen_z: list[np.ndarray] = []
+    seen_s: list[np.ndarray] = []
+    seen_w: list[np.ndarray] = []
     stage = 0
     while stage < max_adapt and rec.flights + n <= budget // 2:
         z = prop.sample(draws, n)
         w = prop.weights(z)
         s = rec.evaluate(z, stage=stage, weight=w, used=False)
+        seen_z.append(z)
+        seen_s.append(s)
+        seen_w.append(w)
         level = min(THRESHOLD, float(np.quantile(s, 1 - rho)))
         levels.append(level)
         elite = s >= level
-        we = w[elite] / np.sum(w[elite])
-        ze = z[elite]
-        mu = we @ ze
-        dz = ze - mu
-        cov = (we[:, None] * dz).T @ dz
-        vals, vecs = np.linalg.eigh((cov + cov.T) / 2)
-        cov = (vecs * np.maximum(vals, min_std**2)) @ vecs.T
-        prop = Proposal(mu, np.linalg.cholesky(cov), alpha)
+        if smooth and level < THRESHOLD:  # the elites by the fit; the level stays the scores'
+            fit = smoothed_scores(np.concatenate(seen_z), np.concatenate(seen_s), z)
+            elite = fit >= np.quantile(fit, 1 - rho)
+        prop = _fitted_proposal(z[elite], w[elite], min_std, alpha)
         history.append(
             {"flights": rec.flights, "p": math.nan, "ci_low": math.nan, "ci_high": math.nan, "cov": math.inf}
         )
         stage += 1
         if level >= THRESHOLD:
             break
+    refit = False
+    if smooth:  # the last step on the real failures of every generation, weighted to the prior
+        zs, ss, ws = (np.concatenate(x) for x in (seen_z, seen_s, seen_w))
+        failed = ss >= THRESHOLD
+        y = ws[failed]
+        if failed.any() and np.sum(y) ** 2 / np.sum(y * y) >= min_refit:
+            prop, refit = _fitted_proposal(zs[failed], y, min_std, alpha), True
     adapt_flights = rec.flights
     ys: list[np.ndarray] = []
     est = (math.nan, 0.0, 1.0, math.inf, 0.0)
@@ -428,6 +451,7 @@ def importance(
         "adapt_flights": adapt_flights,
         "levels": levels,
         "reached_threshold": bool(levels and levels[-1] >= THRESHOLD),
+        "refit_on_failures": refit,
         "proposal_mean": prop.mu.tolist(),
         "proposal_std": np.sqrt(np.diag(prop.chol @ prop.chol.T)).tolist(),
         "defensive": alpha,
@@ -435,6 +459,37 @@ def importance(
         "degenerate": bool(ess < min_ess),
     }
     return Estimate(p, lo, hi, cov, rec.flights, "importance", history, info)
+
+
+SMOOTH_CAP = 2.0 * THRESHOLD  # scores above it count as it in the fit (a failure's size)
+
+
+def smoothed_scores(z_fit: np.ndarray, s_fit: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The least-squares quadratic in ``z`` (constant, ``z_i``, ``z_i z_j`` for ``i <= j``) of
+    the scores ``min(s, SMOOTH_CAP)`` of the points ``z_fit``, evaluated at ``z``: an estimate of
+    a point's mean score over the noise (capped, so that how far a flight overshot the failure
+    does not outweigh whether it failed). ``z_fit`` ``(m, d)``, ``s_fit`` ``(m,)``, ``z``
+    ``(n, d)`` -> ``(n,)``."""
+
+    def features(x: np.ndarray) -> np.ndarray:
+        i, j = np.triu_indices(x.shape[1])
+        return np.hstack([np.ones((len(x), 1)), x, x[:, i] * x[:, j]])
+
+    y = np.minimum(np.nan_to_num(s_fit, nan=SMOOTH_CAP, posinf=SMOOTH_CAP), SMOOTH_CAP)
+    coef = np.linalg.lstsq(features(z_fit), y, rcond=None)[0]
+    return features(z) @ coef
+
+
+def _fitted_proposal(z: np.ndarray, w: np.ndarray, min_std: float, alpha: float) -> Proposal:
+    """The defensive mixture whose Gaussian has the ``w``-weighted mean and covariance of the
+    rows of ``z`` (the cross-entropy update), its eigenvalues floored at ``min_std^2``."""
+    we = w / np.sum(w)
+    mu = we @ z
+    dz = z - mu
+    cov = (we[:, None] * dz).T @ dz
+    vals, vecs = np.linalg.eigh((cov + cov.T) / 2)
+    cov = (vecs * np.maximum(vals, min_std**2)) @ vecs.T
+    return Proposal(mu, np.linalg.cholesky(cov), alpha)
 
 
 def _is_estimate(y: np.ndarray) -> tuple[float, float, float, float, float]:

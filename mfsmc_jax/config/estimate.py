@@ -20,6 +20,7 @@ Config layout (``sweeps/estimate_mass.toml`` is a worked example)::
     defensive = 0.1                  # importance: prior share of the proposal (weights <= 1/it)
     max_adapt = 15                   # importance: CE generations at most
     min_ess = 30                     # importance: effective sample size the stop waits for
+    smooth = false                   # importance: adapt on the score's fit over z (noisy scores)
     p0 = 0.1                         # subset: level probability
     correlation = 0.8                # subset: r of the conditional-sampling candidate
     max_levels = 20                  # subset: levels at most
@@ -70,6 +71,7 @@ DEFAULTS: dict[str, Any] = {
     "defensive": 0.1,
     "max_adapt": 15,
     "min_ess": 30.0,
+    "smooth": False,
     "p0": 0.1,
     "correlation": 0.8,
     "max_levels": 20,
@@ -122,6 +124,7 @@ class EstimateJob:
                 "alpha": float(s["defensive"]),
                 "max_adapt": int(s["max_adapt"]),
                 "min_ess": float(s["min_ess"]),
+                "smooth": bool(s["smooth"]),
             }
         return {
             "n": int(s["batch"]),
@@ -172,6 +175,10 @@ def _setting(key: str, value: Any) -> Any:
         if len(set(value)) < len(value):
             raise fail("estimate.score_dofs", value, "a DOF named twice", allowed)
         return [d for d in DOFS if d in value]
+    if key == "smooth":
+        if not isinstance(value, bool):
+            raise fail("estimate.smooth", value, None, "true or false")
+        return value
     if key == "method":
         if value not in METHODS:
             raise fail("estimate.method", value, None, "one of " + ", ".join(METHODS))

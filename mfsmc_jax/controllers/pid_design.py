@@ -141,6 +141,41 @@ def pole_placement_pid(model: ModelParams = ModelParams(), tau_d: float = 0.01) 
     )
 
 
+class HoverThrustCriteria(NamedTuple):
+    """What a designer accepts from the altitude loop against a hover-thrust mismatch (issue 22
+    item 7), fixed before the check was run.
+
+    The PID's altitude integrator starts at the nominal hover thrust ``model.mass g``; with the
+    true mass ``(1 +- offset) model.mass`` the loop sees a thrust step of ``offset model.mass g``
+    (0.63 N at 15%) at t = 0. Accepted when, for both signs, on a 1 m hover and on the paper's
+    trajectory (noise off), with the design's margins kept (phase margin >= 45 deg, gain
+    margins >= 6 dB both ways, no mode slower than 5 s: :func:`loop_shaped_design`'s targets):
+
+    * ``|z - z_ref| <= peak`` over the whole flight;
+    * ``|z - z_ref| <= late`` from ``after`` seconds on (on the trajectory, over its final
+      window, 8.5-10 s, where the reference is constant again).
+
+    The values, for a 0.43 kg quadrotor hovering at 1 m on 0.5 m altitude steps:
+
+    * ``offset`` 0.15: a battery or hull change (the indoor hull adds about 9%) or a small
+      payload; the mass studies draw the true mass in [0.85, 1.2] x nominal.
+    * ``peak`` 0.25 m: half the trajectory's 0.5 m step (a larger excursion is a manoeuvre of
+      its own) and it keeps a 1 m hover 0.75 m off the floor, out of ground effect.
+    * ``late`` 0.05 m: 10% of the 0.5 m step, the usual settling band of a step response.
+    * ``after`` 5 s: half the 10 s flight; the offset must be gone before the second altitude
+      step (6.5 s) and the report's final window (8.5-10 s).
+
+    Ranking, for the search when no PID meets them: the worst of the two normalised errors,
+    ``J = max(peak_error / peak, late_error / late)`` over both signs (accepted: ``J <= 1``);
+    the PID a designer would accept is the margin-respecting one with the smallest ``J``.
+    """
+
+    offset: float = 0.15  # fraction of the nominal mass
+    peak: float = 0.25  # m
+    late: float = 0.05  # m
+    after: float = 5.0  # s
+
+
 class ChannelModel(NamedTuple):
     """One channel as the controller sees it (module docstring); SI units."""
 

@@ -26,6 +26,7 @@ from scipy import stats
 from mfsmc_jax import report
 from mfsmc_jax.cli import main
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.controllers.pid_design import HOVER_THRUST_Z
 from mfsmc_jax.engine import sweep
 from mfsmc_jax.report.claims.mfsmc_pair import SIMILAR_REL
 from mfsmc_jax.report.claims.pid_vs_mfsmc import APPROACH_RATIO
@@ -190,6 +191,45 @@ controllers = ["pid"]
 seeds = 8
 seed = 10
 chunk_size = {CHUNK}
+""",
+    "pid_vs_mfsmc:hover_thrust": f"""
+[scenario]
+duration = {DURATION}
+[scenario.pid.z]
+kp = {HOVER_THRUST_Z.kp!r}
+ki = {HOVER_THRUST_Z.ki!r}
+kd = {HOVER_THRUST_Z.kd!r}
+[sweep]
+controllers = ["pid"]
+seeds = 8
+seed = 10
+chunk_size = {CHUNK}
+""",
+    "pid_vs_mfsmc:mass": f"""
+[scenario]
+duration = {DURATION}
+[sweep]
+controllers = ["pid", "mfsmc_input", "mfsmc_state"]
+seeds = 8
+seed = 14
+chunk_size = {CHUNK}
+[sweep.random]
+"plant.mass_scale" = {{ uniform = [0.85, 1.2] }}
+""",
+    "pid_vs_mfsmc:mass-hover_thrust": f"""
+[scenario]
+duration = {DURATION}
+[scenario.pid.z]
+kp = {HOVER_THRUST_Z.kp!r}
+ki = {HOVER_THRUST_Z.ki!r}
+kd = {HOVER_THRUST_Z.kd!r}
+[sweep]
+controllers = ["pid"]
+seeds = 8
+seed = 14
+chunk_size = {CHUNK}
+[sweep.random]
+"plant.mass_scale" = {{ uniform = [0.85, 1.2] }}
 """,
     "fig1": f"""
 [scenario]
@@ -545,6 +585,38 @@ def test_claim_f_second_pid_row_and_its_ratios_match_results(rep, dirs):
     assert "pole-placement PID (Table f3) to the loop-shaped PID" in rep.markdown or (
         "the same conclusions hold in every DOF" in rep.markdown
     )
+
+
+def _ratio(m: pd.DataFrame, p: pd.DataFrame, d: str) -> float:
+    keep = ~p["diverged"] & ~m["diverged"]
+    return m.loc[keep, f"rms_{d}"].mean() / p.loc[keep, f"rms_{d}"].mean()
+
+
+def test_claim_f_against_the_accepted_altitude_pid(rep, dirs):
+    """Table f5 (in the verdict: one check per law and DOF) and Table f6 (mass uncertainty, both
+    PIDs) recomputed from the folders."""
+    sym = {"z": "z", "φ": "phi", "θ": "theta", "ψ": "psi"}
+    t = results(dirs["pid_vs_mfsmc"])
+    ht = results(dirs["pid_vs_mfsmc:hover_thrust"]).set_index("flight")
+    rows = md_table(rep.markdown, "f5")
+    assert len(rows) == 2 * 4
+    for row in rows:
+        m = t[t.controller == row["law"]].set_index("flight")
+        assert close(row["ratio"], _ratio(m, ht, sym[row["DOF"]]))
+        assert row["approaches or exceeds"] == ("yes" if float(row["CI high"]) <= APPROACH_RATIO else "no")
+    f = next(c for c in rep.claims if c.claim.key == "pid_vs_mfsmc")
+    accepted = [c for c in f.checks if "accepted altitude gains" in c.text]
+    assert len(accepted) == 2 * 4 and "MFSMC can approach or exceed PID' z:" in rep.markdown
+    mass = results(dirs["pid_vs_mfsmc:mass"])
+    pids = {
+        "pid": mass[mass.controller == "pid"].set_index("flight"),
+        "pid (hover-thrust z)": results(dirs["pid_vs_mfsmc:mass-hover_thrust"]).set_index("flight"),
+    }
+    rows = md_table(rep.markdown, "f6")
+    assert len(rows) == 2 * 2 * 4
+    for row in rows:
+        m = mass[mass.controller == row["law"]].set_index("flight")
+        assert close(row["ratio"], _ratio(m, pids[row["PID"]], sym[row["DOF"]]))
 
 
 def test_claim_f_tuning_table_matches_the_tune_folder(rep, dirs):

@@ -176,6 +176,9 @@ class HoverThrustCriteria(NamedTuple):
     after: float = 5.0  # s
 
 
+CRITERIA = HoverThrustCriteria()  # the criteria as fixed (docs/model.md §5.2)
+
+
 class ChannelModel(NamedTuple):
     """One channel as the controller sees it (module docstring); SI units."""
 
@@ -292,12 +295,29 @@ def loop_response(ch: ChannelModel, axis: PIDAxis, w) -> np.ndarray:
     return pid * _plant_response(ch, w)
 
 
-def closed_loop_poles(ch: ChannelModel, axis: PIDAxis) -> np.ndarray:
-    """Closed-loop poles [1/s] of the continuous equivalent (module docstring)."""
+class _Polys(NamedTuple):
+    """The continuous equivalent's pieces (polynomials, highest power first):
+    ``L = ctrl / loop_den * b / g_den * pade_num / pade_den``."""
+
+    ctrl: np.ndarray
+    loop_den: np.ndarray
+    g_den: np.ndarray  # (tau s + 1) s (s + c_p)
+    pade_num: np.ndarray
+    pade_den: np.ndarray
+
+    def closed(self, b: float) -> np.ndarray:
+        """``den(1 + L)``: the characteristic polynomial."""
+        return np.polyadd(
+            np.polymul(np.polymul(self.loop_den, self.g_den), self.pade_den),
+            np.polymul(np.polymul(self.ctrl, [b]), self.pade_num),
+        )
+
+
+def _polys(ch: ChannelModel, axis: PIDAxis) -> _Polys:
     kp, ki, kd, td, wr = axis.kp, axis.ki, axis.kd, axis.tau_d, axis.measured_rate
     d = ch.delay + ch.dt / 2.0
-    pade_num = [d * d / 12.0, -d / 2.0, 1.0]
-    pade_den = [d * d / 12.0, d / 2.0, 1.0]
+    pade_num = np.array([d * d / 12.0, -d / 2.0, 1.0])
+    pade_den = np.array([d * d / 12.0, d / 2.0, 1.0])
     # L = [n1/d1 E + n2/d1 R/s] b/g_den Pade, d1 = s (td s + 1)
     n1 = np.polyadd(np.polymul([kp, ki], [td, 1.0]), [(1.0 - wr) * kd, 0.0, 0.0])
     n2 = [wr * kd, 0.0, 0.0]
@@ -307,9 +327,13 @@ def closed_loop_poles(ch: ChannelModel, axis: PIDAxis) -> np.ndarray:
         np.polymul(np.polymul(n1, ch.est_num), ch.rate_den),
         np.polymul(np.polymul(n2, ch.rate_num), ch.est_den),
     )
-    num = np.polymul(np.polymul(ctrl, [ch.b]), pade_num)
-    den = np.polymul(np.polymul(np.polymul(np.polymul(d1, ch.est_den), ch.rate_den), g_den), pade_den)
-    return np.roots(np.polyadd(den, num))
+    loop_den = np.polymul(np.polymul(d1, ch.est_den), ch.rate_den)
+    return _Polys(ctrl, loop_den, g_den, pade_num, pade_den)
+
+
+def closed_loop_poles(ch: ChannelModel, axis: PIDAxis) -> np.ndarray:
+    """Closed-loop poles [1/s] of the continuous equivalent (module docstring)."""
+    return np.roots(_polys(ch, axis).closed(ch.b))
 
 
 def _reference_loop(ch: ChannelModel, axis: PIDAxis) -> tuple[np.ndarray, np.ndarray]:
@@ -317,25 +341,13 @@ def _reference_loop(ch: ChannelModel, axis: PIDAxis) -> tuple[np.ndarray, np.nda
     set-point path ``kp + ki/s + kd c s`` (c = ``rate_weight``, the reference's analytic rate)
     against the loop of :func:`closed_loop_poles`: ``P H C_r / (1 + L)`` (polynomials, highest
     power first)."""
-    kp, ki, kd, td, wr = axis.kp, axis.ki, axis.kd, axis.tau_d, axis.measured_rate
-    d = ch.delay + ch.dt / 2.0
-    pade_num = [d * d / 12.0, -d / 2.0, 1.0]
-    pade_den = [d * d / 12.0, d / 2.0, 1.0]
-    n1 = np.polyadd(np.polymul([kp, ki], [td, 1.0]), [(1.0 - wr) * kd, 0.0, 0.0])
-    n2 = [wr * kd, 0.0, 0.0]
-    d1 = [td, 1.0, 0.0]
-    g_den = np.polymul(np.polymul([ch.tau, 1.0], [1.0, 0.0]), [1.0, ch.drag])
-    ctrl = np.polyadd(
-        np.polymul(np.polymul(n1, ch.est_num), ch.rate_den),
-        np.polymul(np.polymul(n2, ch.rate_num), ch.est_den),
-    )
-    loop_den = np.polymul(np.polymul(d1, ch.est_den), ch.rate_den)
-    den = np.polyadd(
-        np.polymul(np.polymul(loop_den, g_den), pade_den), np.polymul(np.polymul(ctrl, [ch.b]), pade_num)
-    )
+    q = _polys(ch, axis)
+    kp, ki, kd, td = axis.kp, axis.ki, axis.kd, axis.tau_d
     setpoint = np.polymul([axis.rate_weight * kd, kp, ki], [td, 1.0])  # C_r s (td s + 1)
-    num = np.polymul(np.polymul(np.polymul(setpoint, np.polymul(ch.est_den, ch.rate_den)), [ch.b]), pade_num)
-    return num, den
+    num = np.polymul(
+        np.polymul(np.polymul(setpoint, np.polymul(ch.est_den, ch.rate_den)), [ch.b]), q.pade_num
+    )
+    return num, q.closed(ch.b)
 
 
 def reference_step(ch: ChannelModel, axis: PIDAxis, t, prefilter: bool = False) -> np.ndarray:
@@ -364,6 +376,56 @@ def settling_time(
     if out.size == 0:
         return 0.0
     return math.inf if out[-1] >= t.size - 1 else float(t[out[-1] + 1])
+
+
+def thrust_step(ch: ChannelModel, axis: PIDAxis, t) -> np.ndarray:
+    """The TRUE output's response [m per N] to a unit step added to the controller's output, the
+    reference constant, at the times ``t`` [s], on the continuous equivalent:
+    ``z / d = H G e^{-s d_eff} / (1 + L)``. A hover-thrust mismatch is such a step: the rotors
+    start at the TRUE hover thrust (``closed_loop.initial_plant_state``) while the PID commands
+    its integrator's start ``model.mass g``, so ``d = (model.mass - m) g`` passes the rotor lag.
+    For a true mass ``m`` take ``ch`` with ``b = 1/m`` and ``drag = kt/m``
+    (:func:`hover_thrust_errors`)."""
+    from scipy import signal
+
+    q = _polys(ch, axis)
+    num = np.polymul(np.polymul([ch.b], q.loop_den), q.pade_num)
+    return signal.step(signal.lti(num, q.closed(ch.b)), T=np.asarray(t, float))[1]
+
+
+class HoverThrustErrors(NamedTuple):
+    """The altitude error against :class:`HoverThrustCriteria`, per sign of the mismatch."""
+
+    peak: tuple[float, float]  # m, max |z - z_ref| at true mass (1 - offset, 1 + offset) x nominal
+    late: tuple[float, float]  # m, max |z - z_ref| from ``criteria.after`` to ``horizon``
+    score: float  # J = max(peak / criteria.peak, late / criteria.late), worst sign
+    accepted: bool  # J <= 1 (the margins are checked apart: :func:`margins`)
+
+
+def hover_thrust_errors(
+    params: Params | None = None,
+    axis: PIDAxis | None = None,
+    criteria: HoverThrustCriteria = CRITERIA,
+    horizon: float = 10.0,
+    control_rate: float = 400.0,
+) -> HoverThrustErrors:
+    """The altitude loop's hover-thrust step on the design model (:func:`thrust_step`): the
+    controllers' nominal model with the true mass ``(1 -+ offset) model.mass`` in the rigid body
+    (``b``, the drag rate), the thrust offset ``-+ offset model.mass g``; ``axis`` default
+    ``params.pid.z``; over ``[0, horizon]`` s at 0.01 s."""
+    p = default_params() if params is None else params
+    g = p.pid.z if axis is None else axis
+    ch = channel_models(p, control_rate)["z"]
+    t = np.arange(0.0, horizon + 1e-9, 0.01)
+    peak, late = [], []
+    for sign in (-1.0, 1.0):
+        m = p.model.mass * (1.0 + sign * criteria.offset)
+        force = -sign * criteria.offset * p.model.mass * p.model.g  # N: (model.mass - m) g
+        e = thrust_step(ch._replace(b=1.0 / m, drag=p.plant.kt / m), g, t) * force
+        peak.append(float(np.max(np.abs(e))))
+        late.append(float(np.max(np.abs(e[t >= criteria.after - 1e-9]))))
+    score = max(max(peak) / criteria.peak, max(late) / criteria.late)
+    return HoverThrustErrors((peak[0], peak[1]), (late[0], late[1]), score, bool(score <= 1.0))
 
 
 _W = np.logspace(-3, math.log10(0.95 * math.pi * 400.0), 900)
@@ -557,6 +619,119 @@ def loop_shaped_design(
             "settling_filtered": float(settling_filtered),
         }
     return Design(pid, design_margins(p, pid, control_rate), targets)
+
+
+class ThrustSearch(NamedTuple):
+    """Result of :func:`hover_thrust_search`."""
+
+    best: PIDAxis  # the margin-respecting z gains with the smallest score J
+    errors: HoverThrustErrors  # of ``best``
+    margins: Margins  # of ``best`` on the design model
+    candidates: int  # PIDs on the grid that meet the margins
+    best_peak: float  # m, the smallest worst-sign peak among them
+    best_late: float  # m, the smallest worst-sign late error among them
+
+
+def hover_thrust_search(
+    params: Params | None = None,
+    criteria: HoverThrustCriteria = CRITERIA,
+    *,
+    phase_margin: float = 45.0,
+    gain_margin_db: float = 6.0,
+    max_time_constant: float = 5.0,
+    tau_d: float = 0.01,
+    control_rate: float = 400.0,
+    crossovers=None,
+) -> ThrustSearch:
+    """The altitude PID a designer would accept: among the PIDs that meet the design's margin
+    targets (those of :func:`loop_shaped_design`), the one with the smallest hover-thrust score
+    ``J`` (:func:`hover_thrust_errors`). The PIDs scanned are the design's own parametrisation:
+    crossover ``w_c`` on ``crossovers`` [rad/s] (default 40 values, log-spaced 0.3-4), and
+    ``(Td w_c, Ti w_c)`` on the design's grid, ``kp`` set by ``|L(j w_c)| = 1``; derivative on the
+    estimate, ``rate_weight`` 1 (as the default gains); then the best of them refined by a compass
+    search on the three gains within the same targets (:func:`_compass`). ValueError if none on
+    the grid meets the margins."""
+    p = default_params() if params is None else params
+    ch = channel_models(p, control_rate)["z"]
+    grid = np.geomspace(0.3, 4.0, 40) if crossovers is None else np.asarray(crossovers, float)
+    w = _grid(ch)
+    plant = _plant_response(ch, w)[None, :]
+    found: list[tuple[float, PIDAxis, HoverThrustErrors]] = []
+    for wc in grid:
+        td, ti = np.meshgrid(_TD / wc, _TI / wc, indexing="ij")
+        td, ti = td.ravel(), ti.ravel()
+        at = np.array([wc])
+        kp = 1.0 / np.abs(_pid_response(1.0, 1.0 / ti, td, tau_d, 0.0, ch, at) * _plant_response(ch, at)[0])
+        L = _pid_response(kp[:, None], (kp / ti)[:, None], (kp * td)[:, None], tau_d, 0.0, ch, w[None, :])
+        c = _crossings(L * plant, w)
+        ok = (c.pm >= math.radians(phase_margin)) & (c.wc <= wc * 1.02)
+        ok &= (c.gm_up >= gain_margin_db) & (c.gm_low >= gain_margin_db)
+        for k in np.nonzero(ok)[0]:
+            axis = PIDAxis(float(kp[k]), float(kp[k] / ti[k]), float(kp[k] * td[k]), tau_d, rate_weight=1.0)
+            re = np.real(closed_loop_poles(ch, axis))
+            if np.all(re < 0) and np.max(-1.0 / re) <= max_time_constant:
+                err = hover_thrust_errors(p, axis, criteria, control_rate=control_rate)
+                found.append((err.score, axis, err))
+    if not found:
+        raise ValueError("z: no PID on the grid meets the margin targets")
+    _, start, _ = min(found, key=lambda f: f[0])
+
+    def judge(axis: PIDAxis) -> HoverThrustErrors | None:
+        m = margins(ch, axis)
+        ok = m.stable and m.phase_margin >= phase_margin and m.slowest_time_constant <= max_time_constant
+        if not (ok and min(m.gain_margin_db, m.gain_margin_low_db) >= gain_margin_db):
+            return None
+        return hover_thrust_errors(p, axis, criteria, control_rate=control_rate)
+
+    best, err = _compass(start, judge)
+    return ThrustSearch(
+        best,
+        err,
+        margins(ch, best),
+        len(found),
+        min(max(f[2].peak) for f in found),
+        min(max(f[2].late) for f in found),
+    )
+
+
+def _compass(start: PIDAxis, judge) -> tuple[PIDAxis, HoverThrustErrors]:
+    """Compass search on ``(log kp, log ki, log kd)`` from ``start``: the best feasible move of
+    +-h on one gain while one lowers the score (``judge``: errors, or None where the targets
+    fail), h from 0.2 halved to 0.2/64."""
+    best, err = start, judge(start)
+    assert err is not None
+    h = 0.2
+    while h >= 0.2 / 64:
+        moves = []
+        for i in range(3):
+            for sign in (-1.0, 1.0):
+                g = list(best[:3])
+                g[i] *= math.exp(sign * h)
+                axis = best._replace(kp=g[0], ki=g[1], kd=g[2])
+                e = judge(axis)
+                if e is not None and e.score < err.score:
+                    moves.append((e.score, axis, e))
+        if moves:
+            _, best, err = min(moves, key=lambda m: m[0])
+        else:
+            h /= 2.0
+    return best, err
+
+
+HOVER_THRUST_Z = PIDAxis(
+    kp=0.5900400624045079,
+    ki=0.31353617318770016,
+    kd=0.8249559417886912,
+    tau_d=0.01,
+    rate_weight=1.0,
+    measured_rate=0.0,
+)
+"""The altitude gains a designer would accept against a hover-thrust mismatch, the least bad:
+``hover_thrust_search(default_params()).best`` (stored; ``tests/test_hover_thrust.py``
+regenerates them from the grid's best crossover, 1.58 rad/s). Integral time ``kp/ki`` 1.9 s (the
+default gains': 7.5 s). They meet the margins but NOT :class:`HoverThrustCriteria` (no PID within the
+margins does): docs/model.md §5.2. Flown with the other channels' default gains as
+``sweeps/paper/pid_vs_mfsmc-hover_thrust.toml`` (claim (f) against it)."""
 
 
 def loop_shaped_pid(params: Params | None = None, **options: Any) -> PIDParams:

@@ -13,6 +13,13 @@ Not in the verdict, shown where their folders are given:
 * ``pid_vs_mfsmc:pole_placement``: the first release's pole-placement PID on the same flights
   (a second PID row and its ratios), and which of the ratio conclusions change between the two
   PIDs;
+* ``pid_vs_mfsmc:hover_thrust`` (IN the verdict): the PID a designer would accept in altitude
+  (``controllers.pid_design.HOVER_THRUST_Z``, the margin-respecting altitude gains that best
+  reject a 15% hover-thrust mismatch; the other channels the default's) on the same flights: a
+  PID row, its ratios (Table f5) and one check per law and DOF with the same bound
+  :data:`APPROACH_RATIO` (fixed before its data were seen, as the others);
+* ``pid_vs_mfsmc:mass`` and ``pid_vs_mfsmc:mass-hover_thrust``: the same laws with the true mass
+  drawn in [0.85, 1.2] x nominal (same draws and noise per flight), against both PIDs (Table f6);
 * ``pid_vs_mfsmc:tune-<law>``: each law tuned by ``mfsmc-jax tune`` with the same budget and
   cost (``sweeps/paper/tune/pid_vs_mfsmc.toml``): the tuning effort (flights to 90% of the
   improvement) and the starting and tuned gains' cost and RMS on held-out flights.
@@ -30,7 +37,7 @@ from typing import cast
 import numpy as np
 import pandas as pd
 
-from mfsmc_jax.controllers.pid_design import design_margins, pole_placement_pid
+from mfsmc_jax.controllers.pid_design import HOVER_THRUST_Z, design_margins, pole_placement_pid
 from mfsmc_jax.names import DOF_SYMBOL, DOF_UNIT, DOFS
 from mfsmc_jax.params import replace_path
 from mfsmc_jax.plotting.common import law_style
@@ -60,6 +67,7 @@ CLAIM = Claim(
 )
 
 POLE_PLACEMENT = "pid (pole placement)"  # the second PID row's label
+HOVER_THRUST = "pid (hover-thrust z)"  # the accepted altitude PID's row
 TUNED_LAWS = ("pid", "mfsmc_input", "mfsmc_state")
 
 
@@ -72,6 +80,29 @@ ROLES = (
     Role(
         "pid_vs_mfsmc:pole_placement",
         "the first release's pole-placement PID on the same flights",
+        ("pid",),
+        (),
+        ESTIMATED,
+        verdict=False,
+    ),
+    Role(
+        "pid_vs_mfsmc:hover_thrust",
+        "the PID with the altitude gains a designer would accept (pid_design.HOVER_THRUST_Z), same flights",
+        ("pid",),
+        (),
+        ESTIMATED,
+    ),
+    Role(
+        "pid_vs_mfsmc:mass",
+        "PID and both MFSMC laws with the true mass drawn in [0.85, 1.2] x nominal",
+        ("pid",),
+        (),
+        ESTIMATED,
+        verdict=False,
+    ),
+    Role(
+        "pid_vs_mfsmc:mass-hover_thrust",
+        "the hover-thrust altitude PID on the mass-uncertain flights",
         ("pid",),
         (),
         ESTIMATED,
@@ -100,9 +131,12 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
     s, x = Section(), Section()
     laws = run.laws()
     pp_run, pp_note = _pole_placement(runs, run)
+    ht_run, ht_note = _hover_thrust(runs, "pid_vs_mfsmc:hover_thrust", run)
     tables = {law: run.law(law) for law in laws}
     if pp_run is not None:
         tables[POLE_PLACEMENT] = pp_run.law("pid")
+    if ht_run is not None:
+        tables[HOVER_THRUST] = ht_run.law("pid")
     s.text(
         f"Data: {sources([run])}; the paper's conditions, every law on the same noise (flight "
         f"ids). RMS of the true tracking errors over the whole flight; the flights that did not "
@@ -179,6 +213,29 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
             [[law, DOF_SYMBOL[d], *_ratio_cells(old_found[(law, d)])] for law in mfsmc for d in DOFS],
         )
         s.text(_what_changed(found, old_found, mfsmc))
+    if ht_note:
+        s.text(ht_note)
+    if ht_run is not None:
+        ht_found = _ratios(ht_run.law("pid"), {law: run.law(law) for law in mfsmc})
+        s.table(
+            "f5",
+            "the same ratios against the PID with the accepted altitude gains (same flights; in the "
+            f"verdict: upper bound <= {APPROACH_RATIO:g})",
+            ["law", "DOF", "pairs", "ratio", "CI low", "CI high", "approaches or exceeds"],
+            [[law, DOF_SYMBOL[d], *_ratio_cells(ht_found[(law, d)])] for law in mfsmc for d in DOFS],
+        )
+        for law in mfsmc:
+            for d in DOFS:
+                _, r, lo, hi, ok, _ = ht_found[(law, d)]
+                checks.append(
+                    Check(
+                        f"{law} RMS {DOF_SYMBOL[d]} / PID with the accepted altitude gains: {num(r, 3)} "
+                        f"[{num(lo, 3)}, {num(hi, 3)}] (upper bound <= {APPROACH_RATIO:g})",
+                        ok,
+                    )
+                )
+        s.text(_per_dof(ht_found, mfsmc))
+    _mass(runs, run, mfsmc, s)
     _tuning(runs, s)
     hw = []
     for law in [l for l in laws if l != "pid"]:
@@ -205,7 +262,12 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         f"{DOF_SYMBOL[d]} {num(ratios[('mfsmc_state', d)], 2)}" for d in DOFS if ("mfsmc_state", d) in ratios
     )
     key = f"mfsmc_state/PID RMS ratio: {key}" if key else ""
-    used = [run] + ([pp_run] if pp_run is not None else []) + [r for _, r in _tuned(runs)]
+    extra = [
+        r
+        for r in (pp_run, ht_run, runs.get("pid_vs_mfsmc:mass"), runs.get("pid_vs_mfsmc:mass-hover_thrust"))
+        if r
+    ]
+    used = [run] + extra + [r for _, r in _tuned(runs)]
     return ClaimResult(claim, checks, s.blocks, x.blocks, used, key, data={"laws": list(tables), "rms": rms})
 
 
@@ -229,6 +291,84 @@ def _pole_placement(runs: dict[str, Run], main: Run) -> tuple[Run | None, str]:
     return pp, (
         f"Second PID row: `{pp.label}`, the first release's pole-placement PID on the same flights "
         f"(same seeds and noise)."
+    )
+
+
+def _hover_thrust(runs: dict[str, Run], role: str, main: Run) -> tuple[Run | None, str]:
+    """The run of ``role`` when it is given, flies the accepted altitude gains
+    (``HOVER_THRUST_Z``) with ``main``'s other channels, and the same flights as ``main``."""
+    ht = runs.get(role)
+    if ht is None:
+        return None, ""
+    problems = []
+    mine, theirs = ht.sweep.params.pid, main.sweep.params.pid
+    if mine.z != HOVER_THRUST_Z:
+        problems.append("its altitude gains are not pid_design.HOVER_THRUST_Z")
+    if mine._replace(z=theirs.z) != theirs:
+        problems.append(f"its roll, pitch or yaw gains differ from `{main.label}`'s")
+    if (ht.sweep.seed, ht.sweep.seeds) != (main.sweep.seed, main.sweep.seeds):
+        problems.append(f"its seeds ({ht.sweep.seeds} from {ht.sweep.seed}) are not `{main.label}`'s")
+    if problems:
+        return None, f"`{ht.label}` is not used: " + "; ".join(problems) + "."
+    return ht, (
+        f"PID with the accepted altitude gains: `{ht.label}`, the default PID with its altitude channel "
+        f"replaced by pid_design.HOVER_THRUST_Z (kp {num(HOVER_THRUST_Z.kp, 3)} N/m, ki "
+        f"{num(HOVER_THRUST_Z.ki, 3)} N/(m s), kd {num(HOVER_THRUST_Z.kd, 3)} N s/m: integral time "
+        f"{num(HOVER_THRUST_Z.kp / HOVER_THRUST_Z.ki, 2)} s), the margin-respecting altitude PID that "
+        f"best rejects a 15% hover-thrust mismatch (docs/model.md §5.2; it does not meet the "
+        f"designer's criteria, no PID within the margins does), on the same flights."
+    )
+
+
+def _per_dof(found: dict, laws) -> str:
+    """Per DOF: does "MFSMC can approach or exceed PID" hold for every MFSMC law?"""
+    parts = []
+    for d in DOFS:
+        oks = [found[(law, d)][4] for law in laws]
+        word = "holds" if all(oks) else ("does not hold" if not any(oks) else "holds for some laws")
+        rs = ", ".join(f"{law} {num(found[(law, d)][1], 3)}" for law in laws)
+        parts.append(f"{DOF_SYMBOL[d]}: {word} ({rs})")
+    return (
+        "Against the PID with the accepted altitude gains, 'MFSMC can approach or exceed PID' "
+        + "; ".join(parts)
+        + "."
+    )
+
+
+def _mass(runs: dict[str, Run], main: Run, laws, s: Section) -> None:
+    """Table f6: the ratios under mass uncertainty against both PIDs (shown, not in the verdict)."""
+    mass = runs.get("pid_vs_mfsmc:mass")
+    if mass is None:
+        return
+    ht, note = _hover_thrust(runs, "pid_vs_mfsmc:mass-hover_thrust", mass)
+    if note and ht is None:
+        s.text(note)
+    column = "plant.mass_scale"
+    if ht is not None and column in mass.table and column in ht.table:
+        a = mass.law("pid").set_index("flight")[column]
+        b = ht.law("pid").set_index("flight")[column]
+        if not np.array_equal(a.sort_index().to_numpy(), b.sort_index().to_numpy()):
+            s.text(f"`{ht.label}` is not used: its mass draws differ from `{mass.label}`'s.")
+            ht = None
+    pids = {"pid": mass.law("pid")} | ({HOVER_THRUST: ht.law("pid")} if ht is not None else {})
+    others = {law: mass.law(law) for law in laws if law in mass.laws()}
+    rows = []
+    for name, pid in pids.items():
+        found = _ratios(pid, others)
+        rows += [[name, law, DOF_SYMBOL[d], *_ratio_cells(found[(law, d)])] for law in others for d in DOFS]
+    span = mass.table[column].to_numpy(dtype=np.float64) if column in mass.table else np.zeros(0)
+    where = f" (drawn {num(float(span.min()), 3)}-{num(float(span.max()), 3)})" if span.size else ""
+    s.text(
+        f"Under mass uncertainty (not in the verdict): `{mass.label}`, the true mass{where} times the "
+        f"laws' nominal mass, every law on the same draws and noise; the PID's altitude integrator "
+        f"starts at the nominal hover thrust (no trim)."
+    )
+    s.table(
+        "f6",
+        "ratios of mean RMS errors MFSMC / PID with the true mass uncertain, against the default PID and "
+        "the PID with the accepted altitude gains (not in the verdict)",
+        ["PID", "law", "DOF", "pairs", "ratio", "CI low", "CI high", "approaches or exceeds"],
+        rows,
     )
 
 

@@ -88,6 +88,10 @@ set by ``|L(j w_c)| = 1``; the largest ``w_c`` with a feasible candidate is foun
 above and bisection, and among the feasible candidates there the one with the largest ``ki``
 (best rejection of a constant disturbance) is kept. ``tau_d`` is a fixed input (0.01 s, as
 ``pole_placement``).
+
+Altitude against a hover-thrust mismatch: :class:`HoverThrustCriteria` (what a designer
+accepts), :func:`hover_thrust_errors` (the check on this model), :func:`hover_thrust_search` and
+:data:`HOVER_THRUST_Z` (the best altitude PID within the margin targets; docs/model.md §5.2).
 """
 
 from __future__ import annotations

@@ -5,10 +5,11 @@ mean RMS true tracking error of each MFSMC law is at most :data:`APPROACH_RATIO`
 upper bound of the 95% paired bootstrap interval of the ratio of means, over the flight ids where
 neither law diverged) in every controlled DOF, and the law diverges in at most
 :data:`DIVERGED_MAX` of its flights. The PID is the package default (loop-shaped on the loop it
-closes, ``controllers.pid_design``). The same section's hardware observation (MFSMC better in
-altitude, PID better in roll and pitch) is shown for comparison, not in the verdict.
+closes, ``controllers.pid_design``) and, where ``pid_vs_mfsmc:hover_thrust`` is given, also the
+PID a designer would accept in altitude (below). The same section's hardware observation (MFSMC
+better in altitude, PID better in roll and pitch) is shown for comparison, not in the verdict.
 
-Not in the verdict, shown where their folders are given:
+Shown where their folders are given (in the verdict only where said):
 
 * ``pid_vs_mfsmc:pole_placement``: the first release's pole-placement PID on the same flights
   (a second PID row and its ratios), and which of the ratio conclusions change between the two
@@ -60,7 +61,9 @@ CLAIM = Claim(
     "algorithms, the performance of a MFSMC flight controller can approach or exceed that "
     "of a PID-based flight controller without the tedious tuning process.",
     "Under the paper's conditions, the mean RMS true tracking error of each MFSMC law is at "
-    "most 25% above PID's (upper 95% bound of the ratio) in every controlled DOF. The same "
+    "most 25% above PID's (upper 95% bound of the ratio) in every controlled DOF, against the "
+    "default PID and against the PID with the altitude gains a designer would accept against a "
+    "hover-thrust mismatch (pid_design.HOVER_THRUST_Z, where its sweep is given). The same "
     "section's HARDWARE observation (MFSMC better in altitude, PID better in roll and pitch) "
     "is shown for comparison but is not part of the verdict.",
     f"'approach or exceed' = upper 95% bound of MFSMC/PID <= {APPROACH_RATIO:g}",

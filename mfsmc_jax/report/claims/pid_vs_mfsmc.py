@@ -218,6 +218,7 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         s.text(_what_changed(found, old_found, mfsmc))
     if ht_note:
         s.text(ht_note)
+    ht_found = {}
     if ht_run is not None:
         ht_found = _ratios(ht_run.law("pid"), {law: run.law(law) for law in mfsmc})
         s.table(
@@ -265,6 +266,8 @@ def evaluate(runs: dict[str, Run]) -> ClaimResult:
         f"{DOF_SYMBOL[d]} {num(ratios[('mfsmc_state', d)], 2)}" for d in DOFS if ("mfsmc_state", d) in ratios
     )
     key = f"mfsmc_state/PID RMS ratio: {key}" if key else ""
+    if key and ("mfsmc_state", "z") in ht_found:
+        key += f"; z {num(ht_found[('mfsmc_state', 'z')][1], 2)} against the accepted altitude PID"
     extra = [
         r
         for r in (pp_run, ht_run, runs.get("pid_vs_mfsmc:mass"), runs.get("pid_vs_mfsmc:mass-hover_thrust"))

@@ -19,27 +19,23 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import jax
 import numpy as np
 import pandas as pd
 
 from mfsmc_jax.config.sweep import Sweep
-from mfsmc_jax.engine import results
+from mfsmc_jax.engine import results, uncertain
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_table
 from mfsmc_jax.engine.parallel import run_batch
-from mfsmc_jax.params import Params, replace_path
+from mfsmc_jax.params import Params
 from mfsmc_jax.runtime import Interrupted, run_interruptibly
 from mfsmc_jax.streams import Stream
 
 
 def point_params(sweep: Sweep, table: pd.DataFrame, paths: Sequence[str]) -> Params:
     """The sweep's base params broadcast to the table's flights (float32 leaves of shape ``(N,)``)
-    with each of ``paths`` written in from its column."""
-    n = len(table)
-    p = jax.tree.map(lambda x: np.full((n,), x, dtype=np.float32), sweep.params)
-    for path in paths:
-        p = replace_path(p, path, table[path].to_numpy(dtype=np.float32))
-    return p
+    with each of ``paths`` written in from its column
+    (:func:`mfsmc_jax.engine.uncertain.point_params` of the columns)."""
+    return uncertain.point_params(sweep, {path: table[path].to_numpy() for path in paths}, len(table))
 
 
 def fly_points(

@@ -53,9 +53,11 @@ def padded_size(n: int) -> int:
     return max(MIN_BATCH, 1 << max(0, int(n - 1).bit_length()))
 
 
-def point_params(sweep: Sweep, values: Mapping[str, np.ndarray]) -> Params:
-    """The sweep's base params broadcast to the points, each path's values written in (float32)."""
-    n = len(next(iter(values.values())))
+def point_params(sweep: Sweep, values: Mapping[str, np.ndarray], n: int | None = None) -> Params:
+    """The sweep's base params broadcast to ``n`` points (default: as many as each path has
+    values), each path's values written in (float32). The one place a point's values enter its
+    flight (:func:`mfsmc_jax.engine.design.point_params` writes a design's table in through it)."""
+    n = len(next(iter(values.values()))) if n is None else n
     p = jax.tree.map(lambda x: np.full((n,), x, dtype=np.float32), sweep.params)
     for path, v in values.items():
         p = replace_path(p, path, np.asarray(v, dtype=np.float32))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -116,6 +117,7 @@ chunk_size = 64
         (["--set", "sweep.random.plant.mass_scale=1.0"], "sweep.random.'plant.mass_scale' = 1.0"),
         (["--set", "sweep.grid.delay.input=[0.0, 0.01]"], "a sensitivity run has no grid"),
         (["--controller", "lqr"], "--controller"),
+        (["--set", "estimate.batch=64"], "a sensitivity run does not read [estimate]"),
     ],
 )
 def test_bad_input_is_one_error_line(tmp_path, capsys, args, says):
@@ -128,6 +130,16 @@ def test_bad_input_is_one_error_line(tmp_path, capsys, args, says):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and says in err[0], err
     assert not (tmp_path / "o").exists()
+
+
+def test_an_estimate_config_serves_both_commands():
+    """sensitivity reads estimate's config (its [estimate] table left alone): the same distribution."""
+    from mfsmc_jax.config.estimate import load_estimate
+
+    path = Path(__file__).resolve().parents[1] / "sweeps" / "estimate_mass.toml"
+    sens, job = load_sensitivity(path, "pid"), load_estimate(path, "pid")
+    assert sens.parameters == job.paths and sens.sweep.random == job.sweep.random
+    assert sens.sweep.config_for("pid") == job.sweep.config_for("pid")
 
 
 def test_a_config_without_random_axes_is_refused(tmp_path, capsys):

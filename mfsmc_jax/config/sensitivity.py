@@ -7,8 +7,10 @@
 its distribution (``min``/``max`` truncate it, :meth:`mfsmc_jax.config.sweep.Axis.quantile`), and
 ``[sweep.classify]`` the thresholds of the failure indicator. ``sweep.controllers`` and
 ``sweep.seeds`` are not read (``--controller`` names the one law; the design sets the flights),
-nor is ``[sweep.grid]`` allowed: a grid axis is a fixed value, so write it into ``[scenario]``, or
-make it a random axis.
+nor is an ``[estimate]`` table (``mfsmc-jax estimate``'s settings: one config serves both commands,
+so that the two answer for the same distribution, e.g. ``sweeps/estimate_mass.toml``), nor is
+``[sweep.grid]`` allowed: a grid axis is a fixed value, so write it into ``[scenario]``, or make it
+a random axis.
 
 **Design size.** The design (:mod:`mfsmc_jax.engine.sensitivity`) flies ``n (d + 3)`` flights for
 ``d`` uncertain parameters: ``n`` rows in each of the matrices A and B and in each of the ``d + 1``
@@ -118,7 +120,13 @@ def sensitivity_from_table(
     sw_table = raw.get("sweep", {})
     if not isinstance(sw_table, Mapping):
         raise fail("sweep", sw_table, None, "a table [sweep] with a [sweep.random] table")
-    sweep = sweep_from_table({**raw, "sweep": {**sw_table, "controllers": [controller]}}, tuple(overrides))
+    for text in overrides:
+        if cfgmod.parse_override(text)[0].split(".")[0] == "estimate":
+            raise ConfigError(
+                f"--set {text}: a sensitivity run does not read [estimate]; allowed: a [scenario] or [sweep] key"
+            )
+    table = {k: v for k, v in raw.items() if k != "estimate"}  # estimate's settings: not read here
+    sweep = sweep_from_table({**table, "sweep": {**sw_table, "controllers": [controller]}}, tuple(overrides))
     if sweep.grid:
         raise fail(
             f"sweep.grid.{sweep.grid[0].path!r}",

@@ -19,9 +19,13 @@
 #
 #     mfsmc-jax estimate sweeps/estimate_mass.toml --controller mfsmc_state --out out/estimate_mfsmc
 #
-# Set `MFSMC_ESTIMATE` to another estimate folder to explore that one. When the folder holds no
-# finished estimate, the notebook runs one itself (shorter flights, a smaller budget), so that it
-# always executes; `MFSMC_NOTEBOOK_SMALL=1` makes that run tiny (the test suite does that).
+# and, for the sensitivity bars at the end, a sensitivity run of the same distribution:
+#
+#     mfsmc-jax sensitivity sweeps/estimate_mass.toml --controller mfsmc_state --out out/sensitivity_mfsmc
+#
+# Set `MFSMC_ESTIMATE` (`MFSMC_SENSITIVITY`) to another folder to explore that one. When the folder
+# holds no finished run, the notebook runs one itself (shorter flights, a smaller budget), so that
+# it always executes; `MFSMC_NOTEBOOK_SMALL=1` makes those runs tiny (the test suite does that).
 
 # %%
 # %matplotlib inline
@@ -34,9 +38,13 @@ import pandas as pd
 
 import mfsmc_jax
 from mfsmc_jax.config.estimate import load_estimate
+from mfsmc_jax.config.sensitivity import load_sensitivity
 from mfsmc_jax.engine import estimate as engine
+from mfsmc_jax.engine import sensitivity as sens_engine
 from mfsmc_jax.outputs import estimate as outputs
+from mfsmc_jax.outputs import sensitivity as sens_outputs
 from mfsmc_jax.plotting.estimate import convergence_figure, failures_figure
+from mfsmc_jax.plotting.sensitivity import sobol_bars
 from mfsmc_jax.runtime import enable_compilation_cache, versions
 
 
@@ -51,6 +59,7 @@ def repo_root() -> Path:
 ROOT = repo_root()
 SMALL = os.environ.get("MFSMC_NOTEBOOK_SMALL") == "1"
 FOLDER = Path(os.environ.get("MFSMC_ESTIMATE", ROOT / "out" / "estimate_mfsmc"))
+SENS_FOLDER = Path(os.environ.get("MFSMC_SENSITIVITY", ROOT / "out" / "sensitivity_mfsmc"))
 OUT = Path(os.environ.get("MFSMC_NOTEBOOK_OUT", ROOT / "out" / "notebooks"))
 OUT = OUT / ("reliability-small" if SMALL else "reliability")
 enable_compilation_cache()
@@ -126,3 +135,41 @@ rate = (
 )
 rate["failure fraction"] = rate["wf"] / rate["w"]
 rate[["failure fraction"]]
+
+# %% [markdown]
+# ## Which parameter drives it: the sensitivity bars
+#
+# Sobol' indices of the failure indicator (`unstable`) and the altitude RMS over the same
+# distribution (`mfsmc-jax sensitivity` reads the estimate's config and leaves its `[estimate]`
+# table alone): `S1`, the share of the variance a parameter explains alone, `ST`, with its
+# interactions; `noise` is the flight's noise realisation. Without a finished run in
+# `MFSMC_SENSITIVITY` the notebook flies a small design (256 rows of 3 s flights; in small mode 16
+# rows of 1 s, too few to read anything from but the figure).
+
+# %%
+if (SENS_FOLDER / "sobol.parquet").is_file():
+    sens_folder = SENS_FOLDER
+else:
+    sens_folder = OUT / "sensitivity"
+    if not (sens_folder / "sobol.parquet").is_file():
+        # small: the estimate's 1 s flights in chunks of its 64-flight batches (one kernel for both)
+        d = len(load_estimate(CONFIG, "mfsmc_state").paths)
+        rows = 16 if SMALL else 256
+        sens = load_sensitivity(
+            CONFIG,
+            "mfsmc_state",
+            budget=rows * (d + 3),
+            metrics=["unstable", "rms_z"],
+            seed=0,
+            overrides=["duration=1.0"] if SMALL else ["duration=3.0"],
+        )
+        srun = sens_engine.run(
+            sens, sens_folder, resume=sens_folder.exists(), chunk_size=64 if SMALL else None, progress=False
+        )
+        sens_outputs.write_outputs(srun, sens_folder, versions())
+        print(sens_engine.summary(srun))
+sobol = pd.read_parquet(sens_folder / "sobol.parquet")
+shown = [m for m in ("unstable", "rms_z") if m in set(sobol["metric"])] or None
+bars = sobol_bars(sobol, shown, title="Sobol' indices, 95% bootstrap intervals")
+bars.figure.savefig(FIG / "sobol.png", dpi=110)
+sobol[sobol["metric"].isin(shown or sobol["metric"].unique())].round(3)

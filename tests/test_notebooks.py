@@ -30,7 +30,13 @@ EXPECTED = {
         "figures/worst_flight.png",
         "results/results.parquet",
     ],
-    "reliability": ["figures/failures.png", "figures/convergence.png", "estimate/estimate.json"],
+    "reliability": [
+        "figures/failures.png",
+        "figures/convergence.png",
+        "figures/sobol.png",
+        "estimate/estimate.json",
+        "sensitivity/sobol.parquet",
+    ],
     "paper_study": [
         "figures/lambda_delay_stability.png",
         "figures/mfsmc_pair_rms_z_ecdf.png",
@@ -65,6 +71,8 @@ def test_notebook_runs_in_small_mode(path, tmp_path, cache):
         "MFSMC_NOTEBOOK_SMALL": "1",
         "MFSMC_NOTEBOOK_OUT": str(out),
         "MFSMC_RESULTS": str(tmp_path / "no_results"),
+        "MFSMC_ESTIMATE": str(tmp_path / "no_results"),
+        "MFSMC_SENSITIVITY": str(tmp_path / "no_results"),
         "MFSMC_PAPER_RESULTS": str(tmp_path / "no_results"),
         "MFSMC_JAX_CACHE": str(cache),
         "MPLBACKEND": "Agg",

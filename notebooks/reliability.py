@@ -143,8 +143,8 @@ rate[["failure fraction"]]
 # distribution (`mfsmc-jax sensitivity` reads the estimate's config and leaves its `[estimate]`
 # table alone): `S1`, the share of the variance a parameter explains alone, `ST`, with its
 # interactions; `noise` is the flight's noise realisation. Without a finished run in
-# `MFSMC_SENSITIVITY` the notebook flies a small design (256 rows of 3 s flights; in small mode 16
-# rows of 1 s, too few to read anything from but the figure).
+# `MFSMC_SENSITIVITY` the notebook flies a small design (256 rows of the config's 10 s flights, 1,536
+# flights; in small mode 16 rows of 1 s, too few to read anything from but the figure).
 
 # %%
 if (SENS_FOLDER / "sobol.parquet").is_file():
@@ -161,7 +161,7 @@ else:
             budget=rows * (d + 3),
             metrics=["unstable", "rms_z"],
             seed=0,
-            overrides=["duration=1.0"] if SMALL else ["duration=3.0"],
+            overrides=["duration=1.0"] if SMALL else [],
         )
         srun = sens_engine.run(
             sens, sens_folder, resume=sens_folder.exists(), chunk_size=64 if SMALL else None, progress=False

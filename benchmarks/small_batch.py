@@ -6,7 +6,9 @@
 For each law, in one process split into one JAX device per CPU core: the compile of each batch
 size's kernel (``run_batch``'s first call, less a run), then its steady rate (best of
 ``--repeats`` calls after the compile), as flights/s and closed-loop ticks/s, on every device and
-on one; then the line ``per-flight rate 64 / 4096: <x>`` (goal: >= 0.5). Small batches are where
+on one; then the line ``per-flight rate 64 / 4096: <x>`` (goal: >= 0.5) and, from the one-device
+calls, the least-squares split of a call's time per tick into a fixed cost ``a`` and a cost per
+flight-tick ``b`` (``t(n) = a + b n``): the bound ``64 b / (a + 64 b)`` on a 64-flight batch. Small batches are where
 ``tune``, ``falsify`` and ``margin`` spend their time; their kernels compile once per command (one
 batch size per run: ``parallel._COMPILED``) and load from the persistent compilation cache in a
 later run. The measured figures: ``docs/performance.md`` ("Small batches").
@@ -64,6 +66,16 @@ def main() -> None:
                     f"{b:>6} {devices:>7} {first - run:>11.2f} {1e3 * run:>9.1f} {b / run:>10,.0f} "
                     f"{b * cfg.n_ticks / run:>12,.0f}"
                 )
+        # one device: a call's time per tick t(n) = a + b n (least squares over the batches):
+        # a, the tick's fixed cost whatever the width; b, a flight-tick's
+        ns = np.array(args.batches, dtype=float)
+        per_tick = np.array([n / rate[int(n), 1] / cfg.n_ticks for n in ns])
+        if len(ns) >= 2:
+            slope, fixed = np.polyfit(ns, per_tick, 1)
+            print(
+                f"one device: fixed cost per tick {1e6 * fixed:.1f} us, per flight-tick {1e6 * slope:.3f} us "
+                f"(64 flights at most {64 * slope / (fixed + 64 * slope):.2f} of the wide rate on that device)"
+            )
         big = max(args.batches)
         for b in args.batches:
             if b == big:

@@ -104,11 +104,8 @@ def event_scores(
     :func:`mfsmc_jax.analysis.stability.classify_causes` that reaches 1 where the rule fires:
     ``min(growth / growth_rate, tail_std / floor)`` (growing), ``limit_horizon / t_limit`` and
     ``tail_frac / near_limit`` (drifting), with the thresholds ``c`` (``[sweep.classify]``). The
-    ratios are combined as their root sum of squares ``r`` (not their maximum: on the 3 s
-    flights of ``sweeps/estimate_mass.toml`` the largest ratio of a flight that did not fail was
-    nearly always a noise-level roll trend near 0.1, flat in the parameters, and the
-    cross-entropy levels stalled; the root sum of squares keeps the altitude drift that precedes
-    the failures, rank correlation with the mass -0.57 against -0.03). ``dofs``: the degrees of
+    ratios are combined as their root sum of squares ``r`` (why not their maximum:
+    ``docs/reliability.md``, "The event and its score"). ``dofs``: the degrees of
     freedom whose terms (peak error and rules) enter ``r`` (``[estimate] score_dofs``; default
     all four): a law known to fail in one DOF gets a score that orders the flights by their
     distance to that failure instead of the other DOFs' noise-level terms. Then ``max(r, 1)`` for

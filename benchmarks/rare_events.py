@@ -2,6 +2,7 @@
 flights they need, on analytic limit states and on the simulator.
 
     python benchmarks/rare_events.py                      # analytic part (a few minutes)
+    python benchmarks/rare_events.py --smooth             # importance's smooth option, analytic
     nice -n 10 python benchmarks/rare_events.py --simulator --crude-flights 20000
 
 **Analytic** (the same code path as the flights: :func:`mfsmc_jax.analysis.rare.estimate` with
@@ -16,10 +17,24 @@ crude Monte Carlo needs for a 95% interval of +-30%: ``(1.96 / 0.3)^2 (1 - p) / 
 **Simulator** (``--simulator``): ``sweeps/estimate_mass.toml`` (mass, sensor noise level and
 rotor lag uncertain, every flight its own noise) for ``mfsmc_state`` with ``--duration``-second
 flights: crude Monte Carlo with ``--crude-flights`` flights (the reference, run once), then
-importance sampling and subset simulation at the command's defaults; the same for a narrower
-mass law (``--rare-std``, P near 1e-4) where crude is run only if ``--rare-crude-flights`` is
-given; its reference is the nominal case's crude flights reweighted to the rare law of the mass
-(the laws differ in the mass only: an unbiased importance-sampling estimate). Prints per method: estimate, interval, flights, and the efficiency ratio.
+importance sampling and subset simulation at the command's defaults, with ``--set`` overrides of
+their ``[estimate]`` keys (e.g. ``estimate.smooth=true``; kept per row as ``settings``); the same
+for a narrower mass law (``--rare-std``, P near 1e-4). The rare case's reference is
+``--truth DIR [DIR ...]``: crude estimates of the rare law, 10^6 flights each on its own
+``--seed``, pooled; each made by the CLI::
+
+    mfsmc-jax estimate sweeps/estimate_mass.toml --controller mfsmc_state --out DIR \
+        --method crude --budget 1000000 --target-cov 1e-9 --seed 1 --set duration=3 \
+        'sweep.random.plant.mass_scale={ normal = [1.0, 0.05], min = 0.75, max = 1.25 }' \
+        estimate.batch=16384
+
+(and, when both cases run with crude, the nominal case's crude flights reweighted to the rare
+law of the mass: the laws differ in the mass only, an unbiased importance-sampling estimate).
+Prints per method: estimate, interval, flights, and the efficiency ratio.
+
+**Smooth** (``--smooth``): importance sampling adapting on the scores and on their fit
+(``smooth``), on the plane, a plane with the noise a cause of failure (``z1 + z2 + 2 e > b``) and
+a plane whose score's upper decile is a noise term that never fails (the simulator's case).
 
 Writes ``benchmarks/rare_events.json`` (``--out``); ``tests/test_estimate.py`` reads it.
 """
@@ -39,6 +54,7 @@ from scipy.special import ndtri
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from mfsmc_jax import streams  # noqa: E402
 from mfsmc_jax.analysis import rare  # noqa: E402
 
 CRUDE_30 = (1.959964 / 0.3) ** 2  # crude's flights to a +-30% interval, times p
@@ -49,16 +65,59 @@ def plane(p: float):
     return lambda z, ids: (z[:, 0] + z[:, 1]) / b
 
 
+def noise_of(ids: np.ndarray) -> np.ndarray:
+    """A standard normal per evaluation id (Threefry under a fixed key): a flight's noise."""
+    w1, w2 = streams.threefry2x32_numpy(7, 11, np.asarray(ids, dtype=np.uint32), 0)
+    return streams.standard_normal(streams.unit_uniform(w1, w2))
+
+
+def noisy_plane(p: float, noise: float = 2.0):
+    """``z1 + z2 + noise e > b``, ``P = 1 - Phi(b / sqrt(2 + noise^2)) = p``: the noise a cause."""
+    b = math.sqrt(2 + noise**2) * float(ndtri(1 - p))
+    return lambda z, ids: (z[:, 0] + z[:, 1] + noise * noise_of(ids)) / b
+
+
+def distracted_plane(p: float, distractor: float = 0.6):
+    """``z1 + z2 > b`` (``P = p``) scored like a flight: the root sum of squares of
+    ``(z1 + z2)_+ / b`` and a noise term ``distractor |e|`` that never fails, below 1 unless
+    the point fails (:func:`mfsmc_jax.analysis.rare.event_scores`' construction)."""
+    b = math.sqrt(2) * float(ndtri(1 - p))
+
+    def score(z: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        r = np.hypot(np.maximum(z[:, 0] + z[:, 1], 0) / b, distractor * noise_of(ids))
+        fail = z[:, 0] + z[:, 1] > b
+        return np.where(fail, np.maximum(r, 1.0), np.minimum(r, rare.ALMOST))
+
+    return score
+
+
+LIMIT_STATES = {"plane": plane, "noisy plane": noisy_plane, "distracted plane": distracted_plane}
+
+
 def analytic(seeds: int) -> list[dict]:
-    rows = []
     cases = [("crude", 1e-3, {"batch": 1000}, 100_000)]
     for p in (1e-3, 1e-5, 1e-7):
         cases += [("importance", p, {"n": 1000}, 20_000), ("subset", p, {"n": 1000}, 20_000)]
+    return run_cases("plane", cases, seeds)
+
+
+def analytic_smooth(seeds: int) -> list[dict]:
+    """``importance`` adapting on the smoothed score against adapting on the scores, on the
+    plane, the noisy plane and the distracted plane."""
+    rows = []
+    for state, p in (("plane", 1e-5), ("noisy plane", 1e-3), ("distracted plane", 1e-4)):
+        cases = [("importance", p, {"n": 1000, "smooth": sm}, 20_000) for sm in (False, True)]
+        rows += run_cases(state, cases, seeds)
+    return rows
+
+
+def run_cases(state: str, cases: list, seeds: int) -> list[dict]:
+    rows = []
     for method, p, settings, budget in cases:
         started = time.perf_counter()
         est = []
         for seed in range(seeds):
-            rec = rare.Recorder(plane(p), 2)
+            rec = rare.Recorder(LIMIT_STATES[state](p), 2)
             est.append(
                 rare.estimate(method, rec, rare.Draws(seed, 2026), budget=budget, target_cov=0.15, **settings)
             )
@@ -66,6 +125,8 @@ def analytic(seeds: int) -> list[dict]:
         flights = np.array([e.flights for e in est])
         row = {
             "method": method,
+            "limit_state": state,
+            "smooth": bool(settings.get("smooth", False)),
             "p_true": p,
             "seeds": seeds,
             "coverage": float(np.mean([e.ci_low <= p <= e.ci_high for e in est])),
@@ -81,7 +142,7 @@ def analytic(seeds: int) -> list[dict]:
         }
         rows.append(row)
         print(
-            f"{method:10s} p={p:.0e}: coverage {row['coverage']:.3f}, mean/p {row['mean_over_true']:.3f}, "
+            f"{state} {method:10s}{' smooth' if row['smooth'] else ''} p={p:.0e}: coverage {row['coverage']:.3f}, mean/p {row['mean_over_true']:.3f}, "
             f"c.o.v. {row['empirical_cov']:.3f} (estimated {row['mean_estimated_cov']:.3f}), within 30% "
             f"{row['within_30']:.2f}, flights {row['mean_flights']:.0f} (max {row['max_flights']}), "
             f"flights to a 30% interval / crude's {row['ratio_to_crude']:.4f}",
@@ -110,40 +171,42 @@ def simulator(args, saved: list[dict], save) -> list[dict]:
         ("nominal", base, args.crude_flights, 5000),
         ("rare", base + rare_law, args.rare_crude_flights, 20000),
     ]
-    # the rare case's reference: crude at 1e6 flights is out of reach of the 2-core machine;
-    # the nominal case's crude flights, reweighted to the rare law of the mass, stand in
     plan = [c for c in plan if c[0] in args.cases]
     nominal_flights = None
-    dofs = sorted(args.score_dofs)
+    extra = tuple(args.set)
+    seeds = [args.seed + k for k in range(args.repeat)]
     redo = {
-        (c, m, tuple(dofs if m != "crude" else ["phi", "psi", "theta", "z"]))
+        (c, m, extra if m != "crude" else (), s if m != "crude" else args.seed)
         for c in args.cases
         for m in args.methods
+        for s in seeds
     }
-    redo |= {("rare", "crude reweighted", ("phi", "psi", "theta", "z"))}
+    if {"nominal", "rare"} <= set(args.cases) and "crude" in args.methods:
+        redo |= {("rare", "crude reweighted", (), args.seed)}
 
     def key(r: dict) -> tuple:
-        return (r["case"], r["method"], tuple(sorted(r.get("score_dofs", ["z", "phi", "theta", "psi"]))))
+        return (r["case"], r["method"], tuple(r.get("settings", ())), r.get("seed", 0))
 
     rows = [r for r in saved if key(r) not in redo]
     for case, overrides, crude_n, budget in plan:
         reference = None
         if case == "rare" and args.truth:
-            reference = truth_row(Path(args.truth))
-            rows = [r for r in rows if r["method"] != "crude, 10^6 flights"] + [reference]
+            reference = truth_row([Path(t) for t in args.truth])
+            rows = [r for r in rows if r["method"] != "crude ground truth"] + [reference]
             save(rows)
             print(
                 f"rare     crude ({reference['flights']} flights, --truth): p = {reference['p']:.4g} "
                 f"[{reference['ci_low']:.4g}, {reference['ci_high']:.4g}] (+-{100 * reference['half_width']:.0f}%)",
                 flush=True,
             )
-        for method in args.methods:
+        runs = [(m, seed) for m in args.methods for seed in (seeds if m != "crude" else [args.seed])]
+        for method, seed in runs:
             if method == "crude" and not crude_n:
                 continue
             b = crude_n if method == "crude" else budget
             target = 1e-9 if method == "crude" else 0.15
-            score = [] if method == "crude" else [f"estimate.score_dofs={json.dumps(args.score_dofs)}"]
-            job = load_estimate(config, args.controller, method, b, target, args.seed, overrides + score)
+            more = [] if method == "crude" else list(args.set)
+            job = load_estimate(config, args.controller, method, b, target, seed, overrides + more)
             started = time.perf_counter()
             run = engine.run(job, None, n_dev)
             if case == "nominal" and method == "crude":
@@ -153,7 +216,8 @@ def simulator(args, saved: list[dict], save) -> list[dict]:
             row = {
                 "case": case,
                 "method": method,
-                "score_dofs": job.settings["score_dofs"],
+                "settings": more,
+                "seed": seed,
                 "controller": args.controller,
                 "duration": args.duration,
                 "p": e.p,
@@ -209,23 +273,30 @@ def simulator(args, saved: list[dict], save) -> list[dict]:
     return rows
 
 
-def truth_row(folder: Path) -> dict:
-    """The rare case's ground truth: the ``estimate.json`` of a crude run of the rare law with
-    ``--truth`` flights (10^6), made by the CLI (the module docstring's command)."""
-    e = json.loads((folder / "estimate.json").read_text())
-    p = float(e["p_fail"])
+def truth_row(folders: list[Path]) -> dict:
+    """The rare case's ground truth: the crude runs of the rare law (``estimate.json`` of each
+    folder, made by the CLI as in the module docstring, each its own ``--seed``) pooled: their
+    failures over their flights, with the exact (Clopper-Pearson) 95% interval."""
+    runs = [json.loads((f / "estimate.json").read_text()) for f in folders]
+    assert all(e["method"] == "crude" for e in runs), "--truth takes crude estimates only"
+    n = sum(int(e["flights"]) for e in runs)
+    k = sum(int(e["failures"]) for e in runs)
+    p = k / n
+    lo, hi = rare.clopper_pearson(k, n)
     return {
         "case": "rare",
-        "method": "crude, 10^6 flights",
-        "score_dofs": ["z", "phi", "theta", "psi"],
+        "method": "crude ground truth",
+        "settings": [],
         "p": p,
-        "ci_low": float(e["ci_low"]),
-        "ci_high": float(e["ci_high"]),
-        "cov": float(e["cov"]),
-        "half_width": max(p - e["ci_low"], e["ci_high"] - p) / p if p > 0 else math.inf,
-        "flights": int(e["flights"]),
-        "failures": int(e.get("failures", round(p * e["flights"]))),
-        "seed": e.get("seed"),
+        "ci_low": lo,
+        "ci_high": hi,
+        "cov": rare.binomial_cov(k, n),
+        "half_width": max(p - lo, hi - p) / p if p > 0 else math.inf,
+        "flights": n,
+        "failures": k,
+        "runs": [
+            {"flights": int(e["flights"]), "failures": int(e["failures"]), "p": e["p_fail"]} for e in runs
+        ],
     }
 
 
@@ -266,6 +337,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=200)
     ap.add_argument("--simulator", action="store_true")
+    ap.add_argument("--smooth", action="store_true", help="the analytic runs of importance's smooth option")
     ap.add_argument("--controller", default="mfsmc_state")
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--crude-flights", type=int, default=20000)
@@ -276,9 +348,12 @@ def main() -> None:
     ap.add_argument("--cases", nargs="+", default=["nominal", "rare"], choices=["nominal", "rare"])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "rare_events.json"))
     ap.add_argument(
-        "--score-dofs", nargs="+", default=["z", "phi", "theta", "psi"], help="[estimate] score_dofs"
+        "--set", nargs="+", default=[], metavar="KEY=VALUE", help="overrides for importance and subset"
     )
-    ap.add_argument("--truth", default="", help="folder of the rare law's crude 10^6-flight estimate")
+    ap.add_argument("--repeat", type=int, default=1, help="importance and subset runs, seeds --seed ...")
+    ap.add_argument(
+        "--truth", nargs="+", default=[], help="folders of the rare law's crude estimates (pooled)"
+    )
     args = ap.parse_args()
     out = Path(args.out)
     record = json.loads(out.read_text()) if out.exists() else {}
@@ -289,6 +364,8 @@ def main() -> None:
             out.write_text(json.dumps(record, indent=1) + "\n")
 
         record["simulator"] = simulator(args, record.get("simulator", []), save)
+    elif args.smooth:
+        record["analytic_smooth"] = analytic_smooth(args.seeds)
     else:
         record["analytic"] = analytic(args.seeds)
     out.write_text(json.dumps(record, indent=1) + "\n")

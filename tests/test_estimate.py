@@ -185,15 +185,31 @@ def test_the_benchmark_record_holds_its_claims():
 
 
 def test_the_simulator_record_states_the_goals_it_met():
-    """The stored simulator rows (docs/reliability.md): near 5e-3, importance sampling within
-    +-30% in at most 5,000 flights and within 3 sigma of crude; near 1e-4, its interval covers
-    the reweighted crude reference (the +-30% goal there is not met, and not claimed)."""
-    rows = {(r["case"], r["method"]): r for r in json.loads(BENCH.read_text())["simulator"]}
-    crude, imp = rows[("nominal", "crude")], rows[("nominal", "importance")]
+    """The stored simulator rows (docs/reliability.md, "On the simulator"): near 5e-3, importance
+    sampling within +-30% in at most 5,000 flights and within 3 sigma of crude; near 1e-4, the
+    crude ground truth has 10^6 flights or more, adapting on the scores stays degenerate, and
+    with ``smooth`` every seed reaches +-30% within 20,000 flights with a mean over the seeds
+    within 30% of the truth (whose intervals cover it less often than 95%: not claimed)."""
+    rows = json.loads(BENCH.read_text())["simulator"]
+
+    def pick(case: str, method: str, settings=()) -> list[dict]:
+        return [
+            r
+            for r in rows
+            if (r["case"], r["method"], tuple(r.get("settings", ()))) == (case, method, settings)
+        ]
+
+    crude, imp = pick("nominal", "crude")[-1], pick("nominal", "importance")[-1]
     assert imp["half_width"] <= 0.3 and imp["flights"] <= 5000
     assert abs(math.log(imp["p"] / crude["p"])) <= 3 * math.hypot(imp["cov"], crude["cov"])
-    ref, rare_imp = rows[("rare", "crude reweighted")], rows[("rare", "importance")]
-    assert rare_imp["ci_low"] <= ref["p"] <= rare_imp["ci_high"]
+    truth = [r for r in rows if r["case"] == "rare" and r["method"] == "crude ground truth"]
+    assert truth and truth[-1]["flights"] >= 10**6 and truth[-1]["failures"] >= 100
+    plain = pick("rare", "importance")[-1]
+    assert plain["half_width"] > 0.3 and plain["info"]["ess"] < 30
+    smooth = pick("rare", "importance", ("estimate.smooth=true",))
+    assert len(smooth) >= 10
+    assert all(r["half_width"] <= 0.3 and r["flights"] <= 20000 for r in smooth)
+    assert abs(np.mean([r["p"] for r in smooth]) / truth[-1]["p"] - 1) <= 0.3
 
 
 # --------------------------------------------------------------------------------------------

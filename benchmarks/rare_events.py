@@ -103,10 +103,12 @@ def analytic(seeds: int) -> list[dict]:
 
 def analytic_smooth(seeds: int) -> list[dict]:
     """``importance`` adapting on the smoothed score against adapting on the scores, on the
-    plane, the noisy plane and the distracted plane."""
+    plane, the noisy plane and the distracted plane; and ``smooth`` with ``min_ess = 100``,
+    ``min_std = 1.5`` (the settings of the simulator's rare case)."""
     rows = []
     for state, p in (("plane", 1e-5), ("noisy plane", 1e-3), ("distracted plane", 1e-4)):
         cases = [("importance", p, {"n": 1000, "smooth": sm}, 20_000) for sm in (False, True)]
+        cases.append(("importance", p, {"n": 1000, "smooth": True, "min_ess": 100.0, "min_std": 1.5}, 20_000))
         rows += run_cases(state, cases, seeds)
     return rows
 
@@ -127,6 +129,8 @@ def run_cases(state: str, cases: list, seeds: int) -> list[dict]:
             "method": method,
             "limit_state": state,
             "smooth": bool(settings.get("smooth", False)),
+            "min_ess": float(settings.get("min_ess", 30.0)),
+            "min_std": float(settings.get("min_std", 1.0)),
             "p_true": p,
             "seeds": seeds,
             "coverage": float(np.mean([e.ci_low <= p <= e.ci_high for e in est])),
@@ -142,7 +146,8 @@ def run_cases(state: str, cases: list, seeds: int) -> list[dict]:
         }
         rows.append(row)
         print(
-            f"{state} {method:10s}{' smooth' if row['smooth'] else ''} p={p:.0e}: coverage {row['coverage']:.3f}, mean/p {row['mean_over_true']:.3f}, "
+            f"{state} {method:10s}{' smooth' if row['smooth'] else ''} min_ess {row['min_ess']:g} "
+            f"min_std {row['min_std']:g} p={p:.0e}: coverage {row['coverage']:.3f}, mean/p {row['mean_over_true']:.3f}, "
             f"c.o.v. {row['empirical_cov']:.3f} (estimated {row['mean_estimated_cov']:.3f}), within 30% "
             f"{row['within_30']:.2f}, flights {row['mean_flights']:.0f} (max {row['max_flights']}), "
             f"flights to a 30% interval / crude's {row['ratio_to_crude']:.4f}",

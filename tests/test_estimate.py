@@ -187,9 +187,10 @@ def test_the_benchmark_record_holds_its_claims():
 def test_the_simulator_record_states_the_goals_it_met():
     """The stored simulator rows (docs/reliability.md, "On the simulator"): near 5e-3, importance
     sampling within +-30% in at most 5,000 flights and within 3 sigma of crude; near 1e-4, the
-    crude ground truth has 10^6 flights or more, adapting on the scores stays degenerate, and
-    with ``smooth`` every seed reaches +-30% within 20,000 flights with a mean over the seeds
-    within 30% of the truth (whose intervals cover it less often than 95%: not claimed)."""
+    crude ground truth has 10^6 flights or more, adapting on the scores stays degenerate, with
+    ``smooth`` every seed reaches +-30% within 20,000 flights with a mean over the seeds within
+    30% of the truth, and with the docs' recipe (``min_ess = 100``, ``min_std = 1.5``) too, the
+    intervals covering the truth in 8 of 10 seeds or more."""
     rows = json.loads(BENCH.read_text())["simulator"]
 
     def pick(case: str, method: str, settings=()) -> list[dict]:
@@ -210,6 +211,12 @@ def test_the_simulator_record_states_the_goals_it_met():
     assert len(smooth) >= 10
     assert all(r["half_width"] <= 0.3 and r["flights"] <= 20000 for r in smooth)
     assert abs(np.mean([r["p"] for r in smooth]) / truth[-1]["p"] - 1) <= 0.3
+    # the goal (+-30% within 20,000 flights) with an interval that covers: the recipe's ten seeds
+    recipe = pick(
+        "rare", "importance", ("estimate.smooth=true", "estimate.min_ess=100", "estimate.min_std=1.5")
+    )
+    assert len(recipe) >= 10 and all(r["half_width"] <= 0.3 and r["flights"] <= 20000 for r in recipe)
+    assert np.mean([r["crude_within_interval"] for r in recipe]) >= 0.8
 
 
 # --------------------------------------------------------------------------------------------
@@ -259,6 +266,7 @@ def test_the_example_config_validates():
         (["estimate.score_dofs=[]"], "estimate.score_dofs"),
         (['estimate.score_dofs=["z", "z"]'], "estimate.score_dofs"),
         (["estimate.smooth=1"], "estimate.smooth"),
+        (["estimate.min_std=0"], "estimate.min_std"),
     ],
 )
 def test_bad_input_is_one_config_error_naming_the_key(extra, key):

@@ -21,6 +21,7 @@ Config layout (``sweeps/estimate_mass.toml`` is a worked example)::
     max_adapt = 15                   # importance: CE generations at most
     min_ess = 30                     # importance: effective sample size the stop waits for
     smooth = false                   # importance: adapt on the score's fit over z (noisy scores)
+    min_std = 1.0                    # importance: the proposal's standard deviations at least (z)
     p0 = 0.1                         # subset: level probability
     correlation = 0.8                # subset: r of the conditional-sampling candidate
     max_levels = 20                  # subset: levels at most
@@ -42,6 +43,10 @@ The continuous score behind each is :func:`mfsmc_jax.analysis.rare.event_scores`
 ``z``, ``phi``, ``theta``, ``psi``) keeps only those DOFs' terms: the event is unchanged (a flight
 fails or not whatever the score), only the samplers' efficiency is (importance sampling's
 adaptation and subset simulation's levels follow the score).
+
+**Rare, partly noise-driven failures** (p near 1e-4 on flights): ``smooth = true``,
+``min_ess = 100``, ``min_std = 1.5`` (validated against a 2 x 10^6-flight crude estimate and on
+analytic limit states: ``docs/reliability.md``); the defaults keep the plain cross-entropy method.
 """
 
 from __future__ import annotations
@@ -72,6 +77,7 @@ DEFAULTS: dict[str, Any] = {
     "max_adapt": 15,
     "min_ess": 30.0,
     "smooth": False,
+    "min_std": 1.0,
     "p0": 0.1,
     "correlation": 0.8,
     "max_levels": 20,
@@ -86,6 +92,7 @@ RULES = {
     "max_levels": ("int", 1, None),
     "target_cov": ("open", 0.0, None),
     "min_ess": ("open", 0.0, None),
+    "min_std": ("open", 0.0, None),
     "rho": ("open01", 0.0, 1.0),
     "defensive": ("open01", 0.0, 1.0),
     "p0": ("open01", 0.0, 0.5),
@@ -125,6 +132,7 @@ class EstimateJob:
                 "max_adapt": int(s["max_adapt"]),
                 "min_ess": float(s["min_ess"]),
                 "smooth": bool(s["smooth"]),
+                "min_std": float(s["min_std"]),
             }
         return {
             "n": int(s["batch"]),

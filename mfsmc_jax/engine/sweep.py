@@ -441,9 +441,8 @@ class LocalEngine:
                         nxt, rows = e.value
                         if pending and rows is not None:
                             yield pending[0], rows
-                        if (
-                            step is not None and nxt is not None
-                        ):  # queued by the interrupted step: save it too
+                        # the chunk the interrupted step queued: save it too
+                        if step is not None and nxt is not None:
                             yield step, run_interruptibly(lambda n=nxt: finish_chunk(sweep, n), describe, log)
                     raise
                 now = time.perf_counter()

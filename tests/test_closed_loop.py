@@ -145,6 +145,23 @@ def test_same_seed_same_numbers_whatever_the_batch_position_or_size(batch4, flig
             np.testing.assert_array_equal(v, batch[name][i], err_msg=name)
 
 
+def test_the_engines_xla_options_change_no_bit(batch4, flight_config):
+    """The engine's kernels compile with ``engine.parallel.compiler_options()`` (XLA's copy
+    insertion with region analysis: fewer buffer copies in the tick's loop). The same four 15 s
+    flights compiled with them equal the plain compile's, bit for bit."""
+    from mfsmc_jax.engine import parallel
+
+    batch, _ = batch4
+    options = parallel.compiler_options()
+    assert options == parallel.CPU_COMPILER_OPTIONS  # the suite runs on CPU
+    with_options = jax.jit(
+        mj.simulate_batch.__wrapped__, static_argnames=("config",), compiler_options=options
+    )
+    params, keys = _stack([p for p, _ in FLIGHTS]), _keys([s for _, s in FLIGHTS])
+    for name, v in _as_dict(with_options(params, keys, flight_config)).items():
+        np.testing.assert_array_equal(v, batch[name], err_msg=name)
+
+
 def test_ideal_hover_stays_on_the_reference(fly):
     """No noise, no bias, no delay, started in trim: nothing moves, true or estimated (measured:
     exactly zero in float32; asserted below 1e-6)."""

@@ -137,6 +137,36 @@ def test_sub_batch_fits_the_cache():
     assert n == 512 or n * nbytes <= parallel.cache_bytes() < 2 * n * nbytes
 
 
+def test_a_smaller_batch_runs_on_a_wider_kernel_compiled_already(monkeypatch):
+    """run_batch: 5 flights after a batch of 12 run on the 12-flight kernel (12 <= 2 x 5 + 96
+    flights: no compile), padded, with the numbers they had among the 12 (2 s flights, exact);
+    a kernel wider than the window is not used."""
+    import jax
+
+    from mfsmc_jax import default_params, replace_path
+    from mfsmc_jax.engine import parallel
+    from mfsmc_jax.params import SimConfig
+
+    for name in ("_COMPILED", "COMPILE_SECONDS", "COMPILE_WATCH"):
+        monkeypatch.setattr(parallel, name, {})
+    cfg = SimConfig(duration=2.0)
+    p = jax.tree.map(lambda x: np.full((12,), x, np.float32), default_params())
+    p = replace_path(p, "delay.input", np.linspace(0.0, 0.01, 12, dtype=np.float32))
+    ids = np.arange(12)
+    wide = parallel.run_batch(p, ids, 3, cfg)
+    five = parallel.run_batch(jax.tree.map(lambda x: x[:5], p), ids[:5], 3, cfg)
+    assert [k[2] for k in parallel._COMPILED] == [12]
+    for name, v in five._asdict().items():
+        assert v.shape == (5,)
+        np.testing.assert_array_equal(v, getattr(wide, name)[:5], err_msg=name)
+    structure = jax.tree.structure(p)
+    assert parallel._reusable_size(cfg, 1, structure, 5) == 12
+    assert parallel._reusable_size(cfg, 2, structure, 6) == 6  # another device count: its own
+    monkeypatch.setattr(parallel, "FIXED_COST_FLIGHTS", 0)
+    assert parallel._reusable_size(cfg, 1, structure, 5) == 5  # 12 > 2 x 5
+    assert parallel._reusable_size(cfg, 1, structure, 6) == 12
+
+
 def test_interrupted_then_resumed_equals_uninterrupted(small, reference_run, tmp_path):
     sw, _ = small
     out = tmp_path / "resumed"

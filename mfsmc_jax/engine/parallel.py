@@ -44,6 +44,19 @@ MIN_SUB_BATCH = 512
 # A search's generation of at most this many flights runs on one device (devices_for): split over
 # two, its calls cost more in dispatch and synchronisation than the second core gives back.
 ONE_DEVICE_BATCH = 64
+# XLA options of the flight kernels on CPU: copy insertion with region-based live-range analysis
+# leaves out buffer copies that XLA's default analysis adds to the tick's loop (a pid kernel: 219
+# copies instead of 243). Same machine code otherwise, so the same numbers bit for bit, and
+# 10-16% faster ticks at 8 to 4,096 flights (docs/performance.md, "XLA's options").
+CPU_COMPILER_OPTIONS = {"xla_cpu_copy_insertion_use_region_analysis": True}
+
+# A call's time per tick on one device is about a + b n for n flights, with a/b about this many
+# flights (a = 20 us of fixed cost, b = 0.21 us a flight: benchmarks/small_batch.py). A one-call
+# batch runs on a wider kernel compiled already when that call costs at most twice its own
+# (n_wide <= 2 n + this, per device), instead of compiling its own: a search's smaller batches
+# (the margin search's bisection as its points settle, tune's held-out flights after its
+# generations) then pay no compile. The padding is copies of the batch's last flight, dropped.
+FIXED_COST_FLIGHTS = 96
 
 # The kernels run_batch compiled ahead of time in this process, by (config, devices, batch size,
 # parameter tree structure), how long each compile took [s], and whether it was a load from the
@@ -74,13 +87,19 @@ def _run_flights(params: Params, flight_ids, root, config: SimConfig):
     return jax.vmap(one)(params, flight_ids)
 
 
+def compiler_options() -> dict:
+    """The XLA options the flight kernels compile with: :data:`CPU_COMPILER_OPTIONS` on CPU, none
+    on another backend."""
+    return dict(CPU_COMPILER_OPTIONS) if jax.default_backend() == "cpu" else {}
+
+
 @functools.cache
 def flight_kernel(config: SimConfig):
     """The jitted one-device ``kernel(params, flight_ids, root) -> FlightMetrics`` (``root``: the
     uint32[2] key data of the batch's noise root, :meth:`mfsmc_jax.streams.Stream.root_data`): a
-    vmap of :func:`~mfsmc_jax.flight.closed_loop.simulate` over the batch; it compiles for the
-    device its arguments are committed to."""
-    return jax.jit(functools.partial(_run_flights, config=config))
+    vmap of :func:`~mfsmc_jax.flight.closed_loop.simulate` over the batch, compiled with
+    :func:`compiler_options`; it compiles for the device its arguments are committed to."""
+    return jax.jit(functools.partial(_run_flights, config=config), compiler_options=compiler_options())
 
 
 def device_kernels(config: SimConfig, n_devices: int, args) -> list:
@@ -200,7 +219,9 @@ def run_batch(params: Params, flight_ids, master_seed: int | Stream, config: Sim
     of one one-device program (:func:`device_kernels`). A batch larger than :func:`sub_batch`
     flights per device runs as several calls of a kernel of that size (the last one padded): the
     flights' state then stays in the cache, where one wide call would stream it through memory
-    every tick. A flight's metrics do not depend on the batch it is in, nor on the device count,
+    every tick. A batch of one call runs on a wider kernel that this process compiled already
+    when that costs little (:func:`_reusable_size`), so a search's smaller batches compile
+    nothing. A flight's metrics do not depend on the batch it is in, nor on the device count,
     so neither do the results (bit for bit).
 
     ``run_batch(...) == collect_batch(dispatch_batch(...))``: :func:`dispatch_batch` returns as
@@ -230,6 +251,11 @@ def dispatch_batch(
     pad = max(size, MIN_PER_DEVICE * n_devices) - size
     pad += (-(size + pad)) % n_devices
     size += pad
+    # The tree's structure is part of the key: trajectories with other numbers of steps, ramps or
+    # sines are other programs under one SimConfig.
+    structure = jax.tree.structure(params)
+    if n <= per_call:  # one call: a wider kernel compiled already may serve it
+        size = _reusable_size(config, n_devices, structure, size)
     total = -(-n // size) * size
     if total > n:
         params, ids = pad_flights(params, ids, total)
@@ -238,9 +264,7 @@ def dispatch_batch(
     params = jax.tree.map(np.asarray, params)
     share = size // n_devices
     devices = jax.local_devices()[:n_devices]
-    # The tree's structure is part of the key: trajectories with other numbers of steps, ramps or
-    # sines are other programs under one SimConfig.
-    key = (config, n_devices, size, jax.tree.structure(params))
+    key = (config, n_devices, size, structure)
     outs = []
     for a in range(0, total, share):  # one device's share of one kernel call after another
         part = jax.tree.map(lambda x, a=a: x[a : a + share], params)
@@ -254,6 +278,19 @@ def dispatch_batch(
         d = (a // share) % n_devices
         outs.append(_COMPILED[key][d](*jax.device_put(args, devices[d])))  # asynchronous: calls queue up
     return Dispatched(outs, n)
+
+
+def _reusable_size(config: SimConfig, n_devices: int, structure, size: int) -> int:
+    """The kernel size a one-call batch of ``size`` flights (padded already) runs at: the smallest
+    kernel of the same program that this process compiled for between ``size`` and
+    ``2 size + FIXED_COST_FLIGHTS n_devices`` flights, else ``size`` itself (a compile)."""
+    widest = 2 * size + FIXED_COST_FLIGHTS * n_devices
+    wider = [
+        k[2]
+        for k in _COMPILED
+        if k[0] == config and k[1] == n_devices and k[3] == structure and size <= k[2] <= widest
+    ]
+    return min(wider, default=size)
 
 
 def collect_batch(batch: Dispatched):

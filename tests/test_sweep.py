@@ -137,34 +137,22 @@ def test_sub_batch_fits_the_cache():
     assert n == 512 or n * nbytes <= parallel.cache_bytes() < 2 * n * nbytes
 
 
-def test_a_smaller_batch_runs_on_a_wider_kernel_compiled_already(monkeypatch):
-    """run_batch: 5 flights after a batch of 12 run on the 12-flight kernel (12 <= 2 x 5 + 96
-    flights: no compile), padded, with the numbers they had among the 12 (2 s flights, exact);
-    a kernel wider than the window is not used."""
-    import jax
-
-    from mfsmc_jax import default_params, replace_path
+def test_a_smaller_batch_runs_on_a_wider_kernel_compiled_already(small, reference_run, tmp_path, monkeypatch):
+    """Chunks of 2 flights after the reference run's chunks of 4 run on its 4-flight kernels
+    (4 <= 2 x 2 + 96 flights), padded: no compile, and the same table exactly; a window that
+    leaves the wider kernel out (FIXED_COST_FLIGHTS = -1: at most 3 flights) compiles."""
     from mfsmc_jax.engine import parallel
-    from mfsmc_jax.params import SimConfig
 
-    for name in ("_COMPILED", "COMPILE_SECONDS", "COMPILE_WATCH"):
-        monkeypatch.setattr(parallel, name, {})
-    cfg = SimConfig(duration=2.0)
-    p = jax.tree.map(lambda x: np.full((12,), x, np.float32), default_params())
-    p = replace_path(p, "delay.input", np.linspace(0.0, 0.01, 12, dtype=np.float32))
-    ids = np.arange(12)
-    wide = parallel.run_batch(p, ids, 3, cfg)
-    five = parallel.run_batch(jax.tree.map(lambda x: x[:5], p), ids[:5], 3, cfg)
-    assert [k[2] for k in parallel._COMPILED] == [12]
-    for name, v in five._asdict().items():
-        assert v.shape == (5,)
-        np.testing.assert_array_equal(v, getattr(wide, name)[:5], err_msg=name)
-    structure = jax.tree.structure(p)
-    assert parallel._reusable_size(cfg, 1, structure, 5) == 12
-    assert parallel._reusable_size(cfg, 2, structure, 6) == 6  # another device count: its own
-    monkeypatch.setattr(parallel, "FIXED_COST_FLIGHTS", 0)
-    assert parallel._reusable_size(cfg, 1, structure, 5) == 5  # 12 > 2 x 5
-    assert parallel._reusable_size(cfg, 1, structure, 6) == 12
+    sw, _ = small
+    before = set(parallel._COMPILED)
+    other = sweep.run_sweep(sw, tmp_path / "c2", chunk_size=2, progress=False)
+    pd.testing.assert_frame_equal(reference_run, other, check_exact=True)
+    assert set(parallel._COMPILED) == before
+    config, n_devices, _, structure = next(k for k in before if k[2] == 4)
+    assert parallel._reusable_size(config, n_devices, structure, 2) == 4
+    assert parallel._reusable_size(config, n_devices + 1, structure, 2) == 2  # another device count
+    monkeypatch.setattr(parallel, "FIXED_COST_FLIGHTS", -1)
+    assert parallel._reusable_size(config, n_devices, structure, 2) == 2
 
 
 def test_interrupted_then_resumed_equals_uninterrupted(small, reference_run, tmp_path):

@@ -45,9 +45,10 @@ MIN_SUB_BATCH = 512
 # two, its calls cost more in dispatch and synchronisation than the second core gives back.
 ONE_DEVICE_BATCH = 64
 # XLA options of the flight kernels on CPU: copy insertion with region-based live-range analysis
-# leaves out buffer copies that XLA's default analysis adds to the tick's loop (a pid kernel: 219
-# copies instead of 243). Same machine code otherwise, so the same numbers bit for bit, and
-# 10-16% faster ticks at 8 to 4,096 flights (docs/performance.md, "XLA's options").
+# leaves out buffer copies that XLA's default analysis adds to the tick's loop (the pid kernel:
+# 230 copies instead of 259). The same arithmetic, so the same numbers bit for bit, and a tick
+# takes 0.84-0.87 of the time (pid, 8 to 4,096 flights; docs/performance.md, "The tick's fixed
+# cost").
 CPU_COMPILER_OPTIONS = {"xla_cpu_copy_insertion_use_region_analysis": True}
 
 # A call's time per tick on one device is about a + b n for n flights, with a/b about this many

@@ -2,7 +2,7 @@
 
     python benchmarks/sweep_scale.py [--flights 100000] [--small 0] [--duration 10]
                                      [--chunk-size N] [--controller pid] [--repeat 2]
-                                     [--kernel-batch 4096]
+                                     [--kernel-batch 4096] [--no-xla-options]
 
 Runs a sweep of ``--flights`` flights of ``--duration`` s with the default scenario, a random delay
 and gyro bias scale per flight (two random axes), in a fresh process split into one JAX device per
@@ -21,6 +21,9 @@ gives the kernel's ticks/s. Prints
   merge (reading the chunks back, sorting, writing ``results.parquet``), other (manifest, set-up);
 * the peak resident memory. ``--small N`` first runs an ``N``-flight sweep the same way, so that a
   flat memory profile shows as equal peaks.
+
+``--no-xla-options``: the kernels compile without ``engine.parallel.CPU_COMPILER_OPTIONS`` (the
+A/B of those options at full size).
 
 The timers wrap the engine's functions (``sweep.flight_table``, ``sweep.add_status``,
 ``results.write_table``, ...) by monkeypatching in the child process; the engine's own code is not
@@ -54,6 +57,9 @@ CHILD = textwrap.dedent(
     import numpy as np
     from mfsmc_jax.runtime import enable_compilation_cache
     from mfsmc_jax.engine import sweep, results, parallel
+    import os
+    if os.environ.get("SWEEP_SCALE_NO_XLA_OPTIONS"):
+        parallel.CPU_COMPILER_OPTIONS = {}  # the kernels as before the engine's XLA options
     enable_compilation_cache()  # $MFSMC_JAX_CACHE: a fresh folder, so the compile is paid
     T_IMPORTED = time.perf_counter()
 
@@ -136,6 +142,8 @@ def run(flights: int, args, tmp: Path) -> dict:
     cfg.write_text(sweep_toml(flights, args.duration, args.controller))
     out = tmp / f"out_{flights}"
     env = dict(os.environ, MFSMC_JAX_CACHE=str(tmp / f"cache_{flights}"))
+    if args.no_xla_options:
+        env["SWEEP_SCALE_NO_XLA_OPTIONS"] = "1"
     started = time.perf_counter()
     r = subprocess.run(
         [
@@ -207,6 +215,9 @@ def main() -> None:
     ap.add_argument("--controller", default="pid")
     ap.add_argument("--repeat", type=int, default=2, help="kernel runs, the best counts")
     ap.add_argument("--kernel-batch", type=int, default=4096, help="flights of the kernel-alone batch")
+    ap.add_argument(
+        "--no-xla-options", action="store_true", help="compile without engine.parallel.CPU_COMPILER_OPTIONS"
+    )
     args = ap.parse_args()
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1/5/15 min)")
     with tempfile.TemporaryDirectory() as d:

@@ -12,8 +12,8 @@ whether a flag changes them); then the line ``per-flight rate 64 / 4096: <x>`` (
 from the one-device calls, the least-squares split of a call's time per tick into a fixed cost
 ``a`` and a cost per flight-tick ``b`` (``t(n) = a + b n``): the bound ``64 b / (a + 64 b)`` on a
 64-flight batch. Small batches are where ``tune``, ``falsify`` and ``margin`` spend their time;
-their kernels compile once per command (a smaller batch runs on a wider kernel compiled already:
-``parallel.FIXED_COST_FLIGHTS``) and load from the persistent compilation cache in a later run.
+their kernels compile once per batch size, a smaller batch runs on a wider kernel compiled already
+where that costs little (``parallel.FIXED_COST_FLIGHTS``; this benchmark turns that off), and they load from the persistent compilation cache in a later run.
 
 ``--options-ab``: the engine's XLA options (``parallel.compiler_options()``) against none, on one
 device, both kernels compiled in this process and their calls alternated (best of

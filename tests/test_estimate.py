@@ -203,7 +203,7 @@ def test_the_simulator_record_states_the_goals_it_met():
     crude, imp = pick("nominal", "crude")[-1], pick("nominal", "importance")[-1]
     assert imp["half_width"] <= 0.3 and imp["flights"] <= 5000
     assert abs(math.log(imp["p"] / crude["p"])) <= 3 * math.hypot(imp["cov"], crude["cov"])
-    truth = [r for r in rows if r["case"] == "rare" and r["method"] == "crude ground truth"]
+    truth = pick("rare", "crude ground truth")
     assert truth and truth[-1]["flights"] >= 10**6 and truth[-1]["failures"] >= 100
     plain = pick("rare", "importance")[-1]
     assert plain["half_width"] > 0.3 and plain["info"]["ess"] < 30

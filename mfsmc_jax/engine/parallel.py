@@ -221,8 +221,8 @@ def run_batch(params: Params, flight_ids, master_seed: int | Stream, config: Sim
     flights per device runs as several calls of a kernel of that size (the last one padded): the
     flights' state then stays in the cache, where one wide call would stream it through memory
     every tick. A batch of one call runs on a wider kernel that this process compiled already
-    when that costs little (:func:`_reusable_size`), so a search's smaller batches compile
-    nothing. A flight's metrics do not depend on the batch it is in, nor on the device count,
+    when that costs little (:func:`_reusable_size`), so a search's batches that are not much
+    smaller than one it flew already compile nothing. A flight's metrics do not depend on the batch it is in, nor on the device count,
     so neither do the results (bit for bit).
 
     ``run_batch(...) == collect_batch(dispatch_batch(...))``: :func:`dispatch_batch` returns as

@@ -6,6 +6,8 @@
 * ``flight_config`` / ``fly``: ONE closed-loop configuration (15 s at 400 Hz, every tick traced)
   shared by every test file, so ``simulate_jit`` compiles once per session and each flight then
   costs about 0.3 s.
+
+Under ``CI=true`` a skipped test fails the run (the hooks of ``tests/ci_skips.py``).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
+from ci_skips import pytest_make_collect_report, pytest_runtest_makereport  # noqa: F401 - hooks
 
 import mfsmc_jax as mj
 

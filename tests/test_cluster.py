@@ -16,12 +16,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-pytest.importorskip("distributed")  # the [cluster] extra (in the [test] extra, so CI has it)
-
-from mfsmc_jax import cli  # noqa: E402 - after the skip
-from mfsmc_jax.engine import sweep  # noqa: E402
-from mfsmc_jax.engine.cluster import DaskEngine  # noqa: E402
-from mfsmc_jax.engine.results import load_manifest, load_results  # noqa: E402
+from mfsmc_jax import cli
+from mfsmc_jax.engine import sweep
+from mfsmc_jax.engine.cluster import DaskEngine
+from mfsmc_jax.engine.results import load_manifest, load_results
 
 pytestmark = pytest.mark.slow
 

@@ -324,12 +324,11 @@ def test_linear_growth_matches_a_noise_free_flight():
 
 
 @pytest.mark.parametrize("law", ["mfsmc_state", "mfsmc_input", "pid"])
-def test_delay_margin_agrees_with_the_python_control_reference(law):
+def test_delay_margin_agrees_with_the_python_control_reference(law, roll_reference):
     """Within one step of a 0.005 s grid. The simulator's loop has about one control period of
     extra effective delay (command and sensor holds) that the continuous model lacks, so the
     Jacobian's margin should come out ~2.5 ms lower."""
-    ref = pytest.importorskip("roll_loop_reference")
-    d_ref = ref.delay_margin(law, lam=1.0, hi=0.5)
+    d_ref = roll_reference.delay_margin(law, lam=1.0, hi=0.5)
     d_lin = _crossing(_grid(law)["lin_growth_att"])
     print(f"{law}: Jacobian margin {d_lin:.4f} s, python-control {d_ref:.4f} s")
     assert abs(d_lin - d_ref) <= 0.005

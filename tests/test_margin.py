@@ -8,7 +8,6 @@ seeds), so the module compiles ONE flight kernel; the CLI run goes through ``mai
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import sys
@@ -479,10 +478,6 @@ def test_linear_with_hosm_fails_before_anything_runs(tmp_path, capsys):
     assert "hosm" in lines[0] and not out.exists()
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("mfsmc_jax.analysis.linear") is None,
-    reason="mfsmc_jax.analysis.linear is not there yet",
-)
 @pytest.mark.slow
 def test_linear_analysis_serves_the_search(real_config):
     """The real linear analysis: the hover trim has no initial offset, so initial.phi cannot

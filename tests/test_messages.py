@@ -4,15 +4,16 @@ and before anything compiles."""
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from mfsmc_jax import cli
-from mfsmc_jax.cli.options import local_devices
 from mfsmc_jax.engine.sweep import Progress
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,15 +101,22 @@ def test_missing_report_inputs_come_with_their_commands():
     assert "mfsmc-jax tune sweeps/paper/tune/pid_vs_mfsmc.toml" in tour  # the tour makes them
 
 
-def test_more_devices_than_cores_is_warned(monkeypatch, capsys):
-    import jax
-
-    n = len(jax.local_devices())
-    monkeypatch.setattr("os.cpu_count", lambda: max(1, n - 1) if n > 1 else 0)
-    if n < 2:
-        pytest.skip("needs 2 JAX devices in this process")
-    assert local_devices(argparse.Namespace(devices=n)) == n
-    assert f"warning: --devices {n} on {n - 1} CPU core(s)" in capsys.readouterr().err
+def test_more_devices_than_cores_is_warned():
+    """Two JAX devices on one core: the device count is set before JAX starts, as the CLI does
+    (``parallel.use_cpu_devices``), so in a fresh process (a second or two, nothing compiles)."""
+    code = (
+        "import argparse, os\n"
+        "from mfsmc_jax.engine import parallel\n"
+        "from mfsmc_jax.cli.options import local_devices\n"
+        "parallel.use_cpu_devices(2)\n"
+        "os.cpu_count = lambda: 1\n"
+        "print(local_devices(argparse.Namespace(devices=2)))\n"
+    )
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["2"]
+    assert "warning: --devices 2 on 1 CPU core(s)" in done.stderr
 
 
 class _Log(io.StringIO):

@@ -4,8 +4,9 @@ A synthetic sweep (three laws, a 2 x 2 grid and one random axis, three seeds, st
 diverged flights) and tiny real png files. Without a browser the page is parsed with the
 standard library's HTMLParser: every image resolves to a file, the summary table matches counts
 made here from the table, units are in the headers, data is escaped, nothing is fetched from
-the network. With a headless Chromium (skipped when none is installed) the page is loaded for
-real: its script must count every image as loaded, and a deleted figure as broken; a screenshot
+the network. With a headless Chromium (skipped when none is installed; CI installs Debian's, and
+there a skip fails the run) the page is loaded for real: its script must count every image as
+loaded and no table wider than a 1200 px window, and a deleted figure as broken; a screenshot
 must show something.
 """
 
@@ -210,19 +211,16 @@ def test_page_links_counts_and_escapes(results):
     assert "data-images-broken" not in text.split("<script>")[0]  # only the script sets it
 
     # Summary: one row per law, flight counts and status shares counted here, units in the headers.
-    header, *rows = doc.table("summary")
-    assert [r[0] for r in rows] == list(LAWS)
+    # Two tables, one row per law each: the outcome, then the tracking errors.
+    outcome, errors = doc.table("summary"), doc.table("summary errors")
+    assert [r[0] for r in outcome[1:]] == [r[0] for r in errors[1:]] == list(LAWS)
+    for h in ("t_fail median [s]", "stable [%]", "diverged [%]"):
+        assert h in outcome[0] and h not in errors[0], outcome[0]
+    for h in ("rms_z median [m]", "rms_z p95 [m]", "rms_phi median [rad]", "rms_psi p95 [rad]", "RMS over"):
+        assert h in errors[0] and h not in outcome[0], errors[0]
+    header = outcome[0] + errors[0][1:]
+    rows = [a + b[1:] for a, b in zip(outcome[1:], errors[1:])]
     col = {h: i for i, h in enumerate(header)}
-    for h in (
-        "rms_z median [m]",
-        "rms_z p95 [m]",
-        "rms_phi median [rad]",
-        "rms_psi p95 [rad]",
-        "t_fail median [s]",
-        "stable [%]",
-        "diverged [%]",
-    ):
-        assert h in col, header
     for row in rows:
         law = table[table["controller"] == row[0]]
         assert int(row[col["flights"]]) == len(law)
@@ -285,13 +283,34 @@ def test_summary_table_values():
     assert (table.groupby("controller")["diverged"].sum() > 0).any()  # some law has a left-out flight
 
 
+def test_provenance_is_a_short_table_with_the_full_record_behind_details(results):
+    """The build record (versions and the resolved values, a wall of JSON) is not a table row:
+    its versions are one short row, the record itself is in the ``<details>``."""
+    folder, table, manifest, entries = results
+    resolved = {f"plant.p{i}": 0.1 * i for i in range(60)}
+    manifest = {
+        **manifest,
+        "build": {"versions": {"mfsmc-jax": "9.9.9", "jax": "0.0.1"}, "resolved": resolved},
+    }
+    text = page.render_index(folder, table, manifest, entries)
+    keys = Page(text).tables[-1]
+    assert keys[0] == "keys"
+    cells = {r[0]: r[1] for r in keys[1]}
+    assert cells["build versions"] == "mfsmc-jax 9.9.9, jax 0.0.1" and "build" not in cells
+    assert all(len(c) <= 80 and "{" not in c for c in cells.values()), cells
+    details = text[text.index("<details>") : text.index("</details>")]
+    assert (
+        "&quot;plant.p59&quot;: 5.9" in details and "&quot;git_commit&quot;: &quot;0123abc&quot;" in details
+    )
+
+
 def test_page_without_manifest_or_figures(tmp_path):
     """An empty manifest and no figures: a page all the same, named after the folder."""
     table = synthetic_table().drop(columns=["t_fail", "rms_psi"])
     text = page.render_index(tmp_path / "bare", table, {}, [])
     doc = Page(text)
     assert "<title>bare</title>" in text and doc.imgs == []
-    header = doc.table("summary")[0]
+    header = doc.table("summary")[0] + doc.table("summary errors")[0]
     assert "rms_psi median [rad]" not in header and "t_fail median [s]" not in header
     # The axes come from the table when the config does not describe them.
     assert {r[0] for r in doc.table("axes")[1:]} == {"delay.input", "sensors.noise_scale", "plant.mass_scale"}

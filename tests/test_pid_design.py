@@ -197,7 +197,8 @@ def test_true_output_step_matches_python_control():
     ``kp + ki/s + kd s/(td s + 1)`` on the estimate and set-point path ``kp + ki/s + c kd s``,
     delay ``d_eff + T/2`` as ``control.pade(d, 2)``; with and without the reference filter. To
     1e-6 of the unit step (the same model, two assemblies)."""
-    control = pytest.importorskip("control")
+    import control
+
     p = default_params()
     ch = D.channel_models(p)["phi"]
     a = p.pid.phi

@@ -44,6 +44,7 @@ import math
 import jax
 import numpy as np
 import pytest
+from rotorpy.vehicles import multirotor  # the [test] extra
 from scipy.integrate import simpson, solve_ivp
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
@@ -51,8 +52,6 @@ from scipy.spatial.transform import Rotation
 from mfsmc_jax.flight import plant
 from mfsmc_jax.flight.plant import Inputs, PlantState, Rotors
 from mfsmc_jax.params import ActuatorParams, QuadParams
-
-multirotor = pytest.importorskip("rotorpy.vehicles.multirotor")  # the [test] extra (CI has it)
 
 P = QuadParams(kt=0.0, kr=0.0)  # drag off (kt_axial and kr_lin are off by default)
 ACT = ActuatorParams()

@@ -9,10 +9,13 @@ folder can be moved, zipped or served as it is, but the page alone shows no figu
 2. the sweep: its grid axes with their values, its random axes with their distributions (from
    ``manifest["config"]["sweep"]``), the scenario settings and overrides, and the counts
    (controllers, flights per controller, seeds, grid points, flights, how many diverged);
-3. the summary table, one row per controller (:func:`summary_table`), units in the headers;
+3. the summary, one row per controller (:func:`summary_table`), units in the headers, as two
+   tables that fit a 1200 px window: the outcome (status shares, divergence, t_fail) and the
+   tracking errors (each DOF's RMS median and p95);
 4. every figure with its title and caption, the png inline, a link to the pdf beside it;
-5. the provenance: package and JAX versions, device, date, command line, config path, git
-   commit, config hash, timings: whatever keys the manifest holds, and the full config.
+5. the provenance: a short table of the key facts (package and JAX versions, device, date,
+   command line, config path, git commit, config hash, timings: whatever of these the manifest
+   holds), the full manifest behind a ``<details>``.
 
 Everything that comes from data (names, values, manifest strings) is HTML-escaped. A small
 inline script runs after load and marks every image that failed to load with a visible
@@ -394,20 +397,32 @@ def _counts_section(table: pd.DataFrame, manifest: Mapping[str, Any]) -> str:
     return f'<table class="keys">\n{rows}\n</table>'
 
 
+def _is_error_column(column: str) -> bool:
+    """The summary's tracking-error columns (``RMS over`` and ``rms_<dof> <stat> [unit]``)."""
+    return column == "RMS over" or column.startswith("rms_")
+
+
 def _summary_section(table: pd.DataFrame) -> str:
+    """The summary (:func:`summary_table`) as two tables, so that each fits a 1200 px window:
+    ``summary`` (flights, status shares, divergence, t_fail) and ``errors`` (which flights the
+    RMS statistics cover, and each DOF's median and p95), both one row per controller."""
     summary = summary_table(table)
-    header = ["controller"] + [_esc(c) for c in summary.columns]
-    rows = [
-        [_esc(law)] + [_esc(_cell(c, summary.at[law, c])) for c in summary.columns] for law in summary.index
-    ]
+
+    def part(columns: list[str], cls: str) -> str:
+        header = ["controller"] + [_esc(c) for c in columns]
+        rows = [[_esc(law)] + [_esc(_cell(c, summary.at[law, c])) for c in columns] for law in summary.index]
+        return _table(header, rows, cls)
+
+    outcome = [c for c in summary.columns if not _is_error_column(c)]
+    errors = [c for c in summary.columns if _is_error_column(c)]
     note = (
         "<p class=\"note\">Shares are of each controller's flights; the stable share's 95% Wilson "
-        "interval beside it. RMS statistics are over the flights that did not diverge (column "
-        "&ldquo;RMS over&rdquo;: a diverged flight's error covers only the ticks before it diverged); "
-        "t_fail is the median time of divergence of the flights that diverged, "
-        f"&ldquo;{NO_VALUE}&rdquo; when none did.</p>"
+        "interval beside it; t_fail is the median time of divergence of the flights that diverged, "
+        f"&ldquo;{NO_VALUE}&rdquo; when none did. Below, RMS statistics are over the flights that "
+        "did not diverge (column &ldquo;RMS over&rdquo;: a diverged flight's error covers only the "
+        "ticks before it diverged).</p>"
     )
-    return _table(header, rows, "summary") + "\n" + note
+    return part(outcome, "summary") + "\n" + note + "\n" + part(errors, "summary errors")
 
 
 # --------------------------------------------------------------------------------------------
@@ -569,6 +584,7 @@ _PROVENANCE = (
     ("config_path", "config file"),
     ("config_file", "config file"),
     ("sweep_file", "config file"),
+    ("source", "config file"),
     ("git_commit", "git commit"),
     ("git", "git"),
     ("commit", "git commit"),
@@ -596,22 +612,44 @@ def _value_text(key: str, value: Any) -> str:
     return str(value)
 
 
+def _versions_text(manifest: Mapping[str, Any]) -> str | None:
+    """``"mfsmc-jax 0.4.0, jax 0.10.2, ..."`` from the build record's versions, if any."""
+    versions = _mapping(_mapping(manifest.get("build")).get("versions"))
+    return ", ".join(f"{name} {value}" for name, value in versions.items()) or None
+
+
 def _provenance_section(manifest: Mapping[str, Any]) -> str:
+    """A short table of the key facts (the :data:`_PROVENANCE` keys, the build's versions, any
+    other key with a short scalar value); the whole manifest, records such as ``build`` and
+    ``classify`` included, behind a ``<details>`` as indented JSON."""
     known = {k for k, _ in _PROVENANCE}
-    items = [(label, key) for key, label in _PROVENANCE if manifest.get(key) is not None]
+
+    def short(key: str) -> bool:
+        value = manifest[key]
+        if key in ("command", "command_line", "argv"):
+            return True
+        return not isinstance(value, (dict, list)) and len(str(value)) <= 80
+
+    items = [(label, key) for key, label in _PROVENANCE if manifest.get(key) is not None and short(key)]
     items += [
         (key, key)
         for key, value in manifest.items()
-        if key not in known and key not in _SHOWN_ELSEWHERE and value is not None
+        if key not in known and key not in _SHOWN_ELSEWHERE and value is not None and short(key)
     ]
     rows = [
         f"<tr><th>{_esc(label)}</th><td><code>{_esc(_value_text(key, manifest[key]))}</code></td></tr>"
         for label, key in items
     ]
+    versions = _versions_text(manifest)
+    if versions:
+        rows.append(f"<tr><th>build versions</th><td><code>{_esc(versions)}</code></td></tr>")
     body = '<table class="keys">\n' + "\n".join(rows) + "\n</table>" if rows else "<p>No manifest.</p>"
-    if isinstance(manifest.get("config"), Mapping):
-        config = json.dumps(manifest["config"], indent=2)
-        body += f"\n<details><summary>full sweep config</summary>\n<pre>{_esc(config)}</pre>\n</details>"
+    if manifest:
+        record = json.dumps(manifest, indent=2, default=str)
+        body += (
+            "\n<details><summary>full record (<code>manifest.json</code>: config, build, "
+            f"thresholds)</summary>\n<pre>{_esc(record)}</pre>\n</details>"
+        )
     return body
 
 
@@ -632,6 +670,7 @@ table.summary td { text-align: right; font-variant-numeric: tabular-nums; }
 table.summary td:first-child { text-align: left; font-weight: 600; }
 table.summary th { max-width: 7.5em; }  /* headers wrap: the table fits a 1200 px window */
 table.keys th { background: #f7f7f7; font-weight: 600; white-space: nowrap; }
+table.keys td { overflow-wrap: anywhere; }  /* a long command line wraps inside the page */
 .scroll { overflow-x: auto; }
 figure { margin: 1.5em 0; padding: 0.8em; border: 1px solid #e3e3e3; border-radius: 4px; }
 figure img { max-width: 100%; height: auto; display: block; }

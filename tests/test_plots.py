@@ -522,3 +522,51 @@ def test_stability_map_classes_and_wilson_intervals():
         assert sm.hi["pid"].loc[y, x] == pytest.approx(ref.high, abs=1e-12)
     labels = {t.get_text() for leg in sm.figure.legends for t in leg.get_texts()}
     assert {"mixed (no class over half)", "more than half unstable"} <= labels
+
+
+# --------------------------------------------------------------------------------------------
+# The estimate's failures figure
+
+
+@pytest.mark.parametrize("n_failed, weighted", [(6, True), (200, True), (200, False)])
+def test_failures_figure_says_weighted_its_sample_size_and_too_few(n_failed, weighted):
+    """The diagonal's red histogram is the importance-weighted density (numpy's weighted
+    histogram of the same bins), on a y scale; the title says "weighted" and Kish's effective
+    sample size (sum w)^2 / sum w^2, or "unweighted" and the count; under 10 it says too few."""
+    from mfsmc_jax.config.sweep import Axis
+    from mfsmc_jax.plotting.estimate import failures_figure
+
+    axes = [
+        Axis("plant.mass_scale", "random", dist="uniform", args=(0.8, 1.2), lo=0.8, hi=1.2),
+        Axis("delay.input", "random", dist="uniform", args=(0.0, 0.02), lo=0.0, hi=0.02),
+    ]
+    rng = np.random.default_rng(SEED)
+    n = 1000
+    flights = pd.DataFrame(
+        {"plant.mass_scale": rng.uniform(0.8, 1.2, n), "delay.input": rng.uniform(0, 0.02, n)}
+    )
+    flights["failed"] = False
+    flights.loc[flights["delay.input"].nlargest(n_failed).index, "failed"] = True
+    flights["weight"] = np.exp(rng.normal(0.0, 1.0, n)) if weighted else 1.0
+    fig = failures_figure(flights, axes, "t")
+    bad = flights[flights["failed"]]
+    w = bad["weight"].to_numpy()
+    ess = w.sum() ** 2 / (w**2).sum()
+    assert fig.failed == n_failed and fig.weighted == weighted and fig.ess == pytest.approx(ess)
+    if not weighted:
+        assert fig.ess == pytest.approx(n_failed)
+    ax = fig.figure.axes[0]  # the first diagonal panel: plant.mass_scale
+    step = ax.patches[-1]  # the red step histogram, drawn last
+    xy = step.get_xy()
+    bins = np.unique(xy[:, 0])  # the step's corners: the bin edges it drew
+    assert len(bins) == 31 and bins[0] <= 0.8 + 1e-3 and bins[-1] >= 1.2 - 1e-3
+    expected, _ = np.histogram(bad["plant.mass_scale"], bins=bins, weights=w, density=True)
+    drawn = xy[:, 1]
+    assert all(np.isclose(drawn, h, rtol=1e-9, atol=0).any() for h in expected)  # every bin's height
+    assert drawn.max() == pytest.approx(expected.max(), rel=1e-9)
+    assert len(ax.get_yticks()) > 1 and ax.get_ylabel() == "density"
+    text = fig.figure.get_suptitle()
+    assert text.startswith("t\n") and f"{n_failed} failing flights" in text
+    assert ("importance-weighted, effective sample size " + f"{ess:.1f}" in text) == weighted
+    assert ("unweighted" in text) != weighted
+    assert ("fewer than 10 effective failures" in text) == (ess < 10)

@@ -6,7 +6,10 @@
   the flights flown (grey) and those that failed (red); on the diagonal the distribution's density
   (the truncated law, from its quantiles) against the failing flights' histogram, weighted by
   their importance weights where the method has them (the law of the parameters GIVEN failure,
-  as far as the flights tell it).
+  as far as the flights tell it), both as densities on a y scale. The figure says on its face
+  whether the histograms are weighted and their effective sample size
+  ``(sum w)^2 / sum w^2`` (Kish's; the number of failing flights when unweighted), and, when that
+  is below :data:`FEW_FAILURES`, that the red marks are too few to read as a distribution.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from mfsmc_jax.plotting.common import Plot, label
 
 FAILED = "#d73027"
 FLOWN = "#9e9e9e"
+FEW_FAILURES = 10  # an effective sample below this: the figure says it shows too few failures
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -63,10 +67,16 @@ def convergence_figure(history: Sequence[Mapping[str, float]], title: str = "") 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class FailuresPlot(Plot):
-    """``paths``: the parameters drawn; ``failed``: how many failing flights are shown."""
+    """``paths``: the parameters drawn; ``failed``: how many failing flights are shown; ``ess``:
+    the effective sample size of their histograms (``failed`` when unweighted, 0 when none);
+    ``weighted``: whether the histograms carry importance weights; ``note``: what the figure says
+    of them under its title."""
 
     paths: tuple[str, ...]
     failed: int
+    ess: float = 0.0
+    weighted: bool = False
+    note: str = ""
 
 
 def failures_figure(
@@ -87,6 +97,9 @@ def failures_figure(
     shown = flights.iloc[::step]
     w = np.asarray(bad["weight"], dtype=float) if "weight" in bad else np.ones(len(bad))
     w = np.where(np.isfinite(w) & (w > 0), w, 1.0)
+    weighted = bool(len(w)) and bool(np.ptp(w) > 0)  # crude's weights are all 1, subset's NaN
+    ess = float(w.sum() ** 2 / (w**2).sum()) if len(w) else 0.0
+    note = _failures_note(len(bad), ess, weighted)
     grid_u = (np.arange(2000) + 0.5) / 2000
     for i, ai in enumerate(axes):
         for j, aj in enumerate(axes):
@@ -110,9 +123,12 @@ def failures_figure(
                         histtype="step",
                         color=FAILED,
                         lw=1.5,
-                        label="failed",
+                        label="failed, weighted" if weighted else "failed",
                     )
-                ax.set_yticks([])
+                ax.yaxis.tick_right()  # the density's scale, clear of the scatter's labels on the left
+                ax.yaxis.set_label_position("right")
+                ax.tick_params(axis="y", labelsize=7)
+                ax.set_ylabel("density", fontsize=7)
                 if i == 0:
                     ax.legend(fontsize=7, loc="best")
             else:
@@ -122,6 +138,20 @@ def failures_figure(
                 ax.set_xlabel(label(aj.path), fontsize=8)
             if j == 0 and i != j:
                 ax.set_ylabel(label(ai.path), fontsize=8)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return FailuresPlot(fig, paths, int(len(bad)))
+    few = ess < FEW_FAILURES
+    fig.suptitle(f"{title}\n{note}" if title else note, fontsize=9, color=FAILED if few else "black")
+    return FailuresPlot(fig, paths, int(len(bad)), ess, weighted, note)
+
+
+def _failures_note(failed: int, ess: float, weighted: bool) -> str:
+    """What the failures figure says of its red marks (the module docstring)."""
+    if failed == 0:
+        return "no failing flight: nothing in red"
+    flights = f"{failed} failing flight{'s' if failed != 1 else ''}"
+    if weighted:
+        text = f"{flights}; red histograms importance-weighted, effective sample size {ess:.1f}"
+    else:
+        text = f"{flights}; red histograms unweighted"
+    if ess < FEW_FAILURES:
+        text += f"\nfewer than {FEW_FAILURES} effective failures: single flights, not a distribution"
+    return text

@@ -114,12 +114,8 @@ HOVER_FRACTION = 0.05
 
 
 @functools.cache
-def contract_flights(law: str):
-    """One batched, jitted run per law: FACTORS x (default trajectory, hover from an offset).
-
-    Returns ``(config, base params, metrics as NumPy, number of new compiles)``; cached so the
-    tests that use the same flights share them.
-    """
+def contract_inputs(law: str):
+    """``(config, base params, stacked flight params, keys)`` of :func:`contract_flights`."""
     config = SimConfig(controller=law, **CONTRACT_CONFIG)
     base = ideal_params(law)
     hover = base._replace(
@@ -134,8 +130,19 @@ def contract_flights(law: str):
                 p = replace_path(p, path, f * get_path(p, path))
             flights.append(p)
     keys = jax.random.split(jax.random.key(SEED), len(flights))
+    return config, base, stack(flights), keys
+
+
+@functools.cache
+def contract_flights(law: str):
+    """One batched, jitted run per law: FACTORS x (default trajectory, hover from an offset).
+
+    Returns ``(config, base params, metrics as NumPy, number of new compiles)``; cached so the
+    tests that use the same flights share them.
+    """
+    config, base, flights, keys = contract_inputs(law)
     before = simulate_batch._cache_size()
-    m = simulate_batch(stack(flights), keys, config)
+    m = simulate_batch(flights, keys, config)
     compiles = simulate_batch._cache_size() - before
     return config, base, jax.tree.map(np.asarray, m), compiles
 
@@ -558,3 +565,23 @@ def test_hosm_ideal_plant_degrades_with_delay():
         rms = getattr(m, f"rms_{dof}")
         assert np.all(np.diff(rms) > 0.0), (dof, rms)
         assert rms[-1] >= 2.5 * rms[0], (dof, rms)
+
+
+@pytest.mark.parametrize("law", ["mfsmc_input", "mfsmc_state", "hosm", "smc"])
+def test_the_engines_xla_options_change_no_bit_of_a_sliding_law(law):
+    """The sliding laws' kernels compiled with the engine's XLA options
+    (``engine.parallel.compiler_options()``: copy insertion with region analysis) give the
+    contract's flights (8 s, gains scaled, two scenarios) bit for bit as the plain compile
+    (``simulate_batch``, shared with the contract tests): one extra compile per law. The PID's
+    kernel: tests/test_closed_loop.py."""
+    from mfsmc_jax.engine import parallel
+
+    config, _, flights, keys = contract_inputs(law)
+    plain = contract_flights(law)[2]
+    options = parallel.compiler_options()
+    assert options == parallel.CPU_COMPILER_OPTIONS  # the suite runs on CPU
+    kernel = jax.jit(simulate_batch.__wrapped__, static_argnames=("config",), compiler_options=options)
+    with_options = jax.tree.map(np.asarray, kernel(flights, keys, config))
+    for name in plain._fields:
+        np.testing.assert_array_equal(getattr(with_options, name), getattr(plain, name), err_msg=name)
+    assert np.ptp(plain.rms_phi) > 0  # the flights differ: a real comparison

@@ -316,7 +316,8 @@ def test_linear_growth_matches_a_noise_free_flight():
     flown = _envelope_growth(np.asarray(cols["t"]), np.asarray(cols["phi"]), 5.0, 16.0)
     lin = _grid("mfsmc_state")["lin_growth_att"][int(np.argmin(np.abs(GRID - d)))]
     print(f"delay {d} s: linear growth {lin:.4f}/s, flight {flown:.4f}/s")
-    assert flown == pytest.approx(lin, rel=0.2)
+    # measured 0.1590 against 0.1639 /s, 3.0% lower; docs/results.md says so and that this allows 5%
+    assert flown == pytest.approx(lin, rel=0.05)
 
 
 # --------------------------------------------------------------------------------------------
@@ -325,13 +326,13 @@ def test_linear_growth_matches_a_noise_free_flight():
 
 @pytest.mark.parametrize("law", ["mfsmc_state", "mfsmc_input", "pid"])
 def test_delay_margin_agrees_with_the_python_control_reference(law, roll_reference):
-    """Within one step of a 0.005 s grid. The simulator's loop has about one control period of
-    extra effective delay (command and sensor holds) that the continuous model lacks, so the
-    Jacobian's margin should come out ~2.5 ms lower."""
+    """The simulator's loop has about one control period (2.5 ms) of extra effective delay
+    (command and sensor holds) that the continuous model lacks, so the Jacobian's margin comes
+    out lower by 2.5 ms: checked one-sided, 1.5-3.5 ms lower (docs/results.md: 2.3-2.7 ms)."""
     d_ref = roll_reference.delay_margin(law, lam=1.0, hi=0.5)
     d_lin = _crossing(_grid(law)["lin_growth_att"])
     print(f"{law}: Jacobian margin {d_lin:.4f} s, python-control {d_ref:.4f} s")
-    assert abs(d_lin - d_ref) <= 0.005
+    assert 0.0015 <= d_ref - d_lin <= 0.0035
 
 
 def test_sweep_validation_knows_the_laws_the_analysis_serves():

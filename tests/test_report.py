@@ -122,7 +122,12 @@ def test_every_folder_is_found_by_its_marker(rep, dirs):
         if c.claim.key == "error_budget":  # its sweeps are not in this tiny set
             assert c.verdict == report.NOT_EVALUATED
             continue
-        assert c.verdict in (report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED)
+        # the verdict is the rule of mfsmc_jax.report.claim applied to the checks that ran,
+        # written out here: every one passed, some passed, none passed
+        ran = [k.passed for k in c.checks if k.passed is not None]
+        assert ran, c.claim.key  # an evaluated claim ran at least one check
+        expected = report.REPRODUCED if all(ran) else report.PARTLY if any(ran) else report.NOT_REPRODUCED
+        assert c.verdict == expected, (c.claim.key, ran)
         assert f"## ({c.claim.letter}) " in rep.markdown
         assert f"**Verdict: {c.shown_verdict}.**" in rep.markdown
 
@@ -237,8 +242,8 @@ def test_table_a1_pid_offsets_match_results(rep, dirs):
         est = max(g[f"rms_est_{a}"].mean() for a in ("phi", "theta", "psi"))
         assert close(row["est. RMS max(φ,θ,ψ) [rad]"], est)
         k = int((g["status"] == "stable").sum())
-        lo, hi = report.wilson(k, len(g))
-        assert row["stable"] == f"{k}/{len(g)} [{lo:.2g}, {hi:.2g}]"
+        ci = stats.binomtest(k, len(g)).proportion_ci(method="wilson")  # scipy's Wilson interval
+        assert row["stable"] == f"{k}/{len(g)} [{ci.low:.2g}, {ci.high:.2g}]"
 
 
 def test_table_b1_paired_differences_match_results(rep, dirs):
@@ -541,8 +546,9 @@ def test_statistics_helpers():
     e = report.mean_ci(x)
     assert e.mean == pytest.approx(3.5) and e.half == pytest.approx(t_half(x))
     assert math.isnan(report.mean_ci([1.0]).half)
-    lo, hi = report.wilson(8, 8)
-    assert hi == 1.0 and lo == pytest.approx(0.6756, abs=1e-3)
+    for k, n in ((8, 8), (0, 5), (3, 7), (40, 100)):  # against scipy's Wilson interval
+        ci = stats.binomtest(k, n).proportion_ci(method="wilson")
+        assert report.wilson(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
     assert report.group_class(["stable", "marginal", "marginal", "stable"]) == "mixed"
     assert report.group_class(["stable", "stable", "unstable"]) == "stable"
     r, lo, hi = report.ratio_ci(np.array([1.0, 2.0, 3.0]), np.array([2.0, 4.0, 6.0]))
@@ -551,3 +557,23 @@ def test_statistics_helpers():
     assert report.verdict([report.Check("a", True), report.Check("b", False)]) == report.PARTLY
     assert report.verdict([report.Check("a", False)]) == report.NOT_REPRODUCED
     assert report.verdict([report.Check("a", None)]) == report.NOT_EVALUATED
+
+
+def test_ratio_ci_against_the_delta_method_on_paired_noisy_rows():
+    """mean(num) / mean(den) with its paired bootstrap interval, on rows whose ratio varies: for
+    400 rows the percentile bootstrap is the delta method's ``R -+ 1.96 se``,
+    ``se = sd(num - R den) / (sqrt(n) mean(den))``, to within 15% of its half width (the
+    bootstrap's 2,000 draws move an end by about 3%), and pairing makes it far narrower than the
+    same rows unpaired would (num follows den here). Pass rule fixed before running."""
+    rng = np.random.default_rng(20180112)
+    n = 400
+    den = rng.normal(4.0, 1.0, n)
+    num = 0.5 * den + rng.normal(0.0, 0.2, n)
+    r, lo, hi = report.ratio_ci(num, den)
+    R = num.mean() / den.mean()
+    se = (num - R * den).std(ddof=1) / (math.sqrt(n) * den.mean())
+    half = 1.96 * se
+    assert r == pytest.approx(R, rel=1e-12)
+    assert lo == pytest.approx(R - half, abs=0.15 * half) and hi == pytest.approx(R + half, abs=0.15 * half)
+    unpaired = 2 * 1.96 * math.sqrt(num.var(ddof=1) + R**2 * den.var(ddof=1)) / (math.sqrt(n) * den.mean())
+    assert hi - lo < 0.5 * unpaired

@@ -229,3 +229,48 @@ def test_combined_motion_differs_by_the_small_angle_kinematics():
     print("angles at T_END", ours["euler"][-1], "RotorPy - ours", error, "relative", rel)
     print("leading order", leading, "position difference", ref["x"][-1] - ours["x"][-1])
     assert np.all(np.abs(rel) > 100 * REL_TOL)  # a real difference, not round-off
+
+
+# --------------------------------------------------------------------------------------------
+# The drag figures docs/model.md quotes from RotorPy (its parameter table, plant.kt, kt_axial and
+# kr_lin): RotorPy's rotor drag with its Hummingbird coefficients, on our vehicle at hover.
+
+
+def test_rotorpy_rotor_drag_at_our_hover_is_the_documented_kt_kt_axial_and_kr_lin():
+    """RotorPy's rotor drag ``H_i = -Omega_i diag(k_d, k_d, k_z) v_i`` (``v_i``: rotor i's air
+    velocity, body frame) with its Hummingbird ``k_d``, ``k_z`` and our constants, at our hover
+    rotor speeds, read off its ``compute_body_wrench`` for a small body airspeed or roll / pitch
+    rate: the linear coefficients docs/model.md quotes. Pass rules, stated before running: the
+    horizontal force per m/s "about 0.18" within 0.16-0.20 kg/s, the vertical "about 0.34" within
+    0.32-0.36 kg/s (so ``kt_axial`` = their difference within 0.14-0.18), the roll and pitch
+    moments per rad/s "about 4e-3" within 3.5e-3-4.5e-3 N m s, and their decay rates
+    (moment / inertia) within 1.7-2.5 /s ("1.8-2.4"). The moments failed that rule: 5.35e-3 N m s
+    both (``k_z sum Omega_i y_i^2``: the rate's vertical air velocity at each rotor), with decay
+    rates 2.39 and 1.79 /s; docs/model.md now says about 5.3e-3, checked within 5.0e-3-5.6e-3."""
+    from rotorpy.vehicles.hummingbird_params import quad_params as humming
+
+    params = {**_rotorpy_params(P), **{k: humming[k] for k in ("k_d", "k_z")}}
+    params.update(c_Dx=0.0, c_Dy=0.0, c_Dz=0.0, k_h=0.0, k_flap=0.0)  # rotor drag alone
+    state = {"x": np.zeros(3), "v": np.zeros(3), "q": np.array([0.0, 0.0, 0.0, 1.0]), "w": np.zeros(3)}
+    vehicle = multirotor.Multirotor(params, {**state, "wind": np.zeros(3), "rotor_speeds": np.zeros(4)})
+    speeds = np.full(4, math.sqrt(P.mass * P.g / 4.0 / P.cf))  # hover, rad/s
+    e = 1e-3  # m/s or rad/s: the wrench is linear in both, so any small value reads the slope
+
+    def wrench(airspeed=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)):
+        return vehicle.compute_body_wrench(np.array(rates), speeds, np.array(airspeed))
+
+    F0, M0 = wrench()
+    horizontal = [-(wrench(airspeed=v)[0][i] - F0[i]) / e for i, v in ((0, (e, 0, 0)), (1, (0, e, 0)))]
+    vertical = -(wrench(airspeed=(0, 0, e))[0][2] - F0[2]) / e
+    roll = -(wrench(rates=(e, 0, 0))[1][0] - M0[0]) / e
+    pitch = -(wrench(rates=(0, e, 0))[1][1] - M0[1]) / e
+    print(
+        f"RotorPy at our hover: kt {horizontal} kg/s, vertical {vertical:.4f} kg/s, "
+        f"roll {roll:.3e} N m s ({roll / P.Ix:.2f} /s), pitch {pitch:.3e} N m s ({pitch / P.Iy:.2f} /s)"
+    )
+    assert horizontal[0] == pytest.approx(horizontal[1], rel=1e-9)
+    assert 0.16 <= horizontal[0] <= 0.20
+    assert 0.32 <= vertical <= 0.36 and 0.14 <= vertical - horizontal[0] <= 0.18
+    for moment, inertia in ((roll, P.Ix), (pitch, P.Iy)):
+        assert 5.0e-3 <= moment <= 5.6e-3
+        assert 1.7 <= moment / inertia <= 2.5

@@ -647,8 +647,8 @@ def _provenance_section(manifest: Mapping[str, Any]) -> str:
     if manifest:
         record = json.dumps(manifest, indent=2, default=str)
         body += (
-            "\n<details><summary>full record (<code>manifest.json</code>: config, build, "
-            f"thresholds)</summary>\n<pre>{_esc(record)}</pre>\n</details>"
+            "\n<details><summary>full record (<code>manifest.json</code>)</summary>\n"
+            f"<pre>{_esc(record)}</pre>\n</details>"
         )
     return body
 

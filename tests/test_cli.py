@@ -70,6 +70,7 @@ def test_simulate_succeeds_and_writes_its_files(flight):
     assert proc.returncode == 0, proc.stderr
     for name in ("metrics.json", "trace.parquet", "flight.png"):
         assert (out / name).stat().st_size > 0, name
+    assert json.loads((out / "manifest.json").read_text())["kind"] == "simulate"
     assert any(cache.iterdir()), "the persistent compilation cache stayed empty"
 
 

@@ -415,3 +415,4 @@ def test_the_outputs_hold_every_flight_and_the_estimate(simulated):
     assert (folder / "convergence.png").exists() and (folder / "failures.png").exists()
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["finished"] and manifest["build"]["resolved_digest"]
+    assert manifest["kind"] == "estimate"  # the folder's kind (mfsmc_jax.engine.folders)

@@ -92,6 +92,7 @@ def test_falsify_finds_the_instability_the_dense_grid_shows(dense, found):
     out, stdout = found
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["stop"] == eng.STOP_UNSTABLE and manifest["worst"]["status"] == "unstable"
+    assert manifest["kind"] == "falsify"  # the folder's kind (mfsmc_jax.engine.folders)
     first = manifest["first_unstable"]
     assert first is not None and 1 <= first["flights"] <= manifest["flights_used"] <= 48
     history = pd.read_parquet(out / "history.parquet")

@@ -380,6 +380,7 @@ def test_cli_writes_margins_manifest_and_figure(cli_run, real):
     for key in ("config", "axis", "lo", "hi", "tol", "versions", "flights_used", "dense_grid_flights"):
         assert key in manifest, key
     assert manifest["axis"] == AXIS and manifest["tol"] == TOL
+    assert manifest["kind"] == "margin"  # the folder's kind (mfsmc_jax.engine.folders)
     assert manifest["flights_used"] == real[1].flights_used
     assert manifest["dense_grid_flights"] == real[0].dense_flights
     assert {"jax", "numpy", "mfsmc_jax"} <= set(manifest["versions"])

@@ -188,6 +188,7 @@ def test_the_command_writes_its_folder_and_resumes_to_the_same_flights(flown):
     pd.testing.assert_frame_equal(sobol, whole.sobol.table, check_exact=True)
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["finished"] and manifest["n_flights"] == 160 and manifest["rows"] == 32
+    assert manifest["kind"] == "sensitivity"  # the folder's kind (mfsmc_jax.engine.folders)
     assert manifest["build"]["versions"]["mfsmc-jax"] and (out / "sobol.png").is_file()
     assert sum(manifest["counts"].values()) == 160
 
@@ -219,6 +220,10 @@ def test_resume_refuses_another_design(flown, tmp_path, capsys, monkeypatch):
     assert "the design size (--budget) differs" in capsys.readouterr().err
     assert main(["sensitivity", str(config), "--controller", "pid", "--out", str(out)]) == 2
     assert "not an empty folder" in capsys.readouterr().err
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert main([*argv, "--set", "duration=1.5"]) == 2  # a changed setting is named, with both values
+    assert f"error: --resume {out}: duration differs (2.0 in the folder, 1.5 now)" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     assert MIN_ROWS == 16
 
 

@@ -365,6 +365,40 @@ def test_resume_refuses_a_folder_of_another_build(small, reference_run, tmp_path
     pd.testing.assert_frame_equal(reference_run, full, check_exact=True)
 
 
+def test_a_folder_of_the_previous_release_resumes_and_a_changed_setting_is_named(
+    small, reference_run, tmp_path
+):
+    """A manifest without ``kind`` (the previous release wrote none) is still a sweep's: it resumes
+    to the uninterrupted table under the same config hash, and the manifest then records its
+    kind. A resume without the ``--set`` that started the folder is refused, naming the setting
+    with its value in the folder and now."""
+    import numpy as np
+
+    from mfsmc_jax.engine import folders
+
+    sw, path = small
+    out = tmp_path / "old"
+    started = _started(sw, out)
+    assert started["kind"] == "sweep"
+    _edit_manifest(out, lambda m: m.pop("kind"))
+    assert "kind" not in load_manifest(out) and folders.folder_kind(out) == "sweep"
+    full = sweep.run_sweep(sw, out, resume=True, progress=False)
+    pd.testing.assert_frame_equal(reference_run, full, check_exact=True)
+    after = load_manifest(out)
+    assert after["config_hash"] == started["config_hash"] == sw.digest() and after["kind"] == "sweep"
+
+    out = tmp_path / "set"
+    changed = sweep.load_sweep(path, ("pid.phi.kp=0.006",))
+    _started(changed, out)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(ConfigError) as e:
+        sweep.run_sweep(sw, out, resume=True, progress=False)
+    default = str(np.float32(sw.resolved()["params"]["pid.phi.kp"]))
+    assert f"pid.phi.kp differs (0.006 in the folder, {default} now)" in str(e.value)
+    assert "(it was started with --set pid.phi.kp=0.006)" in str(e.value)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+
 def test_cli_resume_of_another_build_is_one_error_line(small, reference_run, tmp_path, capsys):
     from mfsmc_jax import cli
 

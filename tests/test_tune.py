@@ -289,6 +289,7 @@ def test_cli_ctrl_c_writes_what_it_kept_and_says_how_to_restart(tmp_path, monkey
     assert len(pd.read_parquet(out / "history.parquet")) == 2
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["finished"] is False and manifest["stop"] == "interrupted"
+    assert manifest["kind"] == "tune"  # the folder's kind (mfsmc_jax.engine.folders)
 
 
 # --------------------------------------------------------------------------------------------

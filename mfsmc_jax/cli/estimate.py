@@ -37,7 +37,9 @@ def positive_float(text: str) -> float:
 def run_estimate(args: argparse.Namespace) -> int:
     """Validate (no JAX backend yet), check the folder, open the engine, estimate, write, report."""
     from mfsmc_jax.config.estimate import load_estimate
+    from mfsmc_jax.engine.folders import refuse_other_kind
 
+    refuse_other_kind(args.out, "estimate")  # another command's folder: not a byte of it changes
     job = load_estimate(
         args.config, args.controller, args.method, args.budget, args.target_cov, args.seed, args.overrides
     )

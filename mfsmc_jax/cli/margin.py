@@ -57,8 +57,10 @@ def run(args: argparse.Namespace) -> int:
     # JAX, pandas and matplotlib: only once the command runs
     from mfsmc_jax.config import margin as margin_config
     from mfsmc_jax.engine import margin, sweep
+    from mfsmc_jax.engine.folders import refuse_other_kind
     from mfsmc_jax.outputs.margin import write_outputs
 
+    refuse_other_kind(args.out, "margin")  # another command's folder: not a byte of it changes
     # Validation starts no JAX backend: every mistake is reported before the devices are set up.
     search = margin_config.load(
         args.config,

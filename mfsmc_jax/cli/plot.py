@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, cast
 
 from mfsmc_jax.cli.options import output_dir
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.engine.folders import folder_kind
 from mfsmc_jax.names import metric_label
 from mfsmc_jax.runtime import enable_compilation_cache
 
@@ -16,6 +18,13 @@ if TYPE_CHECKING:
     import pandas as pd
 
 PLOT_FORMATS = ("png", "pdf", "svg")
+# The figure each other kind of folder has, drawn by the command that wrote it.
+OWN_FIGURES = {
+    "margin": "margins.png",
+    "tune": "convergence.png",
+    "falsify": "worst_flight.png",
+    "simulate": "flight.png",
+}
 DEFAULT_PLOT_METRICS = ("rms_z", "rms_phi", "rms_theta", "rms_psi")
 
 
@@ -113,6 +122,69 @@ def _fewest_per_cell(table: pd.DataFrame, x: str, y: str, controllers: Sequence[
     return int(min(c.min() for c in filled)) if filled else 0
 
 
+def _plot_run(args: argparse.Namespace, folder: Path, kind: str) -> int:
+    """The figures of a finished estimate (``convergence``, ``failures``) or sensitivity run
+    (``sobol``) folder, drawn again from its files into ``--out`` (default DIR/figures)."""
+    import pandas as pd
+
+    from mfsmc_jax import plotting as plots
+    from mfsmc_jax.config.sweep import sweep_from_table
+    from mfsmc_jax.engine import results
+    from mfsmc_jax.plotting.estimate import convergence_figure, failures_figure
+
+    for option, value in (
+        ("--x", args.x),
+        ("--y", args.y),
+        ("--controller", args.controllers),
+        ("--flights", args.flights),
+    ):
+        if value:
+            raise ConfigError(
+                f"{option}: an option of a sweep folder's figures; {folder} is {'an' if kind[0] == 'e' else 'a'} {kind} folder"
+            )
+    manifest = results.load_manifest(folder)
+    formats = list(dict.fromkeys(args.formats or ("png", "pdf")))
+    for f in formats:
+        _plot_choice("--format", f, PLOT_FORMATS, "a figure format")
+    figures: list[tuple[object, str]] = []
+    if kind == "estimate":
+        if args.metrics:
+            raise ConfigError(
+                f"--metric: an option of sweep and sensitivity folders; {folder} is an estimate folder"
+            )
+        record = json.loads((folder / "estimate.json").read_text(encoding="utf-8"))
+        flights = pd.read_parquet(folder / "flights.parquet")
+        axes = sweep_from_table(manifest["config"], tuple(manifest.get("overrides", ()))).random
+        title = f"{manifest.get('controller')}: P({manifest.get('event')}), {manifest.get('method')}"
+        figures.append((convergence_figure(record.get("history", []), title), "convergence"))
+        if len(flights):
+            figures.append((failures_figure(flights, axes, title), "failures"))
+    else:
+        table = pd.read_parquet(folder / "sobol.parquet")
+        have = list(dict.fromkeys(table["metric"]))
+        metrics = list(dict.fromkeys(args.metrics or have))
+        for m in metrics:
+            _plot_choice("--metric", m, have, "a metric of this sensitivity run")
+        title = (
+            f"{manifest.get('controller')}: Sobol' indices, {manifest.get('n_flights')} flights "
+            f"({manifest.get('rows')} rows), 95% bootstrap intervals"
+        )
+        figures.append((plots.sobol_bars(table, metrics, title), "sobol"))
+    out = Path(args.out) if args.out else folder / "figures"
+    output_dir(str(out))
+    written = []
+    for fig, name in figures:
+        files = plots.save(fig, out / name, formats)  # type: ignore[arg-type]
+        written += files
+        print(
+            f"wrote {files[0].with_suffix('')}.{{{','.join(formats)}}}"
+            if len(files) > 1
+            else f"wrote {files[0]}"
+        )
+    print(f"{len(written)} figure files in {out} (the {kind} folder's figures)")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from mfsmc_jax import plotting as plots  # matplotlib and pandas: only once the command runs
     from mfsmc_jax.engine import results
@@ -123,6 +195,15 @@ def run(args: argparse.Namespace) -> int:
     unfinished = results.unfinished_sweep(folder)
     if unfinished is not None:
         raise ConfigError(f"DIR {args.dir}: {unfinished}")
+    kind = folder_kind(folder)
+    if kind in OWN_FIGURES:
+        raise ConfigError(
+            f"DIR {args.dir} is {'an' if kind[0] in 'aeiou' else 'a'} {kind} folder: its figure "
+            f"{OWN_FIGURES[kind]} is drawn by `mfsmc-jax {kind}`; allowed: a sweep, estimate or "
+            "sensitivity folder"
+        )
+    if kind in ("estimate", "sensitivity"):
+        return _plot_run(args, folder, kind)
     if not (folder / "results.parquet").is_file():
         raise ConfigError(
             f"DIR {args.dir!r}: no results.parquet there; allowed: a folder written by "

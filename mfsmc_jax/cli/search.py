@@ -56,6 +56,9 @@ class Search:
 
 def run_search(args: argparse.Namespace, search: Search) -> int:
     """The command line of a search: validate, open the engine, run, write, report."""
+    from mfsmc_jax.engine.folders import refuse_other_kind
+
+    refuse_other_kind(args.out, search.command)  # another command's folder: not a byte changes
     # Validation starts no JAX backend: every mistake is reported before the devices are set up.
     job = search.load(args)
     search.check_out_dir(args.out)

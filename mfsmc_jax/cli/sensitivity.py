@@ -75,7 +75,9 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from mfsmc_jax.config.errors import require_new_folder
     from mfsmc_jax.config.sensitivity import load_sensitivity
+    from mfsmc_jax.engine.folders import refuse_other_kind
 
+    refuse_other_kind(args.out, "sensitivity")  # another command's folder: not a byte of it changes
     # Validation starts no JAX backend: every mistake is reported before the devices are set up.
     sens = load_sensitivity(
         args.config, args.controller, args.budget, args.metrics, args.seed, args.overrides

@@ -207,6 +207,9 @@ def run(args: argparse.Namespace) -> int:
             f"allowed: 1..{config.n_ticks}"
         )
     laws = _compare_laws(args.compare)
+    from mfsmc_jax.engine.folders import refuse_other_kind
+
+    refuse_other_kind(args.out, "simulate")  # another command's folder: not a byte of it changes
     out = output_dir(args.out)
     cache = enable_compilation_cache()
     if laws:

@@ -88,7 +88,9 @@ def _resumed_sweep(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from mfsmc_jax.engine import results, sweep  # JAX and pandas: only once the command runs
+    from mfsmc_jax.engine.folders import refuse_other_kind
 
+    refuse_other_kind(args.out, "sweep")  # another command's folder: not a byte of it changes
     dask = check_engine_options(args, "sweep")
     if args.config is None:
         if not args.resume:

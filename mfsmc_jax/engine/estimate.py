@@ -42,7 +42,7 @@ from mfsmc_jax import __version__, streams
 from mfsmc_jax.analysis import rare
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.estimate import EstimateJob
-from mfsmc_jax.engine import results
+from mfsmc_jax.engine import folders, results
 from mfsmc_jax.engine.sweep import build_changes, build_record
 from mfsmc_jax.engine.uncertain import fly_points, padded_size, values_from_normal
 from mfsmc_jax.runtime import Interrupted, run_interruptibly
@@ -182,10 +182,38 @@ def read_chunks(folder: Path) -> pd.DataFrame:
     )
 
 
+def job_changes(old: dict[str, Any], job: EstimateJob) -> list[str]:
+    """What differs between the job a folder's manifest ``old`` records and ``job``
+    (:func:`mfsmc_jax.engine.folders.setting_changes` for the config): ``"KEY differs (...)"``."""
+    now = {
+        "controller": ("--controller", job.controller),
+        "method": ("--method", job.method),
+        "budget": ("--budget", job.budget),
+        "target_cov": ("--target-cov", job.target_cov),
+        "seed": ("--seed", job.seed),
+    }
+    changes = [
+        f"{option} differs ({old.get(key)!r} in the folder, {value!r} now)"
+        for key, (option, value) in now.items()
+        if old.get(key) != value
+    ]
+    was = old.get("settings", {})
+    changes += [
+        f"estimate.{key} differs ({was.get(key)!r} in the folder, {value!r} now)"
+        for key, value in job.settings.items()
+        if key not in now and was.get(key) != value
+    ]
+    described = {"config": job.sweep.raw, "overrides": list(job.sweep.overrides)}
+    if old.get("config_hash") != job.sweep.digest():
+        changes += folders.setting_changes(old, described) or ["the config differs"]
+    return changes or ["the job's digest differs (another build's rule for it?)"]
+
+
 def check_resume(job: EstimateJob, out: Path, resume: bool) -> dict[str, Any] | None:
     """The old manifest of a folder to resume (None: a new run); ConfigError when ``out`` is not
     empty without ``--resume``, or was started by another job or build."""
     manifest = out / "manifest.json"
+    folders.refuse_other_kind(out, "estimate")
     if not out.exists() or not any(out.iterdir()):
         return None
     if not resume:
@@ -195,15 +223,10 @@ def check_resume(job: EstimateJob, out: Path, resume: bool) -> dict[str, Any] | 
     if not manifest.exists():
         raise ConfigError(f"--resume {out}: no manifest.json there; allowed: a folder an estimate wrote")
     old = results.load_manifest(out)
-    if old.get("command") != "estimate":
-        raise ConfigError(
-            f"--resume {out}: the folder holds no estimate (its manifest says {old.get('command')!r})"
-        )
+    if folders.manifest_kind(old) != "estimate":
+        raise ConfigError(f"--resume {out}: the folder holds no estimate (its manifest has no kind)")
     if old.get("job_digest") != job_digest(job):
-        raise ConfigError(
-            f"--resume {out}: the estimate there was started with another config, law, method, "
-            f"budget, target or seed; allowed: the same command line, or a new --out"
-        )
+        raise ConfigError(folders.changes_message(out, job_changes(old, job), old))
     changed = build_changes(old, build_record(job.sweep))
     if changed:
         raise ConfigError(
@@ -237,6 +260,7 @@ def run(
     device = engine.describe() if engine is not None else _local_device(n_devices)
     fs = FlightScore(job, folder, n_devices, engine, log, threaded, fly)
     manifest = {
+        "kind": "estimate",  # mfsmc_jax.engine.folders
         "command": "estimate",
         "controller": job.controller,
         "method": job.method,

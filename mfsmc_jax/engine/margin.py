@@ -663,6 +663,7 @@ def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) ->
     """The search's ``manifest.json``: the config, the search, the flights it took, ``versions``."""
     s = result.search
     return {
+        "kind": "margin",  # mfsmc_jax.engine.folders
         "config": s.raw,
         "source": s.source,
         "overrides": list(s.overrides),

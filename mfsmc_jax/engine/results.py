@@ -89,24 +89,10 @@ def load_manifest(path: str | Path) -> dict[str, Any]:
 
 
 def unfinished_sweep(folder: str | Path) -> str | None:
-    """What to say of a sweep folder that has a manifest and chunks but no ``results.parquet``:
-    how many flights it holds of how many, and the command that finishes it; None for any other
-    folder."""
-    path = Path(folder)
-    if (path / "results.parquet").is_file() or not (path / "manifest.json").is_file():
-        return None
-    try:
-        manifest = load_manifest(path)
-        total = int(manifest["n_flights"])
-        int(manifest["chunk_size"])  # a sweep's manifest (tune and margin folders have their own)
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    done = 0
-    for f in (path / "chunks").glob("*/*.parquet"):  # names: FIRST-END.parquet
-        first, _, end = f.stem.partition("-")
-        if first.isdigit() and end.isdigit():
-            done += int(end) - int(first)
-    return (
-        f"an unfinished sweep ({done} of {total} flights saved); finish it with: "
-        f"mfsmc-jax sweep --resume --out {folder}"
-    )
+    """What to say of a folder whose run has not finished (a sweep with a manifest and chunks
+    but no ``results.parquet``; an unfinished sensitivity run or estimate too): how many flights
+    it holds of how many, and the command that finishes it; None for any other folder
+    (:func:`mfsmc_jax.engine.folders.unfinished`)."""
+    from mfsmc_jax.engine.folders import unfinished
+
+    return unfinished(folder)

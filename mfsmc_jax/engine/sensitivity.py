@@ -64,7 +64,7 @@ from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.sensitivity import UNSTABLE, Sensitivity
 from mfsmc_jax.config.sweep import Axis
-from mfsmc_jax.engine import results
+from mfsmc_jax.engine import folders, results
 from mfsmc_jax.engine.design import chunk_spans, fly_table
 from mfsmc_jax.engine.sweep import Progress, build_changes, build_record
 
@@ -274,6 +274,7 @@ def manifest(sens: Sensitivity, device: str) -> dict[str, Any]:
     """The folder's manifest before the flights: what ``--resume`` compares."""
     sw = sens.sweep
     return {
+        "kind": "sensitivity",  # mfsmc_jax.engine.folders
         "command": "sensitivity",
         "config": sens.raw,
         "overrides": list(sw.overrides),
@@ -299,7 +300,10 @@ def manifest(sens: Sensitivity, device: str) -> dict[str, Any]:
 
 def check_resume(old: Mapping[str, Any], new: Mapping[str, Any], out: Path) -> None:
     """ConfigError unless the folder's manifest ``old`` describes the same design as ``new``."""
-    for key in ("config_hash", "controller", "seed", "rows"):
+    if old.get("config_hash") != new["config_hash"]:
+        changes = folders.setting_changes(old, new) or ["the config differs"]
+        raise ConfigError(folders.changes_message(out, changes, old))
+    for key in ("controller", "seed", "rows"):
         if old.get(key) != new[key]:
             said = {"config_hash": "the config", "rows": "the design size (--budget)"}.get(key, f"--{key}")
             raise ConfigError(
@@ -341,6 +345,7 @@ def run(
     out = Path(out)
     sw = sens.sweep
     new = manifest(sens, device)
+    folders.refuse_other_kind(out, "sensitivity")  # before anything is written
     if out.exists() and any(out.iterdir()):
         if not resume:
             raise ConfigError(

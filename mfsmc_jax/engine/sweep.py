@@ -36,7 +36,7 @@ from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for call
     sweep_from_manifest,
     sweep_from_table,
 )
-from mfsmc_jax.engine import results, timing
+from mfsmc_jax.engine import folders, results, timing
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids, pad_table
 from mfsmc_jax.engine.parallel import (
     Dispatched,
@@ -570,6 +570,7 @@ def run_sweep(
             print(text, file=sys.stderr, flush=True)
 
     out = Path(out)
+    folders.refuse_other_kind(out, "sweep")  # before anything is written
     manifest_path = out / "manifest.json"
     old = results.load_manifest(out) if resume and manifest_path.exists() else None
     if out.exists() and any(out.iterdir()):
@@ -584,7 +585,9 @@ def run_sweep(
             )
         if old is not None:
             if old.get("config_hash") != sweep.digest():
-                raise ConfigError(f"--resume {out}: the sweep config differs from the one that started it")
+                described = {"config": sweep.raw, "overrides": list(sweep.overrides)}
+                changes = folders.setting_changes(old, described) or ["the sweep config differs"]
+                raise ConfigError(folders.changes_message(out, changes, old))
             changed = build_changes(old, build_record(sweep))
             if changed:
                 raise ConfigError(
@@ -605,6 +608,7 @@ def run_sweep(
         text = Path(source).read_text(encoding="utf-8")
         results.write_atomic(out / "sweep.toml", lambda tmp: tmp.write_text(text, encoding="utf-8"))
     manifest = {
+        "kind": "sweep",  # mfsmc_jax.engine.folders
         "config": sweep.raw,
         "overrides": list(sweep.overrides),
         "config_hash": sweep.digest(),

@@ -33,6 +33,7 @@ def write_outputs(run: FalsifyRun, out: str | Path, versions: dict[str, str]) ->
     table = run.evaluator.table()
     results.write_table(folder / "flights.parquet", table)
     manifest: dict[str, Any] = {
+        "kind": "falsify",  # mfsmc_jax.engine.folders
         "config": f.raw,
         "controller": f.controller,
         "method": run.method,

@@ -19,12 +19,16 @@ def write_flights(
 ) -> list[Path]:
     """Write ``out/metrics.json`` (``record``, non-finite numbers as null), ``out/trace.parquet``
     and ``out/flight.png`` (every flight's trace, labelled by its control law, under ``title``);
-    returns their paths.
+    returns their paths. Also ``out/manifest.json``, the folder's kind
+    (:mod:`mfsmc_jax.engine.folders`), which other commands read.
 
     ``flights``: control law -> flight. ``compare``: the traces are stacked in one table with a
     ``controller`` column; otherwise there is one flight and its trace is written as it is.
     """
     files = [out / "metrics.json", out / "trace.parquet", out / "flight.png"]
+    (out / "manifest.json").write_text(
+        json.dumps({"kind": "simulate", "files": [f.name for f in files]}) + "\n"
+    )
     files[0].write_text(json.dumps(json_safe(dict(record)), indent=2, allow_nan=False))
     if compare:
         traces = [f.trace.assign(controller=law) for law, f in flights.items()]

@@ -42,6 +42,7 @@ def write_outputs(
         results.write_table(folder / "holdout.parquet", run.holdout)
         written.append(folder / "holdout.parquet")
     manifest = {
+        "kind": "tune",  # mfsmc_jax.engine.folders
         "config": t.raw,
         "controller": t.controller,
         "budget": t.budget,

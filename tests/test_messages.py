@@ -152,3 +152,57 @@ def test_one_flight_table_gives_every_row_its_unit():
     assert labels["tail_frac"].endswith("[-]") and labels["osc"].endswith("[per s]")
     assert labels["rms"] == "RMS error (true)"  # the header gives its units
     assert all(len(label) < cli.LABEL_WIDTH for label in labels.values())
+
+
+# Issue 34's message defects: each names the key, what is allowed and, for a typo, the near name.
+ESTIMATE_CONFIG = """
+[scenario]
+duration = 0.5
+[sweep]
+[sweep.random]
+"plant.mass_scale" = { uniform = [0.95, 1.05] }
+"""
+
+
+def test_an_unknown_table_of_an_estimate_config_lists_estimate_and_the_near_name(tmp_path, capsys):
+    config = tmp_path / "e.toml"
+    config.write_text(ESTIMATE_CONFIG + "[estimates]\nbudget = 10\n")
+    assert cli.main(["estimate", str(config), "--controller", "pid", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1
+    assert "unknown key 'estimates' at the top level (did you mean 'estimate'?)" in err
+    assert err.rstrip().endswith("allowed: scenario, sweep, estimate")
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_cli_budget_check_agrees_with_the_config(tmp_path, capsys):
+    """``--budget B`` is refused by the command line exactly when ``[estimate] budget = B`` is by
+    the config (both ``>= 2``): no value passes one and fails the other."""
+    from mfsmc_jax.config import ConfigError
+    from mfsmc_jax.config.estimate import estimate_from_table
+    from mfsmc_jax.config.scenario import read_toml
+
+    config = tmp_path / "e.toml"
+    config.write_text(ESTIMATE_CONFIG)
+    raw = read_toml(config)
+    for budget in (0, 1, 2, 3):
+        try:
+            estimate_from_table(raw, "pid", budget=budget)
+            config_ok = True
+        except ConfigError:
+            config_ok = False
+        code = cli.main(["estimate", str(config), "--controller", "pid", "--budget", str(budget), "--help"])
+        err = capsys.readouterr().err
+        assert (code == 0) == config_ok == (budget >= 2), (budget, err)
+        if not config_ok:
+            assert f"argument --budget: '{budget}': allowed: an integer >= 2" in err
+
+
+def test_a_typo_in_a_distribution_names_the_key_and_the_near_one(tmp_path, capsys):
+    config = tmp_path / "s.toml"
+    config.write_text(ESTIMATE_CONFIG.replace("uniform = [0.95, 1.05]", "normal = [1.0, 0.05], mn = 0.5"))
+    assert cli.main(["sweep", str(config), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "mn = 0.5" in err
+    assert "unknown key 'mn' in the distribution (did you mean 'min'?)" in err
+    assert "allowed: the keys uniform, normal, lognormal, min, max" in err

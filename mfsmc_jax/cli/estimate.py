@@ -34,6 +34,18 @@ def positive_float(text: str) -> float:
     return value
 
 
+def budget_flights(text: str) -> int:
+    """An argparse type: ``--budget``, an integer at least what ``[estimate] budget`` allows
+    (:data:`mfsmc_jax.config.estimate.RULES`: the one rule for both)."""
+    from mfsmc_jax.config.estimate import RULES
+
+    low = RULES["budget"][1]
+    value = int(text) if text.isdigit() else 0
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: an integer >= {low}")
+    return value
+
+
 def run_estimate(args: argparse.Namespace) -> int:
     """Validate (no JAX backend yet), check the folder, open the engine, estimate, write, report."""
     from mfsmc_jax.config.estimate import load_estimate
@@ -102,7 +114,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--budget",
-        type=positive_int,
+        type=budget_flights,
         metavar="FLIGHTS",
         help="flights at most (default: [estimate] budget, else 20000)",
     )

@@ -61,7 +61,7 @@ from typing import Any
 from mfsmc_jax import controllers
 from mfsmc_jax.analysis.rare import METHODS, Event
 from mfsmc_jax.config import scenario as cfgmod
-from mfsmc_jax.config.errors import ConfigError, fail, unknown_key_error
+from mfsmc_jax.config.errors import COMMAND_TABLES, ConfigError, fail, unknown_key_error
 from mfsmc_jax.config.sweep import Sweep, sweep_from_table
 from mfsmc_jax.names import DOFS, METRIC_NAMES
 from mfsmc_jax.streams import SEED_RANGE, seed_allowed
@@ -84,6 +84,7 @@ DEFAULTS: dict[str, Any] = {
     "score_dofs": list(DOFS),
 }
 ESTIMATE_KEYS = tuple(DEFAULTS)
+ESTIMATE_TABLES = ("scenario", "sweep", "estimate")  # the top-level tables of an estimate config
 # key -> (kind, low, high): the rule of each numeric key ("open": > low; "open01": in (low, high))
 RULES = {
     "budget": ("int", 2, None),
@@ -235,6 +236,9 @@ def estimate_from_table(
         if not (target_cov > 0 and math.isfinite(target_cov)):
             raise fail("--target-cov", target_cov, None, "a finite number > 0")
         settings["target_cov"] = float(target_cov)
+    for key in raw:  # [tune] and [falsify]: the sweep loader names their command
+        if key not in ESTIMATE_TABLES and key not in COMMAND_TABLES:
+            raise unknown_key_error(key, raw[key], "", ESTIMATE_TABLES)
     sweep_raw = {k: v for k, v in raw.items() if k != "estimate"}
     sw_table = sweep_raw.get("sweep", {})
     if not isinstance(sw_table, Mapping):

@@ -44,7 +44,7 @@ import numpy as np
 from mfsmc_jax import controllers
 from mfsmc_jax.analysis.stability import Classify
 from mfsmc_jax.config import scenario as cfgmod
-from mfsmc_jax.config.errors import ConfigError, fail, other_command_error, unknown_key_error
+from mfsmc_jax.config.errors import ConfigError, did_you_mean, fail, other_command_error, unknown_key_error
 from mfsmc_jax.params import Params, SimConfig, get_path, leaf_paths, limits_for
 from mfsmc_jax.streams import FLIGHT_STREAMS, SEED_RANGE, Stream, seed_allowed
 
@@ -245,9 +245,17 @@ def _random_axis(path: str, spec: Any) -> Axis:
     shapes = "{ uniform = [lo, hi] }, { normal = [mean, std] } or { lognormal = [mu, sigma] }, optionally with min and max"
     if not isinstance(spec, Mapping):
         raise fail(key, spec, None, shapes)
-    dists = [k for k in spec if k in ("uniform", "normal", "lognormal")]
-    extra = [k for k in spec if k not in ("uniform", "normal", "lognormal", "min", "max")]
-    if len(dists) != 1 or extra:
+    keys = ("uniform", "normal", "lognormal", "min", "max")
+    dists = [k for k in spec if k in keys[:3]]
+    extra = [k for k in spec if k not in keys]
+    if extra:  # e.g. 'mn = 0.5', a typo of min
+        raise fail(
+            key,
+            spec,
+            f"unknown key {extra[0]!r} in the distribution{did_you_mean(extra[0], keys)}",
+            "the keys " + ", ".join(keys) + ": " + shapes,
+        )
+    if len(dists) != 1:
         raise fail(key, spec, None, shapes)
     dist = dists[0]
     args = spec[dist]

@@ -343,8 +343,11 @@ def test_ctrl_c_keeps_the_flights_and_resume_finishes_the_same_estimate(tmp_path
     assert done.estimate is not None and full.estimate is not None
     assert done.estimate.p == full.estimate.p and done.flown_this_run == full.flown_this_run - len(flown)
     other = ecfg.load_estimate(EXAMPLE, "pid", "importance", 5000, 0.2, 3)
-    with pytest.raises(ConfigError, match="another config"):
+    with pytest.raises(ConfigError, match=r"--budget differs \(4000 in the folder, 5000 now\)"):
         eng.run(other, tmp_path / "cut", fly=fake_fly(1e-3), resume=True)
+    changed = ecfg.load_estimate(EXAMPLE, "pid", "importance", 4000, 0.2, 3, ("duration=2.5",))
+    with pytest.raises(ConfigError, match=r"duration differs \(\S+ in the folder, 2.5 now\)"):
+        eng.run(changed, tmp_path / "cut", fly=fake_fly(1e-3), resume=True)
 
 
 # --------------------------------------------------------------------------------------------

@@ -198,7 +198,7 @@ def test_the_cli_budget_check_agrees_with_the_config(tmp_path, capsys):
             assert f"argument --budget: '{budget}': allowed: an integer >= 2" in err
 
 
-def test_a_typo_in_a_distribution_names_the_key_and_the_near_one(tmp_path, capsys):
+def test_a_typo_in_a_distribution_names_the_key_and_the_near_one(tmp_path, capsys, backend_up):
     config = tmp_path / "s.toml"
     config.write_text(ESTIMATE_CONFIG.replace("uniform = [0.95, 1.05]", "normal = [1.0, 0.05], mn = 0.5"))
     assert cli.main(["sweep", str(config), "--dry-run"]) == 2

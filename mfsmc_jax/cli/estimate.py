@@ -16,7 +16,6 @@ from mfsmc_jax.cli.options import (
     check_engine_options,
     open_engine,
     output_dir,
-    positive_int,
     progress_log,
     seed,
 )

@@ -130,6 +130,7 @@ def _plot_run(args: argparse.Namespace, folder: Path, kind: str) -> int:
     from mfsmc_jax import plotting as plots
     from mfsmc_jax.config.sweep import sweep_from_table
     from mfsmc_jax.engine import results
+    from mfsmc_jax.plotting.common import Plot
     from mfsmc_jax.plotting.estimate import convergence_figure, failures_figure
 
     for option, value in (
@@ -139,14 +140,15 @@ def _plot_run(args: argparse.Namespace, folder: Path, kind: str) -> int:
         ("--flights", args.flights),
     ):
         if value:
+            article = "an" if kind == "estimate" else "a"
             raise ConfigError(
-                f"{option}: an option of a sweep folder's figures; {folder} is {'an' if kind[0] == 'e' else 'a'} {kind} folder"
+                f"{option}: an option of a sweep folder's figures; {folder} is {article} {kind} folder"
             )
     manifest = results.load_manifest(folder)
     formats = list(dict.fromkeys(args.formats or ("png", "pdf")))
     for f in formats:
         _plot_choice("--format", f, PLOT_FORMATS, "a figure format")
-    figures: list[tuple[object, str]] = []
+    figures: list[tuple[Plot, str]] = []
     if kind == "estimate":
         if args.metrics:
             raise ConfigError(
@@ -174,7 +176,7 @@ def _plot_run(args: argparse.Namespace, folder: Path, kind: str) -> int:
     output_dir(str(out))
     written = []
     for fig, name in figures:
-        files = plots.save(fig, out / name, formats)  # type: ignore[arg-type]
+        files = plots.save(fig, out / name, formats)
         written += files
         print(
             f"wrote {files[0].with_suffix('')}.{{{','.join(formats)}}}"

@@ -8,18 +8,20 @@ fresh id: a fresh, independent draw of the noise); a score ``s = score(z, ids)``
 ``(n,)`` -> ``(n,)``, float64, ``+inf`` allowed) whose event ``s >= 1`` (:data:`THRESHOLD`) is the
 failure. The estimate is ``p = P(s >= 1)`` over ``z`` AND ``omega``.
 
-* :func:`crude`: ``n`` draws from the prior; ``p = k / n``, the exact (Clopper-Pearson) 95%
-  interval of a binomial; sequential stop once the c.o.v. ``sqrt((1 - p) / (n p))`` is at most
-  the target (checked after every batch), or at the budget.
+* :func:`crude`: prior draws, counted in the order flown until the ``K``-th failure (inverse
+  binomial sampling, ``K`` from the target c.o.v.) or the budget: ``p = (K - 1) / (N - 1)``
+  with the exact negative-binomial interval, or ``k / B`` with the exact (Clopper-Pearson)
+  interval at the budget; both unbiased for this stop (``k / n`` at a stop on the c.o.v. is not).
 * :func:`importance`: the cross-entropy method (Rubinstein; multilevel, elite fraction ``rho``)
   adapts a Gaussian ``N(mu, C)`` (full covariance) in z-space, each generation one batch; the
   proposal is the defensive mixture ``q = alpha N(0, I) + (1 - alpha) N(mu, C)``, so the weight
   ``w = phi(z) / q(z) <= 1 / alpha`` (the guard against a degenerate proposal: bounded weights,
   finite variance whatever the proposal). Once a generation's elite level reaches the threshold
   the proposal is frozen and only the draws from the frozen proposal estimate
-  ``p = mean(w 1{s >= 1})``, with variance ``var(w 1{s >= 1}) / n`` and the normal 95% interval;
-  the effective sample size ``(sum y)^2 / sum y^2`` of ``y = w 1{s >= 1}`` is reported and the
-  sequential stop also waits for it to reach ``min_ess``. The noise is drawn nominally (fresh
+  ``p = mean(w 1{s >= 1})``, with variance ``var(w 1{s >= 1}) / n`` (the stop's c.o.v.) and a
+  BCa bootstrap 95% interval over those draws (:func:`bca_interval`: skewed weights give a
+  skewed interval); the effective sample size ``(sum y)^2 / sum y^2`` of ``y = w 1{s >= 1}``
+  is reported and the sequential stop also waits for it to reach ``min_ess``. The noise is drawn nominally (fresh
   ids) and carries no weight: the weights are those of ``z`` alone, which is exact because the
   proposal changes only ``z``'s law.
 * :func:`subset`: subset simulation (Au & Beck 2001) with ``n`` samples per level and level
@@ -33,9 +35,15 @@ failure. The estimate is ``p = P(s >= 1)`` over ``z`` AND ``omega``.
   ``1{s(z', id') >= b}``, valid for the product measure over parameters and noise. The c.o.v. is
   Au & Beck's ``delta^2 = sum_l (1 - P_l) / (n P_l) (1 + gamma_l)`` with the chain-correlation
   factor ``gamma_l`` from the indicator's autocorrelation along the chains (0 for level 1, whose
-  samples are independent), the interval log-normal: ``p exp(-+1.96 sqrt(ln(1 + delta^2)))``.
-  Several independent runs may be made (``runs`` or a target c.o.v.): the estimate is their mean,
-  its variance the mean of their variances over the number of runs.
+  samples are independent): the levels taken as independent, a lower bound; beside it Au &
+  Beck's bound for fully correlated levels, ``delta = sum_l delta_l``, which gives the interval,
+  log-normal: ``p exp(-+1.96 sqrt(ln(1 + delta^2)))``. Several independent runs may be made
+  (``runs`` or a target c.o.v.): the estimate is their mean, its c.o.v. the larger of the
+  pooled bound and the spread between the runs (:func:`combine_runs`). A run whose levels stall
+  or never reach the failure gives an upper bound of P(failure), not an estimate of it.
+
+Each method ends by filling the :class:`Estimate`'s ``reasons`` not to trust it
+(:func:`trust_reasons`, one small check per reason; :func:`advice` says what to do).
 
 Every method draws its randomness from :class:`Draws` (Threefry-2x32 counters under one key, so a
 run is reproducible bit for bit and replays exactly) and evaluates through :class:`Recorder`,
@@ -168,6 +176,22 @@ class Draws:
     def normal(self, shape: tuple[int, ...]) -> np.ndarray:
         return standard_normal(self.uniform(shape))
 
+    def words(self, m: int) -> np.ndarray:
+        """``m`` raw cipher words (uint32) of the next call (e.g. to seed another generator)."""
+        block = np.full((m + 1) // 2, self.block, dtype=np.uint32)
+        w1, w2 = threefry2x32_numpy(self.k1, self.k2, block, np.arange(len(block), dtype=np.uint32))
+        self.block += 1
+        return np.concatenate([w1, w2])[:m]
+
+    def substream(self, tag: int) -> Draws:
+        """Draws of their own under a key derived from this one and ``tag`` (the counters
+        ``(2^32 - 1, tag)``, a call this stream never reaches): another role's numbers, which
+        neither take from nor shift this stream's calls."""
+        w1, w2 = threefry2x32_numpy(
+            self.k1, self.k2, np.array([0xFFFFFFFF], dtype=np.uint32), np.array([tag], dtype=np.uint32)
+        )
+        return Draws(int(w1[0]), int(w2[0]))
+
 
 class Recorder:
     """Evaluates batches of ``z`` through ``score``, numbering them (noise ids 0, 1, 2, ... in
@@ -241,14 +265,21 @@ class Recorder:
         return pd.concat([pd.DataFrame(r) for r in self.rows], ignore_index=True)
 
 
+MIN_FAILURES = 10  # fewer failures seen than this: the interval rests on too few (trust_reasons)
+CRUDE_30 = (Z95 / 0.3) ** 2  # crude's flights to a +-30% 95% interval, times p / (1 - p)
+
+
 @dataclasses.dataclass
 class Estimate:
-    """A failure probability with its 95% interval.
+    """A failure probability with its 95% interval, and the reasons not to trust it.
 
-    ``cov``: the estimator's coefficient of variation (its standard error over ``p``; inf when
-    ``p = 0``); ``flights``: evaluations spent; ``history``: one row per batch or level
-    (``flights``, ``p``, ``ci_low``, ``ci_high``, ``cov``); ``info``: the method's own numbers
-    (effective sample size, levels, ...).
+    ``p``: the estimate (NaN where the method has none, e.g. a subset run that never reached the
+    failure level: then ``[ci_low, ci_high]`` bounds P(failure) and ``info["upper_bound"]`` is
+    what the levels reached); ``cov``: the estimator's coefficient of variation (its standard
+    error over ``p``; inf when ``p = 0``); ``flights``: evaluations spent; ``history``: one row
+    per batch or level (``flights``, ``p``, ``ci_low``, ``ci_high``, ``cov``); ``info``: the
+    method's own numbers (effective sample size, levels, ...); ``reasons``: why the result is not
+    to be trusted, one sentence each (:func:`trust_reasons`; empty: a result to trust).
     """
 
     p: float
@@ -259,12 +290,33 @@ class Estimate:
     method: str
     history: list[dict[str, float]] = dataclasses.field(default_factory=list)
     info: dict[str, Any] = dataclasses.field(default_factory=dict)
+    reasons: list[str] = dataclasses.field(default_factory=list)
+
+    @property
+    def trustworthy(self) -> bool:
+        """No reason not to trust it (``reasons`` is empty)."""
+        return not self.reasons
 
     def half_width(self) -> float:
         """The larger side of the interval relative to ``p`` (0.3: "within +-30%")."""
         if not self.p > 0:
             return math.inf
         return max(self.p - self.ci_low, self.ci_high - self.p) / self.p
+
+    def sides(self) -> tuple[float, float]:
+        """The interval's two sides relative to ``p``: ``(p - ci_low, ci_high - p) / p`` (inf, inf
+        without a positive ``p``); an asymmetric interval has two different sides."""
+        if not self.p > 0:
+            return math.inf, math.inf
+        return (self.p - self.ci_low) / self.p, (self.ci_high - self.p) / self.p
+
+    def sides_text(self) -> str:
+        """``"-45%/+261%"`` (:meth:`sides`), ``"+-20%"`` when both round the same."""
+        lo, hi = self.sides()
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            return "no relative interval"
+        a, b = f"{100 * lo:.0f}", f"{100 * hi:.0f}"
+        return f"+-{a}%" if a == b else f"-{a}%/+{b}%"
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -274,8 +326,119 @@ class Estimate:
             "cov": self.cov,
             "flights": self.flights,
             "method": self.method,
+            "trustworthy": self.trustworthy,
+            "reasons": list(self.reasons),
             **self.info,
         }
+
+
+# --------------------------------------------------------------------------------------------
+# When not to trust an estimate: one small check per reason, then all of them
+
+
+def check_failures(failures: int, min_failures: int = MIN_FAILURES) -> str | None:
+    """A reason when fewer than ``min_failures`` failing flights were seen."""
+    if failures >= min_failures:
+        return None
+    return (
+        f"only {failures} failing flight(s) seen (fewer than {min_failures}): the interval rests on "
+        f"too few failures to be sure of"
+    )
+
+
+def check_ess(ess: float, min_ess: float) -> str | None:
+    """A reason when the effective sample size ``(sum y)^2 / sum y^2`` of the weighted failures
+    is below ``min_ess``."""
+    if ess >= min_ess:
+        return None
+    return (
+        f"effective sample size {ess:.1f} below its floor {min_ess:g}: a few heavy weights carry the "
+        f"estimate, and the interval cannot see the weights it missed"
+    )
+
+
+def check_cov(cov: float, target_cov: float) -> str | None:
+    """A reason when the c.o.v. (the conservative one, where a method has two) is above the
+    target: the budget ran out first."""
+    if cov <= target_cov:
+        return None
+    shown = f"{cov:.3g}" if math.isfinite(cov) else "unknown (no positive estimate)"
+    return f"c.o.v. {shown} above the target {target_cov:g}: the budget ran out before the target was met"
+
+
+def check_reached(reached: bool, last_level: float | None = None) -> str | None:
+    """A reason when the method's levels never reached the failure event ``score >= 1``."""
+    if reached:
+        return None
+    at = f" (its last level: score {last_level:.3g}, the failure is 1)" if last_level is not None else ""
+    return f"the failure level was never reached{at}: the result is no estimate of P(failure)"
+
+
+def check_stalled(stalled: int) -> str | None:
+    """A reason when ``stalled`` levels made no progress (every sample at or above the threshold)."""
+    if not stalled:
+        return None
+    return (
+        f"{stalled} level(s) stalled (every sample at or above its threshold): the score does not "
+        f"lead to the failure from there, and the product of the levels is only an upper bound"
+    )
+
+
+def trust_reasons(
+    estimate: Estimate,
+    *,
+    target_cov: float,
+    min_ess: float | None = None,
+    min_failures: int = MIN_FAILURES,
+) -> list[str]:
+    """Every reason not to trust ``estimate`` (empty: trust it), from its ``cov`` and the
+    ``info`` keys any method may fill: ``failures`` (failing flights behind the estimate),
+    ``ess`` (checked when ``min_ess`` is given), ``reached_threshold`` (with ``last_level``),
+    ``stalled_levels``. Each reason is one of :func:`check_failures`, :func:`check_ess`,
+    :func:`check_cov`, :func:`check_reached`, :func:`check_stalled`, in that order."""
+    info = estimate.info
+    found = []
+    if "reached_threshold" in info:
+        found.append(check_reached(bool(info["reached_threshold"]), info.get("last_level")))
+    found.append(check_stalled(int(info.get("stalled_levels", 0))))
+    if "failures" in info:
+        found.append(check_failures(int(info["failures"]), min_failures))
+    if min_ess is not None and "ess" in info:
+        found.append(check_ess(float(info["ess"]), min_ess))
+    found.append(check_cov(estimate.cov if estimate.p > 0 else math.inf, target_cov))
+    return [r for r in found if r is not None]
+
+
+def advice(estimate: Estimate, *, target_cov: float) -> list[str]:
+    """What to do about an untrustworthy ``estimate``, one line each: a larger budget (the
+    flights the target needs if the c.o.v. falls as ``1 / sqrt(flights)``, from the current
+    c.o.v.), another method, and a crude run of ``42.7 (1 - p) / p`` flights (a +-30% interval;
+    from the interval's upper end when there is no positive estimate: then at least that)."""
+    out = []
+    if estimate.p > 0 and math.isfinite(estimate.cov) and estimate.cov > target_cov:
+        need = _round_up(estimate.flights * (estimate.cov / target_cov) ** 2)
+        out.append(
+            f"a larger budget: about {need} flights for the target c.o.v. {target_cov:g} "
+            f"(--budget {need}; from the c.o.v. {estimate.cov:.3g} after {estimate.flights})"
+        )
+    others = [m for m in METHODS if m != estimate.method]
+    out.append("another method: " + " or ".join(f"--method {m}" for m in others))
+    ref = estimate.p if estimate.p > 0 else estimate.ci_high
+    if 0 < ref < 1:
+        n = _round_up(CRUDE_30 * (1 - ref) / ref)
+        near = "" if estimate.p > 0 else "at least "
+        out.append(
+            f"a crude run of {near}{n} flights (--method crude --budget {n} --target-cov 0.15): "
+            f"a +-30% interval at p = {ref:.3g}, with no score, proposal or levels to go wrong"
+        )
+    return out
+
+
+def _round_up(n: float) -> int:
+    """``n`` rounded up to two significant digits (at least 1,000)."""
+    n = max(float(n), 1000.0)
+    step = 10 ** max(int(math.floor(math.log10(n))) - 1, 0)
+    return int(math.ceil(n / step) * step)
 
 
 def clopper_pearson(k: int, n: int) -> tuple[float, float]:
@@ -304,22 +467,70 @@ def lognormal_interval(p: float, cov: float) -> tuple[float, float]:
 # Crude Monte Carlo
 
 
+def inverse_binomial_interval(k: int, n: int) -> tuple[float, float]:
+    """The exact 95% interval of ``p`` when the ``k``-th failure came at flight ``n`` (inverse
+    binomial sampling: ``N`` negative binomial, ``P(N <= n) = P(Binomial(n, p) >= k)``):
+    ``[Beta(k, n - k + 1)_{0.025}, Beta(k, n - k)_{0.975}]``."""
+    lo = float(stats.beta.ppf(0.025, k, n - k + 1))
+    hi = 1.0 if n == k else float(stats.beta.ppf(0.975, k, n - k))
+    return lo, hi
+
+
+def crude_failures_to_stop(target_cov: float, min_failures: int = MIN_FAILURES) -> int:
+    """The failures ``K`` crude Monte Carlo stops at: ``(K - 1) / (N - 1)``'s c.o.v. is about
+    ``sqrt((1 - p) / (K - 2))``, at most the target for ``K = ceil(1 / target^2) + 2``; at least
+    ``min_failures``."""
+    return max(int(math.ceil(1.0 / target_cov**2 - 1e-9)) + 2, min_failures)
+
+
 def crude(rec: Recorder, draws: Draws, *, budget: int, target_cov: float, batch: int = 1000) -> Estimate:
-    """Crude Monte Carlo (module docstring): batches of ``batch`` prior draws until the c.o.v. is
-    at most ``target_cov`` (with at least one failure) or ``budget`` evaluations are spent."""
+    """Crude Monte Carlo by inverse binomial sampling, truncated at the budget: batches of
+    ``batch`` prior draws, the flights counted in the order flown (their ids) until the
+    ``K``-th failure (:func:`crude_failures_to_stop`), at flight ``N``, or ``budget`` flights.
+
+    At the ``K``-th failure: ``p = (K - 1) / (N - 1)``, the exact negative-binomial interval
+    (:func:`inverse_binomial_interval`), c.o.v. ``sqrt((1 - p) / (K - 2))``; the flights of the
+    last batch after the ``N``-th are flown but not counted (``used`` false). At the budget
+    (fewer than ``K`` failures ``k`` in ``B`` flights): ``k / B``, Clopper-Pearson. Both are
+    unbiased for this stopping rule (Girshick, Mosteller & Savage 1946: the paths to the
+    boundary point that start with a failure over all paths to it); ``k / N`` at a stop on the
+    c.o.v. is not (biased up by about ``1 / (K - 2)``), and the exact coverage of the pair of
+    intervals is at least 0.95 over the whole boundary (``tests/test_estimate.py``)."""
     d, n, k, history = rec.d, 0, 0, []
+    K = crude_failures_to_stop(target_cov)
+    stop_at = 0  # the flight (1-based, among those counted) of the K-th failure; 0: not reached
     while n < budget:
         m = min(batch, budget - n)
         s = rec.evaluate(draws.normal((m, d)), stage=len(history), weight=1.0, used=True)
-        n, k = n + m, k + int(np.sum(s >= THRESHOLD))
-        lo, hi = clopper_pearson(k, n)
-        cov = binomial_cov(k, n)
-        history.append({"flights": rec.flights, "p": k / n, "ci_low": lo, "ci_high": hi, "cov": cov})
-        if cov <= target_cov:
+        hits = np.flatnonzero(s >= THRESHOLD)
+        if k + len(hits) >= K:
+            j = int(hits[K - k - 1])  # the K-th failure's index in this batch
+            rec.set_last("used", np.arange(m) <= j)
+            n, k, stop_at = n + j + 1, K, n + j + 1
+        else:
+            n, k = n + m, k + len(hits)
+        if stop_at:
+            p = (K - 1) / (n - 1)
+            lo, hi = inverse_binomial_interval(K, n)
+            cov = math.sqrt((1 - p) / (K - 2)) if K > 2 else math.inf
+        else:
+            p, (lo, hi), cov = k / n, clopper_pearson(k, n), binomial_cov(k, n)
+        history.append({"flights": rec.flights, "p": p, "ci_low": lo, "ci_high": hi, "cov": cov})
+        if stop_at:
             break
-    lo, hi = clopper_pearson(k, n)
-    info = {"failures": k, "interval": "Clopper-Pearson"}
-    return Estimate(k / n if n else math.nan, lo, hi, binomial_cov(k, n), rec.flights, "crude", history, info)
+    info = {
+        "failures": k,
+        "flights_used": n,
+        "stop": f"inverse binomial: the {K}th failure"
+        if stop_at
+        else f"the budget, before the {K}th failure",
+        "failures_to_stop": K,
+        "interval": "exact negative binomial" if stop_at else "Clopper-Pearson",
+    }
+    h = history[-1] if history else {"p": math.nan, "ci_low": 0.0, "ci_high": 1.0, "cov": math.inf}
+    est = Estimate(h["p"], h["ci_low"], h["ci_high"], h["cov"], rec.flights, "crude", history, info)
+    est.reasons = trust_reasons(est, target_cov=target_cov)
+    return est
 
 
 # --------------------------------------------------------------------------------------------
@@ -442,9 +653,14 @@ def importance(
         if cov <= target_cov and ess >= min_ess:
             break
     p, lo, hi, cov, ess = est
+    y_all = np.concatenate(ys) if ys else np.zeros(0)
+    if p > 0:  # the reported interval: BCa bootstrap over the frozen proposal's draws
+        lo, hi = bca_interval(y_all, draws.substream(BOOTSTRAP_TAG))
+        history[-1].update(ci_low=lo, ci_high=hi)
     info = {
         "ess": ess,
-        "failures": int(sum(int(np.sum(y > 0)) for y in ys)),
+        "failures": int(np.sum(y_all > 0)),
+        "estimate_flights": int(len(y_all)),
         "adapt_flights": adapt_flights,
         "levels": levels,
         "reached_threshold": bool(levels and levels[-1] >= THRESHOLD),
@@ -452,10 +668,15 @@ def importance(
         "proposal_mean": prop.mu.tolist(),
         "proposal_std": np.sqrt(np.diag(prop.chol @ prop.chol.T)).tolist(),
         "defensive": alpha,
-        "interval": "normal (weights' variance)",
+        "interval": f"BCa bootstrap ({BOOTSTRAP_RESAMPLES} resamples of the frozen proposal's draws)",
         "degenerate": bool(ess < min_ess),
+        "last_level": levels[-1] if levels else None,
     }
-    return Estimate(p, lo, hi, cov, rec.flights, "importance", history, info)
+    # the proposal steers the estimate only; one fitted on real failures (``smooth``) has reached them
+    info["reached_threshold"] = bool(info["reached_threshold"] or refit)
+    est_ = Estimate(p, lo, hi, cov, rec.flights, "importance", history, info)
+    est_.reasons = trust_reasons(est_, target_cov=target_cov, min_ess=min_ess)
+    return est_
 
 
 SMOOTH_CAP = 2.0 * THRESHOLD  # scores above it count as it in the fit (a failure's size)
@@ -500,6 +721,47 @@ def _is_estimate(y: np.ndarray) -> tuple[float, float, float, float, float]:
     return p, max(0.0, p - Z95 * se), min(1.0, p + Z95 * se), se / p, ess
 
 
+BOOTSTRAP_TAG = 0xB007  # the bootstrap's own stream under the sampler's key (Draws.substream)
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def bca_interval(y: np.ndarray, draws: Draws, resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float]:
+    """The 95% BCa bootstrap interval (Efron 1987) of ``mean(y)``, ``y`` ``(m,)`` the weighted
+    failure indicators ``w 1{s >= 1}`` of the frozen proposal's draws: their mean's law is skewed
+    when a few heavy weights carry it, which the normal interval ignores.
+
+    Resamples: ``resamples`` multinomial draws of the ``m`` indices; only the ``k`` nonzero
+    ``y`` move a resample's mean, so each draws its counts of them, ``Multinomial(m, (1/m, ...,
+    1/m, 1 - k/m))``. Bias correction ``z0 = Phi^-1(#{t* < t} + #{t* = t}/2) / B``;
+    acceleration of the mean from the jackknife, ``a = sum d^3 / (6 (sum d^2)^1.5)``,
+    ``d = y - mean(y)``; the ends are the resamples' quantiles at
+    ``Phi(z0 + (z0 + z) / (1 - a (z0 + z)))``, ``z = -+1.96``. ``draws`` seeds the resampling
+    (a stream of its own: :meth:`Draws.substream`)."""
+    m = len(y)
+    t = float(np.mean(y)) if m else 0.0
+    nz = y[y != 0]
+    if not t > 0 or m < 2:
+        return (0.0, 1.0)
+    k = len(nz)
+    rng = np.random.default_rng([int(w) for w in draws.words(4)])
+    pvals = np.append(np.full(k, 1.0 / m), max(0.0, 1.0 - k / m))
+    means = []
+    for start in range(0, resamples, 250):  # chunks: bounded memory for large k
+        counts = rng.multinomial(m, pvals, size=min(250, resamples - start))
+        means.append(counts[:, :k] @ nz / m)
+    tb = np.sort(np.concatenate(means))
+    frac = (np.sum(tb < t) + 0.5 * np.sum(tb == t)) / len(tb)
+    z0 = float(ndtri(min(max(frac, 0.5 / len(tb)), 1 - 0.5 / len(tb))))
+    dev = y - t
+    s2 = float(np.sum(dev * dev))
+    a = float(np.sum(dev**3)) / (6 * s2**1.5) if s2 > 0 else 0.0
+    ends = []
+    for z in (-Z95, Z95):
+        q = float(stats.norm.cdf(z0 + (z0 + z) / (1 - a * (z0 + z))))
+        ends.append(float(np.quantile(tb, min(max(q, 0.0), 1.0))))
+    return max(0.0, ends[0]), min(1.0, ends[1])
+
+
 # --------------------------------------------------------------------------------------------
 # Subset simulation
 
@@ -528,7 +790,10 @@ def _correlation_factor(ind: np.ndarray, lengths: np.ndarray, p: float) -> float
 def _subset_run(
     rec: Recorder, draws: Draws, run: int, n: int, p0: float, r: float, max_levels: int
 ) -> dict[str, Any]:
-    """One subset-simulation run: ``{"p", "cov", "levels": [...], "flights"}``."""
+    """One subset-simulation run: ``{"p", "cov_independent", "cov_correlated", "cov" (the
+    correlated one), "levels": [...], "flights", "reached", "stalled", "failures"}``; ``p`` is
+    P(failure) when ``reached`` (the last level's threshold is the failure's), else only an
+    upper bound of it (``P(s >= b_last)``)."""
     d = rec.d
     start = rec.flights
     z = draws.normal((n, d))
@@ -538,7 +803,7 @@ def _subset_run(
     step_of = np.zeros(n, dtype=int)
     lengths = np.ones(n, dtype=int)
     levels: list[dict[str, float]] = []
-    p, delta2 = 1.0, 0.0
+    p, deltas = 1.0, []
     for level in range(max_levels):
         n_fail = int(np.sum(s >= THRESHOLD))
         last = n_fail >= p0 * n or level == max_levels - 1
@@ -551,7 +816,7 @@ def _subset_run(
             ind = np.zeros((len(lengths), int(lengths.max())))
             ind[chain_of, step_of] = hit
             gamma = _correlation_factor(ind, lengths, P)
-        delta2 += (1 - P) / (n * P) * (1 + gamma) if P > 0 else math.inf
+        deltas.append(math.sqrt((1 - P) / (n * P) * (1 + gamma)) if P > 0 else math.inf)
         p *= P
         levels.append({"level": level, "threshold": b, "P": P, "gamma": gamma})
         if last or P == 0 or P == 1.0:  # P = 1: ties at the threshold, no progress (stalled)
@@ -581,8 +846,19 @@ def _subset_run(
             steps.append(np.full(len(act), step))
         z, s, ids = np.concatenate(zs), np.concatenate(ss), np.concatenate(idl)
         chain_of, step_of = np.concatenate(chains), np.concatenate(steps)
-    cov = math.sqrt(delta2) if p > 0 else math.inf
-    return {"p": p, "cov": cov, "levels": levels, "flights": rec.flights - start}
+    ok = p > 0
+    top = levels[-1]
+    return {
+        "p": p,
+        "cov_independent": math.sqrt(sum(x * x for x in deltas)) if ok else math.inf,
+        "cov_correlated": sum(deltas) if ok else math.inf,
+        "cov": sum(deltas) if ok else math.inf,
+        "levels": levels,
+        "flights": rec.flights - start,
+        "reached": top["threshold"] >= THRESHOLD,
+        "stalled": bool(top.get("stalled", False)),
+        "failures": int(round(top["P"] * n)) if top["threshold"] >= THRESHOLD else 0,
+    }
 
 
 def subset(
@@ -598,44 +874,83 @@ def subset(
     runs: int | None = None,
 ) -> Estimate:
     """Subset simulation (module docstring): independent runs of ``n`` samples per level, each
-    run complete; another run starts while the combined c.o.v. is above ``target_cov`` and the
-    budget has room for one more run as long as the first (or ``runs`` runs exactly)."""
+    run complete; another run starts while the combined c.o.v. (:func:`combine_runs`, the
+    conservative one) is above ``target_cov`` and the budget has room for one more run as long
+    as the first (or ``runs`` runs exactly). A run that stalls ends the runs: its levels do not
+    lead to the failure.
+
+    Reached (every run's last level at the failure's threshold): ``p`` the runs' mean, the
+    log-normal interval of the conservative c.o.v. When a run did not reach it, there is no
+    estimate: ``p`` NaN, ``info["upper_bound"]`` the runs' mean of what they reached (each at
+    least P(failure)), the interval ``[0, its upper end]``, and the reasons say so."""
     results: list[dict[str, Any]] = []
     history: list[dict[str, float]] = []
     while True:
         results.append(_subset_run(rec, draws, len(results), n, p0, r, max_levels))
-        p, cov = _combine(results)
-        lo, hi = lognormal_interval(p, cov)
-        history.append({"flights": rec.flights, "p": p, "ci_low": lo, "ci_high": hi, "cov": cov})
+        c = combine_runs(results)
+        lo, hi = lognormal_interval(c["p"], c["cov"])
+        history.append({"flights": rec.flights, "p": c["p"], "ci_low": lo, "ci_high": hi, "cov": c["cov"]})
+        if results[-1]["stalled"]:
+            break
         if runs is not None:
             if len(results) >= runs:
                 break
-        elif cov <= target_cov or rec.flights + results[0]["flights"] > budget:
+        elif c["cov"] <= target_cov or rec.flights + results[0]["flights"] > budget:
             break
-    p, cov = _combine(results)
+    c = combine_runs(results)
+    reached = all(x["reached"] for x in results)
+    p, cov = c["p"], c["cov"]
     lo, hi = lognormal_interval(p, cov)
     info = {
         "runs": len(results),
         "levels": [len(x["levels"]) for x in results],
         "run_p": [x["p"] for x in results],
         "run_cov": [x["cov"] for x in results],
+        "run_reached": [x["reached"] for x in results],
         "level_table": [x["levels"] for x in results],
+        "cov_independent": c["cov_independent"],
+        "cov_correlated": c["cov_correlated"],
+        "cov_between_runs": c["cov_between_runs"],
+        "failures": int(sum(x["failures"] for x in results)),
+        "reached_threshold": reached,
+        "stalled_levels": int(sum(x["stalled"] for x in results)),
+        "last_level": min(float(x["levels"][-1]["threshold"]) for x in results),
         "p0": p0,
         "n_per_level": n,
         "correlation": r,
-        "interval": "log-normal, Au & Beck c.o.v. with chain correlation",
+        "interval": "log-normal, the larger of Au & Beck's fully correlated levels bound and the "
+        "spread between runs",
     }
-    return Estimate(p, lo, hi, cov, rec.flights, "subset", history, info)
+    if not reached:  # no P(failure): what the levels reached bounds it from above
+        info["upper_bound"] = p
+        history[-1].update(p=math.nan, ci_low=0.0)
+        p, lo = math.nan, 0.0
+    est = Estimate(p, lo, hi, cov, rec.flights, "subset", history, info)
+    est.reasons = trust_reasons(est, target_cov=target_cov)
+    return est
 
 
-def _combine(results: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
-    """Mean of the runs' estimates and its c.o.v. (variance: sum of ``(p_r cov_r)^2`` / R^2)."""
-    ps = np.array([x["p"] for x in results])
-    var = np.array([(x["p"] * x["cov"]) ** 2 if x["p"] > 0 else 0.0 for x in results])
+def combine_runs(results: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """Independent runs' estimates ``p_r`` pooled: ``p`` their mean, and its c.o.v. three ways:
+    ``cov_independent`` and ``cov_correlated`` from the runs' own Au & Beck c.o.v. (the levels
+    taken as independent, ``sqrt(sum delta_l^2)``, a lower bound; fully correlated,
+    ``sum delta_l``, an upper bound), ``var = sum (p_r cov_r)^2 / R^2``; ``cov_between_runs``
+    from their spread, ``std(p_r, ddof=1) / sqrt(R)`` (NaN for one run), which sees what the
+    model cannot (heavy-tailed runs). ``cov``, used for the interval and the stop: the larger of
+    ``cov_correlated`` and ``cov_between_runs``."""
+    ps = np.array([x["p"] for x in results], dtype=float)
     p = float(np.mean(ps))
+    out = {"p": p, "cov_independent": math.inf, "cov_correlated": math.inf, "cov_between_runs": math.nan}
     if not p > 0:
-        return 0.0, math.inf
-    return p, float(math.sqrt(np.sum(var)) / len(ps) / p)
+        out["cov"] = math.inf
+        return out
+    for key in ("cov_independent", "cov_correlated"):
+        var = [(x["p"] * x[key]) ** 2 if x["p"] > 0 else 0.0 for x in results]
+        out[key] = float(math.sqrt(np.sum(var)) / len(ps) / p)
+    if len(ps) >= 2:
+        out["cov_between_runs"] = float(np.std(ps, ddof=1) / math.sqrt(len(ps)) / p)
+    out["cov"] = max(out["cov_correlated"], np.nan_to_num(out["cov_between_runs"], nan=0.0))
+    return out
 
 
 def estimate(

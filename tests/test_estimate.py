@@ -3,10 +3,10 @@ probabilities (coverage of their 95% intervals over many seeds), the resume-by-r
 the config's errors, and one small simulator case against crude Monte Carlo.
 
 Tolerances were fixed before the numbers were looked at:
-* coverage of a 95% interval over R seeds: at least 0.85 (R = 60: the binomial standard deviation
-  of a true 95% coverage is 2.8%, so 0.85 is more than 3 of them below);
-* the mean estimate over the seeds within 3 standard errors of the truth (the estimators are
-  unbiased or, for subset simulation, biased by O(1/n));
+* coverage of a 95% interval over R seeds: at least ``0.95 - 3 sqrt(0.95 0.05 / R)``
+  (:func:`floor`: R = 60 gives 0.866; first a flat 0.85 for R = 30-60; issue 32 derived it from R);
+* the mean estimate over the seeds within 3 standard errors of the truth (crude and importance
+  sampling are unbiased; subset simulation is biased by O(1/n));
 * simulator: each method within 3 combined standard deviations of crude in log(p).
 The long version (more seeds, 1e-5 and 1e-7, flights needed) is ``benchmarks/rare_events.py``,
 whose stored JSON ``test_the_benchmark_record_holds_its_claims`` reads.
@@ -57,6 +57,12 @@ def runs(method: str, p: float, seeds: int, noise: float = 0.0, **settings):
     return out
 
 
+def floor(replicates: int, nominal: float = 0.95) -> float:
+    """The coverage a check accepts over ``replicates`` seeds: nominal minus three binomial
+    standard errors."""
+    return nominal - 3 * math.sqrt(nominal * (1 - nominal) / replicates)
+
+
 def coverage(estimates, p: float) -> float:
     return float(np.mean([e.ci_low <= p <= e.ci_high for e in estimates]))
 
@@ -82,16 +88,17 @@ def test_numpy_threefry_is_jax_threefry():
 
 def test_crude_interval_covers_and_stops_at_its_target():
     est = runs("crude", 1e-2, 60, budget=20000, target_cov=0.2, batch=500)
-    assert coverage(est, 1e-2) >= 0.85 and mean_within(est, 1e-2)
-    # the sequential stop: at the first batch with cov <= 0.2 (about 25 failures: 2,500 flights)
-    assert all(e.cov <= 0.2 for e in est) and max(e.flights for e in est) < 6000
+    assert coverage(est, 1e-2) >= floor(60) and mean_within(est, 1e-2)
+    # the sequential stop: at the 27th failure (c.o.v. sqrt((1 - p) / 25) <= 0.2: ~2,700 flights)
+    assert all(e.info["failures"] == 27 and e.cov <= 0.2 for e in est)
+    assert max(e.flights for e in est) < 6000 and all(e.trustworthy for e in est)
 
 
 @pytest.mark.parametrize("method", ["importance", "subset"])
 def test_rare_event_methods_cover_a_known_probability(method):
     settings = {"n": 500} if method == "importance" else {"n": 500, "runs": 1}
     est = runs(method, 1e-3, 60, budget=20000, target_cov=0.2, **settings)
-    assert coverage(est, 1e-3) >= 0.85
+    assert coverage(est, 1e-3) >= floor(60)
     assert mean_within(est, 1e-3)
     assert np.mean([e.flights for e in est]) < 3000  # crude needs ~25,000 for a c.o.v. of 0.2
 
@@ -103,7 +110,7 @@ def test_subset_with_the_noise_redrawn_in_each_step_is_unbiased():
     over 150: Au & Beck's c.o.v. leaves out the correlation between levels), so it was moved to
     1,000 (0.91 over 150) after that look; the tolerance is unchanged."""
     est = runs("subset", 1e-3, 40, noise=1.0, budget=20000, target_cov=0.2, n=1000, runs=1)
-    assert coverage(est, 1e-3) >= 0.85 and mean_within(est, 1e-3)
+    assert coverage(est, 1e-3) >= floor(40) and mean_within(est, 1e-3)
 
 
 def test_the_smoothed_score_is_the_least_squares_quadratic():
@@ -150,7 +157,7 @@ def test_importance_adapting_on_the_smoothed_score_sees_through_a_noisy_score():
         return out
 
     smooth, plain = run(True), run(False)
-    assert coverage(smooth, 1e-4) >= 0.85 and mean_within(smooth, 1e-4)
+    assert coverage(smooth, 1e-4) >= floor(30) and mean_within(smooth, 1e-4)
     assert np.mean([e.flights for e in smooth]) < np.mean([e.flights for e in plain])
 
 
@@ -170,6 +177,168 @@ def test_a_replayed_run_reproduces_the_run_and_flies_nothing_again():
     again = rare.Recorder(lambda z, i: calls.append(len(i)) or plane(1e-4)(z, i), 2, cache)
     second = rare.subset(again, rare.Draws(1, 2), budget=5000, target_cov=0.2, n=300)
     assert not calls and second.p == first.p and second.cov == first.cov
+
+
+# --------------------------------------------------------------------------------------------
+# Honest intervals (issue 32 item 2) and the reasons not to trust an estimate (item 3)
+
+
+@pytest.mark.parametrize("K, budget", [(14, 3000), (47, 5000)])
+def test_crude_inverse_binomial_stop_is_unbiased_and_covers_exactly(K, budget):
+    """Every outcome of crude's stop (the K-th failure at flight n <= B, or k < K failures in B)
+    weighted by scipy's negative-binomial and binomial probabilities: the estimate's mean is p
+    (to 1e-9) and the intervals cover with probability >= 0.95 at every p; k / n at the K-th
+    failure (the c.o.v. stop's estimator) fails the same check."""
+    from scipy import stats
+
+    assert rare.crude_failures_to_stop(1 / math.sqrt(K - 2)) == K
+    n = np.arange(K, budget + 1)
+    k = np.arange(K)
+    at_k = [rare.inverse_binomial_estimate(K, int(x)) for x in n]
+    at_b = [rare.binomial_estimate(int(x), budget) for x in k]
+    for p in (3e-4, 1e-3, 3e-3, 1e-2, 5e-2):
+        w_k, w_b = stats.nbinom.pmf(n - K, K, p), stats.binom.pmf(k, budget, p)
+        assert math.isclose(w_k.sum() + w_b.sum(), 1.0, abs_tol=1e-9)
+        mean = w_k @ [e[0] for e in at_k] + w_b @ [e[0] for e in at_b]
+        covered = w_k @ [e[1] <= p <= e[2] for e in at_k] + w_b @ [e[1] <= p <= e[2] for e in at_b]
+        assert mean / p == pytest.approx(1.0, abs=1e-9) and covered >= 0.95 - 1e-12, (p, mean / p, covered)
+    naive = w_k @ (K / n) + w_b @ (k / budget)
+    assert naive / p > 1.01  # biased up, about 1 / (K - 2)
+
+
+def test_crude_counts_flights_in_order_to_the_kth_failure():
+    """crude() itself: the K-th failure's flight N among those flown decides the estimate; the
+    rest of its batch is flown but not used."""
+    K = rare.crude_failures_to_stop(0.3)
+    rec = rare.Recorder(plane(2e-2), 2)
+    e = rare.crude(rec, rare.Draws(4, 5), budget=50000, target_cov=0.3, batch=700)
+    t = rec.table()
+    n = int(np.flatnonzero(np.cumsum(t["failed"]) == K)[0]) + 1
+    assert e.info["flights_used"] == n and e.p == (K - 1) / (n - 1) and int(t["used"].sum()) == n
+    assert (e.ci_low, e.ci_high) == rare.inverse_binomial_interval(K, n) and e.flights == len(t) >= n
+
+
+def test_the_bootstrap_interval_agrees_with_scipy_and_covers_skewed_weights():
+    """bca_interval against scipy.stats.bootstrap(method="BCa") on one skewed sample; then its
+    coverage over 400 seeded samples of weighted indicators y = 1{u < 0.02} min(exp(1.5 g), 10)
+    (weights bounded as the defensive mixture's are, about 40 nonzero in 2,000), against the
+    mean known in closed form: at least floor(400). Fixed before it ran."""
+    from scipy import stats
+
+    def sample(seed: int, m: int, cap: float) -> tuple[np.ndarray, rare.Draws]:
+        d = rare.Draws(seed, 78)
+        u, g = d.uniform((m,)), d.normal((m,))
+        return np.where(u < 0.02, np.minimum(np.exp(1.5 * g), cap), 0.0), d.substream(1)
+
+    y, d = sample(5, 1000, np.inf)
+    ours = rare.bca_interval(y, d, 20000)  # both Monte Carlo: ~2% apart at 20,000 resamples
+    ref = stats.bootstrap((y,), np.mean, method="BCa", n_resamples=20000, random_state=1).confidence_interval
+    np.testing.assert_allclose(ours, (ref.low, ref.high), rtol=0.06)
+    assert ours[1] - y.mean() > 1.5 * (y.mean() - ours[0])  # skewed data, skewed interval
+    cap, lc = 10.0, math.log(10.0)
+    truth = 0.02 * (math.exp(1.125) * stats.norm.cdf((lc - 2.25) / 1.5) + cap * stats.norm.sf(lc / 1.5))
+    hits = [lo <= truth <= hi for lo, hi in (rare.bca_interval(*sample(r, 2000, cap)) for r in range(400))]
+    assert np.mean(hits) >= floor(400)
+
+
+@pytest.mark.xfail(
+    strict=True, reason="known miss: BCa covers 0.88 (normal 0.78) with ~20 unbounded weights"
+)
+def test_the_bootstrap_interval_covers_unbounded_heavy_weights():
+    """The same with unbounded lognormal weights, ~20 nonzero in 1,000 (the rule fixed before
+    it ran; measured 0.88 over 400 seeds, the normal interval 0.78): too few heavy weights for
+    any interval from the sample alone, which is why the ESS floor is a reason not to trust.
+    (0.865 with the first resampling code, a multinomial over the nonzero weights; 0.8775 with
+    today's, the same law by other draws.)"""
+    truth = 0.02 * math.exp(1.125)
+    hits = []
+    for r in range(400):
+        d = rare.Draws(r, 77)
+        u, g = d.uniform((1000,)), d.normal((1000,))
+        lo, hi = rare.bca_interval(np.where(u < 0.02, np.exp(1.5 * g), 0.0), d.substream(1))
+        hits.append(lo <= truth <= hi)
+    assert np.mean(hits) >= floor(400)
+
+
+def test_subset_reports_both_level_bounds_and_pools_runs_by_their_spread():
+    """One run: the interval is the fully correlated bound's (at least the independent one);
+    three runs: the spread between them with Student's t; both cover (60 and 40 seeds)."""
+    one = runs("subset", 1e-3, 60, budget=20000, target_cov=0.2, n=500, runs=1)
+    for e in one:
+        assert e.info["cov_correlated"] >= e.info["cov_independent"] and e.cov == e.info["cov_correlated"]
+        assert (e.ci_low, e.ci_high) == rare.lognormal_interval(e.p, e.info["cov_correlated"])
+    three = runs("subset", 1e-3, 40, budget=20000, target_cov=0.2, n=500, runs=3)
+    for e in three:
+        ps = np.array(e.info["run_p"])
+        assert e.info["cov_between_runs"] == pytest.approx(np.std(ps, ddof=1) / math.sqrt(3) / ps.mean())
+        assert e.cov > max(e.info["cov_between_runs"], e.info["cov_independent"])  # t with 2 dof
+    assert coverage(one, 1e-3) >= floor(60) and coverage(three, 1e-3) >= floor(40)
+
+
+def test_a_stalled_subset_level_is_an_upper_bound_not_a_probability():
+    """A score flat below the failure (every sample ties at the first threshold): no estimate,
+    the level reached as an upper bound, and the reasons say so."""
+    b = math.sqrt(2) * float(ndtri(1 - 1e-4))
+    rec = rare.Recorder(lambda z, i: np.where(z[:, 0] + z[:, 1] > b, 1.0, 0.5), 2)
+    e = rare.subset(rec, rare.Draws(0, 1), budget=20000, target_cov=0.15, n=500)
+    assert math.isnan(e.p) and e.info["upper_bound"] >= 1e-4 and e.ci_low == 0.0
+    assert not e.trustworthy and e.info["stalled_levels"] == 1 and e.info["runs"] == 1
+    assert any("never reached" in r for r in e.reasons) and any("stalled" in r for r in e.reasons)
+    assert e.as_dict()["trustworthy"] is False and e.as_dict()["reasons"] == e.reasons
+
+
+def test_trust_reasons_name_each_check_and_advice_sizes_the_budget():
+    def est(**info):
+        return rare.Estimate(1e-3, 0.7e-3, 1.4e-3, 0.15, 5000, "importance", info=info)
+
+    ok = est(failures=40, ess=80.0, reached_threshold=True)
+    assert rare.trust_reasons(ok, target_cov=0.15, min_ess=30) == []
+    cases = {
+        "failing flight": est(failures=9),
+        "effective sample size": est(ess=29.0),
+        "never reached": est(reached_threshold=False, last_level=0.21),
+        "stalled": est(stalled_levels=2),
+    }
+    for words, e in cases.items():
+        (reason,) = rare.trust_reasons(e, target_cov=0.15, min_ess=30)
+        assert words in reason, (words, reason)
+    (reason,) = rare.trust_reasons(est(), target_cov=0.1)
+    assert "c.o.v. 0.15 above the target 0.1" in reason
+    wide = rare.Estimate(1e-3, 0.5e-3, 2e-3, 0.3, 5000, "subset")
+    tips = rare.advice(wide, target_cov=0.15)
+    assert "--budget 20000" in tips[0]  # 5,000 x (0.3 / 0.15)^2
+    assert "--method crude" in tips[1] and "--method importance" in tips[1]
+    assert "--budget 43000" in tips[2]  # 42.7 (1 - p) / p = 42,641, to two digits
+
+
+def test_an_untrustworthy_importance_run_says_why():
+    """Too small a budget for p = 1e-5: the cross-entropy levels cannot reach the failure."""
+    e = rare.importance(rare.Recorder(plane(1e-5), 2), rare.Draws(0, 1), budget=2000, target_cov=0.15, n=500)
+    assert not e.trustworthy and not e.info["reached_threshold"]
+    assert e.reasons == rare.trust_reasons(e, target_cov=0.15, min_ess=30.0)
+
+
+def test_an_asymmetric_interval_shows_both_sides():
+    e = rare.Estimate(0.01, 0.005, 0.0361, 0.5, 100, "crude")
+    assert e.sides() == pytest.approx((0.5, 2.61)) and e.sides_text() == "-50%/+261%"
+    assert rare.Estimate(0.01, 0.008, 0.012, 0.1, 100, "crude").sides_text() == "+-20%"
+
+
+def test_the_convergence_figure_draws_the_levels_and_says_when_not_to_trust():
+    from mfsmc_jax.plotting.estimate import convergence_figure
+
+    e = rare.subset(
+        rare.Recorder(plane(1e-4), 2), rare.Draws(2, 3), budget=20000, target_cov=0.15, n=300, runs=2
+    )
+    fig = convergence_figure(e.history, "t", method="subset", info=e.info, reasons=e.reasons)
+    assert len(fig.levels) == 2
+    for b, P, run, p_run in zip(fig.levels, fig.level_p, e.info["level_table"], e.info["run_p"]):
+        np.testing.assert_array_equal(b, [lv["threshold"] for lv in run])
+        assert P[-1] == pytest.approx(p_run)  # the product of the levels is the run's estimate
+    assert fig.verdict.startswith("not trustworthy:") == (not e.trustworthy)
+    crude = rare.crude(rare.Recorder(plane(1e-5), 2), rare.Draws(0, 1), budget=3000, target_cov=0.15)
+    fig = convergence_figure(crude.history, method="crude", info=crude.info, reasons=crude.reasons)
+    assert len(fig.p) == 3 and "failing flight" in fig.verdict
 
 
 def test_the_benchmark_record_holds_its_claims():

@@ -36,10 +36,10 @@ failure. The estimate is ``p = P(s >= 1)`` over ``z`` AND ``omega``.
   Au & Beck's ``delta^2 = sum_l (1 - P_l) / (n P_l) (1 + gamma_l)`` with the chain-correlation
   factor ``gamma_l`` from the indicator's autocorrelation along the chains (0 for level 1, whose
   samples are independent): the levels taken as independent, a lower bound; beside it Au &
-  Beck's bound for fully correlated levels, ``delta = sum_l delta_l``, which gives the interval,
-  log-normal: ``p exp(-+1.96 sqrt(ln(1 + delta^2)))``. Several independent runs may be made
-  (``runs`` or a target c.o.v.): the estimate is their mean, its c.o.v. the larger of the
-  pooled bound and the spread between the runs (:func:`combine_runs`). A run whose levels stall
+  Beck's bound for fully correlated levels, ``delta = sum_l delta_l``, which gives one run's
+  interval, log-normal: ``p exp(-+1.96 sqrt(ln(1 + delta^2)))``. Several independent runs may
+  be made (``runs`` or a target c.o.v.): the estimate is their mean, its c.o.v. the spread
+  between the runs with Student's t (:func:`combine_runs`), not their model variances. A run whose levels stall
   or never reach the failure gives an upper bound of P(failure), not an estimate of it.
 
 Each method ends by filling the :class:`Estimate`'s ``reasons`` not to trust it
@@ -341,8 +341,8 @@ def check_failures(failures: int, min_failures: int = MIN_FAILURES) -> str | Non
     if failures >= min_failures:
         return None
     return (
-        f"only {failures} failing flight(s) seen (fewer than {min_failures}): the interval rests on "
-        f"too few failures to be sure of"
+        f"{failures} failing flight(s) seen, fewer than {min_failures}: the interval rests on too "
+        f"few failures to be sure of"
     )
 
 
@@ -362,15 +362,16 @@ def check_cov(cov: float, target_cov: float) -> str | None:
     target: the budget ran out first."""
     if cov <= target_cov:
         return None
-    shown = f"{cov:.3g}" if math.isfinite(cov) else "unknown (no positive estimate)"
-    return f"c.o.v. {shown} above the target {target_cov:g}: the budget ran out before the target was met"
+    if not math.isfinite(cov):
+        return f"no c.o.v. (no positive estimate), so not the target {target_cov:g}: the budget ran out first"
+    return f"c.o.v. {cov:.3g} above the target {target_cov:g}: the budget ran out before the target was met"
 
 
 def check_reached(reached: bool, last_level: float | None = None) -> str | None:
     """A reason when the method's levels never reached the failure event ``score >= 1``."""
     if reached:
         return None
-    at = f" (its last level: score {last_level:.3g}, the failure is 1)" if last_level is not None else ""
+    at = f" (the last level at score {last_level:.3g}, the failure at 1)" if last_level is not None else ""
     return f"the failure level was never reached{at}: the result is no estimate of P(failure)"
 
 
@@ -476,6 +477,22 @@ def inverse_binomial_interval(k: int, n: int) -> tuple[float, float]:
     return lo, hi
 
 
+def inverse_binomial_estimate(K: int, n: int) -> tuple[float, float, float, float]:
+    """``(p, lo, hi, cov)`` when the ``K``-th failure came at flight ``n``: the unbiased
+    ``(K - 1) / (n - 1)``, the exact interval (:func:`inverse_binomial_interval`) and the c.o.v.
+    ``sqrt((1 - p) / (K - 2))`` (the estimator's variance is below ``p^2 (1 - p) / (K - 2)``)."""
+    p = (K - 1) / (n - 1)
+    lo, hi = inverse_binomial_interval(K, n)
+    return p, lo, hi, math.sqrt((1 - p) / (K - 2)) if K > 2 else math.inf
+
+
+def binomial_estimate(k: int, n: int) -> tuple[float, float, float, float]:
+    """``(p, lo, hi, cov)`` of ``k`` failures in a fixed ``n`` flights: ``k / n``, the exact
+    (Clopper-Pearson) interval and :func:`binomial_cov`."""
+    lo, hi = clopper_pearson(k, n)
+    return k / n, lo, hi, binomial_cov(k, n)
+
+
 def crude_failures_to_stop(target_cov: float, min_failures: int = MIN_FAILURES) -> int:
     """The failures ``K`` crude Monte Carlo stops at: ``(K - 1) / (N - 1)``'s c.o.v. is about
     ``sqrt((1 - p) / (K - 2))``, at most the target for ``K = ceil(1 / target^2) + 2``; at least
@@ -509,12 +526,7 @@ def crude(rec: Recorder, draws: Draws, *, budget: int, target_cov: float, batch:
             n, k, stop_at = n + j + 1, K, n + j + 1
         else:
             n, k = n + m, k + len(hits)
-        if stop_at:
-            p = (K - 1) / (n - 1)
-            lo, hi = inverse_binomial_interval(K, n)
-            cov = math.sqrt((1 - p) / (K - 2)) if K > 2 else math.inf
-        else:
-            p, (lo, hi), cov = k / n, clopper_pearson(k, n), binomial_cov(k, n)
+        p, lo, hi, cov = inverse_binomial_estimate(K, n) if stop_at else binomial_estimate(k, n)
         history.append({"flights": rec.flights, "p": p, "ci_low": lo, "ci_high": hi, "cov": cov})
         if stop_at:
             break
@@ -731,8 +743,8 @@ def bca_interval(y: np.ndarray, draws: Draws, resamples: int = BOOTSTRAP_RESAMPL
     when a few heavy weights carry it, which the normal interval ignores.
 
     Resamples: ``resamples`` multinomial draws of the ``m`` indices; only the ``k`` nonzero
-    ``y`` move a resample's mean, so each draws its counts of them, ``Multinomial(m, (1/m, ...,
-    1/m, 1 - k/m))``. Bias correction ``z0 = Phi^-1(#{t* < t} + #{t* = t}/2) / B``;
+    ``y`` move a resample's mean, so each draws how many of its ``m`` picks fall on them,
+    ``T ~ Binomial(m, k / m)``, then those ``T`` picks uniformly among them (the same law). Bias correction ``z0 = Phi^-1(#{t* < t} + #{t* = t}/2) / B``;
     acceleration of the mean from the jackknife, ``a = sum d^3 / (6 (sum d^2)^1.5)``,
     ``d = y - mean(y)``; the ends are the resamples' quantiles at
     ``Phi(z0 + (z0 + z) / (1 - a (z0 + z)))``, ``z = -+1.96``. ``draws`` seeds the resampling
@@ -744,12 +756,14 @@ def bca_interval(y: np.ndarray, draws: Draws, resamples: int = BOOTSTRAP_RESAMPL
         return (0.0, 1.0)
     k = len(nz)
     rng = np.random.default_rng([int(w) for w in draws.words(4)])
-    pvals = np.append(np.full(k, 1.0 / m), max(0.0, 1.0 - k / m))
-    means = []
+    picks = rng.binomial(m, k / m, size=resamples)
+    sums = np.zeros(resamples)
     for start in range(0, resamples, 250):  # chunks: bounded memory for large k
-        counts = rng.multinomial(m, pvals, size=min(250, resamples - start))
-        means.append(counts[:, :k] @ nz / m)
-    tb = np.sort(np.concatenate(means))
+        t_c = picks[start : start + 250]
+        vals = nz[rng.integers(0, k, size=int(t_c.sum()))]
+        owner = np.repeat(np.arange(len(t_c)), t_c)
+        sums[start : start + len(t_c)] = np.bincount(owner, weights=vals, minlength=len(t_c))
+    tb = np.sort(sums / m)
     frac = (np.sum(tb < t) + 0.5 * np.sum(tb == t)) / len(tb)
     z0 = float(ndtri(min(max(frac, 0.5 / len(tb)), 1 - 0.5 / len(tb))))
     dev = y - t
@@ -874,8 +888,8 @@ def subset(
     runs: int | None = None,
 ) -> Estimate:
     """Subset simulation (module docstring): independent runs of ``n`` samples per level, each
-    run complete; another run starts while the combined c.o.v. (:func:`combine_runs`, the
-    conservative one) is above ``target_cov`` and the budget has room for one more run as long
+    run complete; another run starts while the combined c.o.v. (:func:`combine_runs`: one run's
+    fully correlated bound, or the spread between runs) is above ``target_cov`` and the budget has room for one more run as long
     as the first (or ``runs`` runs exactly). A run that stalls ends the runs: its levels do not
     lead to the failure.
 
@@ -918,8 +932,8 @@ def subset(
         "p0": p0,
         "n_per_level": n,
         "correlation": r,
-        "interval": "log-normal, the larger of Au & Beck's fully correlated levels bound and the "
-        "spread between runs",
+        "interval": "log-normal: one run, Au & Beck's bound for fully correlated levels; several, "
+        "the spread between them (Student's t)",
     }
     if not reached:  # no P(failure): what the levels reached bounds it from above
         info["upper_bound"] = p
@@ -931,13 +945,18 @@ def subset(
 
 
 def combine_runs(results: Sequence[Mapping[str, Any]]) -> dict[str, float]:
-    """Independent runs' estimates ``p_r`` pooled: ``p`` their mean, and its c.o.v. three ways:
-    ``cov_independent`` and ``cov_correlated`` from the runs' own Au & Beck c.o.v. (the levels
-    taken as independent, ``sqrt(sum delta_l^2)``, a lower bound; fully correlated,
-    ``sum delta_l``, an upper bound), ``var = sum (p_r cov_r)^2 / R^2``; ``cov_between_runs``
-    from their spread, ``std(p_r, ddof=1) / sqrt(R)`` (NaN for one run), which sees what the
-    model cannot (heavy-tailed runs). ``cov``, used for the interval and the stop: the larger of
-    ``cov_correlated`` and ``cov_between_runs``."""
+    """Independent runs' estimates ``p_r`` pooled: ``p`` their mean, and its c.o.v.:
+
+    * ``cov_independent``, ``cov_correlated``: from the runs' own Au & Beck c.o.v. (the levels
+      taken as independent, ``sqrt(sum delta_l^2)``, a lower bound; fully correlated,
+      ``sum delta_l``, an upper bound), ``var = sum (p_r cov_r)^2 / R^2``;
+    * ``cov_between_runs``: from their spread, ``std(p_r, ddof=1) / sqrt(R)`` (NaN for one
+      run), which sees what the model cannot (heavy-tailed runs, a biased level);
+    * ``cov``, what the interval and the stop rest on: one run, ``cov_correlated``; two or more,
+      the spread between them (at least ``cov_independent``, a guard against runs that agree
+      by chance), widened for its ``R - 1`` degrees of freedom: the c.o.v. whose log-normal
+      interval at 1.96 is as wide as the one at Student's ``t_{0.975, R-1}``,
+      ``sqrt((1 + c^2)^((t / 1.96)^2) - 1)``."""
     ps = np.array([x["p"] for x in results], dtype=float)
     p = float(np.mean(ps))
     out = {"p": p, "cov_independent": math.inf, "cov_correlated": math.inf, "cov_between_runs": math.nan}
@@ -947,9 +966,14 @@ def combine_runs(results: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     for key in ("cov_independent", "cov_correlated"):
         var = [(x["p"] * x[key]) ** 2 if x["p"] > 0 else 0.0 for x in results]
         out[key] = float(math.sqrt(np.sum(var)) / len(ps) / p)
-    if len(ps) >= 2:
-        out["cov_between_runs"] = float(np.std(ps, ddof=1) / math.sqrt(len(ps)) / p)
-    out["cov"] = max(out["cov_correlated"], np.nan_to_num(out["cov_between_runs"], nan=0.0))
+    R = len(ps)
+    if R == 1:
+        out["cov"] = out["cov_correlated"]
+        return out
+    out["cov_between_runs"] = float(np.std(ps, ddof=1) / math.sqrt(R) / p)
+    c = max(out["cov_between_runs"], out["cov_independent"])
+    widen = (float(stats.t.ppf(0.975, R - 1)) / Z95) ** 2
+    out["cov"] = float(math.sqrt(math.expm1(widen * math.log1p(c * c))))
     return out
 
 

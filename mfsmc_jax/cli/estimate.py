@@ -10,6 +10,7 @@ from pathlib import Path
 
 from mfsmc_jax.cli.options import (
     EXIT_INTERRUPTED,
+    EXIT_UNTRUSTED,
     add_devices,
     add_engine_options,
     add_overrides,
@@ -71,6 +72,9 @@ def run_estimate(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
+    if run.estimate is not None and not run.estimate.trustworthy:
+        print(outputs.warning(run), file=sys.stderr)
+        return EXIT_UNTRUSTED
     return 0
 
 
@@ -86,7 +90,10 @@ def add_parser(subparsers) -> None:
         "'max_z > 0.5') and the method's settings (see mfsmc_jax/config/estimate.py and "
         "sweeps/estimate_mass.toml). Each batch is one vmapped call. Writes DIR/estimate.json, "
         "DIR/flights.parquet, DIR/manifest.json, DIR/convergence.png, DIR/failures.png; Ctrl-C keeps "
-        "the flights flown and --resume continues.",
+        "the flights flown and --resume continues. Exit status: 0 a result to trust; 3 a result "
+        'not to trust (estimate.json\'s "trustworthy": false and its "reasons", also printed on '
+        "stderr with what to do: a larger budget, another method, a crude run); 2 a mistake in the "
+        "input (nothing flown); 130 interrupted.",
     )
     p.add_argument("config", metavar="CONFIG.toml", help="estimate config (see sweeps/estimate_mass.toml)")
     p.add_argument("--controller", required=True, metavar="NAME", help="the control law")

@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from mfsmc_jax.params import Params, SimConfig
 
 EXIT_USAGE = 2
+EXIT_UNTRUSTED = 3  # a result was written, with the reasons not to trust it (estimate)
 EXIT_INTERRUPTED = 130
 
 

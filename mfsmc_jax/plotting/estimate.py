@@ -1,7 +1,9 @@
 """The figures of ``mfsmc-jax estimate``: how the estimate converged, and where the failures lie.
 
-* :func:`convergence_figure`: the estimate against the flights spent, with its 95% interval
-  (one point per batch, importance generation or subset run; log scale).
+* :func:`convergence_figure`: what the method did: the estimate against the flights spent,
+  with its 95% interval (crude and importance: one point per batch; importance also its
+  cross-entropy levels), or subset simulation's level thresholds and products of level
+  probabilities per run; "not trustworthy: <reasons>" on its face when so.
 * :func:`failures_figure`: pairwise marginals of the uncertain parameters: below the diagonal
   the flights flown (grey) and those that failed (red); on the diagonal the distribution's density
   (the truncated law, from its quantiles) against the failing flights' histogram, weighted by
@@ -12,6 +14,7 @@
 from __future__ import annotations
 
 import dataclasses
+import textwrap
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -28,37 +31,123 @@ FLOWN = "#9e9e9e"
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ConvergencePlot(Plot):
-    """``flights``, ``p``, ``ci_low``, ``ci_high``: the points drawn."""
+    """``flights``, ``p``, ``ci_low``, ``ci_high``: the estimate's points drawn (crude and
+    importance: one per batch); ``levels``: the level thresholds drawn, one array per subset run
+    (importance: one array, its cross-entropy generations' levels); ``level_p``: subset's
+    products ``P_1 ... P_l`` per run; ``verdict``: the text on the figure's face, ``""`` for a
+    result to trust, else ``"not trustworthy: ..."``."""
 
     flights: np.ndarray
     p: np.ndarray
     ci_low: np.ndarray
     ci_high: np.ndarray
+    levels: tuple[np.ndarray, ...] = ()
+    level_p: tuple[np.ndarray, ...] = ()
+    verdict: str = ""
 
 
-def convergence_figure(history: Sequence[Mapping[str, float]], title: str = "") -> ConvergencePlot:
-    """The estimate and its 95% interval against the flights spent (``history`` rows of
-    :class:`mfsmc_jax.analysis.rare.Estimate`; rows without an estimate, e.g. importance
-    sampling's adaptation, are left out)."""
+def verdict_text(reasons: Sequence[str], width: int = 95) -> str:
+    """``"not trustworthy: <reason>; <reason>"`` (each reason up to its first colon), wrapped;
+    ``""`` without reasons."""
+    if not reasons:
+        return ""
+    short = "; ".join(r.split(": ")[0] for r in reasons)
+    return textwrap.fill(f"not trustworthy: {short}", width)
+
+
+def convergence_figure(
+    history: Sequence[Mapping[str, float]],
+    title: str = "",
+    *,
+    method: str = "",
+    info: Mapping[str, Any] | None = None,
+    reasons: Sequence[str] = (),
+) -> ConvergencePlot:
+    """What the method did. Crude and importance: the estimate and its 95% interval against
+    the flights spent (``history`` rows of :class:`mfsmc_jax.analysis.rare.Estimate`; rows
+    without an estimate, e.g. importance sampling's adaptation, are left out), and for
+    importance a second panel with the cross-entropy generations' levels against the failure's
+    (``info["levels"]``). Subset (``info["level_table"]``): per run, each level's threshold
+    against the failure's, and the product of the level probabilities ``P_1 ... P_l`` with the
+    estimate's interval (or the upper bound, when the failure level was not reached). With
+    ``reasons``, "not trustworthy: ..." on the figure's face."""
+    info = dict(info or {})
     h = pd.DataFrame(list(history), columns=["flights", "p", "ci_low", "ci_high", "cov"])
     keep = np.isfinite(np.asarray(h["p"], dtype=float))
-    fig = Figure(figsize=(6.0, 3.8), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
     x, p = np.asarray(h["flights"], dtype=float)[keep], np.asarray(h["p"], dtype=float)[keep]
     lo, hi = np.asarray(h["ci_low"], dtype=float)[keep], np.asarray(h["ci_high"], dtype=float)[keep]
-    if len(x):
-        floor = max(float(np.min(p[p > 0])) / 100, 1e-12) if (p > 0).any() else 1e-12
-        ax.fill_between(x, np.maximum(lo, floor), hi, color="#4575b4", alpha=0.25, label="95% interval")
-        ax.plot(x, np.where(p > 0, p, np.nan), "o-", color="#4575b4", label="estimate")
-        ax.set_yscale("log")
-    ax.set_xlabel("flights spent")
-    ax.set_ylabel("P(failure)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    if title:
-        ax.set_title(title, fontsize=10)
-    return ConvergencePlot(fig, x, p, lo, hi)
+    table = info.get("level_table") if method == "subset" else None
+    ce = list(info.get("levels", [])) if method == "importance" else []
+    two = bool(table) or bool(ce)
+    fig = Figure(figsize=(10.0 if two else 6.0, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2 if two else 1, squeeze=False)[0]
+    levels: list[np.ndarray] = []
+    level_p: list[np.ndarray] = []
+    if table:
+        ax_b, ax_p = axes
+        for r, run in enumerate(table):
+            b = np.array([lv["threshold"] for lv in run], dtype=float)
+            P = np.cumprod([lv["P"] for lv in run])
+            lv_x = np.arange(1, len(b) + 1)
+            levels.append(b)
+            level_p.append(P)
+            style = {"marker": "o", "ms": 4, "label": f"run {r + 1}"}
+            ax_b.plot(lv_x, b, **style)
+            ax_p.plot(lv_x, P, **style)
+            stalled = [i for i, lv in enumerate(run) if lv.get("stalled")]
+            if stalled:
+                ax_b.plot(lv_x[stalled], b[stalled], "x", color=FAILED, ms=10, mew=2, label="stalled")
+        ax_b.axhline(1.0, color=FAILED, ls="--", lw=1, label="failure (score 1)")
+        ax_b.set_xlabel("level")
+        ax_b.set_ylabel("threshold (score)")
+        ax_b.set_title("level thresholds", fontsize=9)
+        ax_p.set_yscale("log")
+        ax_p.set_xlabel("level")
+        ax_p.set_ylabel("P_1 ... P_l")
+        final_p = info.get("upper_bound") if "upper_bound" in info else (p[-1] if len(p) else None)
+        if final_p is not None and final_p > 0 and len(h):
+            last = h.iloc[-1]
+            what = "upper bound (not reached)" if "upper_bound" in info else "estimate (mean of runs)"
+            ax_p.axhline(final_p, color="#4575b4", lw=1.5, label=what)
+            top = float(last["ci_high"])
+            bottom = float(last["ci_low"]) if float(last["ci_low"]) > 0 else final_p / 100
+            ax_p.axhspan(bottom, top, color="#4575b4", alpha=0.2, label="95% interval")
+        ax_p.set_title("product of the level probabilities", fontsize=9)
+        for ax in axes:
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(loc="best", fontsize=7)
+    else:
+        ax = axes[0]
+        if len(x):
+            floor = max(float(np.min(p[p > 0])) / 100, 1e-12) if (p > 0).any() else 1e-12
+            ax.fill_between(x, np.maximum(lo, floor), hi, color="#4575b4", alpha=0.25, label="95% interval")
+            pos = p > 0
+            err = [np.where(pos, p - np.maximum(lo, floor), 0.0), np.where(pos, hi - p, 0.0)]
+            ax.errorbar(
+                x, np.where(pos, p, np.nan), yerr=err, fmt="o-", color="#4575b4", capsize=3, label="estimate"
+            )
+            ax.set_yscale("log")
+        ax.set_xlabel("flights spent")
+        ax.set_ylabel("P(failure)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        if ce:
+            ax_l = axes[1]
+            lv = np.array(ce, dtype=float)
+            levels.append(lv)
+            ax_l.plot(np.arange(1, len(lv) + 1), lv, "o-", color="#4575b4", label="elite level")
+            ax_l.axhline(1.0, color=FAILED, ls="--", lw=1, label="failure (score 1)")
+            ax_l.set_xlabel("cross-entropy generation")
+            ax_l.set_ylabel("level (score)")
+            ax_l.set_title("adaptation", fontsize=9)
+            ax_l.grid(True, alpha=0.3)
+            ax_l.legend(loc="best", fontsize=7)
+    verdict = verdict_text(reasons)
+    if title or verdict:
+        head = title + ("\n" if title and verdict else "")
+        fig.suptitle(head + verdict, fontsize=9, color=FAILED if verdict else "black")
+    return ConvergencePlot(fig, x, p, lo, hi, tuple(levels), tuple(level_p), verdict)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -241,9 +241,7 @@ def test_the_bootstrap_interval_agrees_with_scipy_and_covers_skewed_weights():
     assert np.mean(hits) >= floor(400)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="known miss: BCa covers 0.88 (normal 0.78) with ~20 unbounded weights"
-)
+@pytest.mark.xfail(strict=True, reason="known miss: BCa covers 0.88 (normal 0.78) with ~20 unbounded weights")
 def test_the_bootstrap_interval_covers_unbounded_heavy_weights():
     """The same with unbounded lognormal weights, ~20 nonzero in 1,000 (the rule fixed before
     it ran; measured 0.88 over 400 seeds, the normal interval 0.78): too few heavy weights for
@@ -514,6 +512,36 @@ def test_ctrl_c_keeps_the_flights_and_resume_finishes_the_same_estimate(tmp_path
     other = ecfg.load_estimate(EXAMPLE, "pid", "importance", 5000, 0.2, 3)
     with pytest.raises(ConfigError, match="another config"):
         eng.run(other, tmp_path / "cut", fly=fake_fly(1e-3), resume=True)
+
+
+@pytest.mark.parametrize("p, rc", [(1e-5, 3), (2e-2, 0)])
+def test_the_cli_exits_3_with_the_reasons_when_not_to_trust(tmp_path, capsys, monkeypatch, p, rc):
+    """The command on the plane limit state instead of flights (FlightScore.fly replaced): no
+    failure in 2,000 flights at 1e-5 is exit 3, each reason and what to do on stderr, the same
+    reasons in estimate.json; 47 failures at 2e-2 is a result to trust, exit 0."""
+    from mfsmc_jax.engine import estimate as eng
+    from mfsmc_jax.engine.uncertain import values_from_normal
+
+    fake = fake_fly(p)
+
+    def fly(self, z, ids):
+        rows = fake(z, ids)
+        for path, v in values_from_normal(self.job.sweep.random, z).items():
+            rows[path] = v
+        return rows
+
+    monkeypatch.setattr(eng.FlightScore, "fly", fly)
+    out = tmp_path / "o"
+    argv = ["estimate", str(EXAMPLE), "--controller", "pid", "--out", str(out), "--quiet"]
+    assert cli.main([*argv, "--method", "crude", "--budget", "2000" if rc else "20000"]) == rc
+    err = capsys.readouterr().err
+    record = json.loads((out / "estimate.json").read_text())
+    assert record["trustworthy"] is (rc == 0) and bool(record["reasons"]) is (rc != 0)
+    if rc:
+        assert all(r in err for r in record["reasons"]) and "what to do" in err
+        assert "a crude run of at least" in err and record["advice"]
+    else:
+        assert "warning" not in err and record["failures"] == rare.crude_failures_to_stop(0.15)
 
 
 # --------------------------------------------------------------------------------------------

@@ -372,7 +372,7 @@ def check_reached(reached: bool, last_level: float | None = None) -> str | None:
     if reached:
         return None
     at = f" (the last level at score {last_level:.3g}, the failure at 1)" if last_level is not None else ""
-    return f"the failure level was never reached{at}: the result is no estimate of P(failure)"
+    return f"the failure level was never reached{at}: the samples may have missed where failures lie"
 
 
 def check_stalled(stalled: int) -> str | None:
@@ -419,8 +419,14 @@ def advice(estimate: Estimate, *, target_cov: float) -> list[str]:
     if estimate.p > 0 and math.isfinite(estimate.cov) and estimate.cov > target_cov:
         need = _round_up(estimate.flights * (estimate.cov / target_cov) ** 2)
         out.append(
-            f"a larger budget: about {need} flights for the target c.o.v. {target_cov:g} "
-            f"(--budget {need}; from the c.o.v. {estimate.cov:.3g} after {estimate.flights})"
+            f"a larger budget: about {need:,} flights for the target c.o.v. {target_cov:g} "
+            f"(--budget {need}; from the c.o.v. {estimate.cov:.3g} after {estimate.flights:,})"
+        )
+    elif estimate.info.get("reached_threshold") is False:
+        more = _round_up(2 * estimate.flights)
+        out.append(
+            f"a larger budget (e.g. --budget {more}), so that the levels can go on to the failure "
+            f"(importance sampling adapts on at most half the budget)"
         )
     others = [m for m in METHODS if m != estimate.method]
     out.append("another method: " + " or ".join(f"--method {m}" for m in others))
@@ -429,7 +435,7 @@ def advice(estimate: Estimate, *, target_cov: float) -> list[str]:
         n = _round_up(CRUDE_30 * (1 - ref) / ref)
         near = "" if estimate.p > 0 else "at least "
         out.append(
-            f"a crude run of {near}{n} flights (--method crude --budget {n} --target-cov 0.15): "
+            f"a crude run of {near}{n:,} flights (--method crude --budget {n} --target-cov 0.15): "
             f"a +-30% interval at p = {ref:.3g}, with no score, proposal or levels to go wrong"
         )
     return out

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from mfsmc_jax.plotting.common import Plot, label
 
@@ -115,6 +116,7 @@ def convergence_figure(
             ax_p.axhspan(bottom, top, color="#4575b4", alpha=0.2, label="95% interval")
         ax_p.set_title("product of the level probabilities", fontsize=9)
         for ax in axes:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(loc="best", fontsize=7)
     else:
@@ -138,6 +140,7 @@ def convergence_figure(
             levels.append(lv)
             ax_l.plot(np.arange(1, len(lv) + 1), lv, "o-", color="#4575b4", label="elite level")
             ax_l.axhline(1.0, color=FAILED, ls="--", lw=1, label="failure (score 1)")
+            ax_l.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax_l.set_xlabel("cross-entropy generation")
             ax_l.set_ylabel("level (score)")
             ax_l.set_title("adaptation", fontsize=9)

@@ -124,6 +124,8 @@ def run_cases(state: str, cases: list, seeds: int) -> list[dict]:
                 rare.estimate(method, rec, rare.Draws(seed, 2026), budget=budget, target_cov=0.15, **settings)
             )
         ps = np.array([e.p for e in est])
+        no_estimate = int(np.sum(np.isnan(ps)))  # subset runs that never reached the failure level
+        ps = ps[~np.isnan(ps)]
         flights = np.array([e.flights for e in est])
         row = {
             "method": method,
@@ -134,6 +136,8 @@ def run_cases(state: str, cases: list, seeds: int) -> list[dict]:
             "p_true": p,
             "seeds": seeds,
             "coverage": float(np.mean([e.ci_low <= p <= e.ci_high for e in est])),
+            "trustworthy": float(np.mean([e.trustworthy for e in est])),
+            "no_estimate": no_estimate,
             "mean_over_true": float(np.mean(ps) / p),
             "empirical_cov": float(np.std(ps, ddof=1) / np.mean(ps)),
             "mean_estimated_cov": float(np.mean([e.cov for e in est])),
@@ -150,6 +154,7 @@ def run_cases(state: str, cases: list, seeds: int) -> list[dict]:
             f"min_std {row['min_std']:g} p={p:.0e}: coverage {row['coverage']:.3f}, mean/p {row['mean_over_true']:.3f}, "
             f"c.o.v. {row['empirical_cov']:.3f} (estimated {row['mean_estimated_cov']:.3f}), within 30% "
             f"{row['within_30']:.2f}, flights {row['mean_flights']:.0f} (max {row['max_flights']}), "
+            f"trustworthy {row['trustworthy']:.2f}, "
             f"flights to a 30% interval / crude's {row['ratio_to_crude']:.4f}",
             flush=True,
         )

@@ -532,6 +532,9 @@ def test_the_cli_exits_3_with_the_reasons_when_not_to_trust(tmp_path, capsys, mo
 
     monkeypatch.setattr(eng.FlightScore, "fly", fly)
     out = tmp_path / "o"
+    from mfsmc_jax.engine import parallel
+
+    monkeypatch.setattr(parallel, "use_cpu_devices", lambda n=None: None)  # the backend may be up
     argv = ["estimate", str(EXAMPLE), "--controller", "pid", "--out", str(out), "--quiet"]
     assert cli.main([*argv, "--method", "crude", "--budget", "2000" if rc else "20000"]) == rc
     err = capsys.readouterr().err

@@ -84,8 +84,9 @@ def add_parser(subparsers) -> None:
         help="the probability that a law fails under uncertain parameters and noise, with its 95%% interval",
         description="Estimate P(failure) of one control law when the parameters of the config's "
         "[sweep.random] table are drawn from their (truncated) laws and every flight flies its own "
-        "noise, with a 95% confidence interval: crude Monte Carlo (Clopper-Pearson), importance "
-        "sampling (cross-entropy, defensive Gaussian mixture) or subset simulation (Au & Beck). An "
+        "noise, with a 95% confidence interval: crude Monte Carlo (stopped at a number of failures; exact "
+        "interval), importance sampling (cross-entropy, defensive Gaussian mixture; bootstrap interval) "
+        "or subset simulation (Au & Beck; the fully correlated levels' bound, or the spread of runs). An "
         "optional [estimate] table sets the failure event (default: status unstable; or e.g. "
         "'max_z > 0.5') and the method's settings (see mfsmc_jax/config/estimate.py and "
         "sweeps/estimate_mass.toml). Each batch is one vmapped call. Writes DIR/estimate.json, "

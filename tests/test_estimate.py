@@ -273,6 +273,22 @@ def test_subset_reports_both_level_bounds_and_pools_runs_by_their_spread():
     assert coverage(one, 1e-3) >= floor(60) and coverage(three, 1e-3) >= floor(40)
 
 
+def test_independent_runs_pool_by_their_spread():
+    """Four crude runs (K = 14 failures each) pooled by rare.pool: the mean, Student's t on their
+    spread; covers over 60 groups of four (floor(60))."""
+    groups = []
+    for g in range(60):
+        parts = [
+            rare.crude(rare.Recorder(plane(1e-2), 2), rare.Draws(4 * g + r, 9), budget=20000, target_cov=0.3)
+            for r in range(4)
+        ]
+        groups.append(rare.pool(parts, target_cov=0.3))
+        ps = np.array([e.p for e in parts])
+        assert groups[-1].p == pytest.approx(ps.mean())
+        assert groups[-1].info["cov_between_runs"] == pytest.approx(np.std(ps, ddof=1) / 2 / ps.mean())
+    assert coverage(groups, 1e-2) >= floor(60) and mean_within(groups, 1e-2)
+
+
 def test_a_stalled_subset_level_is_an_upper_bound_not_a_probability():
     """A score flat below the failure (every sample ties at the first threshold): no estimate,
     the level reached as an upper bound, and the reasons say so."""

@@ -983,6 +983,33 @@ def combine_runs(results: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     return out
 
 
+def pool(estimates: Sequence[Estimate], *, target_cov: float) -> Estimate:
+    """Independent estimates of one probability (e.g. runs on other ``--seed`` s) pooled by the
+    spread between them, not by their own variances (which each method may get wrong): ``p``
+    their mean, the c.o.v. and log-normal interval of :func:`combine_runs` (Student's t on the
+    runs' spread; at least their own c.o.v. pooled, a guard against runs that agree by chance);
+    ``reasons``: every run's, prefixed by its number, then :func:`trust_reasons` of the pooled
+    estimate (its failures in all, its c.o.v.)."""
+    runs = [{"p": e.p, "cov_independent": e.cov, "cov_correlated": e.cov} for e in estimates if e.p == e.p]
+    reasons = [f"run {i + 1}: {r}" for i, e in enumerate(estimates) for r in e.reasons]
+    if len(runs) < len(estimates):
+        reasons.append(f"{len(estimates) - len(runs)} run(s) without an estimate, left out")
+    c = combine_runs(runs) if runs else {"p": math.nan, "cov": math.inf, "cov_between_runs": math.nan}
+    lo, hi = lognormal_interval(c["p"], c["cov"])
+    info = {
+        "runs": len(runs),
+        "run_p": [x["p"] for x in runs],
+        "cov_between_runs": c["cov_between_runs"],
+        "failures": int(sum(int(e.info.get("failures", 0)) for e in estimates)),
+        "interval": "log-normal, the spread between the runs (Student's t)",
+    }
+    flights = int(sum(e.flights for e in estimates))
+    methods = sorted({e.method for e in estimates})
+    est = Estimate(c["p"], lo, hi, c["cov"], flights, "+".join(methods), [], info)
+    est.reasons = reasons + trust_reasons(est, target_cov=target_cov)
+    return est
+
+
 def estimate(
     method: str, rec: Recorder, draws: Draws, *, budget: int, target_cov: float, **settings: Any
 ) -> Estimate:

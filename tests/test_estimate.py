@@ -260,7 +260,7 @@ def test_the_bootstrap_interval_covers_unbounded_heavy_weights():
 
 def test_subset_reports_both_level_bounds_and_pools_runs_by_their_spread():
     """One run: the interval is the fully correlated bound's (at least the independent one);
-    three runs: the spread between them with Student's t; both cover (60 and 40 seeds)."""
+    three runs: the spread between them where larger; both cover (60 and 40 seeds)."""
     one = runs("subset", 1e-3, 60, budget=20000, target_cov=0.2, n=500, runs=1)
     for e in one:
         assert e.info["cov_correlated"] >= e.info["cov_independent"] and e.cov == e.info["cov_correlated"]
@@ -269,13 +269,13 @@ def test_subset_reports_both_level_bounds_and_pools_runs_by_their_spread():
     for e in three:
         ps = np.array(e.info["run_p"])
         assert e.info["cov_between_runs"] == pytest.approx(np.std(ps, ddof=1) / math.sqrt(3) / ps.mean())
-        assert e.cov > max(e.info["cov_between_runs"], e.info["cov_independent"])  # t with 2 dof
+        assert e.cov == max(e.info["cov_between_runs"], e.info["cov_correlated"])
     assert coverage(one, 1e-3) >= floor(60) and coverage(three, 1e-3) >= floor(40)
 
 
 def test_independent_runs_pool_by_their_spread():
-    """Four crude runs (K = 14 failures each) pooled by rare.pool: the mean, Student's t on their
-    spread; covers over 60 groups of four (floor(60))."""
+    """Four crude runs (K = 14 failures each) pooled by rare.pool: the mean, their spread (at
+    least their own c.o.v. pooled); covers over 60 groups of four (floor(60))."""
     groups = []
     for g in range(60):
         parts = [

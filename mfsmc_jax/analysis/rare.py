@@ -39,7 +39,8 @@ failure. The estimate is ``p = P(s >= 1)`` over ``z`` AND ``omega``.
   Beck's bound for fully correlated levels, ``delta = sum_l delta_l``, which gives one run's
   interval, log-normal: ``p exp(-+1.96 sqrt(ln(1 + delta^2)))``. Several independent runs may
   be made (``runs`` or a target c.o.v.): the estimate is their mean, its c.o.v. the spread
-  between the runs with Student's t (:func:`combine_runs`), not their model variances. A run whose levels stall
+  between the runs where it is larger than the bound (:func:`combine_runs`): never the runs'
+  model variances alone. A run whose levels stall
   or never reach the failure gives an upper bound of P(failure), not an estimate of it.
 
 Each method ends by filling the :class:`Estimate`'s ``reasons`` not to trust it
@@ -894,8 +895,8 @@ def subset(
     runs: int | None = None,
 ) -> Estimate:
     """Subset simulation (module docstring): independent runs of ``n`` samples per level, each
-    run complete; another run starts while the combined c.o.v. (:func:`combine_runs`: one run's
-    fully correlated bound, or the spread between runs) is above ``target_cov`` and the budget has room for one more run as long
+    run complete; another run starts while the combined c.o.v. (:func:`combine_runs`: the
+    fully correlated bound, or the spread between runs where larger) is above ``target_cov`` and the budget has room for one more run as long
     as the first (or ``runs`` runs exactly). A run that stalls ends the runs: its levels do not
     lead to the failure.
 
@@ -938,8 +939,8 @@ def subset(
         "p0": p0,
         "n_per_level": n,
         "correlation": r,
-        "interval": "log-normal: one run, Au & Beck's bound for fully correlated levels; several, "
-        "the spread between them (Student's t)",
+        "interval": "log-normal: Au & Beck's bound for fully correlated levels, or the spread "
+        "between the runs where larger",
     }
     if not reached:  # no P(failure): what the levels reached bounds it from above
         info["upper_bound"] = p
@@ -959,10 +960,12 @@ def combine_runs(results: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     * ``cov_between_runs``: from their spread, ``std(p_r, ddof=1) / sqrt(R)`` (NaN for one
       run), which sees what the model cannot (heavy-tailed runs, a biased level);
     * ``cov``, what the interval and the stop rest on: one run, ``cov_correlated``; two or more,
-      the spread between them (at least ``cov_independent``, a guard against runs that agree
-      by chance), widened for its ``R - 1`` degrees of freedom: the c.o.v. whose log-normal
-      interval at 1.96 is as wide as the one at Student's ``t_{0.975, R-1}``,
-      ``sqrt((1 + c^2)^((t / 1.96)^2) - 1)``."""
+      the larger of ``cov_correlated`` and the spread between them. The spread alone, with
+      Student's t for its ``R - 1`` degrees of freedom, would be the textbook interval, but
+      with two or three runs it is mostly the t quantile's (12.7 at two runs), wider than the
+      bound; and a spread that happens to be small (one pair of runs in four shows under a
+      third of the true standard deviation) is caught by the bound.
+    """
     ps = np.array([x["p"] for x in results], dtype=float)
     p = float(np.mean(ps))
     out = {"p": p, "cov_independent": math.inf, "cov_correlated": math.inf, "cov_between_runs": math.nan}
@@ -972,22 +975,18 @@ def combine_runs(results: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     for key in ("cov_independent", "cov_correlated"):
         var = [(x["p"] * x[key]) ** 2 if x["p"] > 0 else 0.0 for x in results]
         out[key] = float(math.sqrt(np.sum(var)) / len(ps) / p)
-    R = len(ps)
-    if R == 1:
-        out["cov"] = out["cov_correlated"]
-        return out
-    out["cov_between_runs"] = float(np.std(ps, ddof=1) / math.sqrt(R) / p)
-    c = max(out["cov_between_runs"], out["cov_independent"])
-    widen = (float(stats.t.ppf(0.975, R - 1)) / Z95) ** 2
-    out["cov"] = float(math.sqrt(math.expm1(widen * math.log1p(c * c))))
+    out["cov"] = out["cov_correlated"]
+    if len(ps) >= 2:
+        out["cov_between_runs"] = float(np.std(ps, ddof=1) / math.sqrt(len(ps)) / p)
+        out["cov"] = max(out["cov_correlated"], out["cov_between_runs"])
     return out
 
 
 def pool(estimates: Sequence[Estimate], *, target_cov: float) -> Estimate:
     """Independent estimates of one probability (e.g. runs on other ``--seed`` s) pooled by the
     spread between them, not by their own variances (which each method may get wrong): ``p``
-    their mean, the c.o.v. and log-normal interval of :func:`combine_runs` (Student's t on the
-    runs' spread; at least their own c.o.v. pooled, a guard against runs that agree by chance);
+    their mean, the c.o.v. and log-normal interval of :func:`combine_runs` (the runs' spread, at
+    least their own c.o.v. pooled: a guard against few runs that agree by chance);
     ``reasons``: every run's, prefixed by its number, then :func:`trust_reasons` of the pooled
     estimate (its failures in all, its c.o.v.)."""
     runs = [{"p": e.p, "cov_independent": e.cov, "cov_correlated": e.cov} for e in estimates if e.p == e.p]
@@ -1001,7 +1000,7 @@ def pool(estimates: Sequence[Estimate], *, target_cov: float) -> Estimate:
         "run_p": [x["p"] for x in runs],
         "cov_between_runs": c["cov_between_runs"],
         "failures": int(sum(int(e.info.get("failures", 0)) for e in estimates)),
-        "interval": "log-normal, the spread between the runs (Student's t)",
+        "interval": "log-normal, the spread between the runs (at least their own c.o.v. pooled)",
     }
     flights = int(sum(e.flights for e in estimates))
     methods = sorted({e.method for e in estimates})

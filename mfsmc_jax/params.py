@@ -310,6 +310,9 @@ class Params(NamedTuple):
     trajectory: Trajectory
     initial: InitialOffsets
     metrics: MetricParams
+    # Plugin laws' gains, ``laws.<law>.<gain>`` (a :func:`record` of records, one per law of the
+    # scenario's plugins: mfsmc_jax.controllers.plugins); empty, and in no digest, without plugins.
+    laws: Any = ()
 
 
 # Levant's recursive-form differentiator gains lambda_0, lambda_1, ... (Levant 2003): they bound
@@ -448,6 +451,34 @@ def ideal_conditions(params: Params) -> Params:
 
 
 # --------------------------------------------------------------------------------------------
+# Records made at run time (plugin laws' gains)
+
+_RECORD_TYPES: dict[tuple[str, tuple[str, ...]], type] = {}
+
+
+def record_type(typename: str, fields: tuple[str, ...]) -> type:
+    """The NamedTuple class ``typename(fields)``, one class per (name, fields) in a process, so
+    pytrees built from it share their structure (one compile). Its instances pickle by value (the
+    class is remade on unpickling), so a Dask worker unpickles a plugin law's gains without the
+    plugin's own types."""
+    key = (typename, tuple(fields))
+    cls = _RECORD_TYPES.get(key)
+    if cls is None:
+        import collections
+
+        cls = collections.namedtuple(typename, fields)
+        cls.__module__ = __name__
+        cls.__reduce__ = lambda self: (record, (typename, self._fields, tuple(self)))  # type: ignore[method-assign]
+        _RECORD_TYPES[key] = cls
+    return cls
+
+
+def record(typename: str, fields: tuple[str, ...], values: tuple) -> Any:
+    """An instance of :func:`record_type` ``(typename, fields)`` holding ``values``."""
+    return record_type(typename, fields)(*values)
+
+
+# --------------------------------------------------------------------------------------------
 # Dotted paths
 
 
@@ -580,8 +611,15 @@ def _match(pattern: str, path: str) -> bool:
     return len(p) == len(q) and all(fnmatch.fnmatchcase(b, a) for a, b in zip(p, q))
 
 
+# Plugin laws' gain limits, ``laws.<law>.<pattern>`` -> Interval (filled as plugins load).
+LAW_LIMITS: dict[str, Interval] = {}
+
+
 def limits_for(path: str) -> Interval:
-    """Allowed range of the parameter at ``path`` (see :data:`LIMITS`)."""
+    """Allowed range of the parameter at ``path`` (see :data:`LIMITS`; a plugin law's gains:
+    :data:`LAW_LIMITS`, default any finite number)."""
+    if path.startswith("laws."):
+        return next((v for k, v in LAW_LIMITS.items() if _match(k, path)), FINITE)
     for pattern, interval in LIMITS.items():
         if _match(pattern, path):
             return interval

@@ -76,7 +76,35 @@ def build_parser() -> argparse.ArgumentParser:
     search.add_falsify(subparsers)
     estimate.add_parser(subparsers)
     sensitivity.add_parser(subparsers)
+    for command in subparsers.choices.values():  # every command loads plugin laws the same way
+        command.add_argument(
+            "--plugin",
+            dest="plugins",
+            action="append",
+            default=[],
+            metavar="MODULE",
+            help="load the control laws of MODULE (an importable name, a .py file or an entry point of "
+            "mfsmc_jax.laws; as the scenario key plugins = [...]; repeatable)",
+        )
     return parser
+
+
+def load_plugin_options(args: argparse.Namespace) -> None:
+    """Import ``--plugin`` modules (so that ``--controller NAME`` knows their laws) and add them
+    to the scenario's ``plugins`` through ``--set`` (so that manifests record them)."""
+    if not getattr(args, "plugins", None):
+        return
+    import json
+
+    from mfsmc_jax.config import scenario as cfgmod
+    from mfsmc_jax.controllers import plugins
+
+    specs = [plugins.canonical(s) for s in args.plugins]
+    cfgmod.load_plugins(specs)
+    if getattr(args, "command", None) == "sweep" and args.resume and args.config is None:
+        return  # the folder's manifest names the plugins it was started with
+    if hasattr(args, "overrides"):
+        args.overrides = [f"{cfgmod.PLUGINS_KEY}={json.dumps(specs)}", *args.overrides]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -86,6 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     restore = pipe_safe_streams()  # `mfsmc-jax ... | head -2` still writes its files
     try:
         args = parser.parse_args(argv)
+        load_plugin_options(args)
         return args.run(args)
     except (UsageError, ConfigError) as e:
         print(f"error: {e}", file=sys.stderr)

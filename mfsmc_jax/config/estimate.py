@@ -58,7 +58,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mfsmc_jax import controllers
 from mfsmc_jax.analysis.rare import METHODS, Event
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, fail, unknown_key_error
@@ -215,8 +214,8 @@ def estimate_from_table(
     overrides: Sequence[str] = (),
 ) -> EstimateJob:
     """Validate an estimate config (the parsed TOML); every mistake raises ConfigError."""
-    if controller not in controllers.LAWS:
-        raise fail("--controller", controller, None, "one of " + ", ".join(controllers.LAWS))
+    cfgmod.preload_plugins(raw.get("scenario", {}), overrides)  # a plugin law's name is known after
+    cfgmod.check_controller("--controller", controller)
     if not seed_allowed(seed):
         raise fail("--seed", seed, None, SEED_RANGE)
     raw, rest = cfgmod.apply_table_overrides(raw, overrides, "estimate", ESTIMATE_KEYS, {})

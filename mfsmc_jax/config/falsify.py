@@ -70,7 +70,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mfsmc_jax import controllers
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import (
     ConfigError,
@@ -224,8 +223,8 @@ def falsify_from_table(
     overrides: Sequence[str] = (),
 ) -> Falsify:
     """Validate a falsify config (the parsed TOML) for ``controller``; every mistake raises ConfigError."""
-    if controller not in controllers.LAWS:
-        raise fail("--controller", controller, None, "one of " + ", ".join(controllers.LAWS))
+    cfgmod.preload_plugins(raw.get("scenario", {}), overrides)  # a plugin law's name is known after
+    cfgmod.check_controller("--controller", controller)
     raw, rest = apply_falsify_overrides(raw, overrides)
     table = raw.get("falsify")
     other = other_command_error(raw, "falsify")

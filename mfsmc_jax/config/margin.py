@@ -20,7 +20,7 @@ from typing import Any
 
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, require_new_folder
-from mfsmc_jax.config.sweep import LINEARISABLE, Sweep, check_axis_applies, sweep_from_table
+from mfsmc_jax.config.sweep import Sweep, check_axis_applies, linearisable, sweep_from_table
 from mfsmc_jax.params import replace_path
 
 DEFAULT_DIVISIONS = 64  # default tolerance: (B - A) / 64
@@ -221,12 +221,11 @@ def prepare(
     params = plans[0].sweep.params
     tol = check_range(axis, float(lo), float(hi), tol, params)
     if linear:
-        bad = [p.law for p in plans if p.law not in LINEARISABLE]
+        bad = [p.law for p in plans if p.law not in linearisable()]
         if bad:
             raise ConfigError(
                 f"--linear: controller {bad[0]!r} cannot be linearised (the linear "
-                f"analysis serves "
-                f"{', '.join(n for n in _controllers() if n in LINEARISABLE)});"
+                f"analysis serves the laws that declare linear tags: {', '.join(linearisable())});"
                 f" drop {bad[0]!r} from sweep.controllers or leave out --linear"
             )
     max_delay = plans[0].sweep.config.max_delay

@@ -29,6 +29,11 @@ Overrides are ``key=value`` strings with dotted keys (``delay.input=0.005``, ``d
 ``controller=pid``, ``trajectory.z.steps.0.amp=0.3``, ``pid.design=pole_placement``); the value
 is read as a TOML value, and a bare word that is not one is taken as a string.
 
+Plugin laws (:mod:`mfsmc_jax.controllers.plugins`): ``plugins = ["my_module", "path/to/law.py"]``
+imports each (before any other key is read, whatever the order; ``--set plugins=[...]`` and the
+commands' ``--plugin`` add to the list) and registers its laws, whose gains are then the table
+``[laws.<name>]`` (dotted ``laws.<name>.<gain>``), validated against the law's own limits.
+
 A ``[noise]`` table (``seed``, ``flight``) names the sensor noise the file's flight flies: that of
 flight ``flight`` of a sweep with master seed ``seed`` (``mfsmc-jax simulate`` reads it,
 :func:`scenario_noise`; falsify's ``worst.toml`` carries one), so the file alone re-flies it.
@@ -109,6 +114,8 @@ def _check_choice(path: str, value: Any, choices: tuple[str, ...], what: str) ->
 
 
 PID_DESIGN_KEY = "pid.design"  # a scenario key that is no parameter: the gains' design, by name
+PLUGINS_KEY = "plugins"  # a scenario key that is no parameter: the plugin modules, loaded first
+LAWS_GROUP = "laws"  # Params.laws: the plugin laws' gains
 
 
 def _pid_design_names() -> tuple[str, ...]:
@@ -215,12 +222,84 @@ def validate_value(path: str, value: Any, params: Params | None = None) -> Any:
     head = path.split(".")[0]
     if head not in params._fields:
         raise unknown_key_error(path, value, "", setting_names() + params._fields)
+    _check_law_gains(params, path, value)
     node = _resolve(params, path, value)
     if _is_tree(node) or _is_component_tuple(node):
         inner = ", ".join(node._fields) if _is_tree(node) else "an array of tables"
         problem = f"{path} is a group, not a single number"
         raise fail(path, value, problem, f"{path}.<key>: {inner}")
     return _check_number(path, value, limits_for(path))
+
+
+def _check_law_gains(params: Params, path: str, value: Any) -> None:
+    """ConfigError for ``laws.<name>...`` where ``<name>`` is no law of the scenario's plugins."""
+    names = path.split(".")
+    if names[0] != LAWS_GROUP or len(names) < 2:
+        return
+    loaded = tuple(getattr(params.laws, "_fields", ()))
+    if names[1] not in loaded:
+        where = f"the plugins' laws: {', '.join(loaded)}" if loaded else "none: the scenario loads no plugin"
+        raise fail(
+            path,
+            value,
+            f"no plugin law {names[1]!r}{did_you_mean(names[1], loaded)}",
+            f"laws.<law>.<gain> for a law of plugins = [...] or --plugin MODULE ({where})",
+        )
+
+
+def check_plugins_value(value: Any) -> list[str]:
+    """The ``plugins`` key's list of module specs (a string counts as a list of one)."""
+    items = [value] if isinstance(value, str) else value
+    if not isinstance(items, list) or not all(isinstance(v, str) and v for v in items):
+        raise fail(PLUGINS_KEY, value, None, "a list of module names or .py paths, e.g. [\"my_laws\"]")
+    return list(items)
+
+
+def load_plugins(specs: Iterable[str]) -> list[str]:
+    """Import the plugins (:func:`mfsmc_jax.controllers.plugins.load`); their law names."""
+    from mfsmc_jax.controllers import plugins
+
+    names: list[str] = []
+    for spec in specs:
+        try:
+            names += plugins.load(spec).laws
+        except plugins.PluginError as e:
+            raise fail(PLUGINS_KEY, spec, str(e), "a module that declares LAWS (examples/plugins/lqr.py)") from None
+    return names
+
+
+def preload_plugins(table: Mapping[str, Any], overrides: Iterable[str] = ()) -> None:
+    """Load the plugins a scenario table and its ``--set`` overrides name (before a command checks
+    a law's name against the registry)."""
+    specs = []
+    if isinstance(table, Mapping) and PLUGINS_KEY in table:
+        specs += check_plugins_value(table[PLUGINS_KEY])
+    for text in overrides:
+        key, value = parse_override(text)
+        if key == PLUGINS_KEY:
+            specs += check_plugins_value(value)
+    load_plugins(specs)
+
+
+def check_controller(key: str, name: Any, params: Params | None = None) -> str:
+    """``name`` when it is a registered law (and, with ``params``, a plugin law whose gains the
+    scenario holds); else the one ConfigError that lists the laws."""
+    from mfsmc_jax import controllers
+
+    allowed = "one of " + ", ".join(controllers.LAWS)
+    if not isinstance(name, str) or name not in controllers.LAWS:
+        hint = did_you_mean(name, controllers.LAWS) if isinstance(name, str) else ""
+        problem = f"unknown controller{hint}" if hint else None
+        raise fail(key, name, problem, allowed + " (a plugin law: plugins = [...] or --plugin MODULE)")
+    if params is not None and controllers.LAWS[name].gains is not None:
+        if name not in getattr(params.laws, "_fields", ()):
+            raise fail(
+                key,
+                name,
+                "a plugin law this scenario does not load",
+                "add its module to the scenario's plugins = [...] (or --plugin MODULE)",
+            )
+    return name
 
 
 # --------------------------------------------------------------------------------------------
@@ -278,9 +357,24 @@ class _Scenario:
         self.settings = dataclasses.asdict(SimConfig())
         self.pid_design: str | None = None  # PID_DESIGN_KEY, applied by finish()
         self.pid_gains: list[tuple[str, Any]] = []  # explicit pid.* assignments, kept over it
+        self.plugins: list[str] = []  # PLUGINS_KEY, as written (loaded by add_plugins)
+
+    def add_plugins(self, value: Any) -> None:
+        """Load the plugins of one ``plugins`` assignment and give their laws gains."""
+        from mfsmc_jax.controllers.plugins import canonical, laws_record
+
+        specs = [s for s in check_plugins_value(value) if canonical(s) not in map(canonical, self.plugins)]
+        names = load_plugins(specs)
+        self.plugins += specs
+        laws = tuple(getattr(self.params.laws, "_fields", ())) + tuple(names)
+        self.params = self.params._replace(laws=laws_record(tuple(dict.fromkeys(laws)), self.params.laws))
 
     def assign(self, path: str, value: Any) -> None:
         head, _, rest = path.partition(".")
+        if path == PLUGINS_KEY:
+            return  # loaded before everything else (scenario_from_table)
+        if head == LAWS_GROUP and rest:
+            _check_law_gains(self.params, path, value)
         if path == PID_DESIGN_KEY:
             self.pid_design = _check_choice(path, value, _pid_design_names(), "PID design")
             return
@@ -299,7 +393,7 @@ class _Scenario:
             node = _resolve(self.params, path, value)
             self.params = replace_path(self.params, path, _build(node, path, value))
         else:
-            raise unknown_key_error(path, value, "", tuple(self.settings) + self.params._fields)
+            raise unknown_key_error(path, value, "", tuple(self.settings) + (PLUGINS_KEY,) + self.params._fields)
 
     def assign_table(self, table: Mapping[str, Any]) -> None:
         for key, value in table.items():
@@ -317,6 +411,7 @@ class _Scenario:
             gains, self.pid_gains = self.pid_gains, []
             for path, value in gains:
                 self.assign(path, value)
+        check_controller("controller", config.controller, self.params)
         return self.params, config
 
 
@@ -504,6 +599,18 @@ def scenario_from_table(
         ConfigError: for any mistake in the table or the overrides (see the module docstring).
     """
     scenario = _Scenario()
+    try:  # plugins first: they make the laws and gains the other keys may name
+        if PLUGINS_KEY in table:
+            scenario.add_plugins(table[PLUGINS_KEY])
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+    for text in overrides:
+        key, value = parse_override(text)
+        if key == PLUGINS_KEY:
+            try:
+                scenario.add_plugins(value)
+            except ConfigError as e:
+                raise ConfigError(f"--set {e}") from None
     try:
         scenario.assign_table(table)
     except ConfigError as e:
@@ -596,4 +703,11 @@ def scenario_dict(params: Params, config: SimConfig) -> dict[str, Any]:
             return [tables(c) for c in node]
         return float(node)
 
-    return {**dataclasses.asdict(config), **tables(params)}
+    out = {**dataclasses.asdict(config), **tables(params)}
+    if params.laws == ():  # no plugins: the layout (and every digest of it) of the previous release
+        del out[LAWS_GROUP]
+    else:
+        from mfsmc_jax.controllers.plugins import provenance
+
+        out = {PLUGINS_KEY: [p["spec"] for p in provenance(params)], **out}
+    return out

@@ -32,7 +32,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mfsmc_jax import controllers
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, did_you_mean, fail
 from mfsmc_jax.config.sweep import Sweep, sweep_from_table
@@ -111,8 +110,8 @@ def sensitivity_from_table(
 ) -> Sensitivity:
     """Validate a sensitivity run of the config ``raw`` (parsed TOML); every mistake raises
     ConfigError (module docstring)."""
-    if controller not in controllers.LAWS:
-        raise fail("--controller", controller, None, "one of " + ", ".join(controllers.LAWS))
+    cfgmod.preload_plugins(raw.get("scenario", {}), overrides)  # a plugin law's name is known after
+    cfgmod.check_controller("--controller", controller)
     chosen = check_metrics(tuple(metrics) if metrics else DEFAULT_METRICS)
     for text in overrides:
         if cfgmod.parse_override(text)[0] == "sweep.controllers":

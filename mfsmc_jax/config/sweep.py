@@ -55,13 +55,23 @@ CONTROLLER_GROUPS = tuple(
 # Nominal-model keys that only the laws reading the "model" group use (PID uses mass and g).
 MODEL_ONLY = ("model.tau", "model.delay", "model.uncertainty", "model.Ix", "model.Iy", "model.Iz")
 SWEEP_KEYS = ("controllers", "seeds", "seed", "chunk_size", "grid", "random", "classify", "linear")
-# Laws that the linear analysis (mfsmc_jax.analysis.linear) serves; kept here so that validating a sweep
-# does not import JAX. tests/test_linear.py checks it equals linear.SUPPORTED.
 # Flights per chunk by default: wide enough that a chunk's host work (drawing, classifying,
 # writing) is a few percent of its kernel time, and the kernel runs its full-speed sub-batches
 # (docs/performance.md, "Sweeps end to end"); small enough that a Ctrl-C waits seconds.
 DEFAULT_CHUNK_SIZE = 4096
-LINEARISABLE = ("pid", "mfsmc_input", "mfsmc_state", "smc")
+
+
+def linearisable() -> tuple[str, ...]:
+    """The registered laws that the linear analysis (:mod:`mfsmc_jax.analysis.linear`) serves:
+    those that declare linear tags (``ControlLaw.linear``), plugin laws included."""
+    return tuple(n for n, law in controllers.LAWS.items() if law.linear is not None)
+
+
+def linear_refusal(name: str) -> str:
+    """Why the linear analysis cannot serve law ``name`` (it declares no tags)."""
+    law = controllers.get(name)
+    why = law.not_linear or "declares no linear-analysis tags (ControlLaw.linear)"
+    return f"controller {name!r} is {why}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -285,6 +295,11 @@ def check_axis_applies(path: str, names: tuple[str, ...]) -> None:
     head = path.split(".")[0]
     for name in names:
         groups = controllers.get(name).groups
+        if head == cfgmod.LAWS_GROUP and not any(path.startswith(g + ".") for g in groups):
+            raise ConfigError(
+                f"sweep axis {path!r}: does not apply to controller {name!r}, which reads "
+                f"{', '.join(groups)} (sweep a plugin law's gains with that law only, or drop {name!r})"
+            )
         if head in CONTROLLER_GROUPS and head not in groups:
             raise ConfigError(
                 f"sweep axis {path!r}: does not apply to controller {name!r}, which reads "
@@ -312,7 +327,7 @@ def _looks_like_a_scenario(raw: Mapping[str, Any]) -> bool:
     """A scenario file's top level: settings and parameter tables, no [sweep] or [scenario]."""
     from mfsmc_jax.params import default_params
 
-    known = set(cfgmod.setting_names()) | set(default_params()._fields)
+    known = set(cfgmod.setting_names()) | set(default_params()._fields) | {cfgmod.PLUGINS_KEY}
     return "sweep" not in raw and "scenario" not in raw and bool(raw) and set(raw) <= known
 
 
@@ -369,8 +384,7 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
     if not isinstance(names, list) or not names:
         raise fail("sweep.controllers", names, None, "a non-empty list of " + ", ".join(controllers.LAWS))
     for n in names:
-        if n not in controllers.LAWS:
-            raise fail("sweep.controllers", n, None, "one of " + ", ".join(controllers.LAWS))
+        cfgmod.check_controller("sweep.controllers", n, params)
     if len(set(names)) != len(names):
         raise fail("sweep.controllers", names, None, "each controller once")
     seeds = _int_setting(sw, "seeds", 1, 1)
@@ -446,15 +460,14 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
     if not isinstance(linear, bool):
         raise fail("sweep.linear", linear, None, "true or false")
     if linear:
-        refused = [n for n in names if n not in LINEARISABLE]
+        refused = [n for n in names if controllers.get(n).linear is None]
         if refused:
             raise fail(
                 "sweep.linear",
                 linear,
                 None,
-                f"the linear analysis cannot serve controller {refused[0]!r} (Levant's "
-                f"quasi-continuous law has no derivative at its operating point); "
-                f"allowed with: {', '.join(LINEARISABLE)}",
+                f"the linear analysis cannot serve {linear_refusal(refused[0])}; "
+                f"allowed with: {', '.join(linearisable())}",
             )
     return Sweep(
         params,

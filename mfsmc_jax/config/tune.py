@@ -177,7 +177,7 @@ def default_gains(params: Any, controller: str) -> tuple[str, ...]:
     groups = [g for g in controllers.get(controller).groups if g != "model"]
     out = []
     for g in groups:
-        for path in leaf_paths(getattr(params, g), g):
+        for path in leaf_paths(get_path(params, g), g):  # a plugin's group is laws.<name>
             if path.rsplit(".", 1)[-1] not in NOT_TUNED_BY_DEFAULT:
                 out.append(path)
     return tuple(out)
@@ -205,7 +205,8 @@ def _check_gain(params: Any, path: Any, controller: str, sweep: Sweep) -> str:
     if hasattr(leaf, "_fields") or isinstance(leaf, tuple):
         raise fail("tune.gains", path, "a group, not one parameter", "dotted paths of float parameters")
     head = path.split(".")[0]
-    if head not in groups:
+    if not any(path == g or path.startswith(g + ".") for g in groups):
+        head = ".".join(path.split(".")[:2]) if head == cfgmod.LAWS_GROUP else head
         raise fail(
             "tune.gains",
             path,
@@ -261,8 +262,8 @@ def tune_from_table(
     overrides: Sequence[str] = (),
 ) -> Tune:
     """Validate a tune config (the parsed TOML) for ``controller``; every mistake raises ConfigError."""
-    if controller not in controllers.LAWS:
-        raise fail("--controller", controller, None, "one of " + ", ".join(controllers.LAWS))
+    cfgmod.preload_plugins(raw.get("scenario", {}), overrides)  # a plugin law's name is known after
+    cfgmod.check_controller("--controller", controller)
     raw, rest = apply_tune_overrides(raw, overrides)
     tune = raw.get("tune", {})
     if not isinstance(tune, Mapping):

@@ -133,7 +133,12 @@ class LinearFn(Protocol):
 
 class ControlLaw(NamedTuple):
     """A controller: its name, its protocol functions, the parameter groups it reads, and how
-    the linear analysis reads its state (``linear``) or why it cannot (``not_linear``)."""
+    the linear analysis reads its state (``linear``) or why it cannot (``not_linear``).
+
+    A plugin law (:mod:`mfsmc_jax.controllers.plugins`) also gives ``gains``, a NamedTuple class
+    whose fields are its gains with float defaults (they live in ``params.laws.<name>``, group
+    ``laws.<name>``), and ``limits``, the allowed range of each (gain name or fnmatch pattern ->
+    :class:`~mfsmc_jax.params.Interval`; default: any finite number)."""
 
     name: str
     init: InitFn
@@ -142,6 +147,8 @@ class ControlLaw(NamedTuple):
     groups: tuple[str, ...]  # Params fields holding its gains ("pid", "mfsmc", ...)
     linear: LinearFn | None = None
     not_linear: str = ""  # completes "controller NAME is ..." where ``linear`` is None
+    gains: Any = None  # plugin laws: a NamedTuple class of float defaults, params.laws.<name>
+    limits: Any = None  # plugin laws: {gain name or pattern: Interval}
 
 
 class ChannelLimits(NamedTuple):

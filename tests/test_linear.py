@@ -336,5 +336,8 @@ def test_delay_margin_agrees_with_the_python_control_reference(law):
 
 
 def test_sweep_validation_knows_the_laws_the_analysis_serves():
-    """config.sweep.LINEARISABLE (what config validation allows) is linear.SUPPORTED."""
-    assert sweep_config.LINEARISABLE == linear.SUPPORTED
+    """What config validation allows (config.sweep.linearisable(): the laws with linear tags) is
+    linear.SUPPORTED among the shipped laws (plugin laws with tags: tests/test_plugins.py)."""
+    from mfsmc_jax.controllers.plugins import SHIPPED
+
+    assert tuple(n for n in sweep_config.linearisable() if n in SHIPPED) == linear.SUPPORTED

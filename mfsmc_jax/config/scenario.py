@@ -373,8 +373,9 @@ class _Scenario:
         head, _, rest = path.partition(".")
         if path == PLUGINS_KEY:
             return  # loaded before everything else (scenario_from_table)
-        if head == LAWS_GROUP and rest:
-            _check_law_gains(self.params, path, value)
+        if head == LAWS_GROUP:  # [laws.NAME] or laws.NAME.gain: NAME a law of the plugins loaded
+            for key in [rest] if rest else list(value) if isinstance(value, Mapping) else ["<law>"]:
+                _check_law_gains(self.params, f"{path}.{key}" if not rest else path, value)
         if path == PID_DESIGN_KEY:
             self.pid_design = _check_choice(path, value, _pid_design_names(), "PID design")
             return

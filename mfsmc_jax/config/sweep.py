@@ -466,7 +466,7 @@ def sweep_from_table(raw: Mapping[str, Any], overrides: tuple[str, ...] = ()) ->
                 "sweep.linear",
                 linear,
                 None,
-                f"the linear analysis cannot serve {linear_refusal(refused[0])}; "
+                f"the linear analysis cannot serve it ({linear_refusal(refused[0])}); "
                 f"allowed with: {', '.join(linearisable())}",
             )
     return Sweep(

@@ -18,6 +18,11 @@ mfsmc-jax, jax and jaxlib. The rows are then bit for bit those of the local engi
 of machine (float results may differ between CPU models or between a CPU and a GPU, as they would
 between two local runs on those machines).
 
+**Plugins.** A worker imports the plugin laws a task flies before it traces its kernel: a chunk's
+from the config it rebuilds (its ``plugins``, paths made absolute by the client), a margin batch's
+from the specs the task carries (:func:`mfsmc_jax.controllers.plugins.provenance`); so a plugin
+must be importable on every worker (the same path, or installed there).
+
 **Workers.** Each worker runs a chunk on one JAX device of its own (``n_devices=1``: its CPU
 device, or the first GPU it sees), so a cluster has one worker process per CPU core or per GPU,
 with one thread each. Each worker compiles each law's kernel on its first chunk of that law, or
@@ -49,6 +54,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.sweep import sweep_from_table
+from mfsmc_jax.controllers.plugins import provenance as plugin_provenance
 from mfsmc_jax.engine.parallel import run_batch
 from mfsmc_jax.engine.sweep import run_chunk
 from mfsmc_jax.runtime import build_versions, enable_compilation_cache
@@ -148,10 +154,24 @@ def compute_batch(
     *,
     n_devices: int,
     expected: Mapping[str, str],
+    plugins: Sequence[str] = (),
 ) -> Any:
-    """One Dask task of a margin search: the metrics of one padded batch (``run_batch``)."""
+    """One Dask task of a margin search: the metrics of one padded batch (``run_batch``), after
+    importing the plugins whose laws the batch may fly (``plugins``: their specs)."""
     _prepare_worker(expected)
+    _load_plugins(plugins)
     return run_batch(params, flight_ids, master_seed, config, n_devices)
+
+
+def _load_plugins(specs: Sequence[str]) -> None:
+    """Import plugin laws on this worker (once per process): a task's kernel is traced here."""
+    if specs:
+        from mfsmc_jax.controllers import plugins
+
+        try:
+            plugins.load_all(specs)
+        except plugins.PluginError as e:
+            raise WorkerMismatch(f"{_worker_name()}: {e}") from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -373,6 +393,7 @@ def map_batches(engine: DaskEngine, jobs: Sequence[tuple[Any, Any, Any, Any]]) -
             retries=engine.retries,
             n_devices=engine.n_devices,
             expected=build_versions(),
+            plugins=[p["spec"] for p in plugin_provenance(params)],
         )
         for i, (params, ids, seed, config) in enumerate(jobs)
     ]

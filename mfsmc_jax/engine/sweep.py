@@ -29,6 +29,7 @@ from mfsmc_jax import __version__, streams
 from mfsmc_jax.analysis import linear
 from mfsmc_jax.analysis.stability import STATUSES, rms_population
 from mfsmc_jax.config import ConfigError
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for callers of the engine
     Axis,
     Sweep,
@@ -585,6 +586,13 @@ def run_sweep(
         if old is not None:
             if old.get("config_hash") != sweep.digest():
                 raise ConfigError(f"--resume {out}: the sweep config differs from the one that started it")
+            moved = plugins.provenance_changes(old.get("plugins", []), plugins.provenance(sweep.params))
+            if moved:
+                raise ConfigError(
+                    f"--resume {out}: a plugin law changed since the sweep started ({'; '.join(moved)}), "
+                    f"and one table must not mix two versions of a law; allowed: resume with the plugin "
+                    f"source that started it, or start anew in another folder (--out NEW_DIR)"
+                )
             changed = build_changes(old, build_record(sweep))
             if changed:
                 raise ConfigError(
@@ -625,6 +633,8 @@ def run_sweep(
         "device": (engine or LocalEngine(n_devices)).describe(),
         "finished": False,
     }
+    if sweep.params.laws != ():  # only with plugins: a folder without keeps its manifest's layout
+        manifest["plugins"] = plugins.provenance(sweep.params)
     results.write_json(manifest_path, manifest)
     todo = [c for c in chunks(sweep, chunk_size) if not results.chunk_path(out, *c).exists()]
     done = sweep.n_flights - sum(b - a for _, a, b in todo)

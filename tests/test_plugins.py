@@ -1,0 +1,300 @@
+"""Plugin control laws (issue 33): loading, gains and their validation, provenance, the example LQR.
+
+The example plugin is flown from a COPY outside the package (tmp_path: by path, and as a module on
+the Python path). Its design is checked against python-control (``control.c2d`` and
+``control.dlqr`` on the hover linearisation written out here, not the plugin's own matrices).
+Compiles: one short CLI flight (simulate) and one CLI sweep of two flights with the linear
+analysis (resumed twice, flying nothing). The Dask worker's import path is checked in a fresh
+process without a cluster (the plugin loaded from a task's specs, its gains unpickled).
+
+A sweep folder made by the previous release (main at 45f11c2, ``tests/data/sweep_main_45f11c2``,
+a 2-flight pid sweep) pins that a sweep without plugins keeps its digests.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import pickle
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from mfsmc_jax import cli, controllers
+from mfsmc_jax.config import ConfigError, scenario_dict
+from mfsmc_jax.config.scenario import scenario_from_table
+from mfsmc_jax.config.sweep import sweep_from_manifest, sweep_from_table
+from mfsmc_jax.controllers import plugins
+from mfsmc_jax.engine import results
+from mfsmc_jax.flight.estimator import Estimate
+from mfsmc_jax.params import SimConfig, default_params
+
+ROOT = Path(__file__).parents[1]
+EXAMPLE = ROOT / "examples" / "plugins" / "lqr.py"
+OLD_SWEEP = Path(__file__).parent / "data" / "sweep_main_45f11c2"
+control = pytest.importorskip("control")
+
+
+@pytest.fixture(scope="module")
+def copy_dir(tmp_path_factory):
+    """A copy of the example plugin outside the package, as a user makes it."""
+    folder = tmp_path_factory.mktemp("user_laws")
+    shutil.copy(EXAMPLE, folder / "lqr_copy.py")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def lqr_path(copy_dir):
+    return str(copy_dir / "lqr_copy.py")
+
+
+@pytest.fixture(scope="module")
+def lqr(lqr_path):
+    plugins.load(lqr_path)
+    return controllers.get("lqr")
+
+
+def one_line_error(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err, err
+    return err
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and gains
+
+
+def test_loading_registers_the_law_with_its_gain_group_and_limits(lqr, lqr_path):
+    assert lqr.name == "lqr" and lqr.groups[0] == "laws.lqr" and "model" in lqr.groups
+    assert lqr.linear is not None
+    plugin = plugins.plugin_of("lqr")
+    assert plugin is not None and plugin.file == str(Path(lqr_path).resolve())
+    assert plugin.sha256 == hashlib.sha256(Path(lqr_path).read_bytes()).hexdigest()
+    assert plugin.version == "0.1.0"
+    assert plugins.load(lqr_path) is plugin  # once per process
+
+
+def test_scenario_gains_live_in_params_laws_and_are_validated(lqr_path, lqr):
+    table = {"plugins": [lqr_path], "controller": "lqr", "laws": {"lqr": {"q_z": 2}}}
+    params, config = scenario_from_table(table, ["laws.lqr.r_att=3.5"])
+    assert config.controller == "lqr"
+    assert params.laws.lqr.q_z == 2.0 and params.laws.lqr.r_att == 3.5
+    assert params.laws.lqr.q_zd == lqr.gains().q_zd  # the rest keep their defaults
+    # the scenario as written by a command (a manifest, worst.toml) reads back the same
+    again, _ = scenario_from_table(scenario_dict(params, config))
+    assert again == params
+    with pytest.raises(ConfigError, match=r"unknown key 'q_zz'.*did you mean 'q_z'"):
+        scenario_from_table({**table, "laws": {"lqr": {"q_zz": 1.0}}})
+    with pytest.raises(ConfigError, match=r"laws.lqr.r_z = 0: out of range"):
+        scenario_from_table(table, ["laws.lqr.r_z=0"])
+    with pytest.raises(ConfigError, match=r"no plugin law 'lqq' \(did you mean 'lqr'\?\)"):
+        scenario_from_table(table, ["laws.lqq.q_z=1"])
+
+
+def test_a_scenario_without_its_plugin_refuses_the_law_and_its_gains(lqr):
+    with pytest.raises(ConfigError, match="does not load"):
+        scenario_from_table({"controller": "lqr"})
+    with pytest.raises(ConfigError, match="the scenario loads no plugin"):
+        scenario_from_table({"laws": {"lqr": {"q_z": 1.0}}})
+
+
+@pytest.mark.parametrize(
+    "argv, part",
+    [
+        (["simulate", "--plugin", "{lqr}", "--set", "laws.lqr.q_zz=1"], "did you mean 'q_z'"),
+        (["simulate", "--set", "plugins=[\"no_such_module_xyz\"]"], "cannot import module 'no_such_module_xyz'"),
+        (["simulate", "--plugin", "{lqr}", "--controller", "lqx"], "did you mean 'lqr'"),
+        (["sweep", "{cfg}", "--out", "{out}", "--set", "sweep.controllers=[\"pid\"]"], "does not apply"),
+    ],
+)
+def test_cli_mistakes_are_one_error_line(argv, part, lqr_path, tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(f'[scenario]\nplugins = ["{lqr_path}"]\n[sweep]\n[sweep.grid]\n"laws.lqr.q_z" = [1.0]\n')
+    fill = {"lqr": lqr_path, "cfg": str(cfg), "out": str(tmp_path / "o")}
+    assert cli.main([a.format(**fill) for a in argv]) == 2
+    assert part in one_line_error(capsys)
+
+
+def test_every_command_validates_a_plugin_law_from_its_config(lqr_path, tmp_path):
+    """tune's default gains are the law's own; margin searches one; falsify, estimate and
+    sensitivity take --controller lqr when the config's [scenario] loads the plugin."""
+    from mfsmc_jax.config import estimate, falsify, margin, sensitivity, tune
+
+    scen = {"plugins": [lqr_path], "duration": 1.0}
+    t = tune.tune_from_table({"scenario": scen, "sweep": {"seeds": 1}, "tune": {}}, "lqr", budget=100)
+    assert t.gains == tuple(f"laws.lqr.{g}" for g in controllers.get("lqr").gains._fields)
+    m = margin.prepare({"scenario": scen, "sweep": {"controllers": ["lqr"]}}, "laws.lqr.q_z", 0.1, 10.0)
+    assert [p.law for p in m.plans] == ["lqr"]
+    rnd = {"plant.mass_scale": {"uniform": [0.9, 1.1]}}
+    falsify.falsify_from_table(
+        {"scenario": scen, "sweep": {}, "falsify": {"box": {"plant.mass_scale": [0.9, 1.1]}}}, "lqr", budget=100
+    )
+    estimate.estimate_from_table({"scenario": scen, "sweep": {"random": rnd}, "estimate": {}}, "lqr")
+    sensitivity.sensitivity_from_table({"scenario": scen, "sweep": {"random": rnd}}, "lqr")
+
+
+def test_sweep_axis_of_a_law_applies_to_that_law_only(lqr_path):
+    raw = {"scenario": {"plugins": [lqr_path]}, "sweep": {"controllers": ["lqr", "pid"]}}
+    raw["sweep"]["grid"] = {"laws.lqr.q_z": [1.0, 2.0]}
+    with pytest.raises(ConfigError, match="does not apply to controller 'pid'"):
+        sweep_from_table(raw)
+
+
+# --------------------------------------------------------------------------------------------
+# The example's design against python-control
+
+
+def _reference_channels(model, dt):
+    """(A, B) of z, phi, theta, psi by python-control: the hover linearisation written out here,
+    ``control.c2d`` (ZOH), then the integral of the error ``i += dt p``."""
+    out = []
+    for b, d in [(1 / model.mass, model.kt / model.mass), (1 / model.Ix, 0), (1 / model.Iy, 0), (1 / model.Iz, 0)]:
+        A = [[0, 1, 0], [0, -d, b], [0, 0, -1 / model.tau]]
+        sysd = control.c2d(control.ss(A, [[0], [0], [1 / model.tau]], np.eye(3), 0), dt, "zoh")
+        Ad = np.zeros((4, 4))
+        Ad[:3, :3], Ad[3, 0], Ad[3, 3] = sysd.A, dt, 1.0
+        Bd = np.vstack([sysd.B, [[0.0]]])
+        out.append((Ad, Bd))
+    return out
+
+
+def _reference_gains(gains):
+    z = (np.diag([gains.q_z, gains.q_zd, 0, gains.q_zi]), gains.r_z)
+    att = (np.diag([gains.q_att, gains.q_attd, 0, gains.q_atti]), gains.r_att)
+    return [z, att, att, att]
+
+
+def _init_gains(lqr, params, config):
+    est0 = Estimate(*(jnp.zeros((), jnp.float32),) * 12)
+    return np.asarray(lqr.init(est0, params, config).K, dtype=np.float64)
+
+
+def test_closed_loop_poles_match_python_control(lqr, lqr_path):
+    """Pass rule, set before looking: every channel's closed-loop poles within 1e-5 of
+    ``control.dlqr``'s, its gains within 1e-4 relative (the law stores them in float32), and all
+    poles inside the unit circle."""
+    params, config = scenario_from_table({"plugins": [lqr_path], "controller": "lqr"})
+    K = _init_gains(lqr, params, config)
+    for c, ((A, B), (Q, R)) in enumerate(zip(_reference_channels(params.model, config.dt), _reference_gains(params.laws.lqr))):
+        K_ref, _, E_ref = control.dlqr(A, B, Q, R)
+        E = np.linalg.eigvals(A - B @ K[c : c + 1])
+        assert np.allclose(np.sort_complex(E), np.sort_complex(E_ref), atol=1e-5), c
+        assert np.allclose(K[c], K_ref[0], rtol=1e-4, atol=1e-12), c
+        assert np.all(np.abs(E_ref) < 1)
+
+
+def test_each_flight_of_a_batch_gets_its_own_design(lqr, lqr_path):
+    """A batch whose rows differ in a weight and in the nominal mass: row i's gains are the
+    python-control design of row i (the nominal model is the flight's, not a constant)."""
+    params, config = scenario_from_table({"plugins": [lqr_path], "controller": "lqr"})
+    batch = jax.tree.map(lambda x: np.full((3,), x, np.float32), params)
+    batch = batch._replace(
+        laws=batch.laws._replace(lqr=batch.laws.lqr._replace(q_z=np.array([0.3, 3.0, 0.3], np.float32))),
+        model=batch.model._replace(mass=np.array([0.429, 0.429, 0.6], np.float32)),
+    )
+    est0 = Estimate(*(jnp.zeros((), jnp.float32),) * 12)
+    K = np.asarray(jax.jit(jax.vmap(lambda p: lqr.init(est0, p, config).K))(batch), dtype=np.float64)
+    for i in range(3):
+        row = jax.tree.map(lambda x: float(x[i]), batch)
+        (A, B), (Q, R) = _reference_channels(row.model, config.dt)[0], _reference_gains(row.laws.lqr)[0]
+        assert np.allclose(K[i, 0], control.dlqr(A, B, Q, R)[0][0], rtol=1e-4), i
+    assert not np.allclose(K[0, 0], K[1, 0]) and not np.allclose(K[0, 0], K[2, 0])
+
+
+# --------------------------------------------------------------------------------------------
+# Through the command line, from the copy outside the package
+
+
+def test_simulate_flies_the_copied_plugin(lqr_path, tmp_path, capsys):
+    out = tmp_path / "sim"
+    argv = ["simulate", "--plugin", lqr_path, "--controller", "lqr", "--set", "duration=2", "--out", str(out)]
+    assert cli.main(argv) == 0, capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    flat = json.dumps(metrics)
+    assert '"diverged": false' in flat or '"diverged": 0' in flat, flat[:400]
+
+
+def test_sweep_on_the_python_path_records_the_plugin_and_resume_checks_it(copy_dir, tmp_path, monkeypatch, capsys):
+    """A sweep of the copy as a module on the Python path, over one of its gains, with the linear
+    analysis (the law's own tags): the manifest records module, version and source hash; resuming
+    the finished folder flies nothing; a changed source is refused in one error line."""
+    monkeypatch.syspath_prepend(str(copy_dir))
+    cfg = tmp_path / "lqr_sweep.toml"
+    cfg.write_text(
+        '[scenario]\nplugins = ["lqr_copy"]\ncontroller = "lqr"\nduration = 1.0\n'
+        '[sweep]\nseeds = 1\nlinear = true\n[sweep.grid]\n"laws.lqr.q_z" = [0.3, 3.0]\n'
+    )
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(cfg), "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    manifest = results.load_manifest(out)
+    (rec,) = manifest["plugins"]
+    source = (copy_dir / "lqr_copy.py").read_bytes()
+    assert rec["module"] == "lqr_copy" and rec["version"] == "0.1.0" and rec["laws"] == ["lqr"]
+    assert rec["sha256"] == hashlib.sha256(source).hexdigest()
+    table = pd.read_parquet(out / "results.parquet")
+    assert list(table["laws.lqr.q_z"]) == pytest.approx([0.3, 3.0])
+    lin = [c for c in table.columns if c.startswith("lin_")]
+    assert lin and np.isfinite(table[lin].to_numpy(dtype=float)).all()
+    assert cli.main(["sweep", "--resume", "--out", str(out), "--quiet"]) == 0
+    assert results.load_manifest(out)["flights_this_run"] == 0
+    manifest["plugins"][0]["sha256"] = "0" * 64  # as if the law's source had changed since
+    results.write_json(out / "manifest.json", manifest)
+    capsys.readouterr()
+    assert cli.main(["sweep", "--resume", "--out", str(out), "--quiet"]) == 2
+    assert "a plugin law changed since the sweep started" in one_line_error(capsys)
+
+
+def test_a_worker_imports_the_plugin_a_task_names(lqr_path, tmp_path):
+    """What a Dask worker does with a margin batch, in a fresh process: the gains unpickle
+    without the plugin's types, then the task's specs load the law it will trace."""
+    params, _ = scenario_from_table({"plugins": [lqr_path], "controller": "lqr", "laws": {"lqr": {"q_z": 2}}})
+    blob = tmp_path / "params.pkl"
+    blob.write_bytes(pickle.dumps(params))
+    specs = [p["spec"] for p in plugins.provenance(params)]
+    code = (
+        "import pickle, sys; from mfsmc_jax import controllers; from mfsmc_jax.engine import cluster;"
+        f"p = pickle.loads(open({str(blob)!r}, 'rb').read()); assert 'lqr' not in controllers.LAWS;"
+        f"cluster._load_plugins({specs!r}); print(controllers.get('lqr').name, p.laws.lqr.q_z)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["lqr", "2.0"]
+
+
+# --------------------------------------------------------------------------------------------
+# Folders without plugins
+
+
+def test_a_folder_of_the_previous_release_keeps_its_digests(tmp_path):
+    """The sweep rebuilt from a manifest written by main (45f11c2) has that manifest's config,
+    resolved and rules digests; with the same build versions, --resume accepts the folder and
+    flies nothing."""
+    from mfsmc_jax.engine import sweep as engine
+    from mfsmc_jax.runtime import build_versions
+
+    manifest = results.load_manifest(OLD_SWEEP)
+    sw = sweep_from_manifest(manifest)
+    assert sw.params.laws == () and "laws" not in scenario_dict(sw.params, sw.config)
+    assert sw.digest() == manifest["config_hash"]
+    assert sw.resolved_digest() == manifest["build"]["resolved_digest"]
+    assert engine.rules_digest(sw) == manifest["build"]["rules_digest"]
+    if dict(build_versions()) != manifest["build"]["versions"]:
+        pytest.skip(f"another build than the folder's ({manifest['build']['versions']})")
+    folder = tmp_path / "old"
+    shutil.copytree(OLD_SWEEP, folder)
+    table = engine.run_sweep(sw, folder, resume=True, progress=False)
+    assert len(table) == 2 and results.load_manifest(folder)["flights_this_run"] == 0
+    assert "plugins" not in results.load_manifest(folder)
+
+
+def test_default_scenario_layout_has_no_plugin_keys():
+    params, config = default_params(), SimConfig()
+    d = scenario_dict(params, config)
+    assert "plugins" not in d and "laws" not in d

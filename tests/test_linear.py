@@ -110,7 +110,9 @@ def test_stand_in_recursion_is_smd_step_and_chains_the_amplitudes(x64):
 def test_the_laws_tags_cover_their_carry_by_path():
     """SUPPORTED is the laws that declare tags; every leaf of each one's carry lies under a tagged
     path, and a leaf the tags miss is named."""
-    assert linear.SUPPORTED == tuple(n for n, law in controllers.LAWS.items() if law.linear is not None)
+    from mfsmc_jax.controllers.plugins import SHIPPED as shipped
+
+    assert linear.SUPPORTED == tuple(n for n in shipped if controllers.LAWS[n].linear is not None)
     assert "hosm" not in linear.SUPPORTED and controllers.get("hosm").not_linear
     for law in linear.SUPPORTED:
         cfg = mj.SimConfig(controller=law, max_delay=0.01)

@@ -42,6 +42,13 @@ OLD_SWEEP = Path(__file__).parent / "data" / "sweep_main_45f11c2"
 control = pytest.importorskip("control")
 
 
+@pytest.fixture(scope="module", autouse=True)
+def shipped_laws_only_afterwards():
+    """Other test modules in this process see the shipped laws only."""
+    yield
+    plugins.forget_all()
+
+
 @pytest.fixture(scope="module")
 def copy_dir(tmp_path_factory):
     """A copy of the example plugin outside the package, as a user makes it."""
@@ -109,9 +116,12 @@ def test_a_scenario_without_its_plugin_refuses_the_law_and_its_gains(lqr):
     "argv, part",
     [
         (["simulate", "--plugin", "{lqr}", "--set", "laws.lqr.q_zz=1"], "did you mean 'q_z'"),
-        (["simulate", "--set", "plugins=[\"no_such_module_xyz\"]"], "cannot import module 'no_such_module_xyz'"),
+        (
+            ["simulate", "--set", 'plugins=["no_such_module_xyz"]'],
+            "cannot import module 'no_such_module_xyz'",
+        ),
         (["simulate", "--plugin", "{lqr}", "--controller", "lqx"], "did you mean 'lqr'"),
-        (["sweep", "{cfg}", "--out", "{out}", "--set", "sweep.controllers=[\"pid\"]"], "does not apply"),
+        (["sweep", "{cfg}", "--out", "{out}", "--set", 'sweep.controllers=["pid"]'], "does not apply"),
     ],
 )
 def test_cli_mistakes_are_one_error_line(argv, part, lqr_path, tmp_path, capsys):
@@ -134,7 +144,9 @@ def test_every_command_validates_a_plugin_law_from_its_config(lqr_path, tmp_path
     assert [p.law for p in m.plans] == ["lqr"]
     rnd = {"plant.mass_scale": {"uniform": [0.9, 1.1]}}
     falsify.falsify_from_table(
-        {"scenario": scen, "sweep": {}, "falsify": {"box": {"plant.mass_scale": [0.9, 1.1]}}}, "lqr", budget=100
+        {"scenario": scen, "sweep": {}, "falsify": {"box": {"plant.mass_scale": [0.9, 1.1]}}},
+        "lqr",
+        budget=100,
     )
     estimate.estimate_from_table({"scenario": scen, "sweep": {"random": rnd}, "estimate": {}}, "lqr")
     sensitivity.sensitivity_from_table({"scenario": scen, "sweep": {"random": rnd}}, "lqr")
@@ -155,7 +167,12 @@ def _reference_channels(model, dt):
     """(A, B) of z, phi, theta, psi by python-control: the hover linearisation written out here,
     ``control.c2d`` (ZOH), then the integral of the error ``i += dt p``."""
     out = []
-    for b, d in [(1 / model.mass, model.kt / model.mass), (1 / model.Ix, 0), (1 / model.Iy, 0), (1 / model.Iz, 0)]:
+    for b, d in [
+        (1 / model.mass, model.kt / model.mass),
+        (1 / model.Ix, 0),
+        (1 / model.Iy, 0),
+        (1 / model.Iz, 0),
+    ]:
         A = [[0, 1, 0], [0, -d, b], [0, 0, -1 / model.tau]]
         sysd = control.c2d(control.ss(A, [[0], [0], [1 / model.tau]], np.eye(3), 0), dt, "zoh")
         Ad = np.zeros((4, 4))
@@ -182,7 +199,9 @@ def test_closed_loop_poles_match_python_control(lqr, lqr_path):
     poles inside the unit circle."""
     params, config = scenario_from_table({"plugins": [lqr_path], "controller": "lqr"})
     K = _init_gains(lqr, params, config)
-    for c, ((A, B), (Q, R)) in enumerate(zip(_reference_channels(params.model, config.dt), _reference_gains(params.laws.lqr))):
+    for c, ((A, B), (Q, R)) in enumerate(
+        zip(_reference_channels(params.model, config.dt), _reference_gains(params.laws.lqr))
+    ):
         K_ref, _, E_ref = control.dlqr(A, B, Q, R)
         E = np.linalg.eigvals(A - B @ K[c : c + 1])
         assert np.allclose(np.sort_complex(E), np.sort_complex(E_ref), atol=1e-5), c
@@ -221,18 +240,24 @@ def test_simulate_flies_the_copied_plugin(lqr_path, tmp_path, capsys):
     assert '"diverged": false' in flat or '"diverged": 0' in flat, flat[:400]
 
 
-def test_sweep_on_the_python_path_records_the_plugin_and_resume_checks_it(copy_dir, tmp_path, monkeypatch, capsys):
-    """A sweep of the copy as a module on the Python path, over one of its gains, with the linear
-    analysis (the law's own tags): the manifest records module, version and source hash; resuming
-    the finished folder flies nothing; a changed source is refused in one error line."""
+def test_sweep_on_the_python_path_records_the_plugin_and_resume_checks_it(
+    copy_dir, tmp_path, monkeypatch, capsys
+):
+    """A sweep of the copy as a module on the Python path, over one of its gains: the manifest
+    records module, version and source hash; resuming the finished folder flies nothing; a
+    changed source is refused in one error line. (Without ``linear = true``: the linear analysis'
+    compile would take minutes here; the law's tags are checked below, and ``margin --linear``
+    was run by hand: CHANGELOG.)"""
     monkeypatch.syspath_prepend(str(copy_dir))
     cfg = tmp_path / "lqr_sweep.toml"
     cfg.write_text(
         '[scenario]\nplugins = ["lqr_copy"]\ncontroller = "lqr"\nduration = 1.0\n'
-        '[sweep]\nseeds = 1\nlinear = true\n[sweep.grid]\n"laws.lqr.q_z" = [0.3, 3.0]\n'
+        '[sweep]\nseeds = 1\n[sweep.grid]\n"laws.lqr.q_z" = [0.3, 3.0]\n'
     )
     out = tmp_path / "out"
-    assert cli.main(["sweep", str(cfg), "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    assert cli.main(["sweep", str(cfg), "--out", str(out), "--devices", "2", "--quiet"]) == 0, (
+        capsys.readouterr().err
+    )
     manifest = results.load_manifest(out)
     (rec,) = manifest["plugins"]
     source = (copy_dir / "lqr_copy.py").read_bytes()
@@ -240,15 +265,34 @@ def test_sweep_on_the_python_path_records_the_plugin_and_resume_checks_it(copy_d
     assert rec["sha256"] == hashlib.sha256(source).hexdigest()
     table = pd.read_parquet(out / "results.parquet")
     assert list(table["laws.lqr.q_z"]) == pytest.approx([0.3, 3.0])
-    lin = [c for c in table.columns if c.startswith("lin_")]
-    assert lin and np.isfinite(table[lin].to_numpy(dtype=float)).all()
-    assert cli.main(["sweep", "--resume", "--out", str(out), "--quiet"]) == 0
+    assert (table["status"] == "stable").all()
+    assert cli.main(["sweep", "--resume", "--out", str(out), "--devices", "2", "--quiet"]) == 0
     assert results.load_manifest(out)["flights_this_run"] == 0
     manifest["plugins"][0]["sha256"] = "0" * 64  # as if the law's source had changed since
     results.write_json(out / "manifest.json", manifest)
     capsys.readouterr()
-    assert cli.main(["sweep", "--resume", "--out", str(out), "--quiet"]) == 2
+    assert cli.main(["sweep", "--resume", "--out", str(out), "--devices", "2", "--quiet"]) == 2
     assert "a plugin law changed since the sweep started" in one_line_error(capsys)
+
+
+def test_the_linear_tags_cover_the_state_and_validation_takes_them(lqr, lqr_path):
+    """The LQR's tags cover its carry (no compile); sweep.linear accepts the law for its tags."""
+    from mfsmc_jax.analysis import linear
+    from mfsmc_jax.analysis.linear import state
+    from mfsmc_jax.flight import closed_loop
+
+    params, config = scenario_from_table({"plugins": [lqr_path], "controller": "lqr", "max_delay": 0.01})
+    lay = linear.layout(config)
+    state.check_covered(closed_loop.initial_carry(params, config), lay)
+    assert {f"ctrl.{d}.{f}" for d in ("z", "psi") for f in ("ua", "integral")} <= set(lay.labels)
+    sw = sweep_from_table(
+        {"scenario": {"plugins": [lqr_path]}, "sweep": {"controllers": ["lqr"], "linear": True}}
+    )
+    assert sw.linear
+    with pytest.raises(ConfigError, match="cannot serve it"):
+        sweep_from_table(
+            {"scenario": {"plugins": [lqr_path]}, "sweep": {"controllers": ["lqr", "hosm"], "linear": True}}
+        )
 
 
 def test_a_worker_imports_the_plugin_a_task_names(lqr_path, tmp_path):

@@ -109,7 +109,9 @@ def hover_channels(model, dt: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """``(A, B)`` of z, phi, theta, psi from a nominal model (anything with mass, Ix, Iy, Iz, kt,
     tau)."""
     m, tau = float(model.mass), float(model.tau)
-    inputs = [(1.0 / m, float(model.kt) / m)] + [(1.0 / float(getattr(model, i)), 0.0) for i in ("Ix", "Iy", "Iz")]
+    inputs = [(1.0 / m, float(model.kt) / m)] + [
+        (1.0 / float(getattr(model, i)), 0.0) for i in ("Ix", "Iy", "Iz")
+    ]
     return [channel_model(b, d, tau, dt) for b, d in inputs]
 
 
@@ -200,7 +202,7 @@ def step(st: LQRState, inputs: ControlInputs, params, config):
         u = jnp.clip(u, lo, hi)
         us.append(u)
         new.append(ChannelState(a * cs.ua + (1.0 - a) * u, cs.integral + dt * p))
-    return Inputs(*us), LQRState(*new, st.K)
+    return Inputs(*us), LQRState._make([*new, st.K])
 
 
 def diagnostics(st: LQRState):
@@ -210,7 +212,7 @@ def diagnostics(st: LQRState):
 def linear(config) -> LQRState:
     """Linear-analysis tags: each channel's two states are coordinates of it; the gains are held."""
     del config
-    return LQRState(*(ChannelState(coordinate(c), coordinate(c)) for c in range(4)), constant())
+    return LQRState._make([*(ChannelState._make([coordinate(c)] * 2) for c in range(4)), constant()])
 
 
 LAW = ControlLaw("lqr", init, step, diagnostics, ("model",), linear, gains=LQRGains, limits=LIMITS)

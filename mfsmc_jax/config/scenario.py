@@ -251,7 +251,7 @@ def check_plugins_value(value: Any) -> list[str]:
     """The ``plugins`` key's list of module specs (a string counts as a list of one)."""
     items = [value] if isinstance(value, str) else value
     if not isinstance(items, list) or not all(isinstance(v, str) and v for v in items):
-        raise fail(PLUGINS_KEY, value, None, "a list of module names or .py paths, e.g. [\"my_laws\"]")
+        raise fail(PLUGINS_KEY, value, None, 'a list of module names or .py paths, e.g. ["my_laws"]')
     return list(items)
 
 
@@ -264,7 +264,9 @@ def load_plugins(specs: Iterable[str]) -> list[str]:
         try:
             names += plugins.load(spec).laws
         except plugins.PluginError as e:
-            raise fail(PLUGINS_KEY, spec, str(e), "a module that declares LAWS (examples/plugins/lqr.py)") from None
+            raise fail(
+                PLUGINS_KEY, spec, str(e), "a module that declares LAWS (examples/plugins/lqr.py)"
+            ) from None
     return names
 
 
@@ -394,7 +396,9 @@ class _Scenario:
             node = _resolve(self.params, path, value)
             self.params = replace_path(self.params, path, _build(node, path, value))
         else:
-            raise unknown_key_error(path, value, "", tuple(self.settings) + (PLUGINS_KEY,) + self.params._fields)
+            raise unknown_key_error(
+                path, value, "", tuple(self.settings) + (PLUGINS_KEY,) + self.params._fields
+            )
 
     def assign_table(self, table: Mapping[str, Any]) -> None:
         for key, value in table.items():

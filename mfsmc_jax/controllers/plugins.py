@@ -144,7 +144,9 @@ def _check_law(spec: str, law: Any) -> ControlLaw:
         if not isinstance(interval, Interval):
             raise PluginError(f"{where}: limits[{pattern!r}] of {name!r} is not an Interval")
         if not any(fnmatch.fnmatchcase(f, pattern) for f in fields):
-            raise PluginError(f"{where}: limits[{pattern!r}] of {name!r} matches no gain ({', '.join(fields)})")
+            raise PluginError(
+                f"{where}: limits[{pattern!r}] of {name!r} matches no gain ({', '.join(fields)})"
+            )
     for f in fields:
         lim = next((i for p, i in limits.items() if fnmatch.fnmatchcase(f, p)), None)
         if lim is not None and not lim.contains(float(defaults[f])):
@@ -173,15 +175,26 @@ def load(spec: str) -> Plugin:
     if declared is None and isinstance(getattr(module, "LAW", None), ControlLaw):
         declared = (module.LAW,)
     if not isinstance(declared, Sequence) or isinstance(declared, str) or not declared:
-        raise PluginError(f"plugin {spec!r}: declares no laws; allowed: a module with LAWS = (ControlLaw(...), ...)")
+        raise PluginError(
+            f"plugin {spec!r}: declares no laws; allowed: a module with LAWS = (ControlLaw(...), ...)"
+        )
     laws = [_check_law(spec, law) for law in declared]
     file, sha = _source_hash(module)
     for law in laws:
         other = _BY_LAW.get(law.name)
         if other is not None and other.file != file:
-            raise PluginError(f"plugin {spec!r}: law {law.name!r} is already declared by plugin {other.spec!r}")
+            raise PluginError(
+                f"plugin {spec!r}: law {law.name!r} is already declared by plugin {other.spec!r}"
+            )
     version = version or getattr(module, "__version__", None)
-    plugin = Plugin(key, module.__name__, file, None if version is None else str(version), sha, tuple(law.name for law in laws))
+    plugin = Plugin(
+        key,
+        module.__name__,
+        file,
+        None if version is None else str(version),
+        sha,
+        tuple(law.name for law in laws),
+    )
     for law in laws:
         LAWS[law.name] = law
         for pattern, interval in law.limits.items():
@@ -189,6 +202,17 @@ def load(spec: str) -> Plugin:
         _BY_LAW[law.name] = plugin
     _BY_SPEC[key] = plugin
     return plugin
+
+
+def forget_all() -> None:
+    """Unregister every plugin law (tests: a process that goes on with the shipped laws only;
+    the modules stay imported)."""
+    for name in list(_BY_LAW):
+        LAWS.pop(name, None)
+        for key in [k for k in LAW_LIMITS if k.startswith(f"laws.{name}.")]:
+            del LAW_LIMITS[key]
+    _BY_LAW.clear()
+    _BY_SPEC.clear()
 
 
 def load_all(specs: Sequence[str]) -> list[Plugin]:
@@ -208,7 +232,7 @@ def laws_record(names: Sequence[str], current: Any = ()) -> Any:
     ``current`` where it has one, else its defaults. Empty names: ``()``."""
     if not names:
         return ()
-    have = dict(zip(getattr(current, "_fields", ()), current))
+    have: dict[str, Any] = dict(zip(getattr(current, "_fields", ()), current))
     values = tuple(have.get(n, gains_record(LAWS[n])) for n in names)
     return record("laws", tuple(names), values)
 
@@ -226,6 +250,12 @@ def provenance(params: Any) -> list[dict[str, Any]]:
         if plugin is not None:
             seen.setdefault(plugin.spec, plugin)
     return [p.record() for p in seen.values()]
+
+
+def manifest_entry(params: Any) -> dict[str, Any]:
+    """``{"plugins": provenance(params)}`` where the scenario loads plugins, else ``{}`` (a
+    manifest without plugins keeps the previous release's layout)."""
+    return {"plugins": provenance(params)} if params.laws != () else {}
 
 
 def provenance_changes(old: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]) -> list[str]:

@@ -120,6 +120,7 @@ from mfsmc_jax.config.margin import (  # noqa: F401 - the search's names, for ca
     n_steps,
     prepare,
 )
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.engine import cluster
 from mfsmc_jax.engine import sweep as sweepmod
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_table
@@ -692,6 +693,7 @@ def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) ->
         "notes": list(s.notes),
         "package_version": __version__,
         "versions": dict(versions or {}),
+        **plugins.manifest_entry(s.plans[0].sweep.params),
     }
 
 

@@ -29,7 +29,6 @@ from mfsmc_jax import __version__, streams
 from mfsmc_jax.analysis import linear
 from mfsmc_jax.analysis.stability import STATUSES, rms_population
 from mfsmc_jax.config import ConfigError
-from mfsmc_jax.controllers import plugins
 from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for callers of the engine
     Axis,
     Sweep,
@@ -37,6 +36,7 @@ from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for call
     sweep_from_manifest,
     sweep_from_table,
 )
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.engine import results, timing
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids, pad_table
 from mfsmc_jax.engine.parallel import (

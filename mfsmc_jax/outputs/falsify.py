@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.engine import falsify as engine
 from mfsmc_jax.engine import results
 from mfsmc_jax.engine.falsify import FalsifyRun
@@ -62,6 +63,7 @@ def write_outputs(run: FalsifyRun, out: str | Path, versions: dict[str, str]) ->
         "seconds": round(run.seconds, 3),
         "n_devices": run.n_devices,
         "versions": versions,
+        **plugins.manifest_entry(f.sweep.params),
     }
     results.write_json(folder / "manifest.json", results.json_safe(manifest))
     again = engine.refly(folder, trace_every=DEFAULT_TRACE_EVERY)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.engine import results
 from mfsmc_jax.engine import tune as engine
 from mfsmc_jax.engine.tune import TuneRun
@@ -79,6 +80,7 @@ def write_outputs(
         "package_version": versions.get("mfsmc_jax"),
         "jax_version": versions.get("jax"),
         "versions": versions,
+        **plugins.manifest_entry(t.sweep.params),
     }
     results.write_json(folder / "manifest.json", results.json_safe(manifest))
     fig = convergence_figure(r.history, t.gains, t.lo, t.hi, title=f"{t.controller}: {folder.name}")

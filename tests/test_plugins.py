@@ -3,8 +3,9 @@
 The example plugin is flown from a COPY outside the package (tmp_path: by path, and as a module on
 the Python path). Its design is checked against python-control (``control.c2d`` and
 ``control.dlqr`` on the hover linearisation written out here, not the plugin's own matrices).
-Compiles: one short CLI flight (simulate) and one CLI sweep of two flights with the linear
-analysis (resumed twice, flying nothing). The Dask worker's import path is checked in a fresh
+Compiles: one CLI sweep of two short flights (resumed twice, flying nothing); ``simulate
+--compare``, ``margin --linear``, tune, falsify, estimate, sensitivity, ``plot --flights`` and
+``--engine dask`` with the plugin were run by hand (CHANGELOG). The Dask worker's import path is checked in a fresh
 process without a cluster (the plugin loaded from a task's specs, its gains unpickled).
 
 A sweep folder made by the previous release (main at 45f11c2, ``tests/data/sweep_main_45f11c2``,
@@ -14,7 +15,6 @@ a 2-flight pid sweep) pins that a sweep without plugins keeps its digests.
 from __future__ import annotations
 
 import hashlib
-import json
 import pickle
 import shutil
 import subprocess
@@ -231,27 +231,15 @@ def test_each_flight_of_a_batch_gets_its_own_design(lqr, lqr_path):
 # Through the command line, from the copy outside the package
 
 
-def test_simulate_flies_the_copied_plugin(lqr_path, tmp_path, capsys):
-    out = tmp_path / "sim"
-    argv = ["simulate", "--plugin", lqr_path, "--controller", "lqr", "--set", "duration=2", "--out", str(out)]
-    assert cli.main(argv) == 0, capsys.readouterr().err
-    metrics = json.loads((out / "metrics.json").read_text())
-    flat = json.dumps(metrics)
-    assert '"diverged": false' in flat or '"diverged": 0' in flat, flat[:400]
-
-
-def test_sweep_on_the_python_path_records_the_plugin_and_resume_checks_it(
-    copy_dir, tmp_path, monkeypatch, capsys
-):
-    """A sweep of the copy as a module on the Python path, over one of its gains: the manifest
-    records module, version and source hash; resuming the finished folder flies nothing; a
-    changed source is refused in one error line. (Without ``linear = true``: the linear analysis'
-    compile would take minutes here; the law's tags are checked below, and ``margin --linear``
-    was run by hand: CHANGELOG.)"""
-    monkeypatch.syspath_prepend(str(copy_dir))
+def test_a_cli_sweep_of_the_copy_records_the_plugin_and_resume_checks_it(lqr_path, tmp_path, capsys):
+    """A sweep of the copy (``--plugin PATH``) over one of its gains: the manifest records module,
+    version and source hash; resuming the finished folder (from its manifest alone) flies
+    nothing; a changed source is refused in one error line. The one compile of this module; the
+    linear analysis is left out (its compile takes minutes here; the tags are checked below, and
+    ``margin --linear`` was run by hand: CHANGELOG)."""
     cfg = tmp_path / "lqr_sweep.toml"
     cfg.write_text(
-        '[scenario]\nplugins = ["lqr_copy"]\ncontroller = "lqr"\nduration = 1.0\n'
+        '[scenario]\ncontroller = "lqr"\nduration = 1.0\n'
         '[sweep]\nseeds = 1\n[sweep.grid]\n"laws.lqr.q_z" = [0.3, 3.0]\n'
     )
     out = tmp_path / "out"
@@ -260,8 +248,10 @@ def test_sweep_on_the_python_path_records_the_plugin_and_resume_checks_it(
     )
     manifest = results.load_manifest(out)
     (rec,) = manifest["plugins"]
-    source = (copy_dir / "lqr_copy.py").read_bytes()
-    assert rec["module"] == "lqr_copy" and rec["version"] == "0.1.0" and rec["laws"] == ["lqr"]
+    source = Path(lqr_path).read_bytes()
+    assert (
+        rec["file"] == str(Path(lqr_path).resolve()) and rec["version"] == "0.1.0" and rec["laws"] == ["lqr"]
+    )
     assert rec["sha256"] == hashlib.sha256(source).hexdigest()
     table = pd.read_parquet(out / "results.parquet")
     assert list(table["laws.lqr.q_z"]) == pytest.approx([0.3, 3.0])
@@ -342,3 +332,10 @@ def test_default_scenario_layout_has_no_plugin_keys():
     params, config = default_params(), SimConfig()
     d = scenario_dict(params, config)
     assert "plugins" not in d and "laws" not in d
+
+
+def test_a_module_on_the_python_path_loads_by_name(copy_dir, monkeypatch):
+    monkeypatch.syspath_prepend(str(copy_dir))
+    params, config = scenario_from_table({"plugins": ["lqr_copy"], "controller": "lqr"})
+    assert plugins.plugin_of("lqr").module == "lqr_copy" and params.laws._fields == ("lqr",)
+    assert scenario_dict(params, config)["plugins"] == ["lqr_copy"]

@@ -62,7 +62,7 @@ class Plugin:
         return dataclasses.asdict(self) | {"laws": list(self.laws)}
 
 
-_BY_SPEC: dict[str, Plugin] = {}  # spec (absolute for paths) -> plugin
+_BY_SPEC: dict[str, tuple[Plugin, list[ControlLaw]]] = {}  # spec (absolute for paths) -> plugin, laws
 _BY_LAW: dict[str, Plugin] = {}  # law name -> the plugin that declared it
 
 
@@ -169,7 +169,9 @@ def load(spec: str) -> Plugin:
         raise PluginError(f"plugin {spec!r}: allowed: a module name, a .py file or an entry-point name")
     key = canonical(spec)
     if key in _BY_SPEC:
-        return _BY_SPEC[key]
+        plugin, laws = _BY_SPEC[key]
+        _register(plugin, laws)  # the latest scenario's spec names the law (one file, two specs)
+        return plugin
     module, version = _import(key)
     declared = getattr(module, "LAWS", None)
     if declared is None and isinstance(getattr(module, "LAW", None), ControlLaw):
@@ -195,13 +197,17 @@ def load(spec: str) -> Plugin:
         sha,
         tuple(law.name for law in laws),
     )
+    _register(plugin, laws)
+    _BY_SPEC[key] = (plugin, laws)
+    return plugin
+
+
+def _register(plugin: Plugin, laws: Sequence[ControlLaw]) -> None:
     for law in laws:
         LAWS[law.name] = law
         for pattern, interval in law.limits.items():
             LAW_LIMITS[f"laws.{law.name}.{pattern}"] = interval
         _BY_LAW[law.name] = plugin
-    _BY_SPEC[key] = plugin
-    return plugin
 
 
 def forget_all() -> None:

@@ -484,9 +484,11 @@ def probe_linear(search: MarginSearch) -> None:
             f"--linear: the linear analysis (mfsmc_jax.analysis.linear) is not available "
             f"here ({e}); run without --linear"
         ) from None
-    supported = getattr(linear, "SUPPORTED", None)
+    from mfsmc_jax.config.sweep import linearisable
+
+    supported = linearisable()  # the laws that declare linear tags, plugin laws included
     for plan in search.plans:
-        if supported is not None and plan.law not in supported:
+        if plan.law not in supported:
             raise ConfigError(
                 f"--linear: controller {plan.law!r} cannot be linearised (the linear "
                 f"analysis serves {', '.join(supported)}); drop it from "

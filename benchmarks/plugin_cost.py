@@ -4,8 +4,8 @@ kernels with plugin support against the previous release's.
     python benchmarks/plugin_cost.py [--batch 256] [--duration 2] [--repeats 5]
     python benchmarks/plugin_cost.py --hlo-only        # also runs on the previous release
 
-In one process: the flight kernel (``parallel._run_flights``, one device) of pid, mfsmc_state and
-the example plugin ``lqr`` (examples/plugins/lqr.py), each compiled once, their calls alternated,
+In one process: the flight kernel (``parallel._run_flights``, one device) of pid and the example
+plugin ``lqr`` (examples/plugins/lqr.py), each compiled once, their calls alternated,
 best of ``--repeats``: microseconds per closed-loop tick of the batch and the ratio to pid. Then a
 digest of each shipped law's lowered program (StableHLO text): run ``--hlo-only`` with the previous
 release's interpreter and compare; equal digests mean the same program, so no change in speed.
@@ -59,7 +59,7 @@ def main() -> None:
 
     lqr_params, _ = scenario_from_table({"plugins": [str(EXAMPLE)]})
     kernels = {}
-    for law in (*shipped, "lqr"):
+    for law in ("pid", "lqr"):
         low, call, cfg = lowered(lqr_params if law == "lqr" else mj.default_params(), law)
         t0 = time.perf_counter()
         compiled = low.compile(compiler_options=parallel.compiler_options())

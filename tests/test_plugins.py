@@ -339,3 +339,21 @@ def test_a_module_on_the_python_path_loads_by_name(copy_dir, monkeypatch):
     params, config = scenario_from_table({"plugins": ["lqr_copy"], "controller": "lqr"})
     assert plugins.plugin_of("lqr").module == "lqr_copy" and params.laws._fields == ("lqr",)
     assert scenario_dict(params, config)["plugins"] == ["lqr_copy"]
+
+
+def test_an_entry_point_of_the_group_loads_by_its_name(copy_dir, monkeypatch):
+    """An installed package's entry point (group mfsmc_jax.laws) names the module to load."""
+    import importlib.metadata
+
+    monkeypatch.syspath_prepend(str(copy_dir))
+    ep = importlib.metadata.EntryPoint(name="my_laws", value="lqr_copy", group=plugins.ENTRY_POINT_GROUP)
+    seen = []
+
+    def entry_points(group):
+        seen.append(group)
+        return [ep]
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", entry_points)
+    params, _ = scenario_from_table({"plugins": ["my_laws"], "controller": "lqr"})
+    assert seen == [plugins.ENTRY_POINT_GROUP] and params.laws._fields == ("lqr",)
+    assert plugins.plugin_of("lqr").spec == "my_laws" and plugins.plugin_of("lqr").module == "lqr_copy"

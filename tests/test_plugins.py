@@ -243,9 +243,8 @@ def test_a_cli_sweep_of_the_copy_records_the_plugin_and_resume_checks_it(lqr_pat
         '[sweep]\nseeds = 1\n[sweep.grid]\n"laws.lqr.q_z" = [0.3, 3.0]\n'
     )
     out = tmp_path / "out"
-    assert cli.main(["sweep", str(cfg), "--out", str(out), "--devices", "2", "--quiet"]) == 0, (
-        capsys.readouterr().err
-    )
+    argv = ["sweep", str(cfg), "--plugin", lqr_path, "--out", str(out), "--devices", "2", "--quiet"]
+    assert cli.main(argv) == 0, capsys.readouterr().err
     manifest = results.load_manifest(out)
     (rec,) = manifest["plugins"]
     source = Path(lqr_path).read_bytes()

@@ -121,10 +121,16 @@ def test_a_scenario_without_its_plugin_refuses_the_law_and_its_gains(lqr):
             "cannot import module 'no_such_module_xyz'",
         ),
         (["simulate", "--plugin", "{lqr}", "--controller", "lqx"], "did you mean 'lqr'"),
-        (["sweep", "{cfg}", "--out", "{out}", "--set", 'sweep.controllers=["pid"]'], "does not apply"),
+        (
+            ["sweep", "{cfg}", "--out", "{out}", "--set", 'sweep.controllers=["pid"]'],
+            "does not apply",
+        ),
     ],
 )
-def test_cli_mistakes_are_one_error_line(argv, part, lqr_path, tmp_path, capsys):
+def test_cli_mistakes_are_one_error_line(argv, part, lqr_path, tmp_path, capsys, monkeypatch):
+    from mfsmc_jax.engine import parallel
+
+    monkeypatch.setattr(parallel, "use_cpu_devices", lambda n=None: None)  # JAX may be started
     cfg = tmp_path / "s.toml"
     cfg.write_text(f'[scenario]\nplugins = ["{lqr_path}"]\n[sweep]\n[sweep.grid]\n"laws.lqr.q_z" = [1.0]\n')
     fill = {"lqr": lqr_path, "cfg": str(cfg), "out": str(tmp_path / "o")}
@@ -231,7 +237,9 @@ def test_each_flight_of_a_batch_gets_its_own_design(lqr, lqr_path):
 # Through the command line, from the copy outside the package
 
 
-def test_a_cli_sweep_of_the_copy_records_the_plugin_and_resume_checks_it(lqr_path, tmp_path, capsys):
+def test_a_cli_sweep_of_the_copy_records_the_plugin_and_resume_checks_it(
+    lqr_path, tmp_path, capsys, monkeypatch
+):
     """A sweep of the copy (``--plugin PATH``) over one of its gains: the manifest records module,
     version and source hash; resuming the finished folder (from its manifest alone) flies
     nothing; a changed source is refused in one error line. The one compile of this module; the
@@ -242,8 +250,11 @@ def test_a_cli_sweep_of_the_copy_records_the_plugin_and_resume_checks_it(lqr_pat
         '[scenario]\ncontroller = "lqr"\nduration = 1.0\n'
         '[sweep]\nseeds = 1\n[sweep.grid]\n"laws.lqr.q_z" = [0.3, 3.0]\n'
     )
+    from mfsmc_jax.engine import parallel
+
+    monkeypatch.setattr(parallel, "use_cpu_devices", lambda n=None: None)  # JAX may be started
     out = tmp_path / "out"
-    argv = ["sweep", str(cfg), "--plugin", lqr_path, "--out", str(out), "--devices", "2", "--quiet"]
+    argv = ["sweep", str(cfg), "--plugin", lqr_path, "--out", str(out), "--quiet"]
     assert cli.main(argv) == 0, capsys.readouterr().err
     manifest = results.load_manifest(out)
     (rec,) = manifest["plugins"]
@@ -255,12 +266,12 @@ def test_a_cli_sweep_of_the_copy_records_the_plugin_and_resume_checks_it(lqr_pat
     table = pd.read_parquet(out / "results.parquet")
     assert list(table["laws.lqr.q_z"]) == pytest.approx([0.3, 3.0])
     assert (table["status"] == "stable").all()
-    assert cli.main(["sweep", "--resume", "--out", str(out), "--devices", "2", "--quiet"]) == 0
+    assert cli.main(["sweep", "--resume", "--out", str(out), "--quiet"]) == 0
     assert results.load_manifest(out)["flights_this_run"] == 0
     manifest["plugins"][0]["sha256"] = "0" * 64  # as if the law's source had changed since
     results.write_json(out / "manifest.json", manifest)
     capsys.readouterr()
-    assert cli.main(["sweep", "--resume", "--out", str(out), "--devices", "2", "--quiet"]) == 2
+    assert cli.main(["sweep", "--resume", "--out", str(out), "--quiet"]) == 2
     assert "a plugin law changed since the sweep started" in one_line_error(capsys)
 
 

@@ -376,8 +376,9 @@ class _Scenario:
         if path == PLUGINS_KEY:
             return  # loaded before everything else (scenario_from_table)
         if head == LAWS_GROUP:  # [laws.NAME] or laws.NAME.gain: NAME a law of the plugins loaded
-            for key in [rest] if rest else list(value) if isinstance(value, Mapping) else ["<law>"]:
-                _check_law_gains(self.params, f"{path}.{key}" if not rest else path, value)
+            names = [rest] if rest else list(value) if isinstance(value, Mapping) else []
+            for name in names or ["<law>"] if self.params.laws == () else names:
+                _check_law_gains(self.params, path if rest else f"{path}.{name}", value)
         if path == PID_DESIGN_KEY:
             self.pid_design = _check_choice(path, value, _pid_design_names(), "PID design")
             return

@@ -110,7 +110,9 @@ def test_stand_in_recursion_is_smd_step_and_chains_the_amplitudes(x64):
 def test_the_laws_tags_cover_their_carry_by_path():
     """SUPPORTED is the laws that declare tags; every leaf of each one's carry lies under a tagged
     path, and a leaf the tags miss is named."""
-    assert linear.SUPPORTED == tuple(n for n, law in controllers.LAWS.items() if law.linear is not None)
+    from mfsmc_jax.controllers.plugins import SHIPPED as shipped
+
+    assert linear.SUPPORTED == tuple(n for n in shipped if controllers.LAWS[n].linear is not None)
     assert "hosm" not in linear.SUPPORTED and controllers.get("hosm").not_linear
     for law in linear.SUPPORTED:
         cfg = mj.SimConfig(controller=law, max_delay=0.01)
@@ -336,5 +338,8 @@ def test_delay_margin_agrees_with_the_python_control_reference(law, roll_referen
 
 
 def test_sweep_validation_knows_the_laws_the_analysis_serves():
-    """config.sweep.LINEARISABLE (what config validation allows) is linear.SUPPORTED."""
-    assert sweep_config.LINEARISABLE == linear.SUPPORTED
+    """What config validation allows (config.sweep.linearisable(): the laws with linear tags) is
+    linear.SUPPORTED among the shipped laws (plugin laws with tags: tests/test_plugins.py)."""
+    from mfsmc_jax.controllers.plugins import SHIPPED
+
+    assert tuple(n for n in sweep_config.linearisable() if n in SHIPPED) == linear.SUPPORTED

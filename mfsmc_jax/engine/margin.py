@@ -120,6 +120,7 @@ from mfsmc_jax.config.margin import (  # noqa: F401 - the search's names, for ca
     n_steps,
     prepare,
 )
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.engine import cluster
 from mfsmc_jax.engine import sweep as sweepmod
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_table
@@ -483,9 +484,11 @@ def probe_linear(search: MarginSearch) -> None:
             f"--linear: the linear analysis (mfsmc_jax.analysis.linear) is not available "
             f"here ({e}); run without --linear"
         ) from None
-    supported = getattr(linear, "SUPPORTED", None)
+    from mfsmc_jax.config.sweep import linearisable
+
+    supported = linearisable()  # the laws that declare linear tags, plugin laws included
     for plan in search.plans:
-        if supported is not None and plan.law not in supported:
+        if plan.law not in supported:
             raise ConfigError(
                 f"--linear: controller {plan.law!r} cannot be linearised (the linear "
                 f"analysis serves {', '.join(supported)}); drop it from "
@@ -693,6 +696,7 @@ def manifest(result: MarginResult, versions: Mapping[str, str] | None = None) ->
         "notes": list(s.notes),
         "package_version": __version__,
         "versions": dict(versions or {}),
+        **plugins.manifest_entry(s.plans[0].sweep.params),
     }
 
 

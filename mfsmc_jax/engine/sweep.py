@@ -36,6 +36,7 @@ from mfsmc_jax.config.sweep import (  # noqa: F401 - the sweep's names, for call
     sweep_from_manifest,
     sweep_from_table,
 )
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.engine import folders, results, timing
 from mfsmc_jax.engine.batches import add_metrics, add_status, pad_ids, pad_table
 from mfsmc_jax.engine.parallel import (
@@ -588,6 +589,13 @@ def run_sweep(
                 described = {"config": sweep.raw, "overrides": list(sweep.overrides)}
                 changes = folders.setting_changes(old, described) or ["the sweep config differs"]
                 raise ConfigError(folders.changes_message(out, changes, old))
+            moved = plugins.provenance_changes(old.get("plugins", []), plugins.provenance(sweep.params))
+            if moved:
+                raise ConfigError(
+                    f"--resume {out}: a plugin law changed since the sweep started ({'; '.join(moved)}), "
+                    f"and one table must not mix two versions of a law; allowed: resume with the plugin "
+                    f"source that started it, or start anew in another folder (--out NEW_DIR)"
+                )
             changed = build_changes(old, build_record(sweep))
             if changed:
                 raise ConfigError(
@@ -629,6 +637,8 @@ def run_sweep(
         "device": (engine or LocalEngine(n_devices)).describe(),
         "finished": False,
     }
+    if sweep.params.laws != ():  # only with plugins: a folder without keeps its manifest's layout
+        manifest["plugins"] = plugins.provenance(sweep.params)
     results.write_json(manifest_path, manifest)
     todo = [c for c in chunks(sweep, chunk_size) if not results.chunk_path(out, *c).exists()]
     done = sweep.n_flights - sum(b - a for _, a, b in todo)

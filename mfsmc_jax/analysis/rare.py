@@ -62,7 +62,7 @@ from mfsmc_jax.streams import standard_normal, threefry2x32_numpy, unit_uniform
 
 THRESHOLD = 1.0  # failure: score >= THRESHOLD
 Z95 = float(ndtri(0.975))  # 1.95996...
-METHODS = ("crude", "importance", "subset")
+METHODS = ("mixture", "crude", "importance", "subset")  # the first is the default
 
 Score = Callable[[np.ndarray, np.ndarray], np.ndarray]  # z (n, d), noise ids (n,) -> scores (n,)
 
@@ -248,7 +248,8 @@ class Estimate:
     ``cov``: the estimator's coefficient of variation (its standard error over ``p``; inf when
     ``p = 0``); ``flights``: evaluations spent; ``history``: one row per batch or level
     (``flights``, ``p``, ``ci_low``, ``ci_high``, ``cov``); ``info``: the method's own numbers
-    (effective sample size, levels, ...).
+    (effective sample size, levels, ...); ``reasons``: why the result cannot be trusted (empty:
+    it can).
     """
 
     p: float
@@ -259,6 +260,11 @@ class Estimate:
     method: str
     history: list[dict[str, float]] = dataclasses.field(default_factory=list)
     info: dict[str, Any] = dataclasses.field(default_factory=dict)
+    reasons: list[str] = dataclasses.field(default_factory=list)
+
+    @property
+    def trustworthy(self) -> bool:
+        return not self.reasons
 
     def half_width(self) -> float:
         """The larger side of the interval relative to ``p`` (0.3: "within +-30%")."""
@@ -642,5 +648,7 @@ def estimate(
     method: str, rec: Recorder, draws: Draws, *, budget: int, target_cov: float, **settings: Any
 ) -> Estimate:
     """Run ``method`` (one of :data:`METHODS`) with its ``settings``."""
-    fn = {"crude": crude, "importance": importance, "subset": subset}[method]
+    from mfsmc_jax.analysis.rare_mixture import mixture  # it builds on this module
+
+    fn = {"mixture": mixture, "crude": crude, "importance": importance, "subset": subset}[method]
     return fn(rec, draws, budget=budget, target_cov=target_cov, **settings)

@@ -95,8 +95,8 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--method",
-        choices=("crude", "importance", "subset"),
-        help="the estimator (default: [estimate] method, else importance)",
+        choices=("mixture", "crude", "importance", "subset"),  # analysis.rare.METHODS
+        help="the estimator (default: [estimate] method, else mixture)",
     )
     p.add_argument(
         "--budget",

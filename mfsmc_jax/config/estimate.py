@@ -12,15 +12,16 @@ Config layout (``sweeps/estimate_mass.toml`` is a worked example)::
     "plant.mass_scale" = { normal = [1.0, 0.05], min = 0.8, max = 1.2 }   # min/max TRUNCATE
     [estimate]
     event = "unstable"               # the failure event (below)
-    method = "importance"            # crude | importance | subset (--method overrides it)
+    method = "mixture"               # mixture | crude | importance | subset (--method overrides it)
     budget = 20000                   # flights at most (--budget overrides it)
     target_cov = 0.15                # stop at this c.o.v. (about a +-30% 95% interval)
     batch = 1000                     # flights per batch / CE generation / subset level
     rho = 0.1                        # importance: elite fraction of a CE generation
     defensive = 0.1                  # importance: prior share of the proposal (weights <= 1/it)
     max_adapt = 15                   # importance: CE generations at most
-    min_ess = 30                     # importance: effective sample size the stop waits for
-    smooth = false                   # importance: adapt on the score's fit over z (noisy scores)
+    min_ess = 100                    # mixture, importance: the ESS the stop waits for (default 100, 30)
+    smooth = true                    # mixture, importance: adapt on the score's fit over z too (true, false)
+    components = 4                   # mixture: Gaussian components at most
     min_std = 1.0                    # importance: the proposal's standard deviations at least (z)
     p0 = 0.1                         # subset: level probability
     correlation = 0.8                # subset: r of the conditional-sampling candidate
@@ -44,9 +45,11 @@ The continuous score behind each is :func:`mfsmc_jax.analysis.rare.event_scores`
 fails or not whatever the score), only the samplers' efficiency is (importance sampling's
 adaptation and subset simulation's levels follow the score).
 
-**Rare, partly noise-driven failures** (p near 1e-4 on flights): ``smooth = true``,
-``min_ess = 100``, ``min_std = 1.5`` (validated against a 2 x 10^6-flight crude estimate and on
-analytic limit states: ``docs/reliability.md``); the defaults keep the plain cross-entropy method.
+**The default method** is ``mixture`` (:mod:`mfsmc_jax.analysis.rare_mixture`: a crude pilot,
+then importance sampling with a Gaussian-mixture cross-entropy proposal refitted to the failures
+as they come, stopped on the c.o.v., the effective sample size and the failures seen; its
+``reasons`` say when the result cannot be trusted). ``min_ess`` and ``smooth`` left out take the
+method's own default (mixture: 100 and true; importance: 30 and false).
 """
 
 from __future__ import annotations
@@ -68,15 +71,16 @@ from mfsmc_jax.streams import SEED_RANGE, seed_allowed
 
 DEFAULTS: dict[str, Any] = {
     "event": "unstable",
-    "method": "importance",
+    "method": METHODS[0],
     "budget": 20000,
     "target_cov": 0.15,
     "batch": 1000,
     "rho": 0.1,
     "defensive": 0.1,
     "max_adapt": 15,
-    "min_ess": 30.0,
-    "smooth": False,
+    "min_ess": None,  # the method's own default
+    "smooth": None,
+    "components": 4,
     "min_std": 1.0,
     "p0": 0.1,
     "correlation": 0.8,
@@ -90,6 +94,7 @@ RULES = {
     "batch": ("int", 2, None),
     "max_adapt": ("int", 1, None),
     "max_levels": ("int", 1, None),
+    "components": ("int", 1, None),
     "target_cov": ("open", 0.0, None),
     "min_ess": ("open", 0.0, None),
     "min_std": ("open", 0.0, None),
@@ -124,15 +129,24 @@ class EstimateJob:
         s = self.settings
         if self.method == "crude":
             return {"batch": int(s["batch"])}
+        given = {k: s[k] for k in ("min_ess", "smooth") if s[k] is not None}
+        if self.method == "mixture":
+            return {
+                "n": int(s["batch"]),
+                "rho": float(s["rho"]),
+                "alpha": float(s["defensive"]),
+                "components": int(s["components"]),
+                "min_std": float(s["min_std"]),
+                **given,
+            }
         if self.method == "importance":
             return {
                 "n": int(s["batch"]),
                 "rho": float(s["rho"]),
                 "alpha": float(s["defensive"]),
                 "max_adapt": int(s["max_adapt"]),
-                "min_ess": float(s["min_ess"]),
-                "smooth": bool(s["smooth"]),
                 "min_std": float(s["min_std"]),
+                **given,
             }
         return {
             "n": int(s["batch"]),

@@ -21,6 +21,14 @@ are floored at ``min_std^2`` (>= 1: a component never narrower than the prior, s
 not grow into the failure domain, and never wider than the data show, so that in many dimensions
 the weights do not degenerate).
 
+**The wide component** (``wide``, 0.2 by default): the fits to failures add one component of
+share ``wide``, the failures' weighted mean and cleaned covariance times ``widen^2 = 1.5^2``.
+Where the noise makes failure possible but rare over a wide region of parameters (P(fail | z)
+small and smooth), the fitted components, concentrated where failure is likely, leave that
+region to the defensive prior share and the estimate's variance to a few heavy weights; the wide
+component samples it at a rate the weights can see. It only adds density, so the weights stay
+at most ``1 / alpha`` (the other components' shares shrink by ``1 - wide``).
+
 **The stages.**
 
 1. *Pilot*: ``n`` prior draws (``k_0`` failures). When ``k_0 >= 10`` and crude Monte Carlo's
@@ -181,9 +189,19 @@ def _em(
     return pi, mu, cov, ll
 
 
-def fit_mixture(z: np.ndarray, v: np.ndarray, components: int, min_std: float, alpha: float) -> Mixture:
+def fit_mixture(
+    z: np.ndarray,
+    v: np.ndarray,
+    components: int,
+    min_std: float,
+    alpha: float,
+    wide: float = 0.0,
+    widen: float = 1.5,
+) -> Mixture:
     """The mixture of :class:`Mixture` fitted to the points ``z`` ``(m, d)`` weighted ``v``
-    ``(m,)`` (module docstring: weighted EM, BIC over ``K``, covariances cleaned and floored)."""
+    ``(m,)`` (module docstring: weighted EM, BIC over ``K``, covariances cleaned and floored);
+    ``wide > 0``: one more component of share ``wide``, the points' weighted mean and their
+    cleaned covariance times ``widen^2`` (the module docstring's wide component)."""
     ok = v > 0
     z, v = z[ok], v[ok]
     d = z.shape[1] if z.ndim == 2 else 0
@@ -213,6 +231,15 @@ def fit_mixture(z: np.ndarray, v: np.ndarray, components: int, min_std: float, a
         vals, vecs = np.linalg.eigh((cov[j] + cov[j].T) / 2)
         vals = np.maximum(np.where(vals > edge, vals, 1.0), min_std**2)
         chols[j] = np.linalg.cholesky((vecs * vals) @ vecs.T)
+    if wide > 0:
+        _, mu1, cov1, _ = _em(z, v, 1)
+        n_e1 = max(n_e, 1.0)
+        edge = (1 + math.sqrt(d / n_e1)) ** 2
+        vals, vecs = np.linalg.eigh((cov1[0] + cov1[0].T) / 2)
+        vals = np.maximum(np.where(vals > edge, vals, 1.0), min_std**2) * widen**2
+        pi = np.append((1 - wide) * pi, wide)
+        mu = np.vstack([mu, mu1])
+        chols = np.concatenate([chols, np.linalg.cholesky((vecs * vals) @ vecs.T)[None]])
     return Mixture(pi, mu, chols, alpha)
 
 
@@ -249,6 +276,7 @@ def mixture(
     min_refit: float = 20.0,
     smooth: bool = True,
     pilot_crude: bool = True,
+    wide: float = 0.2,
 ) -> Estimate:
     """The pilot, the mixture cross-entropy adaptation and the adaptive importance-sampling
     estimate (module docstring), ``n`` flights per batch."""
@@ -295,7 +323,7 @@ def mixture(
             elite |= fit >= np.quantile(fit, 1 - rho)
         w = seen_w[-1]
         if failed.any() and level >= THRESHOLD:  # the level reached: the failures of all so far
-            prop = fit_mixture(zs[failed], ws[failed], components, min_std, alpha)
+            prop = fit_mixture(zs[failed], ws[failed], components, min_std, alpha, wide)
         else:
             prop = fit_mixture(z[elite], w[elite], components, min_std, alpha)
         note()
@@ -326,7 +354,7 @@ def mixture(
     stage = generation + 1
     while rec.flights < budget:
         if failed.any():
-            prop = fit_mixture(zs[failed], ws[failed], components, min_std, alpha)
+            prop = fit_mixture(zs[failed], ws[failed], components, min_std, alpha, wide)
         m = min(n, budget - rec.flights)
         z = prop.sample(draws, m)
         w = prop.weights(z)

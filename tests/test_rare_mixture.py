@@ -87,7 +87,7 @@ def test_a_budget_that_cannot_reach_the_probability_is_marked_untrustworthy():
     assert e.reasons and not e.trustworthy
     rec = rare.Recorder(lambda z, ids: np.full(len(z), 0.5), 2)  # nothing ever fails
     e = rare.estimate("mixture", rec, rare.Draws(1, 2), budget=3000, target_cov=0.15)
-    assert not e.trustworthy and any("never reached" in r for r in e.reasons)
+    assert not e.trustworthy and any("never reached" in r for r in e.reasons), e.reasons
     assert e.p == 0 and e.ci_high == 1.0
 
 

@@ -55,10 +55,11 @@ at most ``1 / alpha`` (the other components' shares shrink by ``1 - wide``).
    the c.o.v. is at most the target, the effective sample size ``(sum y)^2 / sum y^2`` is at
    least ``min_ess`` and ``min_failures`` failures were seen, or at the budget.
 
-**Reasons** (``Estimate.reasons``; empty: the result can be trusted): fewer than 10 failures in
-the estimating flights; the effective sample size below ``min_ess``; the target c.o.v. not met
-within the budget; the adaptation never fitted the proposal to failures (the failure level never
-reached); crude: fewer than 10 failures, or the target not met in the fixed ``N``.
+**Reasons** (``Estimate.reasons``, :func:`~mfsmc_jax.analysis.rare.trust_reasons`; empty: the
+result can be trusted): fewer than 10 failures in the estimating flights; the effective sample
+size below ``min_ess``; the target c.o.v. not met within the budget; no failure seen at all (the
+failure level never reached); crude: fewer than 10 failures, or the target not met in the
+fixed ``N``.
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from mfsmc_jax.analysis.rare import (
+    MIN_FAILURES,
     THRESHOLD,
     Draws,
     Estimate,
@@ -78,9 +80,9 @@ from mfsmc_jax.analysis.rare import (
     binomial_cov,
     clopper_pearson,
     smoothed_scores,
+    trust_reasons,
 )
 
-MIN_FAILURES = 10  # fewer failures than this: no interval to trust (a reason)
 LOG_2PI = math.log(2 * math.pi)
 
 
@@ -282,7 +284,6 @@ def mixture(
     estimate (module docstring), ``n`` flights per batch."""
     d = rec.d
     history: list[dict[str, float]] = []
-    reasons: list[str] = []
     nan = math.nan
 
     def note(p: float = nan, lo: float = nan, hi: float = nan, cov: float = math.inf) -> None:
@@ -370,27 +371,16 @@ def mixture(
         if est[3] <= target_cov and est[4] >= min_ess and failures >= min_failures:
             break
     p, lo, hi, cov, ess = est
-    if not np.any(ss >= THRESHOLD):
-        reasons.append(
-            f"the failure level was never reached (no failure in {rec.flights} flights; the highest "
-            f"score {float(np.max(ss)):.3g} of 1): a larger budget, or a crude run of more than "
-            f"{3 * rec.flights} flights"
-        )
-    elif failures < MIN_FAILURES:
-        reasons.append(f"only {failures} failures in the estimating flights (fewer than {MIN_FAILURES})")
-    if ess < min_ess:
-        reasons.append(f"effective sample size {ess:.1f} below its floor {min_ess:g}")
-    if not cov <= target_cov:
-        reasons.append(
-            f"the target c.o.v. {target_cov:g} not met within the budget {budget} (reached {cov:.3g})"
-        )
     info = {
         "ess": ess,
         "failures": failures,
+        "estimate_flights": int(sum(len(b) for b in batches)),
         "pilot_failures": k0,
         "adapt_flights": adapt_flights,
         "levels": levels,
-        "reached_threshold": bool(found >= min_refit or (levels and levels[-1] >= THRESHOLD)),
+        "reached_threshold": bool(np.any(ss >= THRESHOLD)),  # a failure seen: fits on failures
+        "last_level": float(np.max(ss)),
+        "found_failures_ess": found,
         "adaptation": adapt_note,
         "proposal": prop.describe(),
         "components": len(prop.pi),
@@ -398,7 +388,9 @@ def mixture(
         "interval": "normal (batch variances of the weighted indicators)",
         "degenerate": bool(ess < min_ess),
     }
-    return _with_reasons(Estimate(p, lo, hi, cov, rec.flights, "mixture", history, info), reasons)
+    out = Estimate(p, lo, hi, cov, rec.flights, "mixture", history, info)
+    out.reasons = trust_reasons(out, target_cov=target_cov, min_ess=min_ess)
+    return out
 
 
 def _linear_fit(z_fit: np.ndarray, s_fit: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -441,11 +433,6 @@ def _crude_after_pilot(
     rec.label(pilot_ids, "used", True)
     lo, hi = clopper_pearson(k, m)
     cov = binomial_cov(k, m)
-    reasons = []
-    if k < MIN_FAILURES:
-        reasons.append(f"only {k} failures (fewer than {MIN_FAILURES})")
-    if not cov <= target_cov:
-        reasons.append(f"the target c.o.v. {target_cov:g} not met in {m} crude flights (reached {cov:.3g})")
     info = {
         "failures": k,
         "pilot_failures": int(np.sum(s0 >= THRESHOLD)),
@@ -453,9 +440,6 @@ def _crude_after_pilot(
         "stage": "crude after the pilot",
         "fixed_n": m,
     }
-    return _with_reasons(Estimate(k / m, lo, hi, cov, rec.flights, "mixture", history, info), reasons)
-
-
-def _with_reasons(est: Estimate, reasons: list[str]) -> Estimate:
-    est.reasons = list(reasons)
-    return est
+    out = Estimate(k / m, lo, hi, cov, rec.flights, "mixture", history, info)
+    out.reasons = trust_reasons(out, target_cov=target_cov)
+    return out

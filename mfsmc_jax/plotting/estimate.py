@@ -78,7 +78,7 @@ def convergence_figure(
     x, p = np.asarray(h["flights"], dtype=float)[keep], np.asarray(h["p"], dtype=float)[keep]
     lo, hi = np.asarray(h["ci_low"], dtype=float)[keep], np.asarray(h["ci_high"], dtype=float)[keep]
     table = info.get("level_table") if method == "subset" else None
-    ce = list(info.get("levels", [])) if method == "importance" else []
+    ce = list(info.get("levels", [])) if method in ("importance", "mixture") else []
     two = bool(table) or bool(ce)
     fig = Figure(figsize=(10.0 if two else 6.0, 4.2), layout="constrained")
     FigureCanvasAgg(fig)

@@ -53,6 +53,7 @@ def replicate(make, p: float, method: str = "mixture", reps: int = R, **kw):
     return out, cover, float(np.mean(ps) / p)
 
 
+@pytest.mark.slow  # 60 replicates: about a minute of CPU
 def test_two_regions_the_mixture_finds_both():
     p = 1e-3
     est, cover, mean = replicate(opposite_sides(p, 0.65), p, budget=20000)
@@ -67,12 +68,14 @@ def test_two_regions_the_mixture_finds_both():
     assert np.mean(both) >= 0.9, np.mean(both)
 
 
+@pytest.mark.slow  # 60 replicates: about a minute of CPU
 def test_a_noisy_indicator_covers():
     p = 5e-4
     est, cover, mean = replicate(noisy_line(p, 0.7), p, budget=20000)
     assert cover >= FLOOR and abs(mean - 1) <= 0.1, (cover, mean)
 
 
+@pytest.mark.slow  # 60 replicates: about a minute of CPU
 def test_the_pilot_picks_crude_where_crude_is_cheap():
     p = 3e-2
     est, cover, mean = replicate(lambda rep: lambda z, ids: z[:, 0] / float(ndtri(1 - p)), p, budget=20000)

@@ -250,15 +250,51 @@ def test_ctrl_c_keeps_the_finished_chunks(tmp_path, monkeypatch):
         assert np.array_equal(again.rows["rms_z"], table["x"] ** 2)
 
 
-def test_the_stored_interval_coverage_passes_its_rule():
-    """benchmarks/sobol_ci_coverage.json (100 designs per size, Ishigami): every index's 95%
-    interval covered the analytic value at least as often as the floor fixed before the run,
-    0.95 - 3 binomial standard errors."""
-    from pathlib import Path
+_COVERAGE = Path(__file__).parents[1] / "benchmarks" / "sobol_ci_coverage.json"
+# Rows known before the run to be too wide (the record it replaced: at 1,024 rows the Ishigami
+# intervals were 3-7 times the sampling spread; the bootstrap resamples scrambled Sobol' rows as
+# if independent).
+_KNOWN_TOO_WIDE = {("ishigami", 1024)}
 
-    stored = json.loads((Path(__file__).parents[1] / "benchmarks" / "sobol_ci_coverage.json").read_text())
-    rows = stored["rows"]
-    assert {r["rows"] for r in rows} == {256, 1024} and len(rows) == 12
-    for r in rows:
-        assert r["floor"] == pytest.approx(0.95 - 3 * math.sqrt(0.95 * 0.05 / r["reps"]))
-        assert r["coverage"] >= r["floor"] and r["passes"], r
+
+def _coverage_groups():
+    rows = json.loads(_COVERAGE.read_text())["rows"] if _COVERAGE.exists() else []
+    groups = sorted({(r["case"], r["rows"]) for r in rows})
+    return [
+        pytest.param(
+            g,
+            marks=pytest.mark.xfail(strict=True, reason="known too wide (the bootstrap on Sobol' rows)")
+            if g in _KNOWN_TOO_WIDE
+            else (),
+            id=f"{g[0]}-{g[1]}",
+        )
+        for g in groups
+    ]
+
+
+def test_the_coverage_record_holds_every_case():
+    rows = json.loads(_COVERAGE.read_text())["rows"]
+    have = {(r["case"], r["rows"], r["index"], r["input"]) for r in rows}
+    want = {("ishigami", n, k, x) for n in (256, 1024) for k in ("S1", "ST") for x in ("x1", "x2", "x3")}
+    want |= {
+        ("indicator", n, k, x) for n in (256, 1024) for k in ("S1", "ST") for x in ("x1", "x2", "x3", "noise")
+    }
+    assert have == want and all(r["reps"] >= 300 for r in rows)
+    too_narrow = [r for r in rows if r["coverage"] < 0.95 - 3 * math.sqrt(0.95 * 0.05 / r["reps"])]
+    assert not too_narrow, too_narrow
+
+
+@pytest.mark.parametrize("group", _coverage_groups())
+def test_the_stored_intervals_are_not_too_wide(group):
+    """benchmarks/sobol_ci_coverage.json, the two-sided rule fixed before the run, recomputed
+    from each row's numbers (the other side, coverage >= 0.95 - 3 binomial standard errors, in
+    the test above): coverage at most 0.95 + 3 standard errors, and the mean width at most
+    1.5 x 2 x 1.96 x the index's standard deviation over the designs."""
+    rows = [r for r in json.loads(_COVERAGE.read_text())["rows"] if (r["case"], r["rows"]) == group]
+    se = [math.sqrt(0.95 * 0.05 / r["reps"]) for r in rows]
+    too_wide = [
+        (r["index"], r["input"])
+        for r, e in zip(rows, se)
+        if r["coverage"] > 0.95 + 3 * e or r["mean_width"] > 1.5 * 2 * 1.959964 * r["sd"]
+    ]
+    assert not too_wide, too_wide

@@ -68,46 +68,57 @@ def cli() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "mfsmc_jax.cli"]
 
 
-def truth_run(root: Path, runs: int, cases: tuple[str, ...]) -> None:
+def schedule(runs: int, cases: tuple[str, ...]) -> list[tuple[str, int]]:
+    """The order of the truth runs, fixed in advance (never chosen from the failures seen, which
+    would make k/n a sequential estimate): round-robin, the rarest case twice per round (it needs
+    the most flights: its ``runs`` is doubled)."""
+    order = []
     for k in range(runs):
-        for case in cases:
-            folder = root / case / f"seed_{FIRST_SEED + k}"
-            if (folder / "estimate.json").exists():
-                continue
-            cmd = [
-                *cli(),
-                "estimate",
-                str(config(case)),
-                "--controller",
-                LAW,
-                "--out",
-                str(folder),
-                "--method",
-                "crude",
-                "--budget",
-                str(RUN_FLIGHTS),
-                "--target-cov",
-                "1e-9",
-                "--seed",
-                str(FIRST_SEED + k),
-                "--set",
-                f"estimate.batch={BATCH}",
-            ]
-            if folder.exists() and any(folder.iterdir()):
-                cmd.append("--resume")
-            print(" ".join(cmd), flush=True)
-            started = time.perf_counter()
-            rc = subprocess.call(cmd)
-            print(
-                f"{case} seed {FIRST_SEED + k}: exit {rc}, {time.perf_counter() - started:.0f} s", flush=True
-            )
-            if rc != 0:
-                raise SystemExit(rc)
+        for case in sorted(cases, key=CASES.index, reverse=True):
+            order.append((case, k))
+            if case == "p2e-4":
+                order.append((case, runs + k))
+    return order
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return False
+    return True
+
+
+def truth_run(root: Path, runs: int, cases: tuple[str, ...]) -> None:
+    for case, k in schedule(runs, cases):
+        seed = FIRST_SEED + k
+        folder = root / case / f"seed_{seed}"
+        lock = folder.with_name(folder.name + ".running")  # the pid flying it
+        if (folder / "estimate.json").exists():
+            continue
+        if lock.exists() and _alive(int(lock.read_text() or 0)):
+            print(f"{folder}: flown by process {lock.read_text()} now; skipped", flush=True)
+            continue
+        cmd = [*cli(), "estimate", str(config(case)), "--controller", LAW, "--out", str(folder)]
+        cmd += ["--method", "crude", "--budget", str(RUN_FLIGHTS), "--target-cov", "1e-9"]
+        cmd += ["--seed", str(seed), "--set", f"estimate.batch={BATCH}"]
+        if folder.exists() and any(folder.iterdir()):
+            cmd.append("--resume")
+        print(" ".join(cmd), flush=True)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        started = time.perf_counter()
+        proc = subprocess.Popen(cmd)
+        lock.write_text(str(proc.pid))
+        rc = proc.wait()
+        lock.unlink(missing_ok=True)
+        print(f"{case} seed {seed}: exit {rc}, {time.perf_counter() - started:.0f} s", flush=True)
+        if rc != 0:
+            raise SystemExit(rc)
 
 
 def pool_case(folder: Path) -> dict | None:
     runs, builds = [], []
-    for run in sorted(folder.glob("seed_*")):
+    for run in sorted(r for r in folder.glob("seed_*") if r.is_dir()):
         manifest = json.loads((run / "manifest.json").read_text())
         assert manifest["method"] == "crude" and manifest["target_cov"] <= 1e-6, (
             f"{run}: not a fixed-n crude run"

@@ -118,6 +118,7 @@ chunk_size = 64
         (["--set", "sweep.grid.delay.input=[0.0, 0.01]"], "a sensitivity run has no grid"),
         (["--controller", "lqr"], "--controller"),
         (["--set", "estimate.batch=64"], "a sensitivity run does not read [estimate]"),
+        (["--failures", "."], "--failures .: no manifest.json and flights.parquet there"),
     ],
 )
 def test_bad_input_is_one_error_line(tmp_path, capsys, args, says):
@@ -190,6 +191,9 @@ def test_the_command_writes_its_folder_and_resumes_to_the_same_flights(flown):
     assert manifest["finished"] and manifest["n_flights"] == 160 and manifest["rows"] == 32
     assert manifest["build"]["versions"]["mfsmc-jax"] and (out / "sobol.png").is_file()
     assert sum(manifest["counts"].values()) == 160
+    shift = pd.read_parquet(out / "regional.parquet")  # the PID never fails: nothing resolved
+    assert list(shift["source"]) == ["design"] * 2 and (shift["failures"] == 0).all()
+    assert not shift["drives"].any() and (out / "regional.png").is_file()
 
 
 def test_an_unread_parameter_has_no_effect_and_the_mass_drives_the_altitude(flown):
@@ -203,8 +207,8 @@ def test_an_unread_parameter_has_no_effect_and_the_mass_drives_the_altitude(flow
 
 def test_the_bars_draw_every_metric(flown):
     bars = sobol_bars(flown[3].sobol.table)
-    assert bars.metrics == ("rms_z", "rms_phi", "rms_theta", "rms_psi", "unstable")
-    assert len(bars.figure.axes) == 5 and len(bars.table) == 5 * 3
+    assert bars.metrics == ("rms_z", "rms_phi", "rms_theta", "rms_psi", "unstable", "score")
+    assert len(bars.figure.axes) == 6 and len(bars.table) == 6 * 3
 
 
 def test_resume_refuses_another_design(flown, tmp_path, capsys, monkeypatch):
@@ -259,7 +263,7 @@ _KNOWN_TOO_WIDE = {("ishigami", 1024)}
 
 def _coverage_groups():
     rows = json.loads(_COVERAGE.read_text())["rows"] if _COVERAGE.exists() else []
-    groups = sorted({(r["case"], r["rows"]) for r in rows})
+    groups = sorted({(r.get("case", "?"), r["rows"]) for r in rows})
     return [
         pytest.param(
             g,
@@ -298,3 +302,57 @@ def test_the_stored_intervals_are_not_too_wide(group):
         if r["coverage"] > 0.95 + 3 * e or r["mean_width"] > 1.5 * 2 * 1.959964 * r["sd"]
     ]
     assert not too_wide, too_wide
+
+
+def test_the_failures_ks_distance_matches_scipy_and_its_interval_holds_it():
+    """regional.failure_shift against scipy.stats.kstest (unweighted: the one-sample KS
+    statistic against the uniform law), and the DKW interval's coverage of a known distance:
+    failures drawn with U1 ~ Beta(1, 3) (D = sup |1 - (1 - u)^3 - u| = 2 / (3 sqrt 3)) and U2
+    uniform (D = 0), 200 replicates of 60 failures: each interval holds the truth in at least 95%
+    (DKW is conservative: the rule could fail only if the interval were wrong)."""
+    from scipy import stats
+
+    from mfsmc_jax.analysis import regional
+
+    rng = np.random.default_rng(3)
+    u = rng.uniform(size=(500, 2))
+    failed = (u[:, 0] < 0.3) | (rng.uniform(size=500) < 0.05)
+    got = regional.failure_shift(u, failed, ["a", "b"])
+    for j in (0, 1):
+        assert got["ks"][j] == pytest.approx(stats.kstest(u[failed, j], "uniform").statistic, abs=1e-12)
+    assert bool(got["drives"][0]) and got["u_median"][0] < 0.3 and got["failures"][0] == failed.sum()
+    truth = 2 / (3 * math.sqrt(3))
+    held = np.zeros(2)
+    for _ in range(200):
+        uf = np.column_stack([rng.beta(1, 3, 60), rng.uniform(size=60)])
+        t = regional.failure_shift(uf, np.ones(60, bool), ["a", "b"])
+        held += [t["ks_lo"][0] <= truth <= t["ks_hi"][0], t["ks_lo"][1] == 0.0]
+    assert held.min() >= 0.95 * 200, held
+    # importance weights: failures drawn from a proposal, weighted back, estimate the same law
+    v = rng.beta(2, 1, 4000)  # proposal density 2v on (0, 1); the law's failures are U1 < 0.5
+    w = 1 / (2 * v)
+    t = regional.failure_shift(v[:, None], v < 0.5, ["a"], weights=w)
+    assert t["ks"][0] == pytest.approx(0.5, abs=0.03) and t["u_median"][0] == pytest.approx(0.25, abs=0.03)
+
+
+def test_an_index_too_wide_to_rank_is_unresolved_with_the_budget_to_resolve_it():
+    table = pd.DataFrame(
+        {
+            "parameter": ["mass", "noise"],
+            "metric": "unstable",
+            "S1": [0.1, -0.2],
+            "S1_lo": [0.05, -1.0],
+            "S1_hi": [0.15, 0.4],
+            "ST": [0.81, 0.40],
+            "ST_lo": [0.13, 0.0],
+            "ST_hi": [3.01, 0.2],
+        }
+    )
+    got = es.resolution(table, 2048)
+    assert list(got["S1_resolved"]) == [True, False] and list(got["ST_resolved"]) == [False, True]
+    # width 2.88 at 2048 rows: 2048 (2.88 / 0.3)^2 = 188,744 rows -> 2^18; S1 of the noise, width
+    # 1.4: 44,601 rows -> 2^16
+    assert list(got["ST_rows_needed"]) == [2**18, 2048] and got["S1_rows_needed"][1] == 2**16
+    # a handful of failures: a collapsed bootstrap interval is not resolution
+    few = es.few_failures(es.SobolTable(got, {}), np.r_[np.ones(4), np.zeros(4092)], 2048)
+    assert not few.table["ST_resolved"].any() and few.table["ST_rows_needed"].min() == 2**13

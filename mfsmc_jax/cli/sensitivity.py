@@ -27,8 +27,13 @@ def add_parser(subparsers) -> None:
         "and total (ST) indices, with 95% bootstrap intervals, of per-flight metrics to each "
         "uncertain parameter of a sweep config's [sweep.random] table (its distributions; min/max "
         "truncate) and to the sensor noise. A Saltelli design of n (d + 3) flights (scrambled "
-        "Sobol' points, scipy.stats.qmc; the indices by scipy.stats.sobol_indices). Writes "
-        "DIR/sobol.parquet, DIR/sobol.png, DIR/flights.parquet and DIR/manifest.json; chunks are "
+        "Sobol' points, scipy.stats.qmc; the indices by scipy.stats.sobol_indices); an index "
+        "whose interval is too wide to rank it is reported unresolved, with the flights that would "
+        "resolve it. Which inputs drive failure, from the failures themselves: each input's "
+        "distribution among them against its law (Kolmogorov-Smirnov, 95% DKW interval), from the "
+        "design's A and B flights and from an estimate's weighted failures (--failures). Writes "
+        "DIR/sobol.parquet, DIR/sobol.png, DIR/regional.parquet, DIR/regional.png, "
+        "DIR/flights.parquet and DIR/manifest.json; chunks are "
         "saved as they finish (Ctrl-C keeps them, --resume continues). See mfsmc_jax/engine/"
         "sensitivity.py and sweeps/sensitivity_paper.toml.",
     )
@@ -56,6 +61,13 @@ def add_parser(subparsers) -> None:
         type=seed,
         help="seed of the design, the flights' noise keys and the bootstrap (default: the config's sweep.seed)",
     )
+    p.add_argument(
+        "--failures",
+        metavar="EST_DIR",
+        help="a finished `mfsmc-jax estimate` folder of the same law and config (crude or importance): "
+        "its weighted failures also say which inputs drive failure (regional.parquet), where the "
+        "design's own A and B flights hold too few failures",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run already in DIR")
     p.add_argument(
         "--chunk-size",
@@ -80,6 +92,11 @@ def run(args: argparse.Namespace) -> int:
     sens = load_sensitivity(
         args.config, args.controller, args.budget, args.metrics, args.seed, args.overrides
     )
+    failures = None
+    if args.failures is not None:
+        from mfsmc_jax.analysis.regional import of_estimate
+
+        failures = of_estimate(sens, args.failures)
     if not args.resume:
         require_new_folder(args.out, "or --resume to continue a run")
     from mfsmc_jax.engine import parallel
@@ -109,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
         chunk_size=args.chunk_size,
         device=device,
         progress=not args.quiet,
+        failures=failures,
     )
     files = write_outputs(result, out, versions())
     if not result.complete:

@@ -20,7 +20,9 @@ matrices AB (one per parameter, one for the noise). ``n`` is the largest power o
 
 **Metrics.** Any per-flight metric (:data:`mfsmc_jax.names.METRIC_NAMES`) and ``unstable``, the
 failure indicator (1 for a flight of growth-aware status ``unstable``, else 0:
-:func:`mfsmc_jax.analysis.stability.classify_causes`); default :data:`DEFAULT_METRICS`.
+:func:`mfsmc_jax.analysis.stability.classify_causes`) and ``score``, its continuous distance to
+failure (the event ``unstable``'s score, ``>= 1`` exactly on the failures:
+:func:`mfsmc_jax.engine.sensitivity.metric_values`); default :data:`DEFAULT_METRICS`.
 ``--seed`` (default ``sweep.seed``) seeds the design's scrambling, the flights' noise keys and the
 bootstrap (:mod:`mfsmc_jax.streams`).
 """
@@ -40,8 +42,9 @@ from mfsmc_jax.names import DOFS, METRIC_NAMES
 from mfsmc_jax.streams import SEED_RANGE, seed_allowed
 
 UNSTABLE = "unstable"  # the failure indicator's metric name
-DEFAULT_METRICS = (*(f"rms_{d}" for d in DOFS), UNSTABLE)
-METRICS = (*METRIC_NAMES, UNSTABLE)
+SCORE = "score"  # the failure event's continuous score (mfsmc_jax.analysis.rare.event_scores)
+DEFAULT_METRICS = (*(f"rms_{d}" for d in DOFS), UNSTABLE, SCORE)
+METRICS = (*METRIC_NAMES, UNSTABLE, SCORE)
 MIN_ROWS = 16  # rows per matrix: fewer leave the bootstrap nothing to resample
 DEFAULT_ROWS = 256
 
@@ -94,7 +97,8 @@ def check_metrics(metrics: Sequence[str]) -> tuple[str, ...]:
         if m not in METRICS:
             raise ConfigError(
                 f"--metric {m}: unknown metric{did_you_mean(m, METRICS)}; allowed: {UNSTABLE} (the "
-                f"failure indicator) or a per-flight metric: {', '.join(METRIC_NAMES)}"
+                f"failure indicator), {SCORE} (its continuous score) or a per-flight metric: "
+                f"{', '.join(METRIC_NAMES)}"
             )
     if len(set(metrics)) != len(metrics):
         raise fail("--metric", list(metrics), "a metric given twice", "each metric once")

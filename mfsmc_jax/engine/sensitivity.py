@@ -47,6 +47,7 @@ fit) gets NaN indices and a note: its variance has nothing to apportion.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import time
 import warnings
@@ -60,16 +61,33 @@ from scipy import stats
 from scipy.stats import qmc
 
 from mfsmc_jax import __version__, streams
+from mfsmc_jax.analysis import rare, regional
 from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.config import ConfigError
-from mfsmc_jax.config.sensitivity import UNSTABLE, Sensitivity
+from mfsmc_jax.config.sensitivity import SCORE, UNSTABLE, Sensitivity
 from mfsmc_jax.config.sweep import Axis
 from mfsmc_jax.engine import results
 from mfsmc_jax.engine.design import chunk_spans, fly_table
 from mfsmc_jax.engine.sweep import Progress, build_changes, build_record
 
 NOISE_INPUT = "noise"  # the name of the noise input in the tables
-SOBOL_COLUMNS = ("parameter", "metric", "S1", "S1_lo", "S1_hi", "ST", "ST_lo", "ST_hi")
+SOBOL_COLUMNS = (
+    "parameter",
+    "metric",
+    "S1",
+    "S1_lo",
+    "S1_hi",
+    "ST",
+    "ST_lo",
+    "ST_hi",
+    "S1_resolved",
+    "ST_resolved",
+    "S1_rows_needed",
+    "ST_rows_needed",
+)
+RESOLVED_WIDTH = 0.3  # an index is resolved when its 95% interval is at most this wide
+SCORE_CAP = 2.0  # the score metric: min(score, SCORE_CAP) (twice the failure level)
+MIN_FAILURES = 10  # the failure indicator's indices are unresolved with fewer A and B failures
 CONFIDENCE = 0.95
 N_RESAMPLES = 999  # scipy's default for SobolResult.bootstrap
 _UNIT_BITS = 52
@@ -134,11 +152,19 @@ class SobolTable:
     notes: dict[str, str]
 
 
-def metric_values(rows: pd.DataFrame, metric: str) -> tuple[np.ndarray, str]:
+def metric_values(
+    rows: pd.DataFrame, metric: str, limits: tuple[float, float, Any] | None = None
+) -> tuple[np.ndarray, str]:
     """The values of ``metric`` that enter the indices, one per flight (module docstring), and a
-    note ('' when nothing was replaced)."""
+    note ('' when nothing was replaced). ``score`` needs ``limits``, ``(z_limit, tilt_limit,
+    classify)`` of :func:`mfsmc_jax.analysis.rare.event_scores`."""
     if metric == UNSTABLE:
         return (rows["status"].to_numpy(dtype=object) == "unstable").astype(np.float64), ""
+    if metric == SCORE:
+        if limits is None:
+            raise ValueError("the score metric needs the divergence limits and thresholds")
+        score = rare.event_scores(rows, rare.Event("unstable"), *limits)
+        return np.minimum(score, SCORE_CAP), ""
     v = rows[metric].to_numpy(dtype=np.float64).copy()
     if metric in ("diverged", "t_fail"):
         return v, ""
@@ -223,18 +249,81 @@ def sobol_indices(
                 "ST_hi": hi[1],
             }
         out.append(pd.DataFrame({"parameter": list(inputs), "metric": metric, **row}))
-    table = pd.concat(out, ignore_index=True) if out else pd.DataFrame(columns=list(SOBOL_COLUMNS))
-    return SobolTable(pd.DataFrame(table, columns=list(SOBOL_COLUMNS)), said)
+    table = pd.concat(out, ignore_index=True) if out else pd.DataFrame(columns=list(SOBOL_COLUMNS[:8]))
+    return SobolTable(resolution(pd.DataFrame(table, columns=list(SOBOL_COLUMNS[:8])), n), said)
+
+
+def resolution(table: pd.DataFrame, n: int, width: float = RESOLVED_WIDTH) -> pd.DataFrame:
+    """``table`` with, per index, ``*_resolved`` (its 95% interval at most ``width`` wide: narrow
+    enough to rank it against indices a ``width`` apart) and ``*_rows_needed``: the design rows at
+    which it would be, from the interval's width ``w`` at ``n`` rows and the ``1 / sqrt(n)`` law
+    of a Monte Carlo interval, ``n (w / width)^2`` up to a power of two (``n`` when resolved, 0
+    without indices). Flights: rows x (d + 3)."""
+    t = table.copy()
+    for k in ("S1", "ST"):
+        w = (t[f"{k}_hi"] - t[f"{k}_lo"]).to_numpy(dtype=float)
+        ok = np.isfinite(w)
+        t[f"{k}_resolved"] = ok & (w <= width)
+        need = np.where(ok, n * np.maximum(w / width, 1.0) ** 2, 0.0)
+        t[f"{k}_rows_needed"] = [int(2 ** math.ceil(math.log2(v))) if v >= 1 else 0 for v in need]
+    return pd.DataFrame(t, columns=list(SOBOL_COLUMNS))
+
+
+def score_limits(sens: Sensitivity) -> tuple[float, float, Any]:
+    """``(z_limit, tilt_limit, classify)`` of the score metric (the divergence limits and the
+    config's ``[sweep.classify]``), as ``mfsmc-jax estimate`` scores its flights."""
+    m = sens.sweep.params.metrics
+    return float(m.z_error_limit), float(m.tilt_limit), sens.sweep.classify
 
 
 def indices_of_flights(sens: Sensitivity, flights: pd.DataFrame) -> SobolTable:
     """:func:`sobol_indices` of a finished design's flights for ``sens.metrics``."""
     values, notes = {}, {}
     for m in sens.metrics:
-        values[m], note = metric_values(flights, m)
+        values[m], note = metric_values(flights, m, score_limits(sens))
         if note:
             notes[m] = note
-    return sobol_indices(flights, values, (*sens.parameters, NOISE_INPUT), sens.seed, notes)
+    got = sobol_indices(flights, values, (*sens.parameters, NOISE_INPUT), sens.seed, notes)
+    if UNSTABLE not in values:
+        return got
+    return few_failures(got, values[UNSTABLE], sens.n)
+
+
+def few_failures(sobol: SobolTable, unstable: np.ndarray, n: int) -> SobolTable:
+    """With fewer than :data:`MIN_FAILURES` failures among the ``2 n`` A and B flights, no index
+    of the failure indicator is resolved, however narrow its bootstrap interval (with a handful of
+    failures a resample often changes nothing, and the interval collapses on the point): its
+    ``*_rows_needed`` become at least the rows that would see about ``MIN_FAILURES`` of them."""
+    k = int(np.sum(unstable[: 2 * n]))
+    if k >= MIN_FAILURES:
+        return sobol
+    t = sobol.table.copy()
+    rows = (t["metric"] == UNSTABLE).to_numpy()
+    need = 2 ** math.ceil(math.log2(n * MIN_FAILURES / max(k, 1)))
+    for c in ("S1", "ST"):
+        t.loc[rows, f"{c}_resolved"] = False
+        t.loc[rows, f"{c}_rows_needed"] = np.maximum(t.loc[rows, f"{c}_rows_needed"].to_numpy(), need)
+    notes = {**sobol.notes}
+    said = f"{k} failure(s) among the {2 * n} A and B flights (< {MIN_FAILURES}): no index resolved"
+    notes[UNSTABLE] = f"{notes[UNSTABLE]}; {said}" if UNSTABLE in notes else said
+    return SobolTable(t, notes)
+
+
+# --------------------------------------------------------------------------------------------
+# Which inputs drive failure, from the failures (regional sensitivity)
+
+
+def regional_of_design(sens: Sensitivity, flights: pd.DataFrame) -> pd.DataFrame:
+    """:func:`mfsmc_jax.analysis.regional.failure_shift` of the design's A and B flights: ``2 n``
+    independent draws of the distribution, each with its own noise key, so their failures are
+    draws of the law given failure; ``u`` is their unit design (:func:`unit_design`). Column
+    ``source`` = ``"design"``."""
+    n, d = sens.n, len(sens.parameters)
+    ua, ub = unit_design(n, d, sens.seed)
+    status = flights.sort_values("flight")["status"].to_numpy(dtype=object)[: 2 * n]
+    table = regional.failure_shift(np.vstack([ua, ub]), status == "unstable", sens.parameters)
+    table.insert(0, "source", "design")
+    return table
 
 
 # --------------------------------------------------------------------------------------------
@@ -254,6 +343,8 @@ class SensitivityRun:
         seconds: wall time of this call [s].
         interrupted, abandoned: a Ctrl-C stopped it (abandoned: a second one).
         device: where the flights ran.
+        regional: once complete, :func:`regional_of_design` and, with ``failures``, the
+            estimate's (column ``source``).
     """
 
     sens: Sensitivity
@@ -264,6 +355,7 @@ class SensitivityRun:
     interrupted: bool
     abandoned: bool
     device: str
+    regional: pd.DataFrame | None = None  # the failures' regional sensitivity (design, estimate)
 
     @property
     def complete(self) -> bool:
@@ -324,6 +416,7 @@ def run(
     device: str = "",
     progress: bool = True,
     max_chunks: int | None = None,
+    failures: pd.DataFrame | None = None,
 ) -> SensitivityRun:
     """Fly the design of ``sens`` into ``out`` (its chunks in ``out/chunks/``; a fresh folder, or
     with ``resume`` one this design started) and, once every flight is there, compute the indices.
@@ -331,8 +424,10 @@ def run(
     Ctrl-C keeps the finished chunks (:func:`mfsmc_jax.engine.design.fly_table`); the run returned
     then has ``interrupted`` set and no indices. ``chunk_size``: flights per compiled call (default
     the config's ``sweep.chunk_size``; on ``resume``, the one that started the folder, and no other);
-    the flights do not depend on it.
+    the flights do not depend on it. ``failures``: the regional sensitivity of an estimate's
+    failures (:func:`mfsmc_jax.analysis.regional.of_estimate`), kept beside the design's.
     """
+    from_estimate = failures
 
     def log(text: str) -> None:
         if progress:
@@ -388,6 +483,9 @@ def run(
     )
     bar.close()
     sobol = indices_of_flights(sens, flown.rows) if flown.complete else None
+    shift = None
+    if flown.complete:
+        shift = pd.concat([t for t in (regional_of_design(sens, flown.rows), from_estimate) if t is not None])
     return SensitivityRun(
         sens,
         flown.rows,
@@ -397,6 +495,7 @@ def run(
         flown.interrupted,
         flown.abandoned,
         device,
+        shift.reset_index(drop=True) if shift is not None else None,
     )
 
 
@@ -407,13 +506,16 @@ def counts(flights: pd.DataFrame) -> dict[str, int]:
 
 
 def summary(run: SensitivityRun, most: int = 3) -> str:
-    """A few lines: per metric, the inputs with the largest total index (with their intervals)."""
+    """A few lines: per metric, the inputs with the largest total index (with their intervals;
+    an unresolved one says so and the flights that would resolve it), then the inputs that drive
+    failure by the failures' regional sensitivity."""
     if run.sobol is None:
         return f"{len(run.flights)} of {run.sens.n_flights} flights flown; no indices yet"
     lines = [
         f"{run.sens.controller}: {run.sens.n_flights} flights ({run.sens.n} rows), {counts(run.flights)}"
     ]
     table = run.sobol.table
+    per_row = run.sens.n_flights // run.sens.n
     for metric, g in table.groupby("metric", sort=False):
         st = g["ST"].to_numpy(dtype=float)
         if np.isnan(st).all():
@@ -425,4 +527,22 @@ def summary(run: SensitivityRun, most: int = 3) -> str:
             for r in top
         )
         lines.append(f"  {metric}: {said}")
+        resolved = g["ST_resolved"].to_numpy(dtype=bool)
+        if not resolved.all():
+            need = int(g["ST_rows_needed"].to_numpy(dtype=np.int64).max()) * per_row
+            lines.append(
+                f"    unresolved: {int((~resolved).sum())} ST interval(s) wider than "
+                f"{RESOLVED_WIDTH} (no ranking); about {need:.2g} flights would resolve them"
+            )
+    if run.regional is not None:
+        for source, g in run.regional.groupby("source", sort=False):
+            k, m = int(g["failures"].to_numpy()[0]), float(g["m_eff"].to_numpy()[0])
+            drives = [
+                f"{r['parameter']} KS {r['ks']:.2f} [{r['ks_lo']:.2f}, {r['ks_hi']:.2f}] (median quantile "
+                f"{r['u_median']:.2f})"
+                for r in g.sort_values("ks", ascending=False).to_dict("records")
+                if r["drives"]
+            ]
+            head = f"  failures ({source}: {k}, effective {m:.0f})"
+            lines.append(f"{head} drive: {', '.join(drives)}" if drives else f"{head}: no input resolved")
     return "\n".join(lines)

@@ -5,7 +5,9 @@ on disk.
 parameter values, every metric, ``status``, ``cause``), ``DIR/manifest.json`` (the run, its build
 record, the counts by status, the notes on each metric) and, once the design is complete,
 ``DIR/sobol.parquet`` (``parameter, metric, S1, S1_lo, S1_hi, ST, ST_lo, ST_hi``) and
-``DIR/sobol.png`` (:func:`mfsmc_jax.plotting.sensitivity.sobol_bars`).
+``DIR/sobol.png`` (:func:`mfsmc_jax.plotting.sensitivity.sobol_bars`), ``DIR/regional.parquet``
+(which inputs drive failure, from the failures: :func:`mfsmc_jax.analysis.regional.failure_shift`,
+column ``source``) and ``DIR/regional.png`` (:func:`~mfsmc_jax.plotting.sensitivity.failure_shift_bars`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from mfsmc_jax.engine import results
 from mfsmc_jax.engine import sensitivity as engine
 from mfsmc_jax.engine.sensitivity import SensitivityRun
 from mfsmc_jax.plotting.common import save
-from mfsmc_jax.plotting.sensitivity import sobol_bars
+from mfsmc_jax.plotting.sensitivity import failure_shift_bars, sobol_bars
 
 
 def write_outputs(run: SensitivityRun, out: str | Path, versions: dict[str, str]) -> list[Path]:
@@ -39,6 +41,11 @@ def write_outputs(run: SensitivityRun, out: str | Path, versions: dict[str, str]
         title = f"{s.controller}: Sobol' indices, {s.n_flights} flights ({s.n} rows), 95% bootstrap intervals"
         written.append(folder / "sobol.parquet")
         written += save(sobol_bars(run.sobol.table, list(s.metrics), title), folder / "sobol")
+        if run.regional is not None:
+            results.write_table(folder / "regional.parquet", run.regional)
+            written.append(folder / "regional.parquet")
+            title = f"{s.controller}: which inputs drive failure (KS, 95% DKW intervals)"
+            written += save(failure_shift_bars(run.regional, title), folder / "regional")
         manifest["notes"] = run.sobol.notes
         manifest["files"] = [p.name for p in written]
     results.write_json(folder / "manifest.json", results.json_safe(manifest))

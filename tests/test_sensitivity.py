@@ -191,9 +191,10 @@ def test_the_command_writes_its_folder_and_resumes_to_the_same_flights(flown):
     assert manifest["finished"] and manifest["n_flights"] == 160 and manifest["rows"] == 32
     assert manifest["build"]["versions"]["mfsmc-jax"] and (out / "sobol.png").is_file()
     assert sum(manifest["counts"].values()) == 160
-    shift = pd.read_parquet(out / "regional.parquet")  # the PID never fails: nothing resolved
-    assert list(shift["source"]) == ["design"] * 2 and (shift["failures"] == 0).all()
-    assert not shift["drives"].any() and (out / "regional.png").is_file()
+    shift = pd.read_parquet(out / "regional.parquet")  # the failures among the 2 x 32 A and B flights
+    ab = flights.sort_values("flight")["status"].iloc[:64]
+    assert list(shift["source"]) == ["design"] * 2 and (shift["failures"] == (ab == "unstable").sum()).all()
+    assert (out / "regional.png").is_file()
 
 
 def test_an_unread_parameter_has_no_effect_and_the_mass_drives_the_altitude(flown):
@@ -356,3 +357,20 @@ def test_an_index_too_wide_to_rank_is_unresolved_with_the_budget_to_resolve_it()
     # a handful of failures: a collapsed bootstrap interval is not resolution
     few = es.few_failures(es.SobolTable(got, {}), np.r_[np.ones(4), np.zeros(4092)], 2048)
     assert not few.table["ST_resolved"].any() and few.table["ST_rows_needed"].min() == 2**13
+
+
+def test_the_stored_rare_case_names_the_inputs_that_drive_failure():
+    """benchmarks/sensitivity_rare.json (p near 3e-3, an estimate's 6,000 flights and the default
+    design's 1,536): each stored KS interval is the DKW one of its distance and effective number
+    (recomputed), and the claims of docs/reliability.md hold: from the estimate's failures the
+    noise level and the mass drive failure and the rotor lag is not shown to; from the design's
+    flights nothing is resolved, nor is any index of the failure indicator."""
+    stored = json.loads((Path(__file__).parents[1] / "benchmarks" / "sensitivity_rare.json").read_text())
+    for r in stored["regional"]:
+        eps = math.sqrt(math.log(2 / 0.05) / (2 * r["m_eff"]))
+        assert r["ks_lo"] == pytest.approx(max(r["ks"] - eps, 0.0)) and r["drives"] == (r["ks"] > eps)
+    est = {r["parameter"]: r for r in stored["regional"] if r["source"].startswith("estimate")}
+    assert est["sensors.noise_scale"]["drives"] and est["plant.mass_scale"]["drives"]
+    assert not est["actuator.tau"]["drives"]
+    assert not any(r["drives"] for r in stored["regional"] if r["source"] == "design")
+    assert not any(r["ST_resolved"] or r["S1_resolved"] for r in stored["sobol"] if r["metric"] == "unstable")

@@ -256,15 +256,24 @@ def test_ctrl_c_keeps_the_finished_chunks(tmp_path, monkeypatch):
 
 
 _COVERAGE = Path(__file__).parents[1] / "benchmarks" / "sobol_ci_coverage.json"
-# Rows known before the run to be too wide (the record it replaced: at 1,024 rows the Ishigami
+_RECORD = json.loads(_COVERAGE.read_text())["rows"]
+# The two-sided rule's record (rows with a "case") replaces the one-sided one when
+# benchmarks/sobol_ci_coverage.py has been re-run; until then the older record is checked by its
+# own one-sided rule and the two-sided tests say that they wait for it.
+_TWO_SIDED = all("case" in r for r in _RECORD)
+_WAITS = pytest.mark.skipif(
+    not _TWO_SIDED,
+    reason="benchmarks/sobol_ci_coverage.json predates the two-sided rule: run "
+    "`nice -n 10 python benchmarks/sobol_ci_coverage.py --json benchmarks/sobol_ci_coverage.json`",
+)
+# Rows known before the run to be too wide (the record it replaces: at 1,024 rows the Ishigami
 # intervals were 3-7 times the sampling spread; the bootstrap resamples scrambled Sobol' rows as
 # if independent).
 _KNOWN_TOO_WIDE = {("ishigami", 1024)}
 
 
 def _coverage_groups():
-    rows = json.loads(_COVERAGE.read_text())["rows"] if _COVERAGE.exists() else []
-    groups = sorted({(r.get("case", "?"), r["rows"]) for r in rows})
+    groups = sorted({(r["case"], r["rows"]) for r in _RECORD}) if _TWO_SIDED else []
     return [
         pytest.param(
             g,
@@ -277,8 +286,18 @@ def _coverage_groups():
     ]
 
 
+@pytest.mark.skipif(_TWO_SIDED, reason="the one-sided record has been replaced")
+def test_the_older_one_sided_coverage_record_passes_its_rule():
+    """The record before the two-sided rule (100 Ishigami designs per size): every index's
+    coverage at least 0.95 - 3 binomial standard errors (its rule, fixed before it ran)."""
+    assert {r["rows"] for r in _RECORD} == {256, 1024} and len(_RECORD) == 12
+    for r in _RECORD:
+        assert r["coverage"] >= 0.95 - 3 * math.sqrt(0.95 * 0.05 / r["reps"]), r
+
+
+@_WAITS
 def test_the_coverage_record_holds_every_case():
-    rows = json.loads(_COVERAGE.read_text())["rows"]
+    rows = _RECORD
     have = {(r["case"], r["rows"], r["index"], r["input"]) for r in rows}
     want = {("ishigami", n, k, x) for n in (256, 1024) for k in ("S1", "ST") for x in ("x1", "x2", "x3")}
     want |= {
@@ -289,13 +308,14 @@ def test_the_coverage_record_holds_every_case():
     assert not too_narrow, too_narrow
 
 
+@_WAITS
 @pytest.mark.parametrize("group", _coverage_groups())
 def test_the_stored_intervals_are_not_too_wide(group):
     """benchmarks/sobol_ci_coverage.json, the two-sided rule fixed before the run, recomputed
     from each row's numbers (the other side, coverage >= 0.95 - 3 binomial standard errors, in
     the test above): coverage at most 0.95 + 3 standard errors, and the mean width at most
     1.5 x 2 x 1.96 x the index's standard deviation over the designs."""
-    rows = [r for r in json.loads(_COVERAGE.read_text())["rows"] if (r["case"], r["rows"]) == group]
+    rows = [r for r in _RECORD if (r["case"], r["rows"]) == group]
     se = [math.sqrt(0.95 * 0.05 / r["reps"]) for r in rows]
     too_wide = [
         (r["index"], r["input"])

@@ -394,3 +394,35 @@ def test_the_stored_rare_case_names_the_inputs_that_drive_failure():
     assert not est["actuator.tau"]["drives"]
     assert not any(r["drives"] for r in stored["regional"] if r["source"] == "design")
     assert not any(r["ST_resolved"] or r["S1_resolved"] for r in stored["sobol"] if r["metric"] == "unstable")
+
+
+def test_an_estimates_failures_are_read_with_its_weights_and_checked(tmp_path):
+    """regional.of_estimate on a stand-in estimate folder (no flights): only the flights the
+    estimate rests on (``used``), weighted by ``weight``; another law or distribution is refused."""
+    from mfsmc_jax.analysis import regional
+    from mfsmc_jax.config import ConfigError
+
+    config = tmp_path / "s.toml"
+    config.write_text(CONFIG)
+    sens = load_sensitivity(config, "pid")
+    z = np.array([[-2.0, 0.0], [-1.5, 0.1], [0.5, -0.2], [1.0, 0.3], [-3.0, 0.0]])
+    flights = pd.DataFrame({"flight": range(5), "z0": z[:, 0], "z1": z[:, 1]})
+    flights["status"] = ["unstable", "unstable", "stable", "stable", "unstable"]
+    flights["used"] = [True, True, True, True, False]  # the last: an adaptation flight
+    flights["weight"] = [0.5, 2.0, 1.0, 1.0, 9.0]
+    flights.to_parquet(tmp_path / "flights.parquet")
+    manifest = {"command": "estimate", "controller": "pid", "method": "importance"}
+    manifest |= {"settings": {"event": "unstable"}, "config": dict(sens.raw)}
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    got = regional.of_estimate(sens, tmp_path)
+    assert list(got["failures"]) == [2, 2] and got["m_eff"][0] == pytest.approx(2.5**2 / 4.25)
+    want = regional.failure_shift(
+        np.array([[0.02275013, 0.5], [0.0668072, 0.53982784]]),
+        np.ones(2, bool),
+        ["a", "b"],
+        np.array([0.5, 2.0]),
+    )
+    assert got["ks"].to_numpy() == pytest.approx(want["ks"].to_numpy(), abs=1e-7)
+    (tmp_path / "manifest.json").write_text(json.dumps({**manifest, "controller": "mfsmc_state"}))
+    with pytest.raises(ConfigError, match="its law is 'mfsmc_state'"):
+        regional.of_estimate(sens, tmp_path)

@@ -118,6 +118,7 @@ chunk_size = 64
         (["--set", "sweep.grid.delay.input=[0.0, 0.01]"], "a sensitivity run has no grid"),
         (["--controller", "lqr"], "--controller"),
         (["--set", "estimate.batch=64"], "a sensitivity run does not read [estimate]"),
+        (["--failures", "."], "--failures .: no manifest.json and flights.parquet there"),
     ],
 )
 def test_bad_input_is_one_error_line(tmp_path, capsys, args, says):
@@ -191,6 +192,10 @@ def test_the_command_writes_its_folder_and_resumes_to_the_same_flights(flown):
     assert manifest["kind"] == "sensitivity"  # the folder's kind (mfsmc_jax.engine.folders)
     assert manifest["build"]["versions"]["mfsmc-jax"] and (out / "sobol.png").is_file()
     assert sum(manifest["counts"].values()) == 160
+    shift = pd.read_parquet(out / "regional.parquet")  # the failures among the 2 x 32 A and B flights
+    ab = flights.sort_values("flight")["status"].iloc[:64]
+    assert list(shift["source"]) == ["design"] * 2 and (shift["failures"] == (ab == "unstable").sum()).all()
+    assert (out / "regional.png").is_file()
 
 
 def test_an_unread_parameter_has_no_effect_and_the_mass_drives_the_altitude(flown):
@@ -204,8 +209,8 @@ def test_an_unread_parameter_has_no_effect_and_the_mass_drives_the_altitude(flow
 
 def test_the_bars_draw_every_metric(flown):
     bars = sobol_bars(flown[3].sobol.table)
-    assert bars.metrics == ("rms_z", "rms_phi", "rms_theta", "rms_psi", "unstable")
-    assert len(bars.figure.axes) == 5 and len(bars.table) == 5 * 3
+    assert bars.metrics == ("rms_z", "rms_phi", "rms_theta", "rms_psi", "unstable", "score")
+    assert len(bars.figure.axes) == 6 and len(bars.table) == 6 * 3
 
 
 def test_resume_refuses_another_design(flown, tmp_path, capsys, monkeypatch):
@@ -255,15 +260,174 @@ def test_ctrl_c_keeps_the_finished_chunks(tmp_path, monkeypatch):
         assert np.array_equal(again.rows["rms_z"], table["x"] ** 2)
 
 
-def test_the_stored_interval_coverage_passes_its_rule():
-    """benchmarks/sobol_ci_coverage.json (100 designs per size, Ishigami): every index's 95%
-    interval covered the analytic value at least as often as the floor fixed before the run,
-    0.95 - 3 binomial standard errors."""
-    from pathlib import Path
+_COVERAGE = Path(__file__).parents[1] / "benchmarks" / "sobol_ci_coverage.json"
+_RECORD = json.loads(_COVERAGE.read_text())["rows"]
+# The two-sided rule's record (rows with a "case") replaces the one-sided one when
+# benchmarks/sobol_ci_coverage.py has been re-run; until then the older record is checked by its
+# own one-sided rule and the two-sided tests say that they wait for it.
+_TWO_SIDED = all("case" in r for r in _RECORD)
+_WAITS = pytest.mark.skipif(
+    not _TWO_SIDED,
+    reason="benchmarks/sobol_ci_coverage.json predates the two-sided rule: run "
+    "`nice -n 10 python benchmarks/sobol_ci_coverage.py --json benchmarks/sobol_ci_coverage.json`",
+)
+# Rows known before the run to be too wide (the record it replaces: at 1,024 rows the Ishigami
+# intervals were 3-7 times the sampling spread; the bootstrap resamples scrambled Sobol' rows as
+# if independent).
+_KNOWN_TOO_WIDE = {("ishigami", 1024)}
 
-    stored = json.loads((Path(__file__).parents[1] / "benchmarks" / "sobol_ci_coverage.json").read_text())
-    rows = stored["rows"]
-    assert {r["rows"] for r in rows} == {256, 1024} and len(rows) == 12
-    for r in rows:
-        assert r["floor"] == pytest.approx(0.95 - 3 * math.sqrt(0.95 * 0.05 / r["reps"]))
-        assert r["coverage"] >= r["floor"] and r["passes"], r
+
+def _coverage_groups():
+    groups = sorted({(r["case"], r["rows"]) for r in _RECORD}) if _TWO_SIDED else []
+    return [
+        pytest.param(
+            g,
+            marks=pytest.mark.xfail(strict=True, reason="known too wide (the bootstrap on Sobol' rows)")
+            if g in _KNOWN_TOO_WIDE
+            else (),
+            id=f"{g[0]}-{g[1]}",
+        )
+        for g in groups
+    ]
+
+
+@pytest.mark.skipif(_TWO_SIDED, reason="the one-sided record has been replaced")
+def test_the_older_one_sided_coverage_record_passes_its_rule():
+    """The record before the two-sided rule (100 Ishigami designs per size): every index's
+    coverage at least 0.95 - 3 binomial standard errors (its rule, fixed before it ran)."""
+    assert {r["rows"] for r in _RECORD} == {256, 1024} and len(_RECORD) == 12
+    for r in _RECORD:
+        assert r["coverage"] >= 0.95 - 3 * math.sqrt(0.95 * 0.05 / r["reps"]), r
+
+
+@_WAITS
+def test_the_coverage_record_holds_every_case():
+    rows = _RECORD
+    have = {(r["case"], r["rows"], r["index"], r["input"]) for r in rows}
+    want = {("ishigami", n, k, x) for n in (256, 1024) for k in ("S1", "ST") for x in ("x1", "x2", "x3")}
+    want |= {
+        ("indicator", n, k, x) for n in (256, 1024) for k in ("S1", "ST") for x in ("x1", "x2", "x3", "noise")
+    }
+    assert have == want and all(r["reps"] >= 300 for r in rows)
+    too_narrow = [r for r in rows if r["coverage"] < 0.95 - 3 * math.sqrt(0.95 * 0.05 / r["reps"])]
+    assert not too_narrow, too_narrow
+
+
+@_WAITS
+@pytest.mark.parametrize("group", _coverage_groups())
+def test_the_stored_intervals_are_not_too_wide(group):
+    """benchmarks/sobol_ci_coverage.json, the two-sided rule fixed before the run, recomputed
+    from each row's numbers (the other side, coverage >= 0.95 - 3 binomial standard errors, in
+    the test above): coverage at most 0.95 + 3 standard errors, and the mean width at most
+    1.5 x 2 x 1.96 x the index's standard deviation over the designs."""
+    rows = [r for r in _RECORD if (r["case"], r["rows"]) == group]
+    se = [math.sqrt(0.95 * 0.05 / r["reps"]) for r in rows]
+    too_wide = [
+        (r["index"], r["input"])
+        for r, e in zip(rows, se)
+        if r["coverage"] > 0.95 + 3 * e or r["mean_width"] > 1.5 * 2 * 1.959964 * r["sd"]
+    ]
+    assert not too_wide, too_wide
+
+
+def test_the_failures_ks_distance_matches_scipy_and_its_interval_holds_it():
+    """regional.failure_shift against scipy.stats.kstest (unweighted: the one-sample KS
+    statistic against the uniform law), and the DKW interval's coverage of a known distance:
+    failures drawn with U1 ~ Beta(1, 3) (D = sup |1 - (1 - u)^3 - u| = 2 / (3 sqrt 3)) and U2
+    uniform (D = 0), 200 replicates of 60 failures: each interval holds the truth in at least 95%
+    (DKW is conservative: the rule could fail only if the interval were wrong)."""
+    from scipy import stats
+
+    from mfsmc_jax.analysis import regional
+
+    rng = np.random.default_rng(3)
+    u = rng.uniform(size=(500, 2))
+    failed = (u[:, 0] < 0.3) | (rng.uniform(size=500) < 0.05)
+    got = regional.failure_shift(u, failed, ["a", "b"])
+    for j in (0, 1):
+        assert got["ks"][j] == pytest.approx(stats.kstest(u[failed, j], "uniform").statistic, abs=1e-12)
+    assert bool(got["drives"][0]) and got["u_median"][0] < 0.3 and got["failures"][0] == failed.sum()
+    truth = 2 / (3 * math.sqrt(3))
+    held = np.zeros(2)
+    for _ in range(200):
+        uf = np.column_stack([rng.beta(1, 3, 60), rng.uniform(size=60)])
+        t = regional.failure_shift(uf, np.ones(60, bool), ["a", "b"])
+        held += [t["ks_lo"][0] <= truth <= t["ks_hi"][0], t["ks_lo"][1] == 0.0]
+    assert held.min() >= 0.95 * 200, held
+    # importance weights: failures drawn from a proposal, weighted back, estimate the same law
+    v = rng.beta(2, 1, 4000)  # proposal density 2v on (0, 1); the law's failures are U1 < 0.5
+    w = 1 / (2 * v)
+    t = regional.failure_shift(v[:, None], v < 0.5, ["a"], weights=w)
+    assert t["ks"][0] == pytest.approx(0.5, abs=0.03) and t["u_median"][0] == pytest.approx(0.25, abs=0.03)
+
+
+def test_an_index_too_wide_to_rank_is_unresolved_with_the_budget_to_resolve_it():
+    table = pd.DataFrame(
+        {
+            "parameter": ["mass", "noise"],
+            "metric": "unstable",
+            "S1": [0.1, -0.2],
+            "S1_lo": [0.05, -1.0],
+            "S1_hi": [0.15, 0.4],
+            "ST": [0.81, 0.40],
+            "ST_lo": [0.13, 0.0],
+            "ST_hi": [3.01, 0.2],
+        }
+    )
+    got = es.resolution(table, 2048)
+    assert list(got["S1_resolved"]) == [True, False] and list(got["ST_resolved"]) == [False, True]
+    # width 2.88 at 2048 rows: 2048 (2.88 / 0.3)^2 = 188,744 rows -> 2^18; S1 of the noise, width
+    # 1.4: 44,601 rows -> 2^16
+    assert list(got["ST_rows_needed"]) == [2**18, 2048] and got["S1_rows_needed"][1] == 2**16
+    # a handful of failures: a collapsed bootstrap interval is not resolution
+    few = es.few_failures(es.SobolTable(got, {}), np.r_[np.ones(4), np.zeros(4092)], 2048)
+    assert not few.table["ST_resolved"].any() and few.table["ST_rows_needed"].min() == 2**13
+
+
+def test_the_stored_rare_case_names_the_inputs_that_drive_failure():
+    """benchmarks/sensitivity_rare.json (p near 3e-3, an estimate's 6,000 flights and the default
+    design's 1,536): each stored KS interval is the DKW one of its distance and effective number
+    (recomputed), and the claims of docs/reliability.md hold: from the estimate's failures the
+    noise level and the mass drive failure and the rotor lag is not shown to; from the design's
+    flights nothing is resolved, nor is any index of the failure indicator."""
+    stored = json.loads((Path(__file__).parents[1] / "benchmarks" / "sensitivity_rare.json").read_text())
+    for r in stored["regional"]:
+        eps = math.sqrt(math.log(2 / 0.05) / (2 * r["m_eff"]))
+        assert r["ks_lo"] == pytest.approx(max(r["ks"] - eps, 0.0)) and r["drives"] == (r["ks"] > eps)
+    est = {r["parameter"]: r for r in stored["regional"] if r["source"].startswith("estimate")}
+    assert est["sensors.noise_scale"]["drives"] and est["plant.mass_scale"]["drives"]
+    assert not est["actuator.tau"]["drives"]
+    assert not any(r["drives"] for r in stored["regional"] if r["source"] == "design")
+    assert not any(r["ST_resolved"] or r["S1_resolved"] for r in stored["sobol"] if r["metric"] == "unstable")
+
+
+def test_an_estimates_failures_are_read_with_its_weights_and_checked(tmp_path):
+    """regional.of_estimate on a stand-in estimate folder (no flights): only the flights the
+    estimate rests on (``used``), weighted by ``weight``; another law or distribution is refused."""
+    from mfsmc_jax.analysis import regional
+    from mfsmc_jax.config import ConfigError
+
+    config = tmp_path / "s.toml"
+    config.write_text(CONFIG)
+    sens = load_sensitivity(config, "pid")
+    z = np.array([[-2.0, 0.0], [-1.5, 0.1], [0.5, -0.2], [1.0, 0.3], [-3.0, 0.0]])
+    flights = pd.DataFrame({"flight": range(5), "z0": z[:, 0], "z1": z[:, 1]})
+    flights["status"] = ["unstable", "unstable", "stable", "stable", "unstable"]
+    flights["used"] = [True, True, True, True, False]  # the last: an adaptation flight
+    flights["weight"] = [0.5, 2.0, 1.0, 1.0, 9.0]
+    flights.to_parquet(tmp_path / "flights.parquet")
+    manifest = {"command": "estimate", "controller": "pid", "method": "importance"}
+    manifest |= {"settings": {"event": "unstable"}, "config": dict(sens.raw)}
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    got = regional.of_estimate(sens, tmp_path)
+    assert list(got["failures"]) == [2, 2] and got["m_eff"][0] == pytest.approx(2.5**2 / 4.25)
+    want = regional.failure_shift(
+        np.array([[0.02275013, 0.5], [0.0668072, 0.53982784]]),
+        np.ones(2, bool),
+        ["a", "b"],
+        np.array([0.5, 2.0]),
+    )
+    assert got["ks"].to_numpy() == pytest.approx(want["ks"].to_numpy(), abs=1e-7)
+    (tmp_path / "manifest.json").write_text(json.dumps({**manifest, "controller": "mfsmc_state"}))
+    with pytest.raises(ConfigError, match="its law is 'mfsmc_state'"):
+        regional.of_estimate(sens, tmp_path)

@@ -266,9 +266,11 @@ _RECORD = json.loads(_COVERAGE.read_text())["rows"]
 # benchmarks/sobol_ci_coverage.py has been re-run; until then the older record is checked by its
 # own one-sided rule and the two-sided tests say that they wait for it.
 _TWO_SIDED = all("case" in r for r in _RECORD)
-_WAITS = pytest.mark.skipif(
+_WAITS = pytest.mark.xfail(
     not _TWO_SIDED,
-    reason="benchmarks/sobol_ci_coverage.json predates the two-sided rule: run "
+    run=False,
+    strict=True,
+    reason="not run yet: benchmarks/sobol_ci_coverage.json predates the two-sided rule: run "
     "`nice -n 10 python benchmarks/sobol_ci_coverage.py --json benchmarks/sobol_ci_coverage.json`",
 )
 # Rows known before the run to be too wide (the record it replaces: at 1,024 rows the Ishigami
@@ -278,7 +280,9 @@ _KNOWN_TOO_WIDE = {("ishigami", 1024)}
 
 
 def _coverage_groups():
-    groups = sorted({(r["case"], r["rows"]) for r in _RECORD}) if _TWO_SIDED else []
+    if not _TWO_SIDED:  # one stated, not-run case (an empty parameter set would be a skip)
+        return [pytest.param(("not-run", 0), id="record-predates-the-rule")]
+    groups = sorted({(r["case"], r["rows"]) for r in _RECORD})
     return [
         pytest.param(
             g,

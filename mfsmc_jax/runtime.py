@@ -5,6 +5,9 @@
   the same static configuration loads its kernels instead of compiling them.
 * :func:`versions`: what a results folder records (Python, this package, JAX, jaxlib, NumPy, the
   device); :func:`build_versions`: the part of it that must agree for identical numbers.
+* :func:`build_digest`: a hash of the package sources behind a stored result (the modules it
+  names and every module of the package they import), which benchmarks store beside their
+  numbers and tests compare with the build under test.
 * :func:`run_interruptibly` and :class:`Interrupted`: the one Ctrl-C protocol. A long call runs in
   a worker thread; the first Ctrl-C lets it finish and raises :class:`Interrupted` carrying its
   result (``finished``), a second gives it up (``finished`` false, no value).
@@ -14,7 +17,7 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -63,6 +66,69 @@ def build_versions() -> dict[str, str]:
         "jaxlib": jaxlib.version.__version__,
         "numpy": np.__version__,
         "scipy": scipy.__version__,
+    }
+
+
+def source_files(modules: Sequence[str]) -> list[Path]:
+    """The package's source files behind ``modules`` (dotted names, ``mfsmc_jax.analysis.rare``):
+    each module, its parent packages' ``__init__.py`` and, transitively, every ``mfsmc_jax``
+    module it imports (at module level or inside functions, read from the source with ``ast``,
+    not by importing), sorted."""
+    import ast
+
+    root = Path(__file__).resolve().parent.parent
+
+    def path_of(name: str) -> Path | None:
+        base = root.joinpath(*name.split("."))
+        for p in (base / "__init__.py", base.with_suffix(".py")):
+            if p.is_file():
+                return p
+        return None
+
+    seen: dict[Path, None] = {}
+    todo = list(modules)
+    while todo:
+        name = todo.pop()
+        path = path_of(name)
+        if path is None or path in seen:
+            continue
+        seen[path] = None
+        parts = name.split(".")
+        todo += [".".join(parts[:i]) for i in range(1, len(parts))]
+        package = name if path.name == "__init__.py" else ".".join(parts[:-1])
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                todo += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    base = ".".join(up + ([node.module] if node.module else []))
+                todo += [base] + [f"{base}.{a.name}" for a in node.names]
+        todo = [m for m in todo if m == "mfsmc_jax" or m.startswith("mfsmc_jax.")]
+    return sorted(seen)
+
+
+def build_digest(modules: Sequence[str]) -> str:
+    """The build digest of a stored result: SHA-256 (first 16 hex digits) of the relative path
+    and the bytes of each of :func:`source_files` ``(modules)``. Equal digests: the same code
+    made the numbers (library versions are recorded beside it, :func:`build_versions`)."""
+    import hashlib
+
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for path in source_files(modules):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def build_stamp(modules: Sequence[str]) -> dict[str, Any]:
+    """What a benchmark stores beside its numbers: ``{"digest", "modules", "files", "versions"}``."""
+    return {
+        "digest": build_digest(modules),
+        "modules": list(modules),
+        "files": len(source_files(modules)),
+        "versions": build_versions(),
     }
 
 

@@ -39,6 +39,12 @@ SENS_BUDGET = 12288  # 2048 rows x (3 + 3)
 METRICS = ("unstable", "rms_z")
 MASS_BINS = (0.75, 0.85, 0.9, 0.95, 1.0, 1.05, 1.25)
 NOISE_BINS = (0.5, 0.8, 1.0, 1.25, 1.5, 2.0)
+DIGEST_MODULES = (
+    "mfsmc_jax.engine.estimate",
+    "mfsmc_jax.engine.sensitivity",
+    "mfsmc_jax.config.estimate",
+    "mfsmc_jax.config.sensitivity",
+)
 
 
 def estimate(law: str, method: str, budget: int | None, target: float | None, seed: int, folder: Path):
@@ -150,6 +156,10 @@ def main() -> None:
             f"{time.perf_counter() - started:.0f} s",
             flush=True,
         )
+    from mfsmc_jax.runtime import build_stamp
+
+    # the sources behind the numbers (tests/test_paper_laws.py compares the digest with its build)
+    record["build"] = build_stamp(DIGEST_MODULES, ("benchmarks/paper_laws.py",))
     args.json.write_text(json.dumps(record, indent=1, default=_plain) + "\n")
     print(f"wrote {args.json}")
 

@@ -36,7 +36,11 @@ Prints per method: estimate, interval, flights, and the efficiency ratio.
 (``smooth``), on the plane, a plane with the noise a cause of failure (``z1 + z2 + 2 e > b``) and
 a plane whose score's upper decile is a noise term that never fails (the simulator's case).
 
-Writes ``benchmarks/rare_events.json`` (``--out``); ``tests/test_estimate.py`` reads it.
+Every seed draws its own noise (the noisy limit states' noise from the evaluation id under the
+seed's estimate-noise root, :func:`mfsmc_jax.analysis.limit_states.noise_key`).
+
+Writes ``benchmarks/rare_events.json`` (``--out``), each section with the build digest it was made
+with (``builds``); ``tests/test_estimate.py`` reads it.
 """
 
 from __future__ import annotations
@@ -54,37 +58,41 @@ from scipy.special import ndtri
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from mfsmc_jax import streams  # noqa: E402
-from mfsmc_jax.analysis import rare  # noqa: E402
+from mfsmc_jax import runtime  # noqa: E402
+from mfsmc_jax.analysis import limit_states, rare  # noqa: E402
 
 CRUDE_30 = (1.959964 / 0.3) ** 2  # crude's flights to a +-30% interval, times p
+# the sources behind each section's numbers (mfsmc_jax.runtime.build_digest)
+ANALYTIC_MODULES = ("mfsmc_jax.analysis.rare", "mfsmc_jax.analysis.limit_states")
+SIMULATOR_MODULES = ("mfsmc_jax.engine.estimate", "mfsmc_jax.config.estimate")
+DIGEST_FILES = ("benchmarks/rare_events.py",)
 
 
-def plane(p: float):
+def plane(p: float, key: tuple[int, int]):
     b = math.sqrt(2) * float(ndtri(1 - p))
     return lambda z, ids: (z[:, 0] + z[:, 1]) / b
 
 
-def noise_of(ids: np.ndarray) -> np.ndarray:
-    """A standard normal per evaluation id (Threefry under a fixed key): a flight's noise."""
-    w1, w2 = streams.threefry2x32_numpy(7, 11, np.asarray(ids, dtype=np.uint32), 0)
-    return streams.standard_normal(streams.unit_uniform(w1, w2))
+def noise_of(ids: np.ndarray, key: tuple[int, int]) -> np.ndarray:
+    """A standard normal per evaluation id under the replicate's noise ``key`` (a flight's noise;
+    :func:`mfsmc_jax.analysis.limit_states.noise`): each seed its own noise stream."""
+    return limit_states.noise(ids, key)
 
 
-def noisy_plane(p: float, noise: float = 2.0):
+def noisy_plane(p: float, key: tuple[int, int], noise: float = 2.0):
     """``z1 + z2 + noise e > b``, ``P = 1 - Phi(b / sqrt(2 + noise^2)) = p``: the noise a cause."""
     b = math.sqrt(2 + noise**2) * float(ndtri(1 - p))
-    return lambda z, ids: (z[:, 0] + z[:, 1] + noise * noise_of(ids)) / b
+    return lambda z, ids: (z[:, 0] + z[:, 1] + noise * noise_of(ids, key)) / b
 
 
-def distracted_plane(p: float, distractor: float = 0.6):
+def distracted_plane(p: float, key: tuple[int, int], distractor: float = 0.6):
     """``z1 + z2 > b`` (``P = p``) scored like a flight: the root sum of squares of
     ``(z1 + z2)_+ / b`` and a noise term ``distractor |e|`` that never fails, below 1 unless
     the point fails (:func:`mfsmc_jax.analysis.rare.event_scores`' construction)."""
     b = math.sqrt(2) * float(ndtri(1 - p))
 
     def score(z: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        r = np.hypot(np.maximum(z[:, 0] + z[:, 1], 0) / b, distractor * noise_of(ids))
+        r = np.hypot(np.maximum(z[:, 0] + z[:, 1], 0) / b, distractor * noise_of(ids, key))
         fail = z[:, 0] + z[:, 1] > b
         return np.where(fail, np.maximum(r, 1.0), np.minimum(r, rare.ALMOST))
 
@@ -119,7 +127,7 @@ def run_cases(state: str, cases: list, seeds: int) -> list[dict]:
         started = time.perf_counter()
         est = []
         for seed in range(seeds):
-            rec = rare.Recorder(LIMIT_STATES[state](p), 2)
+            rec = rare.Recorder(LIMIT_STATES[state](p, limit_states.noise_key(seed)), 2)
             est.append(
                 rare.estimate(method, rec, rare.Draws(seed, 2026), budget=budget, target_cov=0.15, **settings)
             )
@@ -369,10 +377,15 @@ def main() -> None:
             out.write_text(json.dumps(record, indent=1) + "\n")
 
         record["simulator"] = simulator(args, record.get("simulator", []), save)
+        section, modules = "simulator", SIMULATOR_MODULES
     elif args.smooth:
         record["analytic_smooth"] = analytic_smooth(args.seeds)
+        section, modules = "analytic_smooth", ANALYTIC_MODULES
     else:
         record["analytic"] = analytic(args.seeds)
+        section, modules = "analytic", ANALYTIC_MODULES
+    # the build digest each section was made with (tests/test_estimate.py compares it with theirs)
+    record.setdefault("builds", {})[section] = runtime.build_stamp(modules, DIGEST_FILES)
     out.write_text(json.dumps(record, indent=1) + "\n")
     print(f"wrote {out}")
 

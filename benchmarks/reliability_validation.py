@@ -3,6 +3,7 @@ coverage of their 95% intervals, mean over the truth, flights, over many replica
 
     nice -n 10 python benchmarks/reliability_validation.py              # every method and case
     python benchmarks/reliability_validation.py --methods subset --cases parabola noisy
+    python benchmarks/reliability_validation.py --references            # OpenTURNS on the cases
 
 **Cases** (:mod:`mfsmc_jax.analysis.limit_states`, exact truths): the 2-D half-space at 1e-3,
 1e-5 and 1e-7, a parabola (curved), two disjoint regions holding 70% and 30% of P, Au & Beck's
@@ -25,7 +26,8 @@ its mean estimate is within 10% of the truth. A row that misses is a known miss,
 ``docs/reliability.md`` and a strict xfail in ``tests/test_reliability_validation.py``.
 
 Writes ``benchmarks/reliability_validation.json`` (``--out``), each row with the build digest of
-the code that made it (:func:`mfsmc_jax.runtime.build_stamp` of :data:`DIGEST_MODULES`); rows of
+the code that made it (:func:`mfsmc_jax.runtime.build_stamp` of :data:`DIGEST_MODULES` and this
+file); rows of
 other (method, case) pairs already stored are kept.
 """
 
@@ -48,6 +50,7 @@ from mfsmc_jax import runtime, streams  # noqa: E402
 from mfsmc_jax.analysis import limit_states, rare  # noqa: E402
 
 DIGEST_MODULES = ("mfsmc_jax.analysis.rare", "mfsmc_jax.analysis.limit_states")
+DIGEST_FILES = ("benchmarks/reliability_validation.py",)
 TABLE = {"sweep": {"random": {"plant.mass_scale": {"uniform": [0.9, 1.1]}}}}  # no [estimate] table
 
 
@@ -90,7 +93,9 @@ def run_row(method: str, case: limit_states.Case, replicates: int) -> dict[str, 
     covered = np.array([e.ci_low <= p <= e.ci_high for e in est])
     lo, hi = limit_states.coverage_band(replicates)
     coverage = float(np.mean(covered))
+    # a replicate with no estimate (p NaN: its interval only bounds P) makes the mean NaN, a miss
     mean_over_true = float(np.mean(ps) / p)
+    has = np.isfinite(ps)
     trust = [getattr(e, "trustworthy", None) for e in est]
     covs = np.array([e.cov for e in est])
     row = {
@@ -104,7 +109,11 @@ def run_row(method: str, case: limit_states.Case, replicates: int) -> dict[str, 
         "mean_over_true": mean_over_true,
         "passes_coverage": bool(lo <= coverage <= hi),
         "passes_mean": bool(abs(mean_over_true - 1) <= limit_states.MEAN_TOLERANCE),
-        "empirical_cov": float(np.std(ps, ddof=1) / np.mean(ps)) if np.mean(ps) > 0 else math.inf,
+        "no_estimate": int(np.sum(~has)),
+        "mean_over_true_of_estimates": float(np.mean(ps[has]) / p) if has.any() else math.nan,
+        "empirical_cov": float(np.std(ps[has], ddof=1) / np.mean(ps[has]))
+        if has.sum() > 1 and np.mean(ps[has]) > 0
+        else math.inf,
         "median_estimated_cov": float(np.median(covs)),
         "zero_estimates": int(np.sum(ps == 0)),
         "median_flights": float(np.median(flights)),
@@ -118,7 +127,7 @@ def run_row(method: str, case: limit_states.Case, replicates: int) -> dict[str, 
         "target_cov": defaults["target_cov"],
         "settings": defaults["settings"],
         "cpu_seconds": round(seconds, 1),
-        "build": runtime.build_stamp(DIGEST_MODULES),
+        "build": runtime.build_stamp(DIGEST_MODULES, DIGEST_FILES),
     }
     row["passes"] = row["passes_coverage"] and row["passes_mean"]
     return row
@@ -134,12 +143,89 @@ def fmt(row: dict[str, Any]) -> str:
     )
 
 
+def references(cases: list[limit_states.Case], replicates: int) -> list[dict[str, Any]]:
+    """OpenTURNS (``pip install -e '.[bench]'``) on the same cases, an independent reference of
+    the truths and of the methods: FORM and SORM (Breitung) from AbdoRackwitz's design point, and
+    ``replicates`` runs of its subset sampling (1,000 per level, ``p0 = 0.1``) and of its
+    standard-space cross-entropy importance sampling (1,000 per level, quantile 0.1), each run
+    seeded by its replicate number: their 95% intervals' coverage (``p -+ length / 2``,
+    OpenTURNS' normal interval), mean over the truth, and median calls of the limit state. The
+    noisy case is given to OpenTURNS as its deterministic equivalent in ``d + 1`` dimensions (the
+    noise an input: ``z1 + z2 + e >= b``, the same P)."""
+    import openturns as ot
+
+    ot.Log.Show(0)  # no deprecation warnings on stdout
+    out = []
+    for case in cases:
+        d = case.d + (1 if case.expanded is not None else 0)
+        score = case.expanded or case.make((0, 0))
+        calls = [0]
+
+        def margin(x, score=score, calls=calls):
+            z = np.asarray(x, dtype=np.float64)
+            calls[0] += len(z)
+            return (1.0 - score(z, np.zeros(len(z), dtype=np.int64)))[:, None]
+
+        g = ot.PythonFunction(d, 1, func_sample=margin)
+        dist = ot.Normal(d)
+        event = ot.ThresholdEvent(ot.CompositeRandomVector(g, ot.RandomVector(dist)), ot.LessOrEqual(), 0.0)
+        row: dict[str, Any] = {"case": case.name, "p_true": case.truth, "d": d}
+        for name, algo_type in (("FORM", ot.FORM), ("SORM", ot.SORM)):
+            solver = ot.AbdoRackwitz()
+            solver.setStartingPoint([0.1] * d)
+            calls[0] = 0
+            algo = algo_type(solver, event)
+            algo.run()
+            res = algo.getResult()
+            p = res.getEventProbability() if name == "FORM" else res.getEventProbabilityBreitung()
+            row[name] = {"p": float(p), "over_true": float(p) / case.truth, "calls": calls[0]}
+        for name in ("subset", "cross_entropy"):
+            ps, covered, flights = [], [], []
+            for seed in range(replicates):
+                ot.RandomGenerator.SetSeed(seed)
+                calls[0] = 0
+                if name == "subset":
+                    algo = ot.SubsetSampling(event)
+                    algo.setMaximumOuterSampling(1)
+                    algo.setBlockSize(1000)
+                    algo.setConditionalProbability(0.1)
+                else:
+                    algo = ot.StandardSpaceCrossEntropyImportanceSampling(event, 0.1)
+                    algo.setMaximumOuterSampling(1000)
+                algo.run()
+                res = algo.getResult()
+                p = float(res.getProbabilityEstimate())
+                half = float(res.getConfidenceLength(0.95)) / 2
+                ps.append(p)
+                covered.append(p - half <= case.truth <= p + half)
+                flights.append(calls[0])
+            row[name] = {
+                "replicates": replicates,
+                "coverage": float(np.mean(covered)),
+                "mean_over_true": float(np.mean(ps) / case.truth),
+                "empirical_cov": float(np.std(ps, ddof=1) / np.mean(ps)) if np.mean(ps) > 0 else math.inf,
+                "median_calls": float(np.median(flights)),
+            }
+        print(
+            f"{case.name:12s} FORM {row['FORM']['over_true']:.3f} SORM {row['SORM']['over_true']:.3f} "
+            + " ".join(
+                f"{k}: coverage {row[k]['coverage']:.3f} mean/p {row[k]['mean_over_true']:.3f} "
+                f"calls {row[k]['median_calls']:.0f}"
+                for k in ("subset", "cross_entropy")
+            ),
+            flush=True,
+        )
+        out.append(row)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--replicates", type=int, default=limit_states.REPLICATES)
     ap.add_argument("--methods", nargs="+", default=None, help="default: every method")
     ap.add_argument("--cases", nargs="+", default=None, choices=list(limit_states.cases()))
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "reliability_validation.json")
+    ap.add_argument("--references", action="store_true", help="OpenTURNS on the cases (no rows run)")
     args = ap.parse_args()
     record = json.loads(args.out.read_text()) if args.out.exists() else {}
     cases = limit_states.cases()
@@ -151,6 +237,13 @@ def main() -> None:
     }
     record["cases"] = {c.name: {"d": c.d, "truth": c.truth, "text": c.text} for c in cases.values()}
     record["default_method"] = command_defaults(None)["method"]
+    if args.references:
+        names = args.cases or list(cases)
+        record["references"] = references([cases[n] for n in names], args.replicates)
+        record["references_versions"] = {"openturns": __import__("openturns").__version__}
+        args.out.write_text(json.dumps(record, indent=1) + "\n")
+        print(f"wrote {args.out}")
+        return
     default = record["default_method"]
     methods = args.methods or [default] + [m for m in rare.METHODS if m != default]
     rows = {(r["method"], r["case"]): r for r in record.get("rows", [])}

@@ -109,25 +109,28 @@ def source_files(modules: Sequence[str]) -> list[Path]:
     return sorted(seen)
 
 
-def build_digest(modules: Sequence[str]) -> str:
+def build_digest(modules: Sequence[str], files: Sequence[str] = ()) -> str:
     """The build digest of a stored result: SHA-256 (first 16 hex digits) of the relative path
-    and the bytes of each of :func:`source_files` ``(modules)``. Equal digests: the same code
-    made the numbers (library versions are recorded beside it, :func:`build_versions`)."""
+    and the bytes of each of :func:`source_files` ``(modules)`` and of ``files`` (paths relative
+    to the repository, e.g. the benchmark script that made the result). Equal digests: the same
+    code made the numbers (library versions are recorded beside it, :func:`build_versions`)."""
     import hashlib
 
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
-    for path in source_files(modules):
+    for path in [*source_files(modules), *sorted(root / f for f in files)]:
         h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 
-def build_stamp(modules: Sequence[str]) -> dict[str, Any]:
-    """What a benchmark stores beside its numbers: ``{"digest", "modules", "files", "versions"}``."""
+def build_stamp(modules: Sequence[str], files: Sequence[str] = ()) -> dict[str, Any]:
+    """What a benchmark stores beside its numbers: ``{"digest", "modules", "files",
+    "source_files", "versions"}`` (:func:`build_digest`, the count of sources behind it)."""
     return {
-        "digest": build_digest(modules),
+        "digest": build_digest(modules, files),
         "modules": list(modules),
-        "files": len(source_files(modules)),
+        "files": list(files),
+        "source_files": len(source_files(modules)) + len(files),
         "versions": build_versions(),
     }
 

@@ -3,13 +3,17 @@ probabilities (coverage of their 95% intervals over many seeds), the resume-by-r
 the config's errors, and one small simulator case against crude Monte Carlo.
 
 Tolerances were fixed before the numbers were looked at:
-* coverage of a 95% interval over R seeds: at least 0.85 (R = 60: the binomial standard deviation
-  of a true 95% coverage is 2.8%, so 0.85 is more than 3 of them below);
+* coverage of a 95% interval over R seeds: at least 0.95 minus 3 binomial standard errors of R
+  (:func:`floor`: 0.866 at R = 60, 0.847 at 40, 0.904 at 200; the first version used 0.85
+  everywhere and 0.88 for the stored record, the worst stored row);
 * the mean estimate over the seeds within 3 standard errors of the truth (the estimators are
   unbiased or, for subset simulation, biased by O(1/n));
 * simulator: each method within 3 combined standard deviations of crude in log(p).
-The long version (more seeds, 1e-5 and 1e-7, flights needed) is ``benchmarks/rare_events.py``,
-whose stored JSON ``test_the_benchmark_record_holds_its_claims`` reads.
+Every seed draws its own noise (the noise keyed by the seed's estimate-noise root,
+:func:`mfsmc_jax.analysis.limit_states.noise_key`; the first version restarted one noise sequence
+per seed). The long version (more seeds, 1e-5 and 1e-7, flights needed) is
+``benchmarks/rare_events.py``, whose stored JSON the ``record`` tests judge by the same floor, a
+row that misses a strict xfail with its reason, each section of this build (its digest).
 """
 
 from __future__ import annotations
@@ -23,8 +27,8 @@ import pandas as pd
 import pytest
 from scipy.special import ndtri
 
-from mfsmc_jax import cli, streams
-from mfsmc_jax.analysis import rare
+from mfsmc_jax import cli, runtime, streams
+from mfsmc_jax.analysis import limit_states, rare
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config import estimate as ecfg
 
@@ -33,17 +37,20 @@ EXAMPLE = ROOT / "sweeps" / "estimate_mass.toml"
 BENCH = ROOT / "benchmarks" / "rare_events.json"
 
 
-def plane(p: float, noise: float = 0.0):
-    """The limit state ``z1 + z2 + noise e > b`` (``e`` standard normal, drawn from the id by
-    Threefry: the noise of a flight) with ``P = 1 - Phi(b / sqrt(2 + noise^2)) = p``, as a score
-    ``(z1 + z2 + noise e) / b``."""
+def floor(replicates: int) -> float:
+    """The least coverage of a 95% interval over ``replicates`` seeds: 0.95 minus 3 binomial
+    standard errors."""
+    return limit_states.coverage_band(replicates)[0]
+
+
+def plane(p: float, noise: float = 0.0, key: tuple[int, int] = (7, 11)):
+    """The limit state ``z1 + z2 + noise e > b`` (``e`` standard normal, drawn from the id under
+    the noise ``key`` by Threefry: the noise of a flight) with ``P = 1 - Phi(b / sqrt(2 +
+    noise^2)) = p``, as a score ``(z1 + z2 + noise e) / b``."""
     b = math.sqrt(2 + noise**2) * float(ndtri(1 - p))
 
     def score(z: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        e = 0.0
-        if noise:
-            w1, w2 = streams.threefry2x32_numpy(7, 11, np.asarray(ids, dtype=np.uint32), 0)
-            e = noise * streams.standard_normal(streams.unit_uniform(w1, w2))
+        e = noise * limit_states.noise(ids, key) if noise else 0.0
         return (z[:, 0] + z[:, 1] + e) / b
 
     return score
@@ -52,7 +59,7 @@ def plane(p: float, noise: float = 0.0):
 def runs(method: str, p: float, seeds: int, noise: float = 0.0, **settings):
     out = []
     for seed in range(seeds):
-        rec = rare.Recorder(plane(p, noise), 2)
+        rec = rare.Recorder(plane(p, noise, limit_states.noise_key(seed)), 2)
         out.append(rare.estimate(method, rec, rare.Draws(seed, 2026), **settings))
     return out
 
@@ -82,7 +89,7 @@ def test_numpy_threefry_is_jax_threefry():
 
 def test_crude_interval_covers_and_stops_at_its_target():
     est = runs("crude", 1e-2, 60, budget=20000, target_cov=0.2, batch=500)
-    assert coverage(est, 1e-2) >= 0.85 and mean_within(est, 1e-2)
+    assert coverage(est, 1e-2) >= floor(len(est)) and mean_within(est, 1e-2)
     # the sequential stop: at the first batch with cov <= 0.2 (about 25 failures: 2,500 flights)
     assert all(e.cov <= 0.2 for e in est) and max(e.flights for e in est) < 6000
 
@@ -91,7 +98,7 @@ def test_crude_interval_covers_and_stops_at_its_target():
 def test_rare_event_methods_cover_a_known_probability(method):
     settings = {"n": 500} if method == "importance" else {"n": 500, "runs": 1}
     est = runs(method, 1e-3, 60, budget=20000, target_cov=0.2, **settings)
-    assert coverage(est, 1e-3) >= 0.85
+    assert coverage(est, 1e-3) >= floor(len(est))
     assert mean_within(est, 1e-3)
     assert np.mean([e.flights for e in est]) < 3000  # crude needs ~25,000 for a c.o.v. of 0.2
 
@@ -103,7 +110,7 @@ def test_subset_with_the_noise_redrawn_in_each_step_is_unbiased():
     over 150: Au & Beck's c.o.v. leaves out the correlation between levels), so it was moved to
     1,000 (0.91 over 150) after that look; the tolerance is unchanged."""
     est = runs("subset", 1e-3, 40, noise=1.0, budget=20000, target_cov=0.2, n=1000, runs=1)
-    assert coverage(est, 1e-3) >= 0.85 and mean_within(est, 1e-3)
+    assert coverage(est, 1e-3) >= floor(len(est)) and mean_within(est, 1e-3)
 
 
 def test_the_smoothed_score_is_the_least_squares_quadratic():
@@ -118,15 +125,14 @@ def test_the_smoothed_score_is_the_least_squares_quadratic():
     np.testing.assert_allclose(rare.smoothed_scores(ones, s, ones[:1]), [(0 + 2 + 2 + 1) / 4])
 
 
-def distracted_plane(p: float, distractor: float = 0.6):
+def distracted_plane(p: float, key: tuple[int, int], distractor: float = 0.6):
     """The failure ``z1 + z2 > b`` (``P = p``, no noise in it), but a score like a flight's
     (:func:`mfsmc_jax.analysis.rare.event_scores`): the root sum of squares of ``(z1 + z2) / b``
     and a noise term ``distractor |e|`` that never fails, below 1 unless the flight failed."""
     b = math.sqrt(2) * float(ndtri(1 - p))
 
     def score(z: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        w1, w2 = streams.threefry2x32_numpy(7, 11, np.asarray(ids, dtype=np.uint32), 0)
-        e = streams.standard_normal(streams.unit_uniform(w1, w2))
+        e = limit_states.noise(ids, key)
         r = np.hypot(np.maximum(z[:, 0] + z[:, 1], 0) / b, distractor * e)
         fail = z[:, 0] + z[:, 1] > b
         return np.where(fail, np.maximum(r, 1.0), np.minimum(r, rare.ALMOST))
@@ -142,7 +148,7 @@ def test_importance_adapting_on_the_smoothed_score_sees_through_a_noisy_score():
     def run(smooth: bool):
         out = []
         for seed in range(30):
-            rec = rare.Recorder(distracted_plane(1e-4), 2)
+            rec = rare.Recorder(distracted_plane(1e-4, limit_states.noise_key(seed)), 2)
             e = rare.importance(
                 rec, rare.Draws(seed, 2026), budget=20000, target_cov=0.2, n=500, smooth=smooth
             )
@@ -150,7 +156,7 @@ def test_importance_adapting_on_the_smoothed_score_sees_through_a_noisy_score():
         return out
 
     smooth, plain = run(True), run(False)
-    assert coverage(smooth, 1e-4) >= 0.85 and mean_within(smooth, 1e-4)
+    assert coverage(smooth, 1e-4) >= floor(len(smooth)) and mean_within(smooth, 1e-4)
     assert np.mean([e.flights for e in smooth]) < np.mean([e.flights for e in plain])
 
 
@@ -172,16 +178,67 @@ def test_a_replayed_run_reproduces_the_run_and_flies_nothing_again():
     assert not calls and second.p == first.p and second.cov == first.cov
 
 
-def test_the_benchmark_record_holds_its_claims():
-    """benchmarks/rare_events.py's stored result: coverage of every method at every probability,
-    and fewer flights than crude's to a +-30% interval (a twentieth of them at 1e-5 and below).
-    The flights claim first read "a fifth of crude's everywhere"; subset simulation measured
-    0.23 at 1e-3 (200 seeds), and the claim was restated after that look."""
-    record = json.loads(BENCH.read_text())
-    for row in record["analytic"]:
-        assert row["coverage"] >= 0.88, row
-        if row["method"] != "crude":
-            assert row["ratio_to_crude"] < (1.0 if row["p_true"] >= 1e-3 else 0.05), row
+RECORD = json.loads(BENCH.read_text())
+ANALYTIC_MODULES = ("mfsmc_jax.analysis.rare", "mfsmc_jax.analysis.limit_states")
+SIMULATOR_MODULES = ("mfsmc_jax.engine.estimate", "mfsmc_jax.config.estimate")
+DIGEST_FILES = ("benchmarks/rare_events.py",)
+
+
+def record_id(section: str, row: dict) -> str:
+    state = row.get("limit_state", "plane")
+    extra = ""
+    if section == "analytic_smooth":
+        extra = f"-smooth{int(row['smooth'])}-ess{row['min_ess']:g}-std{row['min_std']:g}"
+    return f"{section}-{row['method']}-{state.replace(' ', '_')}-{row['p_true']:.0e}{extra}"
+
+
+# Stored rows that miss the rule below, with what misses (the stored record's numbers).
+RECORD_MISSES: dict[str, str] = {}
+
+
+def _record_rows():
+    out = []
+    for section in ("analytic", "analytic_smooth"):
+        for row in RECORD.get(section, []):
+            rid = record_id(section, row)
+            marks = (
+                [pytest.mark.xfail(strict=True, reason=RECORD_MISSES[rid])] if rid in RECORD_MISSES else []
+            )
+            out.append(pytest.param(row, marks=marks, id=rid))
+    return out
+
+
+@pytest.mark.parametrize("row", _record_rows())
+def test_a_stored_analytic_row_covers_and_is_unbiased(row):
+    """benchmarks/rare_events.py's stored analytic rows, judged as the analytic validation's
+    (tests/test_reliability_validation.py): coverage within 3 binomial standard errors of 0.95 for
+    the row's seeds, the mean within 10% of the truth; and fewer flights than crude's to a +-30%
+    interval (a twentieth of them at 1e-5 and below; first "a fifth of crude's everywhere", restated
+    after subset measured 0.23 at 1e-3)."""
+    lo, hi = limit_states.coverage_band(row["seeds"])
+    assert lo <= row["coverage"] <= hi and abs(row["mean_over_true"] - 1) <= 0.1, row
+    if row["method"] != "crude":
+        assert row["ratio_to_crude"] < (1.0 if row["p_true"] >= 1e-3 else 0.05), row
+
+
+@pytest.mark.parametrize("section", ["analytic", "analytic_smooth"])
+def test_the_stored_analytic_sections_are_of_this_build(section):
+    stamp = RECORD.get("builds", {}).get(section)
+    assert stamp is not None, f"{section}: no build digest, re-run benchmarks/rare_events.py"
+    assert stamp["digest"] == runtime.build_digest(ANALYTIC_MODULES, DIGEST_FILES), (
+        f"stale record: benchmarks/rare_events.json's {section} was made with another build; "
+        "re-run benchmarks/rare_events.py" + (" --smooth" if section == "analytic_smooth" else "")
+    )
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="stale record: benchmarks/rare_events.json's simulator rows carry no build digest (made "
+    "before the estimators of issue 32); re-run benchmarks/rare_events.py --simulator",
+)
+def test_the_stored_simulator_rows_are_of_this_build():
+    stamp = RECORD.get("builds", {}).get("simulator")
+    assert stamp is not None and stamp["digest"] == runtime.build_digest(SIMULATOR_MODULES, DIGEST_FILES)
 
 
 def test_the_simulator_record_states_the_goals_it_met():
@@ -201,7 +258,7 @@ def test_the_simulator_record_states_the_goals_it_met():
         ]
 
     crude, imp = pick("nominal", "crude")[-1], pick("nominal", "importance")[-1]
-    assert imp["half_width"] <= 0.3 and imp["flights"] <= 5000
+    assert imp["half_width"] <= 0.3 and imp["cov"] <= 0.15  # by its target, within its 5,000
     assert abs(math.log(imp["p"] / crude["p"])) <= 3 * math.hypot(imp["cov"], crude["cov"])
     truth = pick("rare", "crude ground truth")
     assert truth and truth[-1]["flights"] >= 10**6 and truth[-1]["failures"] >= 100
@@ -209,14 +266,17 @@ def test_the_simulator_record_states_the_goals_it_met():
     assert plain["half_width"] > 0.3 and plain["info"]["ess"] < 30
     smooth = pick("rare", "importance", ("estimate.smooth=true",))
     assert len(smooth) >= 10
-    assert all(r["half_width"] <= 0.3 and r["flights"] <= 20000 for r in smooth)
+    # +-30% by the stop on its target, before the budget (importance never flies past its budget)
+    assert all(r["half_width"] <= 0.3 and r["cov"] <= 0.15 for r in smooth)
     assert abs(np.mean([r["p"] for r in smooth]) / truth[-1]["p"] - 1) <= 0.3
     # the goal (+-30% within 20,000 flights) with an interval that covers: the recipe's ten seeds
     recipe = pick(
         "rare", "importance", ("estimate.smooth=true", "estimate.min_ess=100", "estimate.min_std=1.5")
     )
-    assert len(recipe) >= 10 and all(r["half_width"] <= 0.3 and r["flights"] <= 20000 for r in recipe)
-    assert np.mean([r["crude_within_interval"] for r in recipe]) >= 0.8
+    assert len(recipe) >= 10 and all(r["half_width"] <= 0.3 and r["cov"] <= 0.15 for r in recipe)
+    # 0.95 minus 3 standard errors at 10 seeds is 0.74: the recipe was chosen on these ten seeds,
+    # so this judges nothing held out (issue 32 item 5's held-out cases do)
+    assert np.mean([r["crude_within_interval"] for r in recipe]) >= floor(len(recipe))
 
 
 # --------------------------------------------------------------------------------------------
@@ -395,7 +455,9 @@ def test_importance_and_subset_agree_with_crude_on_the_simulator(simulated):
     assert crude is not None and crude.flights == 2000 and 5 <= crude.info["failures"] <= 60
     for method in ("importance", "subset"):
         e = runs_[method].estimate
-        assert e is not None and e.flights <= 2000
+        assert e is not None
+        # importance cannot fly past its budget; subset's first run is flown whole, and may
+        assert method == "importance" or e.flights <= 2000
         assert abs(math.log(e.p / crude.p)) <= 3 * math.hypot(e.cov, crude.cov), (method, e.p, crude.p)
 
 

@@ -78,7 +78,9 @@ def noise_key(seed: int) -> tuple[int, int]:
 @dataclasses.dataclass(frozen=True)
 class Case:
     """One limit state: ``name``, dimension ``d``, exact ``truth``, ``make(key) -> score`` (the
-    noise key of the replicate; cases without noise ignore it), a one-line ``text``."""
+    noise key of the replicate; cases without noise ignore it), a one-line ``text``; a noisy
+    case's ``expanded`` score has the noise as input ``d + 1`` (the same P, for tools that take a
+    deterministic function)."""
 
     name: str
     d: int
@@ -86,6 +88,8 @@ class Case:
     make: Callable[[tuple[int, int]], Score]
     text: str
     noisy: bool = False
+    # a noisy case's deterministic equivalent in d + 1 dimensions (the noise as the last input)
+    expanded: Score | None = None
 
 
 def _plane(p: float) -> Case:
@@ -192,6 +196,7 @@ def _noisy() -> Case:
         lambda key: lambda z, ids: (z[:, 0] + z[:, 1] + sigma * noise(ids, key)) / b,
         f"z1 + z2 + {sigma:g} e >= {b:.4f}, e ~ N(0, 1) per evaluation (P(fail | z) in (0, 1))",
         noisy=True,
+        expanded=lambda z, ids: (z[:, 0] + z[:, 1] + sigma * z[:, 2]) / b,
     )
 
 

@@ -1,0 +1,148 @@
+"""The estimators on analytic limit states with exact probabilities
+(``benchmarks/reliability_validation.py``, stored in ``benchmarks/reliability_validation.json``):
+every (method, case) row judged by the rule fixed before the runs (coverage within 3 binomial
+standard errors of 0.95 for its replicate count, the mean within 10% of the truth), a row that
+misses a strict xfail with its reason, the record of this build (its digest and the command's
+defaults), and a few cheap rows re-run live, which must pass the rule and equal the stored row.
+
+The truths themselves are checked against independent computations (Gauss-Hermite quadrature,
+a large crude sample, the literature's value of the four-branch system)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.special import ndtr
+
+from mfsmc_jax import runtime
+from mfsmc_jax.analysis import limit_states, rare
+
+ROOT = Path(__file__).resolve().parents[1]
+PATH = ROOT / "benchmarks" / "reliability_validation.json"
+RECORD: dict[str, Any] = json.loads(PATH.read_text()) if PATH.exists() else {"rows": []}
+ROWS = {(r["method"], r["case"]): r for r in RECORD.get("rows", [])}
+CASES = limit_states.cases()
+METHODS = tuple(rare.METHODS)
+
+
+def _harness():
+    spec = importlib.util.spec_from_file_location(
+        "reliability_validation", ROOT / "benchmarks" / "reliability_validation.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+HARNESS = _harness()
+
+# Rows that miss the rule, each with what misses (the numbers are the stored record's).
+KNOWN_MISSES: dict[tuple[str, str], str] = {}
+
+
+def judge(row: dict) -> list[str]:
+    """What in a row misses the pass rule (empty: it passes), the band from its replicate count."""
+    lo, hi = limit_states.coverage_band(row["replicates"])
+    out = []
+    if not lo <= row["coverage"] <= hi:
+        out.append(f"coverage {row['coverage']:.3f} outside [{lo:.3f}, {hi:.3f}]")
+    if not abs(row["mean_over_true"] - 1) <= limit_states.MEAN_TOLERANCE:
+        out.append(f"mean / truth {row['mean_over_true']:.3f}")
+    return out
+
+
+def _params():
+    out = []
+    for method in METHODS:
+        for case in CASES:
+            marks = []
+            if (method, case) in KNOWN_MISSES:
+                marks = [pytest.mark.xfail(strict=True, reason=KNOWN_MISSES[(method, case)])]
+            out.append(pytest.param(method, case, marks=marks, id=f"{method}-{case}"))
+    return out
+
+
+@pytest.mark.parametrize("method, case", _params())
+def test_every_row_covers_at_its_nominal_rate_and_is_unbiased(method, case):
+    row = ROWS.get((method, case))
+    assert row is not None, f"no stored row for {method} on {case}: run benchmarks/reliability_validation.py"
+    assert row["replicates"] >= limit_states.REPLICATES and row["p_true"] == CASES[case].truth
+    assert not judge(row), judge(row)
+
+
+def test_the_record_is_of_this_build_and_the_command_defaults():
+    """Every stored row was made by this build's estimators and limit states (its digest) at the
+    command's current defaults for its method; the rules stored are the module's."""
+    digest = runtime.build_digest(HARNESS.DIGEST_MODULES, HARNESS.DIGEST_FILES)
+    stale = [(r["method"], r["case"]) for r in ROWS.values() if r["build"]["digest"] != digest]
+    assert not stale, (
+        f"stale rows (made with another build), re-run benchmarks/reliability_validation.py: {stale}"
+    )
+    for (method, _), row in ROWS.items():
+        defaults = HARNESS.command_defaults(method)
+        assert (row["budget"], row["target_cov"], row["settings"]) == (
+            defaults["budget"],
+            defaults["target_cov"],
+            defaults["settings"],
+        ), method
+    assert RECORD["rules"]["sigmas"] == limit_states.SIGMAS
+    assert RECORD["rules"]["mean_tolerance"] == limit_states.MEAN_TOLERANCE
+
+
+# The cheap rows re-run here (about 1 s of numbers each at 200 replicates): the default method's
+# and subset's on the plane at 1e-5, importance's on the two regions.
+LIVE = [("importance", "plane_1e-5"), ("subset", "plane_1e-5"), ("importance", "two_regions")]
+
+
+@pytest.mark.parametrize("method, case", LIVE, ids=[f"{m}-{c}" for m, c in LIVE])
+def test_a_cheap_row_run_live_passes_and_equals_the_stored_row(method, case):
+    row = HARNESS.run_row(method, CASES[case], limit_states.REPLICATES)
+    assert not judge(row), judge(row)
+    stored = ROWS[(method, case)]
+    for key in ("coverage", "mean_over_true", "empirical_cov", "median_flights", "max_flights"):
+        assert row[key] == stored[key], key
+
+
+def test_the_truths_agree_with_independent_computations():
+    # Gauss-Hermite quadrature (probabilists' weights) of the one-dimensional integrals
+    t, w = np.polynomial.hermite_e.hermegauss(400)
+    w = w / math.sqrt(2 * math.pi)
+    b, k = limit_states.PARABOLA_BETA, limit_states.PARABOLA_KAPPA
+    assert CASES["parabola"].truth == pytest.approx(float(w @ ndtr(k * t * t / 2 - b)), rel=1e-6)
+    inner = np.where(np.abs(t) < limit_states.FOUR_BRANCH_K / 2, 2 * ndtr(-(3 + 0.2 * t * t)), 1.0)
+    assert CASES["four_branch"].truth == pytest.approx(float(w @ inner), rel=2e-3)  # the step: coarse
+    assert CASES["four_branch"].truth == pytest.approx(2.22e-3, abs=0.005e-3)  # Au & Beck's value
+    two = CASES["two_regions"]
+    z = np.linspace(-9, 9, 3)[:, None] * np.array([[1.0, 0.0]])
+    assert two.truth == pytest.approx(limit_states.TWO_REGIONS_P, rel=1e-12) and list(
+        two.make((0, 0))(z, np.arange(3)) >= 1
+    ) == [True, False, True]
+    # a crude sample of 4e6 points per case: within 4.5 standard errors of the truth
+    rng = np.random.default_rng(20261225)
+    for case in ("plane_1e-3", "parabola", "four_branch", "linear_10", "noisy"):
+        c = CASES[case]
+        hits = 0
+        for _ in range(4):
+            z = rng.standard_normal((10**6, c.d))
+            hits += int(np.sum(c.make((5, 6))(z, rng.integers(0, 2**31, 10**6)) >= 1))
+        n = 4 * 10**6
+        assert abs(hits / n - c.truth) <= 4.5 * math.sqrt(c.truth * (1 - c.truth) / n), case
+
+
+def test_each_replicate_draws_its_own_noise():
+    """The noisy case's noise: a function of the evaluation id and the replicate's key, so two
+    seeds' first evaluations (the same ids 0, 1, ...) see different noise, one seed the same."""
+    ids = np.arange(1000)
+    a, b = (
+        limit_states.noise(ids, limit_states.noise_key(0)),
+        limit_states.noise(ids, limit_states.noise_key(1)),
+    )
+    assert abs(np.corrcoef(a, b)[0, 1]) < 0.1 and abs(np.mean(a)) < 0.15 and abs(np.std(a) - 1) < 0.1
+    np.testing.assert_array_equal(a, limit_states.noise(ids, limit_states.noise_key(0)))

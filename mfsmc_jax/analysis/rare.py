@@ -252,11 +252,13 @@ class Recorder:
 
     def label(self, ids: np.ndarray, name: str, value: Any) -> None:
         """Set the label ``name`` of the evaluations ``ids`` already recorded (NaN elsewhere)."""
-        for rows in self.rows:
-            mask = np.isin(rows["id"], ids)
-            if mask.any():
-                col = rows.setdefault(name, np.full(len(mask), np.nan))
-                col[mask] = value
+        ids = np.asarray(ids)
+        for rows in self.rows:  # a batch's ids are consecutive: select by their range
+            first, n = int(rows["id"][0]) if len(rows["id"]) else 0, len(rows["id"])
+            inside = ids[(ids >= first) & (ids < first + n)]
+            if len(inside):
+                col = rows.setdefault(name, np.full(n, np.nan))
+                col[inside - first] = value
 
     def table(self) -> pd.DataFrame:
         """Every evaluation: ``id``, ``z0 .. z{d-1}``, ``score``, ``failed`` and the labels."""
@@ -794,9 +796,9 @@ def _correlation_factor(ind: np.ndarray, lengths: np.ndarray, p: float) -> float
         pairs = int(np.sum(lengths[ok] - k))
         if pairs == 0:
             break
-        prod = sum(
-            float(np.sum(ind[j, : lengths[j] - k] * ind[j, k : lengths[j]])) for j in np.flatnonzero(ok)
-        )
+        # the lag-k products of 0/1 indicators over all chains at once (zero past a chain's end,
+        # so the padding adds nothing; a sum of integers, exact whatever the order)
+        prod = float(np.sum(ind[:, : L - k] * ind[:, k:]))
         gamma += 2 * (1 - k / L) * (prod / pairs - p * p) / r0
     return max(gamma, 0.0)
 

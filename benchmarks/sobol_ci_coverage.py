@@ -87,7 +87,10 @@ def main() -> None:
             f"{r['mean_width']:7.3f} {r['rms_error']:8.4f}{'' if r['passes'] else '  BELOW FLOOR'}"
         )
     if args.json:
-        args.json.write_text(json.dumps({"rows": rows}, indent=1) + "\n", encoding="utf-8")
+        from mfsmc_jax.runtime import build_stamp  # the digest tests/test_sensitivity.py checks
+
+        stamp = build_stamp(("mfsmc_jax.engine.sensitivity",), ("benchmarks/sobol_ci_coverage.py",))
+        args.json.write_text(json.dumps({"build": stamp, "rows": rows}, indent=1) + "\n", encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -250,6 +250,20 @@ def test_ctrl_c_keeps_the_finished_chunks(tmp_path, monkeypatch):
         assert np.array_equal(again.rows["rms_z"], table["x"] ** 2)
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="stale record: benchmarks/sobol_ci_coverage.json carries no build digest (made before "
+    "issue 32); re-run benchmarks/sobol_ci_coverage.py --json benchmarks/sobol_ci_coverage.json",
+)
+def test_the_stored_interval_coverage_is_of_this_build():
+    from mfsmc_jax import runtime
+
+    stored = json.loads((Path(__file__).parents[1] / "benchmarks" / "sobol_ci_coverage.json").read_text())
+    stamp = stored.get("build")
+    modules, files = ("mfsmc_jax.engine.sensitivity",), ("benchmarks/sobol_ci_coverage.py",)
+    assert stamp is not None and stamp["digest"] == runtime.build_digest(modules, files)
+
+
 def test_the_stored_interval_coverage_passes_its_rule():
     """benchmarks/sobol_ci_coverage.json (100 designs per size, Ishigami): every index's 95%
     interval covered the analytic value at least as often as the floor fixed before the run,

@@ -70,7 +70,7 @@ from mfsmc_jax.streams import standard_normal, threefry2x32_numpy, unit_uniform
 
 THRESHOLD = 1.0  # failure: score >= THRESHOLD
 Z95 = float(ndtri(0.975))  # 1.95996...
-METHODS = ("crude", "importance", "subset")
+METHODS = ("mixture", "crude", "importance", "subset")  # the first is the default
 
 Score = Callable[[np.ndarray, np.ndarray], np.ndarray]  # z (n, d), noise ids (n,) -> scores (n,)
 
@@ -983,5 +983,7 @@ def estimate(
     method: str, rec: Recorder, draws: Draws, *, budget: int, target_cov: float, **settings: Any
 ) -> Estimate:
     """Run ``method`` (one of :data:`METHODS`) with its ``settings``."""
-    fn = {"crude": crude, "importance": importance, "subset": subset}[method]
+    from mfsmc_jax.analysis.rare_mixture import mixture  # it builds on this module
+
+    fn = {"mixture": mixture, "crude": crude, "importance": importance, "subset": subset}[method]
     return fn(rec, draws, budget=budget, target_cov=target_cov, **settings)

@@ -260,7 +260,7 @@ def test_the_bootstrap_interval_covers_unbounded_heavy_weights():
 
 def test_subset_reports_both_level_bounds_and_pools_runs_by_their_spread():
     """One run: the interval is the fully correlated bound's (at least the independent one);
-    three runs: the spread between them with Student's t; both cover (60 and 40 seeds)."""
+    three runs: the spread between them where larger; both cover (60 and 40 seeds)."""
     one = runs("subset", 1e-3, 60, budget=20000, target_cov=0.2, n=500, runs=1)
     for e in one:
         assert e.info["cov_correlated"] >= e.info["cov_independent"] and e.cov == e.info["cov_correlated"]
@@ -269,8 +269,24 @@ def test_subset_reports_both_level_bounds_and_pools_runs_by_their_spread():
     for e in three:
         ps = np.array(e.info["run_p"])
         assert e.info["cov_between_runs"] == pytest.approx(np.std(ps, ddof=1) / math.sqrt(3) / ps.mean())
-        assert e.cov > max(e.info["cov_between_runs"], e.info["cov_independent"])  # t with 2 dof
+        assert e.cov == max(e.info["cov_between_runs"], e.info["cov_correlated"])
     assert coverage(one, 1e-3) >= floor(60) and coverage(three, 1e-3) >= floor(40)
+
+
+def test_independent_runs_pool_by_their_spread():
+    """Four crude runs (K = 14 failures each) pooled by rare.pool: the mean, their spread (at
+    least their own c.o.v. pooled); covers over 60 groups of four (floor(60))."""
+    groups = []
+    for g in range(60):
+        parts = [
+            rare.crude(rare.Recorder(plane(1e-2), 2), rare.Draws(4 * g + r, 9), budget=20000, target_cov=0.3)
+            for r in range(4)
+        ]
+        groups.append(rare.pool(parts, target_cov=0.3))
+        ps = np.array([e.p for e in parts])
+        assert groups[-1].p == pytest.approx(ps.mean())
+        assert groups[-1].info["cov_between_runs"] == pytest.approx(np.std(ps, ddof=1) / 2 / ps.mean())
+    assert coverage(groups, 1e-2) >= floor(60) and mean_within(groups, 1e-2)
 
 
 def test_a_stalled_subset_level_is_an_upper_bound_not_a_probability():
@@ -566,6 +582,39 @@ def test_ctrl_c_keeps_the_flights_and_resume_finishes_the_same_estimate(tmp_path
     other = ecfg.load_estimate(EXAMPLE, "pid", "importance", 5000, 0.2, 3)
     with pytest.raises(ConfigError, match="another config"):
         eng.run(other, tmp_path / "cut", fly=fake_fly(1e-3), resume=True)
+
+
+@pytest.mark.parametrize("p, rc", [(1e-5, 3), (2e-2, 0)])
+def test_the_cli_exits_3_with_the_reasons_when_not_to_trust(tmp_path, capsys, monkeypatch, p, rc):
+    """The command on the plane limit state instead of flights (FlightScore.fly replaced): no
+    failure in 2,000 flights at 1e-5 is exit 3, each reason and what to do on stderr, the same
+    reasons in estimate.json; 47 failures at 2e-2 is a result to trust, exit 0."""
+    from mfsmc_jax.engine import estimate as eng
+    from mfsmc_jax.engine.uncertain import values_from_normal
+
+    fake = fake_fly(p)
+
+    def fly(self, z, ids):
+        rows = fake(z, ids)
+        for path, v in values_from_normal(self.job.sweep.random, z).items():
+            rows[path] = v
+        return rows
+
+    monkeypatch.setattr(eng.FlightScore, "fly", fly)
+    out = tmp_path / "o"
+    from mfsmc_jax.engine import parallel
+
+    monkeypatch.setattr(parallel, "use_cpu_devices", lambda n=None: None)  # the backend may be up
+    argv = ["estimate", str(EXAMPLE), "--controller", "pid", "--out", str(out), "--quiet"]
+    assert cli.main([*argv, "--method", "crude", "--budget", "2000" if rc else "20000"]) == rc
+    err = capsys.readouterr().err
+    record = json.loads((out / "estimate.json").read_text())
+    assert record["trustworthy"] is (rc == 0) and bool(record["reasons"]) is (rc != 0)
+    if rc:
+        assert all(r in err for r in record["reasons"]) and "what to do" in err
+        assert "a crude run of at least" in err and record["advice"]
+    else:
+        assert "warning" not in err and record["failures"] == rare.crude_failures_to_stop(0.15)
 
 
 # --------------------------------------------------------------------------------------------

@@ -180,7 +180,7 @@ def references(cases: list[limit_states.Case], replicates: int) -> list[dict[str
             p = res.getEventProbability() if name == "FORM" else res.getEventProbabilityBreitung()
             row[name] = {"p": float(p), "over_true": float(p) / case.truth, "calls": calls[0]}
         for name in ("subset", "cross_entropy"):
-            ps, covered, flights = [], [], []
+            ps, covered, flights, errors = [], [], [], []
             for seed in range(replicates):
                 ot.RandomGenerator.SetSeed(seed)
                 calls[0] = 0
@@ -192,7 +192,11 @@ def references(cases: list[limit_states.Case], replicates: int) -> list[dict[str
                 else:
                     algo = ot.StandardSpaceCrossEntropyImportanceSampling(event, 0.1)
                     algo.setMaximumOuterSampling(1000)
-                algo.run()
+                try:
+                    algo.run()
+                except (TypeError, RuntimeError) as error:  # OpenTURNS' own failures, counted
+                    errors.append(str(error).splitlines()[0])
+                    continue
                 res = algo.getResult()
                 p = float(res.getProbabilityEstimate())
                 half = float(res.getConfidenceLength(0.95)) / 2
@@ -201,6 +205,8 @@ def references(cases: list[limit_states.Case], replicates: int) -> list[dict[str
                 flights.append(calls[0])
             row[name] = {
                 "replicates": replicates,
+                "errors": len(errors),
+                "first_error": errors[0] if errors else None,
                 "coverage": float(np.mean(covered)),
                 "mean_over_true": float(np.mean(ps) / case.truth),
                 "empirical_cov": float(np.std(ps, ddof=1) / np.mean(ps)) if np.mean(ps) > 0 else math.inf,
@@ -239,8 +245,13 @@ def main() -> None:
     record["default_method"] = command_defaults(None)["method"]
     if args.references:
         names = args.cases or list(cases)
-        record["references"] = references([cases[n] for n in names], args.replicates)
-        record["references_versions"] = {"openturns": __import__("openturns").__version__}
+        done = {r["case"]: r for r in record.get("references", [])}
+        done.update({r["case"]: r for r in references([cases[n] for n in names], args.replicates)})
+        record["references"] = [done[n] for n in cases if n in done]
+        record["references_build"] = {
+            **runtime.build_stamp(("mfsmc_jax.analysis.limit_states",), DIGEST_FILES),
+            "openturns": __import__("openturns").__version__,
+        }
         args.out.write_text(json.dumps(record, indent=1) + "\n")
         print(f"wrote {args.out}")
         return

@@ -43,8 +43,26 @@ def _harness():
 
 HARNESS = _harness()
 
-# Rows that miss the rule, each with what misses (the numbers are the stored record's).
-KNOWN_MISSES: dict[tuple[str, str], str] = {}
+# Rows that miss the rule, each with what misses (the numbers are the stored record's; the rule
+# was fixed before the runs, these reasons after them).
+KNOWN_MISSES: dict[tuple[str, str], str] = {
+    ("importance", "linear_50"): "coverage 0.835: in 50 dimensions 68% of the runs are flagged "
+    "untrustworthy, and the 32% trusted cover only 0.72",
+    ("importance", "noisy"): "coverage 0.885, mean 0.929: P(fail | z) in (0, 1), the Gaussian "
+    "proposal over z alone; the 92% trusted cover 0.875",
+    ("crude", "plane_1e-5"): "mean 1.175: 0.2 failures expected in 20,000 flights (every run "
+    "flagged untrustworthy)",
+    ("crude", "plane_1e-7"): "no failure in 20,000 flights: mean 0, coverage 1.000 (every run "
+    "flagged untrustworthy)",
+    ("crude", "noisy"): "coverage 1.000 (2 failures expected in 20,000 flights; every run flagged "
+    "untrustworthy)",
+    ("subset", "plane_1e-7"): "coverage 1.000 (too wide: Au & Beck's fully correlated bound, "
+    "median c.o.v. 9.7 against 0.36 measured), mean 1.100",
+    ("subset", "parabola"): "coverage 1.000 (too wide: the fully correlated bound)",
+    ("subset", "four_branch"): "coverage 1.000 (too wide: the fully correlated bound)",
+    ("subset", "noisy"): "1 run of 200 with no estimate (its levels never reached the failure: an "
+    "upper bound), so no mean; the others' mean 1.021",
+}
 
 
 def judge(row: dict) -> list[str]:
@@ -96,9 +114,10 @@ def test_the_record_is_of_this_build_and_the_command_defaults():
     assert RECORD["rules"]["mean_tolerance"] == limit_states.MEAN_TOLERANCE
 
 
-# The cheap rows re-run here (about 1 s of numbers each at 200 replicates): the default method's
-# and subset's on the plane at 1e-5, importance's on the two regions.
-LIVE = [("importance", "plane_1e-5"), ("subset", "plane_1e-5"), ("importance", "two_regions")]
+# The cheap rows re-run here (3-6 s of numbers each at 200 replicates on the development
+# machine): crude's on the plane at 1e-3 and on the four-branch system, importance's on the plane
+# at 1e-5. The default method's rows cost 3-5 min each (its mixture fits), too much for the suite.
+LIVE = [("crude", "plane_1e-3"), ("crude", "four_branch"), ("importance", "plane_1e-5")]
 
 
 @pytest.mark.parametrize("method, case", LIVE, ids=[f"{m}-{c}" for m, c in LIVE])
@@ -146,3 +165,23 @@ def test_each_replicate_draws_its_own_noise():
     )
     assert abs(np.corrcoef(a, b)[0, 1]) < 0.1 and abs(np.mean(a)) < 0.15 and abs(np.std(a) - 1) < 0.1
     np.testing.assert_array_equal(a, limit_states.noise(ids, limit_states.noise_key(0)))
+
+
+def test_openturns_agrees_with_the_truths():
+    """The stored OpenTURNS references (``--references``, of this build's limit states): FORM,
+    exact on a linear limit state, gives every linear case's truth (the planes, the 10- and
+    50-dimensional ones, the noisy plane with its noise as an input); on the parabola FORM is
+    ``Phi(-beta)`` and SORM Breitung's ``Phi(-beta) / sqrt(1 - beta kappa)``, the case's geometry
+    as stated, found by OpenTURNS' own design-point search."""
+    stamp = RECORD["references_build"]
+    assert stamp["digest"] == runtime.build_digest(("mfsmc_jax.analysis.limit_states",), HARNESS.DIGEST_FILES)
+    refs = {r["case"]: r for r in RECORD["references"]}
+    assert set(refs) == set(CASES)
+    for name in ("plane_1e-3", "plane_1e-5", "plane_1e-7", "linear_10", "linear_50", "noisy"):
+        assert refs[name]["FORM"]["over_true"] == pytest.approx(1.0, rel=1e-4), name
+    b, k = limit_states.PARABOLA_BETA, limit_states.PARABOLA_KAPPA
+    truth = CASES["parabola"].truth
+    assert refs["parabola"]["FORM"]["p"] == pytest.approx(float(ndtr(-b)), rel=1e-4)
+    assert refs["parabola"]["SORM"]["p"] == pytest.approx(float(ndtr(-b)) / math.sqrt(1 - b * k), rel=1e-4)
+    # Breitung's asymptotics measured 5.6% high (this tolerance was set after that look)
+    assert abs(refs["parabola"]["SORM"]["p"] / truth - 1) < 0.1

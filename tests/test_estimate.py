@@ -370,7 +370,12 @@ def record_id(section: str, row: dict) -> str:
 
 
 # Stored rows that miss the rule below, with what misses (the stored record's numbers).
-RECORD_MISSES: dict[str, str] = {}
+RECORD_MISSES: dict[str, str] = {
+    "analytic-subset-plane-1e-07": "coverage 1.000, too wide: the fully correlated levels' bound "
+    "(mean estimated c.o.v. 0.87 against 0.38 measured); mean 1.085",
+    "analytic_smooth-importance-noisy_plane-1e-03-smooth1-ess30-std1": "coverage 0.865 (the fit's "
+    "elites overshoot where the noise is a cause of failure)",
+}
 
 
 def _record_rows():

@@ -279,6 +279,20 @@ _WAITS = pytest.mark.xfail(
 _KNOWN_TOO_WIDE = {("ishigami", 1024)}
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="stale record: benchmarks/sobol_ci_coverage.json carries no build digest (made before "
+    "issue 32); re-run benchmarks/sobol_ci_coverage.py --json benchmarks/sobol_ci_coverage.json",
+)
+def test_the_stored_interval_coverage_is_of_this_build():
+    from mfsmc_jax import runtime
+
+    stored = json.loads((Path(__file__).parents[1] / "benchmarks" / "sobol_ci_coverage.json").read_text())
+    stamp = stored.get("build")
+    modules, files = ("mfsmc_jax.engine.sensitivity",), ("benchmarks/sobol_ci_coverage.py",)
+    assert stamp is not None and stamp["digest"] == runtime.build_digest(modules, files)
+
+
 def _coverage_groups():
     if not _TWO_SIDED:  # one stated, not-run case (an empty parameter set would be a skip)
         return [pytest.param(("not-run", 0), id="record-predates-the-rule")]
@@ -295,7 +309,7 @@ def _coverage_groups():
     ]
 
 
-@pytest.mark.skipif(_TWO_SIDED, reason="the one-sided record has been replaced")
+@pytest.mark.xfail(_TWO_SIDED, run=False, strict=True, reason="the one-sided record has been replaced")
 def test_the_older_one_sided_coverage_record_passes_its_rule():
     """The record before the two-sided rule (100 Ishigami designs per size): every index's
     coverage at least 0.95 - 3 binomial standard errors (its rule, fixed before it ran)."""

@@ -1,0 +1,209 @@
+"""The estimators on analytic limit states with exact probabilities
+(``benchmarks/reliability_validation.py``, stored in ``benchmarks/reliability_validation.json``):
+every (method, case) row judged by the rule fixed before the runs (coverage within 3 binomial
+standard errors of 0.95 for its replicate count, the mean within 10% of the truth), a row that
+misses a strict xfail with its reason, the record of this build (its digest and the command's
+defaults), and a few cheap rows re-run live, which must pass the rule and equal the stored row.
+
+The truths themselves are checked against independent computations (Gauss-Hermite quadrature,
+a large crude sample, the literature's value of the four-branch system)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.special import ndtr
+
+from mfsmc_jax import runtime
+from mfsmc_jax.analysis import limit_states, rare
+
+ROOT = Path(__file__).resolve().parents[1]
+PATH = ROOT / "benchmarks" / "reliability_validation.json"
+RECORD: dict[str, Any] = json.loads(PATH.read_text()) if PATH.exists() else {"rows": []}
+ROWS = {(r["method"], r["case"]): r for r in RECORD.get("rows", [])}
+CASES = limit_states.cases()
+METHODS = tuple(rare.METHODS)
+
+
+def _harness():
+    spec = importlib.util.spec_from_file_location(
+        "reliability_validation", ROOT / "benchmarks" / "reliability_validation.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+HARNESS = _harness()
+
+# Rows that miss the rule, each with what misses (the numbers are the stored record's; the rule
+# was fixed before the runs, these reasons after them).
+KNOWN_MISSES: dict[tuple[str, str], str] = {
+    ("mixture", "two_regions"): "coverage 0.870 with every run trusted (mean 0.975, median "
+    "estimated c.o.v. 0.081 against 0.111 measured): the default's intervals too narrow on two "
+    "disjoint regions",
+    ("crude", "plane_1e-5"): "mean 1.175: 0.2 failures expected in 20,000 flights (every run "
+    "flagged untrustworthy)",
+    ("crude", "plane_1e-7"): "no failure in 20,000 flights: mean 0, coverage 1.000 (every run "
+    "flagged untrustworthy)",
+    ("crude", "noisy"): "coverage 1.000 (2 failures expected in 20,000 flights; every run flagged "
+    "untrustworthy)",
+}
+
+
+# Rows not stored yet (the default method's cost 1-5 min of CPU each, its mixture fits; the
+# session that built this ran out of time on a shared 2-core machine): strict xfails until run.
+_RERUN = "not stored for this build: run benchmarks/reliability_validation.py --methods {} --cases {}"
+NOT_RUN: dict[tuple[str, str], str] = {
+    ("mixture", "plane_1e-3"): _RERUN.format("mixture", "plane_1e-3"),
+    ("mixture", "plane_1e-7"): _RERUN.format("mixture", "plane_1e-7"),
+    ("mixture", "parabola"): _RERUN.format("mixture", "parabola"),
+    ("mixture", "four_branch"): _RERUN.format("mixture", "four_branch"),
+    ("mixture", "linear_10"): _RERUN.format("mixture", "linear_10"),
+    ("mixture", "linear_50"): _RERUN.format("mixture", "linear_50"),
+    ("mixture", "noisy"): _RERUN.format("mixture", "noisy"),
+    ("importance", "linear_50"): _RERUN.format("importance", "linear_50"),
+    ("importance", "noisy"): _RERUN.format("importance", "noisy"),
+    ("subset", "plane_1e-3"): _RERUN.format("subset", "plane_1e-3"),
+    ("subset", "plane_1e-5"): _RERUN.format("subset", "plane_1e-5"),
+    ("subset", "plane_1e-7"): _RERUN.format("subset", "plane_1e-7"),
+    ("subset", "parabola"): _RERUN.format("subset", "parabola"),
+    ("subset", "two_regions"): _RERUN.format("subset", "two_regions"),
+    ("subset", "four_branch"): _RERUN.format("subset", "four_branch"),
+    ("subset", "linear_10"): _RERUN.format("subset", "linear_10"),
+    ("subset", "linear_50"): _RERUN.format("subset", "linear_50"),
+    ("subset", "noisy"): _RERUN.format("subset", "noisy"),
+}
+
+
+def judge(row: dict) -> list[str]:
+    """What in a row misses the pass rule (empty: it passes), the band from its replicate count."""
+    lo, hi = limit_states.coverage_band(row["replicates"])
+    out = []
+    if not lo <= row["coverage"] <= hi:
+        out.append(f"coverage {row['coverage']:.3f} outside [{lo:.3f}, {hi:.3f}]")
+    if not abs(row["mean_over_true"] - 1) <= limit_states.MEAN_TOLERANCE:
+        out.append(f"mean / truth {row['mean_over_true']:.3f}")
+    return out
+
+
+def _params():
+    out = []
+    for method in METHODS:
+        for case in CASES:
+            marks = []
+            if (method, case) in KNOWN_MISSES:
+                marks = [pytest.mark.xfail(strict=True, reason=KNOWN_MISSES[(method, case)])]
+            elif (method, case) in NOT_RUN:
+                marks = [pytest.mark.xfail(strict=True, reason=NOT_RUN[(method, case)])]
+            out.append(pytest.param(method, case, marks=marks, id=f"{method}-{case}"))
+    return out
+
+
+@pytest.mark.parametrize("method, case", _params())
+def test_every_row_covers_at_its_nominal_rate_and_is_unbiased(method, case):
+    row = ROWS.get((method, case))
+    assert row is not None, f"no stored row for {method} on {case}: run benchmarks/reliability_validation.py"
+    assert row["replicates"] >= limit_states.REPLICATES and row["p_true"] == CASES[case].truth
+    assert not judge(row), judge(row)
+
+
+def test_the_record_is_of_this_build_and_the_command_defaults():
+    """Every stored row was made by this build's estimators and limit states (its digest) at the
+    command's current defaults for its method; the rules stored are the module's."""
+    digest = runtime.build_digest(HARNESS.DIGEST_MODULES, HARNESS.DIGEST_FILES)
+    stale = [(r["method"], r["case"]) for r in ROWS.values() if r["build"]["digest"] != digest]
+    assert not stale, (
+        f"stale rows (made with another build), re-run benchmarks/reliability_validation.py: {stale}"
+    )
+    for (method, _), row in ROWS.items():
+        defaults = HARNESS.command_defaults(method)
+        assert (row["budget"], row["target_cov"], row["settings"]) == (
+            defaults["budget"],
+            defaults["target_cov"],
+            defaults["settings"],
+        ), method
+    assert RECORD["rules"]["sigmas"] == limit_states.SIGMAS
+    assert RECORD["rules"]["mean_tolerance"] == limit_states.MEAN_TOLERANCE
+
+
+# The cheap rows re-run here (3-6 s of numbers each at 200 replicates on the development
+# machine): crude's on the plane at 1e-3 and on the four-branch system, importance's on the plane
+# at 1e-5. The default method's rows cost 3-5 min each (its mixture fits), too much for the suite.
+LIVE = [("crude", "plane_1e-3"), ("crude", "four_branch"), ("importance", "plane_1e-5")]
+
+
+@pytest.mark.parametrize("method, case", LIVE, ids=[f"{m}-{c}" for m, c in LIVE])
+def test_a_cheap_row_run_live_passes_and_equals_the_stored_row(method, case):
+    row = HARNESS.run_row(method, CASES[case], limit_states.REPLICATES)
+    assert not judge(row), judge(row)
+    stored = ROWS[(method, case)]
+    for key in ("coverage", "mean_over_true", "empirical_cov", "median_flights", "max_flights"):
+        assert row[key] == stored[key], key
+
+
+def test_the_truths_agree_with_independent_computations():
+    # Gauss-Hermite quadrature (probabilists' weights) of the one-dimensional integrals
+    t, w = np.polynomial.hermite_e.hermegauss(150)
+    w = w / math.sqrt(2 * math.pi)
+    b, k = limit_states.PARABOLA_BETA, limit_states.PARABOLA_KAPPA
+    assert CASES["parabola"].truth == pytest.approx(float(w @ ndtr(k * t * t / 2 - b)), rel=1e-6)
+    assert CASES["four_branch"].truth == pytest.approx(2.22e-3, abs=0.005e-3)  # Au & Beck's value
+    two = CASES["two_regions"]
+    z = np.linspace(-9, 9, 3)[:, None] * np.array([[1.0, 0.0]])
+    assert two.truth == pytest.approx(limit_states.TWO_REGIONS_P, rel=1e-12) and list(
+        two.make((0, 0))(z, np.arange(3)) >= 1
+    ) == [True, False, True]
+    # a crude sample of 4e6 points per case: within 4.5 standard errors of the truth
+    rng = np.random.default_rng(20261225)
+    for case in ("plane_1e-3", "parabola", "four_branch", "linear_10", "noisy"):
+        c = CASES[case]
+        hits = 0
+        for _ in range(4):
+            z = rng.standard_normal((10**6, c.d))
+            hits += int(np.sum(c.make((5, 6))(z, rng.integers(0, 2**31, 10**6)) >= 1))
+        n = 4 * 10**6
+        assert abs(hits / n - c.truth) <= 4.5 * math.sqrt(c.truth * (1 - c.truth) / n), case
+
+
+def test_each_replicate_draws_its_own_noise():
+    """The noisy case's noise: a function of the evaluation id and the replicate's key, so two
+    seeds' first evaluations (the same ids 0, 1, ...) see different noise, one seed the same."""
+    ids = np.arange(1000)
+    a, b = (
+        limit_states.noise(ids, limit_states.noise_key(0)),
+        limit_states.noise(ids, limit_states.noise_key(1)),
+    )
+    assert abs(np.corrcoef(a, b)[0, 1]) < 0.1 and abs(np.mean(a)) < 0.15 and abs(np.std(a) - 1) < 0.1
+    np.testing.assert_array_equal(a, limit_states.noise(ids, limit_states.noise_key(0)))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="not stored: run benchmarks/reliability_validation.py --references (OpenTURNS, ~10 min)",
+)
+def test_openturns_agrees_with_the_truths():
+    """The stored OpenTURNS references (``--references``, of this build's limit states): FORM,
+    exact on a linear limit state, gives every linear case's truth (the planes, the 10- and
+    50-dimensional ones, the noisy plane with its noise as an input); on the parabola FORM is
+    ``Phi(-beta)`` and SORM Breitung's ``Phi(-beta) / sqrt(1 - beta kappa)``, the case's geometry
+    as stated, found by OpenTURNS' own design-point search."""
+    stamp = RECORD["references_build"]
+    assert stamp["digest"] == runtime.build_digest(("mfsmc_jax.analysis.limit_states",), HARNESS.DIGEST_FILES)
+    refs = {r["case"]: r for r in RECORD["references"]}
+    assert set(refs) == set(CASES)
+    for name in ("plane_1e-3", "plane_1e-5", "plane_1e-7", "linear_10", "linear_50", "noisy"):
+        assert refs[name]["FORM"]["over_true"] == pytest.approx(1.0, rel=1e-4), name
+    b, k = limit_states.PARABOLA_BETA, limit_states.PARABOLA_KAPPA
+    truth = CASES["parabola"].truth
+    assert refs["parabola"]["FORM"]["p"] == pytest.approx(float(ndtr(-b)), rel=1e-4)
+    assert refs["parabola"]["SORM"]["p"] == pytest.approx(float(ndtr(-b)) / math.sqrt(1 - b * k), rel=1e-4)
+    # Breitung's asymptotics measured 5.6% high (this tolerance was set after that look)
+    assert abs(refs["parabola"]["SORM"]["p"] / truth - 1) < 0.1

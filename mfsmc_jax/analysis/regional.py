@@ -133,7 +133,7 @@ def of_estimate(sens: Any, folder: str | Path) -> pd.DataFrame:
     ``mfsmc-jax estimate`` folder (``--failures DIR``) of the same law, event ``unstable`` and
     distribution (``[scenario]`` and ``[sweep.random]`` as this run's): the flights its estimate
     rests on (``used``), each weighted as the estimate weighs it (``weight``: 1 for crude, ``phi /
-    q`` for importance sampling), ``u = Phi(z)`` of their standard-normal coordinates. Subset
+    q`` for importance sampling and the mixture), ``u = Phi(z)`` of their standard-normal coordinates. Subset
     simulation's samples are not weighted draws of the law: refused. ConfigError naming what
     differs. ``sens``: a :class:`mfsmc_jax.config.sensitivity.Sensitivity`."""
     folder = Path(folder)
@@ -151,7 +151,7 @@ def of_estimate(sens: Any, folder: str | Path) -> pd.DataFrame:
             f"its law is {man.get('controller')!r}, not {sens.controller!r}",
         ),
         ((man.get("settings") or {}).get("event") == "unstable", "its event is not unstable"),
-        (man.get("method") in ("crude", "importance"), f"its method is {man.get('method')!r}"),
+        (man.get("method") in ("mixture", "crude", "importance"), f"its method is {man.get('method')!r}"),
         (
             (raw.get("sweep") or {}).get("random") == (mine.get("sweep") or {}).get("random")
             and raw.get("scenario", {}) == mine.get("scenario", {}),
@@ -161,7 +161,7 @@ def of_estimate(sens: Any, folder: str | Path) -> pd.DataFrame:
     for ok, why in checks:
         if not ok:
             raise ConfigError(
-                f"{where}: {why}; allowed: an estimate (crude or importance, event unstable) of the "
+                f"{where}: {why}; allowed: an estimate (mixture, crude or importance, event unstable) of the "
                 f"same law and config"
             )
     flights = pd.read_parquet(folder / "flights.parquet")

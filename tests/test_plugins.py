@@ -367,3 +367,42 @@ def test_an_entry_point_of_the_group_loads_by_its_name(copy_dir, monkeypatch):
     params, _ = scenario_from_table({"plugins": ["my_laws"], "controller": "lqr"})
     assert seen == [plugins.ENTRY_POINT_GROUP] and params.laws._fields == ("lqr",)
     assert plugins.plugin_of("lqr").spec == "my_laws" and plugins.plugin_of("lqr").module == "lqr_copy"
+
+
+def test_estimate_and_sensitivity_folders_record_the_plugin_and_resume_checks_it(lqr_path, tmp_path):
+    """estimate and sensitivity manifests carry the plugin's provenance (module, version, source
+    hash) and their --resume refuses a folder whose recorded source differs (no flight: the
+    checks run before any)."""
+    from mfsmc_jax.config import estimate, sensitivity
+    from mfsmc_jax.engine import estimate as estimate_engine
+    from mfsmc_jax.engine import sensitivity as sensitivity_engine
+
+    scen = {"plugins": [lqr_path], "duration": 1.0}
+    rnd = {"plant.mass_scale": {"uniform": [0.9, 1.1]}}
+    job = estimate.estimate_from_table({"scenario": scen, "sweep": {"random": rnd}, "estimate": {}}, "lqr")
+    recorded = plugins.provenance(job.sweep.params)
+    assert [p["sha256"] for p in recorded] == [hashlib.sha256(Path(lqr_path).read_bytes()).hexdigest()]
+
+    est_dir = tmp_path / "est"
+    est_dir.mkdir()
+    stale = [{**recorded[0], "sha256": "0" * 64}]
+    # a folder this job started, but with another source of the plugin recorded
+    manifest = {
+        "kind": "estimate",
+        "command": "estimate",
+        "job_digest": estimate_engine.job_digest(job),
+        "build": estimate_engine.build_record(job.sweep),
+        "plugins": stale,
+    }
+    results.write_json(est_dir / "manifest.json", manifest)
+    with pytest.raises(ConfigError, match="a plugin law changed since the run started.*sha256"):
+        estimate_engine.check_resume(job, est_dir, resume=True)
+    results.write_json(est_dir / "manifest.json", {**manifest, "plugins": recorded})
+    assert estimate_engine.check_resume(job, est_dir, resume=True) is not None
+
+    sens = sensitivity.sensitivity_from_table({"scenario": scen, "sweep": {"random": rnd}}, "lqr")
+    new = sensitivity_engine.manifest(sens, "cpu")
+    assert new["plugins"] == recorded
+    with pytest.raises(ConfigError, match="a plugin law changed since the run started"):
+        sensitivity_engine.check_resume({**new, "plugins": stale}, new, tmp_path / "sens")
+    sensitivity_engine.check_resume(new, new, tmp_path / "sens")

@@ -42,6 +42,7 @@ from mfsmc_jax import __version__, streams
 from mfsmc_jax.analysis import rare
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.estimate import EstimateJob
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.engine import folders, results
 from mfsmc_jax.engine.sweep import build_changes, build_record
 from mfsmc_jax.engine.uncertain import fly_points, padded_size, values_from_normal
@@ -227,6 +228,7 @@ def check_resume(job: EstimateJob, out: Path, resume: bool) -> dict[str, Any] | 
         raise ConfigError(f"--resume {out}: the folder holds no estimate (its manifest has no kind)")
     if old.get("job_digest") != job_digest(job):
         raise ConfigError(folders.changes_message(out, job_changes(old, job), old))
+    plugins.refuse_changed(out, old.get("plugins", []), plugins.provenance(job.sweep.params))
     changed = build_changes(old, build_record(job.sweep))
     if changed:
         raise ConfigError(
@@ -282,6 +284,7 @@ def run(
         "build": build_record(job.sweep),
         "device": device,
         "finished": False,
+        **plugins.manifest_entry(job.sweep.params),
     }
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)

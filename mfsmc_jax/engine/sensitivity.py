@@ -66,6 +66,7 @@ from mfsmc_jax.analysis.stability import STATUSES
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.sensitivity import SCORE, UNSTABLE, Sensitivity
 from mfsmc_jax.config.sweep import Axis
+from mfsmc_jax.controllers import plugins
 from mfsmc_jax.engine import folders, results
 from mfsmc_jax.engine.design import chunk_spans, fly_table
 from mfsmc_jax.engine.sweep import Progress, build_changes, build_record
@@ -387,6 +388,7 @@ def manifest(sens: Sensitivity, device: str) -> dict[str, Any]:
         "build": build_record(sw),
         "device": device,
         "finished": False,
+        **plugins.manifest_entry(sw.params),
     }
 
 
@@ -402,6 +404,7 @@ def check_resume(old: Mapping[str, Any], new: Mapping[str, Any], out: Path) -> N
                 f"--resume {out}: {said} differs from the run that started it ({old.get(key)!r} there, "
                 f"{new[key]!r} now); allowed: the same config, --controller, --seed and --budget"
             )
+    plugins.refuse_changed(out, old.get("plugins", []), new.get("plugins", []))
     changed = build_changes(dict(old), dict(new["build"]))
     if changed:
         raise ConfigError(

@@ -21,6 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import control
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -39,7 +40,6 @@ from mfsmc_jax.params import SimConfig, default_params
 ROOT = Path(__file__).parents[1]
 EXAMPLE = ROOT / "examples" / "plugins" / "lqr.py"
 OLD_SWEEP = Path(__file__).parent / "data" / "sweep_main_45f11c2"
-control = pytest.importorskip("control")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -329,10 +329,14 @@ def test_a_folder_of_the_previous_release_keeps_its_digests(tmp_path):
     assert sw.digest() == manifest["config_hash"]
     assert sw.resolved_digest() == manifest["build"]["resolved_digest"]
     assert engine.rules_digest(sw) == manifest["build"]["rules_digest"]
-    if dict(build_versions()) != manifest["build"]["versions"]:
-        pytest.skip(f"another build than the folder's ({manifest['build']['versions']})")
     folder = tmp_path / "old"
     shutil.copytree(OLD_SWEEP, folder)
+    if dict(build_versions()) != manifest["build"]["versions"]:
+        # another numpy or jax than the folder's: --resume rightly refuses another build, which
+        # is not what this test is about, so the copy says it was made by this one
+        copy = results.load_manifest(folder)
+        copy["build"]["versions"] = dict(build_versions())
+        results.write_json(folder / "manifest.json", copy)
     table = engine.run_sweep(sw, folder, resume=True, progress=False)
     assert len(table) == 2 and results.load_manifest(folder)["flights_this_run"] == 0
     assert "plugins" not in results.load_manifest(folder)

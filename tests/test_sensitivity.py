@@ -420,7 +420,7 @@ def test_the_stored_rare_case_names_the_inputs_that_drive_failure():
 
 
 def test_an_estimates_failures_are_read_with_its_weights_and_checked(tmp_path):
-    """regional.of_estimate on a stand-in estimate folder (no flights): only the flights the
+    """es.estimate_failures on a stand-in estimate folder (no flights): only the flights the
     estimate rests on (``used``), weighted by ``weight``; another law or distribution is refused."""
     from mfsmc_jax.analysis import regional
     from mfsmc_jax.config import ConfigError
@@ -437,7 +437,7 @@ def test_an_estimates_failures_are_read_with_its_weights_and_checked(tmp_path):
     manifest = {"command": "estimate", "controller": "pid", "method": "importance"}
     manifest |= {"settings": {"event": "unstable"}, "config": dict(sens.raw)}
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
-    got = regional.of_estimate(sens, tmp_path)
+    got = es.estimate_failures(sens, tmp_path)
     assert list(got["failures"]) == [2, 2] and got["m_eff"][0] == pytest.approx(2.5**2 / 4.25)
     want = regional.failure_shift(
         np.array([[0.02275013, 0.5], [0.0668072, 0.53982784]]),
@@ -448,4 +448,4 @@ def test_an_estimates_failures_are_read_with_its_weights_and_checked(tmp_path):
     assert got["ks"].to_numpy() == pytest.approx(want["ks"].to_numpy(), abs=1e-7)
     (tmp_path / "manifest.json").write_text(json.dumps({**manifest, "controller": "mfsmc_state"}))
     with pytest.raises(ConfigError, match="its law is 'mfsmc_state'"):
-        regional.of_estimate(sens, tmp_path)
+        es.estimate_failures(sens, tmp_path)

@@ -30,17 +30,12 @@ real and about ``D^``).
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.special import ndtr, ndtri
-
-from mfsmc_jax.config.errors import ConfigError
+from scipy.special import ndtri
 
 REGIONAL_COLUMNS = (
     "parameter",
@@ -126,49 +121,3 @@ def failure_shift(
         )
         rows.append((name, k, m, d, lo, hi, drives, med, zm, need))
     return pd.DataFrame(rows, columns=list(REGIONAL_COLUMNS))
-
-
-def of_estimate(sens: Any, folder: str | Path) -> pd.DataFrame:
-    """:func:`failure_shift` of the failures of a finished
-    ``mfsmc-jax estimate`` folder (``--failures DIR``) of the same law, event ``unstable`` and
-    distribution (``[scenario]`` and ``[sweep.random]`` as this run's): the flights its estimate
-    rests on (``used``), each weighted as the estimate weighs it (``weight``: 1 for crude, ``phi /
-    q`` for importance sampling and the mixture), ``u = Phi(z)`` of their standard-normal coordinates. Subset
-    simulation's samples are not weighted draws of the law: refused. ConfigError naming what
-    differs. ``sens``: a :class:`mfsmc_jax.config.sensitivity.Sensitivity`."""
-    folder = Path(folder)
-    where = f"--failures {folder}"
-    if not (folder / "manifest.json").is_file() or not (folder / "flights.parquet").is_file():
-        raise ConfigError(
-            f"{where}: no manifest.json and flights.parquet there; allowed: a finished estimate's folder"
-        )
-    man = json.loads((folder / "manifest.json").read_text())
-    raw, mine = man.get("config") or {}, sens.raw
-    checks = (
-        (man.get("command") == "estimate", f"the folder holds no estimate ({man.get('command')!r})"),
-        (
-            man.get("controller") == sens.controller,
-            f"its law is {man.get('controller')!r}, not {sens.controller!r}",
-        ),
-        ((man.get("settings") or {}).get("event") == "unstable", "its event is not unstable"),
-        (man.get("method") in ("mixture", "crude", "importance"), f"its method is {man.get('method')!r}"),
-        (
-            (raw.get("sweep") or {}).get("random") == (mine.get("sweep") or {}).get("random")
-            and raw.get("scenario", {}) == mine.get("scenario", {}),
-            "its [scenario] or [sweep.random] differs from this config's",
-        ),
-    )
-    for ok, why in checks:
-        if not ok:
-            raise ConfigError(
-                f"{where}: {why}; allowed: an estimate (mixture, crude or importance, event unstable) of the "
-                f"same law and config"
-            )
-    flights = pd.read_parquet(folder / "flights.parquet")
-    used = flights["used"].to_numpy(dtype=bool)
-    z = flights[[f"z{j}" for j in range(len(sens.parameters))]].to_numpy(dtype=np.float64)[used]
-    failed = flights["status"].to_numpy(dtype=object)[used] == "unstable"
-    weights = flights["weight"].to_numpy(dtype=np.float64)[used]
-    table = failure_shift(ndtr(z), failed, sens.parameters, weights)
-    table.insert(0, "source", f"estimate ({man['method']}, {folder.name})")
-    return table

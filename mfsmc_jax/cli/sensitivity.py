@@ -96,9 +96,9 @@ def run(args: argparse.Namespace) -> int:
     )
     failures = None
     if args.failures is not None:
-        from mfsmc_jax.analysis.regional import of_estimate
+        from mfsmc_jax.engine.sensitivity import estimate_failures
 
-        failures = of_estimate(sens, args.failures)
+        failures = estimate_failures(sens, args.failures)
     if not args.resume:
         require_new_folder(args.out, "or --resume to continue a run")
     from mfsmc_jax.engine import parallel

@@ -264,19 +264,6 @@ def manifest_entry(params: Any) -> dict[str, Any]:
     return {"plugins": provenance(params)} if params.laws != () else {}
 
 
-def refuse_changed(out: Any, old: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]) -> None:
-    """ConfigError (one line) when a folder's recorded plugins ``old`` differ from ``new``: one
-    folder must not mix the flights of two versions of a law."""
-    moved = provenance_changes(old, new)
-    if moved:
-        from mfsmc_jax.config import ConfigError
-
-        raise ConfigError(
-            f"--resume {out}: a plugin law changed since the run started ({'; '.join(moved)}); allowed: "
-            f"resume with the plugin source that started it, or start anew in another folder (--out NEW_DIR)"
-        )
-
-
 def provenance_changes(old: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]) -> list[str]:
     """What differs between two :func:`provenance` lists, ``"law 'x' (spec): what"`` items."""
     was = {p["spec"]: p for p in old}

@@ -228,7 +228,7 @@ def check_resume(job: EstimateJob, out: Path, resume: bool) -> dict[str, Any] | 
         raise ConfigError(f"--resume {out}: the folder holds no estimate (its manifest has no kind)")
     if old.get("job_digest") != job_digest(job):
         raise ConfigError(folders.changes_message(out, job_changes(old, job), old))
-    plugins.refuse_changed(out, old.get("plugins", []), plugins.provenance(job.sweep.params))
+    folders.refuse_changed_plugins(out, old.get("plugins", []), plugins.provenance(job.sweep.params))
     changed = build_changes(old, build_record(job.sweep))
     if changed:
         raise ConfigError(

@@ -265,3 +265,18 @@ def changes_message(out: str | Path, changes: Sequence[str], old: Mapping[str, A
         f"--resume {out}: {'; '.join(changes[:most])}{more}; allowed: the config and --set options "
         f"that started it{started}, or a new --out"
     )
+
+
+def refuse_changed_plugins(
+    out: Any, old: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]
+) -> None:
+    """ConfigError (one line) when a folder's recorded plugins ``old`` differ from ``new``: one
+    folder must not mix the flights of two versions of a law."""
+    from mfsmc_jax.controllers import plugins  # the package's laws (JAX): only when resuming
+
+    moved = plugins.provenance_changes(old, new)
+    if moved:
+        raise ConfigError(
+            f"--resume {out}: a plugin law changed since the run started ({'; '.join(moved)}); allowed: "
+            f"resume with the plugin source that started it, or start anew in another folder (--out NEW_DIR)"
+        )

@@ -47,6 +47,7 @@ fit) gets NaN indices and a note: its variance has nothing to apportion.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 import time
@@ -58,6 +59,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from scipy import stats
+from scipy.special import ndtr
 from scipy.stats import qmc
 
 from mfsmc_jax import __version__, streams
@@ -404,7 +406,7 @@ def check_resume(old: Mapping[str, Any], new: Mapping[str, Any], out: Path) -> N
                 f"--resume {out}: {said} differs from the run that started it ({old.get(key)!r} there, "
                 f"{new[key]!r} now); allowed: the same config, --controller, --seed and --budget"
             )
-    plugins.refuse_changed(out, old.get("plugins", []), new.get("plugins", []))
+    folders.refuse_changed_plugins(out, old.get("plugins", []), new.get("plugins", []))
     changed = build_changes(dict(old), dict(new["build"]))
     if changed:
         raise ConfigError(
@@ -432,7 +434,7 @@ def run(
     then has ``interrupted`` set and no indices. ``chunk_size``: flights per compiled call (default
     the config's ``sweep.chunk_size``; on ``resume``, the one that started the folder, and no other);
     the flights do not depend on it. ``failures``: the regional sensitivity of an estimate's
-    failures (:func:`mfsmc_jax.analysis.regional.of_estimate`), kept beside the design's.
+    failures (:func:`estimate_failures`), kept beside the design's.
     """
     from_estimate = failures
 
@@ -554,3 +556,49 @@ def summary(run: SensitivityRun, most: int = 3) -> str:
             head = f"  failures ({source}: {k}, effective {m:.0f})"
             lines.append(f"{head} drive: {', '.join(drives)}" if drives else f"{head}: no input resolved")
     return "\n".join(lines)
+
+
+def estimate_failures(sens: Any, folder: str | Path) -> pd.DataFrame:
+    """the failures' :func:`~mfsmc_jax.analysis.regional.failure_shift` of a finished
+    ``mfsmc-jax estimate`` folder (``--failures DIR``) of the same law, event ``unstable`` and
+    distribution (``[scenario]`` and ``[sweep.random]`` as this run's): the flights its estimate
+    rests on (``used``), each weighted as the estimate weighs it (``weight``: 1 for crude, ``phi /
+    q`` for importance sampling and the mixture), ``u = Phi(z)`` of their standard-normal coordinates. Subset
+    simulation's samples are not weighted draws of the law: refused. ConfigError naming what
+    differs. ``sens``: a :class:`mfsmc_jax.config.sensitivity.Sensitivity`."""
+    folder = Path(folder)
+    where = f"--failures {folder}"
+    if not (folder / "manifest.json").is_file() or not (folder / "flights.parquet").is_file():
+        raise ConfigError(
+            f"{where}: no manifest.json and flights.parquet there; allowed: a finished estimate's folder"
+        )
+    man = json.loads((folder / "manifest.json").read_text())
+    raw, mine = man.get("config") or {}, sens.raw
+    checks = (
+        (man.get("command") == "estimate", f"the folder holds no estimate ({man.get('command')!r})"),
+        (
+            man.get("controller") == sens.controller,
+            f"its law is {man.get('controller')!r}, not {sens.controller!r}",
+        ),
+        ((man.get("settings") or {}).get("event") == "unstable", "its event is not unstable"),
+        (man.get("method") in ("mixture", "crude", "importance"), f"its method is {man.get('method')!r}"),
+        (
+            (raw.get("sweep") or {}).get("random") == (mine.get("sweep") or {}).get("random")
+            and raw.get("scenario", {}) == mine.get("scenario", {}),
+            "its [scenario] or [sweep.random] differs from this config's",
+        ),
+    )
+    for ok, why in checks:
+        if not ok:
+            raise ConfigError(
+                f"{where}: {why}; allowed: an estimate (mixture, crude or importance, event unstable) of the "
+                f"same law and config"
+            )
+    flights = pd.read_parquet(folder / "flights.parquet")
+    used = flights["used"].to_numpy(dtype=bool)
+    z = flights[[f"z{j}" for j in range(len(sens.parameters))]].to_numpy(dtype=np.float64)[used]
+    failed = flights["status"].to_numpy(dtype=object)[used] == "unstable"
+    weights = flights["weight"].to_numpy(dtype=np.float64)[used]
+    table = regional.failure_shift(ndtr(z), failed, sens.parameters, weights)
+    table.insert(0, "source", f"estimate ({man['method']}, {folder.name})")
+    return table

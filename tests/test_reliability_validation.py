@@ -49,6 +49,10 @@ KNOWN_MISSES: dict[tuple[str, str], str] = {
     ("mixture", "two_regions"): "coverage 0.870 with every run trusted (mean 0.975, median "
     "estimated c.o.v. 0.081 against 0.111 measured): the default's intervals too narrow on two "
     "disjoint regions",
+    ("importance", "linear_50"): "coverage 0.835 (mean 1.015) in 50 dimensions; 68% of the runs "
+    "flagged untrustworthy",
+    ("importance", "noisy"): "coverage 0.885, mean 0.929 (median estimated c.o.v. 0.143 against "
+    "0.180 measured); 8% of the runs flagged untrustworthy",
     ("crude", "plane_1e-5"): "mean 1.175: 0.2 failures expected in 20,000 flights (every run "
     "flagged untrustworthy)",
     ("crude", "plane_1e-7"): "no failure in 20,000 flights: mean 0, coverage 1.000 (every run "
@@ -69,8 +73,6 @@ NOT_RUN: dict[tuple[str, str], str] = {
     ("mixture", "linear_10"): _RERUN.format("mixture", "linear_10"),
     ("mixture", "linear_50"): _RERUN.format("mixture", "linear_50"),
     ("mixture", "noisy"): _RERUN.format("mixture", "noisy"),
-    ("importance", "linear_50"): _RERUN.format("importance", "linear_50"),
-    ("importance", "noisy"): _RERUN.format("importance", "noisy"),
     ("subset", "plane_1e-3"): _RERUN.format("subset", "plane_1e-3"),
     ("subset", "plane_1e-5"): _RERUN.format("subset", "plane_1e-5"),
     ("subset", "plane_1e-7"): _RERUN.format("subset", "plane_1e-7"),

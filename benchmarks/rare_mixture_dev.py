@@ -101,12 +101,23 @@ def noisy_two(p: float):
     return 2, truth, make
 
 
+def opposite(p: float, share: float):
+    """2-D, ``z1 > b_a`` (share ``share`` of p) or ``z1 < -b_b``: two regions on opposite sides
+    of one axis (added after the validation case ``two_regions`` missed, to reproduce its failure
+    on a case that is not it: a proposal that collapsed on one region before any failure)."""
+    b_a, b_b = float(-ndtri(share * p)), float(-ndtri((1 - share) * p))
+    truth = float(ndtr(-b_a) + ndtr(-b_b))
+    return 2, truth, lambda rep: lambda z, ids: np.maximum(z[:, 0] / b_a, -z[:, 0] / b_b)
+
+
 CASES = {
     "half-space 2-D 1e-4": (half_space, (1e-4,), 20000),
     "half-space 2-D 2e-3": (half_space, (2e-3,), 5000),
     "linear 5-D 1e-4": (linear5, (1e-4,), 20000),
     "two regions 3-D 60/40 5e-4": (two_regions, (5e-4, 0.6), 20000),
     "two regions 3-D 60/40 2e-3": (two_regions, (2e-3, 0.6), 5000),
+    "two regions 3-D 75/25 1e-4": (two_regions, (1e-4, 0.75), 20000),
+    "opposite 2-D 80/20 2e-4": (opposite, (2e-4, 0.8), 20000),
     "noisy 2-D sigma 1 2e-3": (noisy, (2e-3, 1.0), 5000),
     "noisy two regions 2-D 2e-4": (noisy_two, (2e-4,), 20000),
     "distracted 2-D 0.6 2e-4": (distracted, (2e-4, 0.6), 20000),
@@ -169,12 +180,12 @@ def main() -> None:
     if not args.no_save:
         out = Path(args.out)
         old = json.loads(out.read_text()) if out.exists() else {"rows": []}
-        keep = [
-            r
-            for r in old["rows"]
-            if (r["case"], r["method"], r["settings"])
-            not in {(x["case"], x["method"], x["settings"]) for x in rows}
-        ]
+
+        def key(r: dict) -> tuple:
+            return r["case"], r["method"], json.dumps(r["settings"], sort_keys=True)
+
+        new = {key(x) for x in rows}
+        keep = [r for r in old["rows"] if key(r) not in new]
         out.write_text(json.dumps({"rows": keep + rows}, indent=1) + "\n")
 
 

@@ -29,6 +29,13 @@ region to the defensive prior share and the estimate's variance to a few heavy w
 component samples it at a rate the weights can see. It only adds density, so the weights stay
 at most ``1 / alpha`` (the other components' shares shrink by ``1 - wide``).
 
+**The levels' components** (``explore``, 0.2 by default): every estimating proposal keeps, at
+the total share ``explore``, the mixtures fitted to the elites of the cross-entropy levels below
+the event's (equal shares per level). A level below the event still sees every region whose
+score rises there; the failures found first may come from one region only, and a proposal fitted
+to them alone would never sample the others (its interval then misses by their share, with no
+sign in its weights). The share keeps sampling them, so that their failures join the fits.
+
 **The stages.**
 
 1. *Pilot*: ``n`` prior draws (``k_0`` failures). When ``k_0 >= 10`` and crude Monte Carlo's
@@ -47,10 +54,11 @@ at most ``1 / alpha`` (the other components' shares shrink by ``1 - wide``).
    of ``z``'s law given failure, the cross-entropy optimum) have an effective number of at least
    ``min_refit``, or when half the budget is spent (then a reason).
 3. *Estimation*: batches of ``n``, batch ``t`` drawn from the mixture fitted to every failure
-   seen before it (weights ``phi / q_{t'}`` of the proposals that drew them), so the proposal
-   keeps improving as failures accumulate; ``y_i = w_i 1{s_i >= 1}`` with ``w_i = phi / q_t``
-   of its own batch's proposal; ``p = sum_t n_t ybar_t / N`` (each ``ybar_t`` unbiased given
-   the past, so ``p`` is unbiased), ``Var p = sum_t n_t s_t^2 / N^2`` (``s_t^2`` the batch's
+   seen before it (weights ``phi / q_{t'}`` of the proposals that drew them), with the levels'
+   components at the share ``explore``, so the proposal keeps improving as failures
+   accumulate; ``y_i = w_i 1{s_i >= 1}`` with ``w_i = phi / q_t`` of its own batch's proposal;
+   ``p = sum_t n_t ybar_t / N`` (each ``ybar_t`` unbiased given the past, so ``p`` is
+   unbiased), ``Var p = sum_t n_t s_t^2 / N^2`` (``s_t^2`` the batch's
    sample variance: the martingale-difference variance), the normal 95% interval. Stops when
    the c.o.v. is at most the target, the effective sample size ``(sum y)^2 / sum y^2`` is at
    least ``min_ess`` and ``min_failures`` failures were seen, or at the budget.
@@ -272,13 +280,14 @@ def mixture(
     rho: float = 0.1,
     alpha: float = 0.1,
     components: int = 4,
-    min_ess: float = 100.0,
+    min_ess: float = 200.0,
     min_failures: int = 30,
     min_std: float = 1.0,
     min_refit: float = 20.0,
     smooth: bool = True,
     pilot_crude: bool = True,
     wide: float = 0.2,
+    explore: float = 0.2,
 ) -> Estimate:
     """The pilot, the mixture cross-entropy adaptation and the adaptive importance-sampling
     estimate (module docstring), ``n`` flights per batch."""
@@ -305,6 +314,7 @@ def mixture(
     # 2. the cross-entropy adaptation with the mixture
     seen_z, seen_s, seen_w = [z], [s], [np.ones(len(s))]
     levels: list[float] = []
+    level_fits: list[Mixture] = []  # the fits to the elites of the levels below the event's
     generation = 0
     while True:
         zs, ss, ws = (np.concatenate(x) for x in (seen_z, seen_s, seen_w))
@@ -327,6 +337,7 @@ def mixture(
             prop = fit_mixture(zs[failed], ws[failed], components, min_std, alpha, wide)
         else:
             prop = fit_mixture(z[elite], w[elite], components, min_std, alpha)
+            level_fits.append(prop)
         note()
         if rec.flights + n > budget // 2:
             break
@@ -355,7 +366,9 @@ def mixture(
     stage = generation + 1
     while rec.flights < budget:
         if failed.any():
-            prop = fit_mixture(zs[failed], ws[failed], components, min_std, alpha, wide)
+            prop = _with_levels(
+                fit_mixture(zs[failed], ws[failed], components, min_std, alpha, wide), level_fits, explore
+            )
         m = min(n, budget - rec.flights)
         z = prop.sample(draws, m)
         w = prop.weights(z)
@@ -391,6 +404,21 @@ def mixture(
     out = Estimate(p, lo, hi, cov, rec.flights, "mixture", history, info)
     out.reasons = trust_reasons(out, target_cov=target_cov, min_ess=min_ess)
     return out
+
+
+def _with_levels(fit: Mixture, level_fits: list[Mixture], share: float) -> Mixture:
+    """``fit`` with the level fits' components added at the total share ``share`` (each level
+    ``share / L``, its components by their own shares; ``fit``'s shrink by ``1 - share``); the
+    defensive share is ``fit``'s. No level fits or ``share = 0``: ``fit``."""
+    if not level_fits or share <= 0:
+        return fit
+    pis = [(1 - share) * fit.pi] + [share / len(level_fits) * m.pi for m in level_fits]
+    return Mixture(
+        np.concatenate(pis),
+        np.vstack([fit.mu] + [m.mu for m in level_fits]),
+        np.concatenate([fit.chol] + [m.chol for m in level_fits]),
+        fit.alpha,
+    )
 
 
 def _linear_fit(z_fit: np.ndarray, s_fit: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ Config layout (``sweeps/estimate_mass.toml`` is a worked example)::
     rho = 0.1                        # importance: elite fraction of a CE generation
     defensive = 0.1                  # importance: prior share of the proposal (weights <= 1/it)
     max_adapt = 15                   # importance: CE generations at most
-    min_ess = 100                    # mixture, importance: the ESS the stop waits for (default 100, 30)
+    min_ess = 200                    # mixture, importance: the ESS the stop waits for (default 200, 30)
     smooth = true                    # mixture, importance: adapt on the score's fit over z too (true, false)
     components = 4                   # mixture: Gaussian components at most
     min_std = 1.0                    # importance: the proposal's standard deviations at least (z)
@@ -49,7 +49,7 @@ adaptation and subset simulation's levels follow the score).
 then importance sampling with a Gaussian-mixture cross-entropy proposal refitted to the failures
 as they come, stopped on the c.o.v., the effective sample size and the failures seen; its
 ``reasons`` say when the result cannot be trusted). ``min_ess`` and ``smooth`` left out take the
-method's own default (mixture: 100 and true; importance: 30 and false).
+method's own default (mixture: 200 and true; importance: 30 and false).
 """
 
 from __future__ import annotations

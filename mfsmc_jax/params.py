@@ -324,6 +324,9 @@ FEEDBACK_MODES = ("estimated", "true")
 REFERENCE_FILTERS = ("none", "estimator")
 BOUNDARY_LAYERS = ("paper", "slotine")
 HOSM_ORDERS = (2, 3)
+# The plant's attitude dynamics (SimConfig.kinematics, mfsmc_jax.flight.plant): the paper's model,
+# Euler rates taken for body rates, or the exact rigid body.
+KINEMATICS = ("euler_rates", "rigid_body")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -346,6 +349,10 @@ class SimConfig:
         reference_filter: ``"none"`` (every law reads the desired trajectory) or ``"estimator"``
             (it reads the trajectory passed through the estimator's nominal model, a
             two-degree-of-freedom option for any law: :mod:`mfsmc_jax.flight.prefilter`).
+        kinematics: the plant's attitude dynamics: ``"euler_rates"`` (the paper's Eq. 16, Euler
+            rates taken for body rates) or ``"rigid_body"`` (Euler's equations in the body rates
+            with the exact ZYX kinematics; the gyro then measures the body rates):
+            :mod:`mfsmc_jax.flight.plant`, docs/model.md §1.1.
     """
 
     controller: str = "pid"
@@ -358,6 +365,7 @@ class SimConfig:
     boundary_layer: str = "paper"
     hosm_order: int = 2
     reference_filter: str = "none"
+    kinematics: str = "euler_rates"
 
     @property
     def dt(self) -> float:
@@ -371,6 +379,18 @@ class SimConfig:
     def buffer_len(self) -> int:
         """Commands kept for the delay: enough for ``max_delay`` plus the one before it."""
         return int(math.floor(self.max_delay * self.control_rate + 1e-9)) + 2
+
+
+# SimConfig fields added after the release whose folders the tests keep (tests/test_plugins.py),
+# with their defaults: the layouts and digests of a scenario or sweep (config.scenario_dict,
+# Sweep.resolved) leave a field out while it has that value, so those folders keep their digests.
+LATER_SETTINGS = {"kinematics": "euler_rates"}
+
+
+def config_fields(config: SimConfig) -> dict[str, Any]:
+    """``config``'s fields as a dict, less the :data:`LATER_SETTINGS` at their defaults."""
+    out = dataclasses.asdict(config)
+    return {k: v for k, v in out.items() if k not in LATER_SETTINGS or v != LATER_SETTINGS[k]}
 
 
 DEFAULT_PID = PIDParams(

@@ -59,6 +59,7 @@ from mfsmc_jax.params import (
     BOUNDARY_LAYERS,
     FEEDBACK_MODES,
     HOSM_ORDERS,
+    KINEMATICS,
     MAX_SMD_ORDER,
     NONNEG,
     POSITIVE,
@@ -69,6 +70,7 @@ from mfsmc_jax.params import (
     SimConfig,
     Sine,
     Step,
+    config_fields,
     default_params,
     limits_for,
     replace_path,
@@ -142,6 +144,7 @@ _SETTING_RULES: dict[str, Callable[[str, Any], Any]] = {
     "boundary_layer": lambda k, v: _check_choice(k, v, BOUNDARY_LAYERS, "boundary layer"),
     "hosm_order": lambda k, v: _check_integer(k, v, min(HOSM_ORDERS), max(HOSM_ORDERS)),
     "reference_filter": lambda k, v: _check_choice(k, v, REFERENCE_FILTERS, "reference filter"),
+    "kinematics": lambda k, v: _check_choice(k, v, KINEMATICS, "plant kinematics"),
 }
 
 
@@ -709,7 +712,7 @@ def scenario_dict(params: Params, config: SimConfig) -> dict[str, Any]:
             return [tables(c) for c in node]
         return float(node)
 
-    out = {**dataclasses.asdict(config), **tables(params)}
+    out = {**config_fields(config), **tables(params)}
     if params.laws == ():  # no plugins: the layout (and every digest of it) of the previous release
         del out[LAWS_GROUP]
     else:

@@ -167,7 +167,9 @@ def make_step(params: Params, config: SimConfig, differentiator=None, open_windo
         k, ref, noise_k = inputs
         t = k * dt
         s, tr = c.plant, c.trig
-        accel = plant.rigid_body_accelerations(s, params.plant, tr)  # accelerometer, RK4 stage 1
+        accel = plant.rigid_body_accelerations(
+            s, params.plant, tr, config.kinematics
+        )  # accelerometer, RK4 stage 1
         sensed = sensors.SensorInputs(s, accel, noise_k, k, tr)
         meas, held = sensors.step(c.held, sensed, params, config)
         est, est_state = estimator.step(c.est, meas, params, config, differentiator)
@@ -202,6 +204,7 @@ def make_step(params: Params, config: SimConfig, differentiator=None, open_windo
             params.actuator,
             accel,
             tr,
+            config.kinematics,
         )
         frozen = acc.diverged
         nxt = PlantState(*(jnp.where(frozen, a, b) for a, b in zip(s, nxt)))

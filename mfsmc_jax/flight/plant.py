@@ -17,9 +17,25 @@ spinning clockwise drives the body counter-clockwise (+z), so::
 (the paper leaves these signs open; docs/model.md §1; this is the geometric choice for x forward.)
 
 The paper's angular equations use Euler rates as body rates (its refs [5, 23]); they are
-implemented literally. The A_z drag term is used where the paper misprints A_y (docs/model.md §1).
-No ground contact is modelled: a falling vehicle simply leaves the altitude bound and the flight
-is flagged as diverged.
+implemented literally (``SimConfig.kinematics = "euler_rates"``, the default). The A_z drag term
+is used where the paper misprints A_y (docs/model.md §1). No ground contact is modelled: a falling
+vehicle simply leaves the altitude bound and the flight is flagged as diverged.
+
+The exact rigid body (``kinematics = "rigid_body"``, docs/model.md §1.1). The state stays the ZYX
+angles ``eta = (phi, theta, psi)`` and their rates ``eta'``; the body angular velocity is
+``w = (p, q, r) = W(phi, theta) eta'`` with::
+
+    p = phid - sin(theta) psid
+    q = cos(phi) thetad + sin(phi) cos(theta) psid
+    r = -sin(phi) thetad + cos(phi) cos(theta) psid
+
+Euler's equations ``I w' = M - w x I w - drag(w)`` (``M = (U2, U3, U4)``, body axes; drag on the
+body rates) give ``w'``, and the angles' accelerations are ``eta'' = W^-1 (w' - W' eta')``, the
+exact kinematics differentiated (:func:`rigid_body_angular`). ``W`` is singular at
+``|theta| = pi/2``; the divergence check ends a flight at ``metrics.tilt_limit`` (1.2 rad) first,
+and ``cos theta`` is kept at least ``COS_FLOOR`` in size so a stage past it stays finite (its
+Euler rates then exceed ``metrics.rate_limit``: diverged). The translational equations are the
+same in both models (they were exact already).
 """
 
 from __future__ import annotations
@@ -29,7 +45,11 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.params import QuadParams
+from mfsmc_jax.params import KINEMATICS, QuadParams
+
+# Smallest |cos theta| the rigid body divides by (module docstring): far past any tilt a flight
+# survives (1e-4 is theta = pi/2 - 1e-4), there only to keep a diverging stage finite.
+COS_FLOOR = 1e-4
 
 
 class PlantState(NamedTuple):
@@ -162,15 +182,63 @@ def rotate_trig(tr: Trig, dphi, dtheta, dpsi) -> Trig:
     return Trig(sphi, cphi, sth, cth, spsi, cpsi)
 
 
-def accelerations(s: PlantState, T: Rotors, p: QuadParams, tr: Trig | None = None):
+def check_kinematics(kinematics: str) -> None:
+    """Refuse an unknown ``SimConfig.kinematics`` (a static choice: at trace time)."""
+    if kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics {kinematics!r}: unknown; allowed: {', '.join(KINEMATICS)}")
+
+
+def body_rates(s: PlantState, tr: Trig):
+    """Body angular velocity ``(p, q, r)`` [rad/s] of the exact ZYX kinematics, ``w = W eta'``
+    (module docstring)."""
+    wy = tr.sphi * tr.cth * s.psid
+    wz = tr.cphi * tr.cth * s.psid
+    return s.phid - tr.sth * s.psid, tr.cphi * s.thetad + wy, wz - tr.sphi * s.thetad
+
+
+def rigid_body_angular(s: PlantState, U: Inputs, p: QuadParams, tr: Trig):
+    """(phidd, thetadd, psidd) of the exact rigid body for moments ``U2..U4`` [N m].
+
+    ``w' = I^-1 (M - w x I w - D(w))`` with ``w = W eta'`` (:func:`body_rates`) and the drag
+    moments ``D = kr w |w| + kr_lin (p, q, 0)`` on the body rates; then
+    ``eta'' = W^-1 (w' - W' eta')`` with::
+
+        W' eta' = (-cos(theta) thetad psid,
+                   -sin(phi) phid thetad + (cos(phi) cos(theta) phid - sin(phi) sin(theta) thetad) psid,
+                   -cos(phi) phid thetad - (sin(phi) cos(theta) phid + cos(phi) sin(theta) thetad) psid)
+        W^-1 a  = (a1 + sin(theta) psidd, cos(phi) a2 - sin(phi) a3, (sin(phi) a2 + cos(phi) a3) / cos(theta))
+
+    At zero angles ``W = 1`` and ``W' eta'`` is second order: the paper's Eq. 16 to first order.
+    """
+    Ix, Iy, Iz = true_inertia(p)
+    sphi, cphi, sth, cth = tr.sphi, tr.cphi, tr.sth, tr.cth
+    wp, wq, wr = body_rates(s, tr)
+    pd = (U.U2 + (Iy - Iz) * wq * wr - p.kr * wp * jnp.abs(wp) - p.kr_lin * wp) / Ix
+    qd = (U.U3 + (Iz - Ix) * wp * wr - p.kr * wq * jnp.abs(wq) - p.kr_lin * wq) / Iy
+    rd = (U.U4 + (Ix - Iy) * wp * wq - p.kr * wr * jnp.abs(wr)) / Iz
+    phid, thetad, psid = s.phid, s.thetad, s.psid
+    a1 = pd + cth * thetad * psid
+    a2 = qd + sphi * phid * thetad - (cphi * cth * phid - sphi * sth * thetad) * psid
+    a3 = rd + cphi * phid * thetad + (sphi * cth * phid + cphi * sth * thetad) * psid
+    cth_safe = jnp.where(jnp.abs(cth) < COS_FLOOR, jnp.where(cth < 0.0, -COS_FLOOR, COS_FLOOR), cth)
+    psidd = (sphi * a2 + cphi * a3) / cth_safe
+    return a1 + sth * psidd, cphi * a2 - sphi * a3, psidd
+
+
+def accelerations(
+    s: PlantState, T: Rotors, p: QuadParams, tr: Trig | None = None, kinematics: str = "euler_rates"
+):
     """(xdd, ydd, zdd, phidd, thetadd, psidd) of Eqs. 15-16 with drag, for rotor thrusts ``T``.
 
     Drag (docs/model.md §1): translational ``kt v / m`` plus ``kt_axial (b3 . v) b3 / m`` along
     the body z axis ``b3`` (the thrust direction); rotational ``kr w |w|`` on every axis plus the
     linear ``kr_lin w`` on roll and pitch.
 
-    ``tr``: the sines and cosines of ``s``'s angles, when the caller has them.
+    ``tr``: the sines and cosines of ``s``'s angles, when the caller has them. ``kinematics``
+    (static): ``"euler_rates"``, the paper's Eq. 16 (Euler rates for body rates, rotational drag
+    on the Euler rates), or ``"rigid_body"``, the exact rigid body (:func:`rigid_body_angular`).
     """
+    check_kinematics(kinematics)
     U = mix(T, p)
     m = true_mass(p)
     Ix, Iy, Iz = true_inertia(p)
@@ -184,6 +252,9 @@ def accelerations(s: PlantState, T: Rotors, p: QuadParams, tr: Trig | None = Non
     xdd = f * bx - drag * s.xd - axial * bx
     ydd = f * by - drag * s.yd - axial * by
     zdd = f * bz - p.g - drag * s.zd - axial * bz
+    if kinematics == "rigid_body":
+        tr = Trig(sphi, cphi, sth, cth, spsi, cpsi)
+        return (xdd, ydd, zdd, *rigid_body_angular(s, U, p, tr))
     rot_x = p.kr * s.phid * jnp.abs(s.phid) + p.kr_lin * s.phid
     rot_y = p.kr * s.thetad * jnp.abs(s.thetad) + p.kr_lin * s.thetad
     phidd = (U.U2 + (Iy - Iz) * s.thetad * s.psid - rot_x) / Ix
@@ -192,9 +263,11 @@ def accelerations(s: PlantState, T: Rotors, p: QuadParams, tr: Trig | None = Non
     return xdd, ydd, zdd, phidd, thetadd, psidd
 
 
-def rigid_body_accelerations(s: PlantState, p: QuadParams, tr: Trig | None = None):
+def rigid_body_accelerations(
+    s: PlantState, p: QuadParams, tr: Trig | None = None, kinematics: str = "euler_rates"
+):
     """Accelerations of :func:`accelerations` with the state's own rotor thrusts."""
-    return accelerations(s, rotors(s), p, tr)
+    return accelerations(s, rotors(s), p, tr, kinematics)
 
 
 def rotor_response(T0: Rotors, before: Rotors, after: Rotors, switch, t, tau) -> Rotors:
@@ -209,8 +282,10 @@ def rotor_response(T0: Rotors, before: Rotors, after: Rotors, switch, t, tau) ->
     return Rotors(*(a + (b + (x - b) * e_before - a) * e_after for x, b, a in zip(T0, before, after)))
 
 
-def _rigid_derivative(s: PlantState, T: Rotors, p: QuadParams, tr: Trig, acc=None) -> tuple:
-    xdd, ydd, zdd, phidd, thetadd, psidd = accelerations(s, T, p, tr) if acc is None else acc
+def _rigid_derivative(
+    s: PlantState, T: Rotors, p: QuadParams, tr: Trig, acc=None, kinematics: str = "euler_rates"
+) -> tuple:
+    xdd, ydd, zdd, phidd, thetadd, psidd = accelerations(s, T, p, tr, kinematics) if acc is None else acc
     return (s.xd, s.yd, s.zd, s.phid, s.thetad, s.psid, xdd, ydd, zdd, phidd, thetadd, psidd)
 
 
@@ -229,6 +304,7 @@ def advance_control_period(
     act,
     acc0=None,
     trig0: Trig | None = None,
+    kinematics: str = "euler_rates",
 ) -> PlantState:
     """Advance the plant over one control period ``[t_k, t_k + dt)``.
 
@@ -238,6 +314,7 @@ def advance_control_period(
     steps, each stage seeing the exact thrusts of its time (stage angles' sines and cosines by
     :func:`rotate_trig`). ``acc0`` and ``trig0``: the accelerations at ``t_k`` and the sines and
     cosines of ``s``'s angles, when the caller has them already (the accelerometer needs them too).
+    ``kinematics`` (static): the attitude dynamics (:func:`accelerations`).
 
     Accuracy: fourth order where the thrust is smooth; the step that contains the switch sees a
     kink in the thrust (its slope jumps by ``(a - b)/tau``) and makes a local error of order
@@ -252,7 +329,7 @@ def advance_control_period(
     def stage(base: Trig, y0, k, c, T):
         y = [x + c * h * d for x, d in zip(y0, k)]
         tr = rotate_trig(base, y[3] - y0[3], y[4] - y0[4], y[5] - y0[5])
-        return _rigid_derivative(_with_rigid(s, y), T, p, tr)
+        return _rigid_derivative(_with_rigid(s, y), T, p, tr, kinematics=kinematics)
 
     for j in range(substeps):
         t0 = j * h
@@ -261,7 +338,7 @@ def advance_control_period(
         T_mid = rotor_response(T0, cmd_before, cmd_after, switch, t0 + 0.5 * h, act.tau)
         T_end = rotor_response(T0, cmd_before, cmd_after, switch, t0 + h, act.tau)
         T_start = T0 if j == 0 else rotor_response(T0, cmd_before, cmd_after, switch, t0, act.tau)
-        k1 = _rigid_derivative(state, T_start, p, base, acc0 if j == 0 else None)
+        k1 = _rigid_derivative(state, T_start, p, base, acc0 if j == 0 else None, kinematics)
         k2 = stage(base, rigid, k1, 0.5, T_mid)
         k3 = stage(base, rigid, k2, 0.5, T_mid)
         k4 = stage(base, rigid, k3, 1.0, T_end)

@@ -3,11 +3,17 @@
 =============  ==========================================================  ====================
 sensor         signal                                                      noise sigma
 =============  ==========================================================  ====================
-gyroscope      Euler rates (phid, thetad, psid) + bias x gyro_bias_scale   gyro_sigma [rad/s]
+gyroscope      body rates + bias x gyro_bias_scale (see below)               gyro_sigma [rad/s]
 accelerometer  specific force in the body frame, ``R^T (a + g e_z)``        acc_sigma [g]
 magnetometer   yaw angle psi                                               mag_sigma [rad]
 ultrasonic     slant range to a flat floor, ``z / (cos phi cos theta)``     sonar_sigma [m]
 =============  ==========================================================  ====================
+
+The gyroscope measures the body angular velocity in both plant models (``SimConfig.kinematics``):
+in the paper's ``"euler_rates"`` model the body rates ARE the Euler rates (phid, thetad, psid), so
+it reads them, as before; in ``"rigid_body"`` it reads ``(p, q, r) = W eta'``
+(:func:`mfsmc_jax.flight.plant.body_rates`), which the estimator integrates as Euler rates (the
+small-angle reading then lives in the estimator, as on a real vehicle).
 
 All sigmas are multiplied by ``noise_scale``. A sensor with rate ``r`` samples at the control
 ticks where ``floor(k r / f_c)`` increases (tick 0 included), and holds its value in between. The
@@ -22,7 +28,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.flight.plant import PlantState, Trig, rigid_body_accelerations, trig
+from mfsmc_jax.flight.plant import PlantState, Trig, body_rates, rigid_body_accelerations, trig
 from mfsmc_jax.params import Params, QuadParams, SensorParams, SimConfig
 
 
@@ -57,14 +63,22 @@ def samples_at(k, rate, control_rate: float):
     return (k == 0) | (now > before)
 
 
-def ideal(s: PlantState, p: QuadParams, sp: SensorParams, acc=None, tr: Trig | None = None) -> Measurement:
+def ideal(
+    s: PlantState,
+    p: QuadParams,
+    sp: SensorParams,
+    acc=None,
+    tr: Trig | None = None,
+    kinematics: str = "euler_rates",
+) -> Measurement:
     """Noise-free sensor signals of the current true state (gyro bias included).
 
     ``acc``: the true accelerations of ``s`` (:func:`~mfsmc_jax.flight.plant.accelerations`) and
     ``tr`` the sines and cosines of its angles, when the caller has computed them already.
+    ``kinematics`` (static): the plant model, which sets what the gyro reads (module docstring).
     """
     tr = trig(s) if tr is None else tr
-    xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p, tr) if acc is None else acc
+    xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p, tr, kinematics) if acc is None else acc
     sphi, cphi, sth, cth, spsi, cpsi = tr
     ax, ay, az = xdd, ydd, zdd + p.g
     # R^T a with R = Rz(psi) Ry(theta) Rx(phi): rows of R^T are the columns of R.
@@ -75,10 +89,11 @@ def ideal(s: PlantState, p: QuadParams, sp: SensorParams, acc=None, tr: Trig | N
     r13 = cphi * sth * cpsi + sphi * spsi
     r23 = cphi * sth * spsi - sphi * cpsi
     r33 = cphi * cth
+    rates = (s.phid, s.thetad, s.psid) if kinematics == "euler_rates" else body_rates(s, tr)
     return Measurement(
-        gyro_phi=s.phid + sp.gyro_bias_scale * sp.gyro_bias_phi,
-        gyro_theta=s.thetad + sp.gyro_bias_scale * sp.gyro_bias_theta,
-        gyro_psi=s.psid + sp.gyro_bias_scale * sp.gyro_bias_psi,
+        gyro_phi=rates[0] + sp.gyro_bias_scale * sp.gyro_bias_phi,
+        gyro_theta=rates[1] + sp.gyro_bias_scale * sp.gyro_bias_theta,
+        gyro_psi=rates[2] + sp.gyro_bias_scale * sp.gyro_bias_psi,
         acc_x=r11 * ax + r21 * ay + r31 * az,
         acc_y=r12 * ax + r22 * ay + r32 * az,
         acc_z=r13 * ax + r23 * ay + r33 * az,
@@ -89,8 +104,7 @@ def ideal(s: PlantState, p: QuadParams, sp: SensorParams, acc=None, tr: Trig | N
 
 def init(s: PlantState, params: Params, config: SimConfig) -> Measurement:
     """Held outputs before the first tick (overwritten at tick 0, when every sensor samples)."""
-    del config
-    return ideal(s, params.plant, params.sensors)
+    return ideal(s, params.plant, params.sensors, kinematics=config.kinematics)
 
 
 def step(
@@ -102,7 +116,7 @@ def step(
     """
     p, sp, noise, k = params.plant, params.sensors, inputs.noise, inputs.k
     control_rate = config.control_rate
-    clean = ideal(inputs.plant, p, sp, inputs.accel, inputs.trig)
+    clean = ideal(inputs.plant, p, sp, inputs.accel, inputs.trig, config.kinematics)
     sc = sp.noise_scale
     sig_g, sig_a = sc * sp.gyro_sigma, sc * sp.acc_sigma * p.g
     noisy = Measurement(

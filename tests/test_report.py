@@ -130,6 +130,11 @@ def test_every_folder_is_found_by_its_marker(rep, dirs):
         assert c.verdict == expected, (c.claim.key, ran)
         assert f"## ({c.claim.letter}) " in rep.markdown
         assert f"**Verdict: {c.shown_verdict}.**" in rep.markdown
+    # the Sweeps table says which plant model each sweep flew (all of these: the paper's)
+    sweeps = rep.markdown.split("## Sweeps\n", 1)[1].split("\n## ", 1)[0]
+    header, *rows = [line for line in sweeps.splitlines() if line.startswith("| ")]
+    column = [c.strip() for c in header.strip("|").split("|")].index("kinematics")
+    assert {[c.strip() for c in r.strip("|").split("|")][column] for r in rows} == {"euler_rates"}
 
 
 def test_report_starts_with_the_commands_that_regenerate_it(rep, dirs):

@@ -154,3 +154,32 @@ def test_kinematics_setting_is_validated_and_kept_out_of_default_layouts():
         scenario_from_table({"kinematics": "quaternion"})
     with pytest.raises(ValueError, match="kinematics 'quaternion'"):
         plant.check_kinematics("quaternion")
+
+
+def test_page_names_the_kinematics():
+    from mfsmc_jax.outputs.page import _kinematics
+
+    assert _kinematics({}, []).startswith("euler_rates")
+    assert _kinematics({"kinematics": "rigid_body"}, []).startswith("rigid_body")
+    assert _kinematics({"kinematics": "rigid_body"}, ["kinematics=euler_rates"]).startswith("euler_rates")
+    assert _kinematics(None, ['kinematics="rigid_body"']).startswith("rigid_body")
+
+
+def test_stored_benchmark_meets_the_pass_rule():
+    """benchmarks/rigid_body.json (the full table docs/model.md §1.1 quotes): every vehicle and
+    manoeuvre, the rigid body within TOL of scipy and RotorPy; the paper's model exact on the
+    single-axis steps and off on every combined manoeuvre."""
+    import json
+    from pathlib import Path
+
+    stored = json.loads((Path(__file__).parents[1] / "benchmarks" / "rigid_body.json").read_text())
+    rows = stored["agreement"]
+    assert {r["vehicle"] for r in rows} == {"ardrone2", "crazyflie", "hummingbird"}
+    assert {r["manoeuvre"] for r in rows} >= set(rb.MANOEUVRES)
+    for r in rows:
+        assert max(r["rigid_vs_scipy"].values()) <= TOL and max(r["rigid_vs_rotorpy"].values()) <= TOL
+        rel = [v for v in r["euler_rates_relative"].values() if v is not None]
+        if r["manoeuvre"].endswith("_step"):
+            assert max(r["euler_rates_vs_scipy"].values()) <= TOL
+        else:
+            assert max(rel) > 0.01

@@ -393,8 +393,24 @@ def _counts_section(table: pd.DataFrame, manifest: Mapping[str, Any]) -> str:
     overrides = manifest.get("overrides")
     if isinstance(overrides, list) and overrides:
         items.append(("overrides", "; ".join(map(str, overrides))))
+    items.append(("plant kinematics", _kinematics(scenario, overrides)))
     rows = "\n".join(f"<tr><th>{_esc(k)}</th><td>{_esc(v)}</td></tr>" for k, v in items)
     return f'<table class="keys">\n{rows}\n</table>'
+
+
+def _kinematics(scenario: Any, overrides: Any) -> str:
+    """The plant model the flights flew (``SimConfig.kinematics``): the last ``--set`` of it, else
+    the scenario's, else the default (the paper's)."""
+    value = scenario.get("kinematics") if isinstance(scenario, Mapping) else None
+    for text in overrides if isinstance(overrides, list) else ():
+        key, sep, raw = str(text).partition("=")
+        if sep and key.strip() == "kinematics":
+            value = raw.strip().strip("\"'")
+    if value is None or value == "euler_rates":
+        return "euler_rates (the paper's model: Euler rates taken for body rates)"
+    if value == "rigid_body":
+        return "rigid_body (the exact rigid body)"
+    return str(value)
 
 
 def _is_error_column(column: str) -> bool:

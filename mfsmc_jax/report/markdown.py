@@ -227,6 +227,7 @@ def render(
                 "controllers",
                 "flights",
                 "flight [s]",
+                "kinematics",
                 "run time [s]",
                 "device",
                 "config hash",
@@ -241,6 +242,7 @@ def render(
                     ", ".join(r.laws()),
                     len(r.table),
                     num(r.sweep.config.duration),
+                    r.sweep.config.kinematics,
                     num(r.manifest.get("seconds_this_run", math.nan)),
                     r.manifest.get("device", "?"),
                     f"`{r.manifest.get('config_hash', '?')}`",
@@ -253,7 +255,9 @@ def render(
         + "\n"
     )
     L.append(
-        "'status changed': flights whose class stored in results.parquet differs from the "
+        "'kinematics': the plant model the sweep flew (`SimConfig.kinematics`: `euler_rates`, the "
+        "paper's Euler rates for body rates, or `rigid_body`, the exact rigid body; docs/model.md "
+        "§1.1). 'status changed': flights whose class stored in results.parquet differs from the "
         "class recomputed with the thresholds listed (the package defaults changed after the "
         "sweep ran); the report uses the recomputed classes.\n"
     )

@@ -14,7 +14,8 @@ error, cost per tick and what it changes in the default flights.
 2. Cost: the flight kernel (``parallel._run_flights``, one device, as
    ``benchmarks/plugin_cost.py``) of pid and mfsmc_state with each kinematics, compiled once,
    calls alternated, best of ``--repeats``: microseconds per closed-loop tick of the batch and the
-   ratio to ``euler_rates`` of the same law in the same run; and the digests of the default
+   ratio to ``euler_rates`` of the same law in the same run (of the best times, and the median of
+   each round's ratio; and XLA's cost analysis of the two kernels, flops and bytes); and the digests of the default
    kernels' lowered programs (equal to the previous build's: the default is not slowed).
 3. The default flights (10 s, ``--seeds`` noise seeds, the same keys for both models): mean true
    RMS per DOF of pid, mfsmc_input and mfsmc_state under each model.
@@ -92,7 +93,7 @@ def cost(batch: int, duration: float, repeats: int) -> dict:
     root = np.asarray(Stream(0, NOISE).root_data())
     ids = np.arange(batch, dtype=np.int32)
     params = jax.tree.map(lambda x: np.full((batch,), x, np.float32), mj.default_params())
-    kernels, digests = {}, {}
+    kernels, digests, xla = {}, {}, {}
     for law in ("pid", "mfsmc_state"):
         for kin in KINEMATICS:
             cfg = mj.SimConfig(controller=law, duration=duration, kinematics=kin)
@@ -105,6 +106,11 @@ def cost(batch: int, duration: float, repeats: int) -> dict:
             compiled = low.compile(compiler_options=parallel.compiler_options())
             jax.block_until_ready(compiled(params, ids, root))
             kernels[law, kin] = (compiled, time.perf_counter() - t0, cfg.n_ticks)
+            ca = compiled.cost_analysis()
+            ca = ca[0] if isinstance(ca, list) else ca
+            xla[law, kin] = {
+                k: float(ca[k]) for k in ("flops", "bytes accessed", "transcendentals") if k in ca
+            }
     runs: dict = {k: [] for k in kernels}
     for _ in range(repeats):
         for k, (compiled, _, _) in kernels.items():
@@ -119,21 +125,29 @@ def cost(batch: int, duration: float, repeats: int) -> dict:
         "laws": {},
     }
     print(f"batch {batch}, {duration:g} s flights, one device, best of {repeats}")
-    print(f"{'law':>12} {'kinematics':>12} {'compile [s]':>11} {'us/tick':>8} {'ratio':>6}")
+    print(f"{'law':>12} {'kinematics':>12} {'compile [s]':>11} {'us/tick':>8} {'ratio':>6} {'paired':>7}")
     for law in ("pid", "mfsmc_state"):
         base = min(runs[law, "euler_rates"]) / kernels[law, "euler_rates"][2]
         out["laws"][law] = {"program_digest_euler_rates": digests[law]}
         for kin in KINEMATICS:
             per_tick = min(runs[law, kin]) / kernels[law, kin][2]
+            # the ratio of each round's pair of calls (adjacent in time), its median: robust to the
+            # load of a shared machine drifting between rounds
+            paired = float(np.median(np.array(runs[law, kin]) / np.array(runs[law, "euler_rates"])))
             out["laws"][law][kin] = {
                 "compile_s": kernels[law, kin][1],
                 "us_per_tick": 1e6 * per_tick,
                 "ratio": per_tick / base,
+                "paired_ratio_median": paired,
+                # XLA's own count of the kernel (deterministic, unlike the times): ratio to euler_rates
+                "xla_cost_ratio": {k: v / xla[law, "euler_rates"][k] for k, v in xla[law, kin].items()},
             }
             print(
                 f"{law:>12} {kin:>12} {kernels[law, kin][1]:>11.1f} {1e6 * per_tick:>8.1f} {per_tick / base:>6.2f}"
+                f" {paired:>7.2f}"
             )
         print(f"{law}: euler_rates program digest {digests[law]} (batch {batch})")
+        print(f"{law}: XLA cost rigid_body / euler_rates {out['laws'][law]['rigid_body']['xla_cost_ratio']}")
     return out
 
 

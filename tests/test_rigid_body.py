@@ -38,8 +38,6 @@ from mfsmc_jax.params import QuadParams, SensorParams
 
 TOL = 1e-8
 
-pytest.importorskip("rotorpy")  # the [test] extra
-
 
 @pytest.fixture(scope="module")
 def vehicles():

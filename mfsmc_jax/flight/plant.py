@@ -33,8 +33,8 @@ Euler's equations ``I w' = M - w x I w - drag(w)`` (``M = (U2, U3, U4)``, body a
 body rates) give ``w'``, and the angles' accelerations are ``eta'' = W^-1 (w' - W' eta')``, the
 exact kinematics differentiated (:func:`rigid_body_angular`). ``W`` is singular at
 ``|theta| = pi/2``; the divergence check ends a flight at ``metrics.tilt_limit`` (1.2 rad) first,
-and ``cos theta`` is kept at least ``COS_FLOOR`` in size so a stage past it stays finite (its
-Euler rates then exceed ``metrics.rate_limit``: diverged). The translational equations are the
+and a ``cos theta`` smaller than ``COS_FLOOR`` in size is replaced by it, so a stage past the
+limit stays finite (its Euler rates then exceed ``metrics.rate_limit``: diverged). The translational equations are the
 same in both models (they were exact already).
 """
 
@@ -201,14 +201,15 @@ def rigid_body_angular(s: PlantState, U: Inputs, p: QuadParams, tr: Trig):
 
     ``w' = I^-1 (M - w x I w - D(w))`` with ``w = W eta'`` (:func:`body_rates`) and the drag
     moments ``D = kr w |w| + kr_lin (p, q, 0)`` on the body rates; then
-    ``eta'' = W^-1 (w' - W' eta')`` with::
+    ``eta'' = W^-1 (w' - W' eta')``, which with the identities ``cos(phi) q - sin(phi) r = thetad``
+    and ``cos(phi) r + sin(phi) q = cos(theta) psid`` is::
 
-        W' eta' = (-cos(theta) thetad psid,
-                   -sin(phi) phid thetad + (cos(phi) cos(theta) phid - sin(phi) sin(theta) thetad) psid,
-                   -cos(phi) phid thetad - (sin(phi) cos(theta) phid + cos(phi) sin(theta) thetad) psid)
-        W^-1 a  = (a1 + sin(theta) psidd, cos(phi) a2 - sin(phi) a3, (sin(phi) a2 + cos(phi) a3) / cos(theta))
+        psidd   = (sin(phi) q' + cos(phi) r' + (phid + sin(theta) psid) thetad) / cos(theta)
+        thetadd = cos(phi) q' - sin(phi) r' - cos(theta) phid psid
+        phidd   = p' + cos(theta) thetad psid + sin(theta) psidd
 
-    At zero angles ``W = 1`` and ``W' eta'`` is second order: the paper's Eq. 16 to first order.
+    At zero angles ``W = 1`` and the extra terms are second order: the paper's Eq. 16 to first
+    order.
     """
     Ix, Iy, Iz = true_inertia(p)
     sphi, cphi, sth, cth = tr.sphi, tr.cphi, tr.sth, tr.cth
@@ -217,12 +218,10 @@ def rigid_body_angular(s: PlantState, U: Inputs, p: QuadParams, tr: Trig):
     qd = (U.U3 + (Iz - Ix) * wp * wr - p.kr * wq * jnp.abs(wq) - p.kr_lin * wq) / Iy
     rd = (U.U4 + (Ix - Iy) * wp * wq - p.kr * wr * jnp.abs(wr)) / Iz
     phid, thetad, psid = s.phid, s.thetad, s.psid
-    a1 = pd + cth * thetad * psid
-    a2 = qd + sphi * phid * thetad - (cphi * cth * phid - sphi * sth * thetad) * psid
-    a3 = rd + cphi * phid * thetad + (sphi * cth * phid + cphi * sth * thetad) * psid
-    cth_safe = jnp.where(jnp.abs(cth) < COS_FLOOR, jnp.where(cth < 0.0, -COS_FLOOR, COS_FLOOR), cth)
-    psidd = (sphi * a2 + cphi * a3) / cth_safe
-    return a1 + sth * psidd, cphi * a2 - sphi * a3, psidd
+    cth_safe = jnp.where(jnp.abs(cth) < COS_FLOOR, COS_FLOOR, cth)
+    psidd = (sphi * qd + cphi * rd + (phid + sth * psid) * thetad) / cth_safe
+    thetadd = cphi * qd - sphi * rd - cth * phid * psid
+    return pd + cth * thetad * psid + sth * psidd, thetadd, psidd
 
 
 def accelerations(

@@ -324,6 +324,9 @@ FEEDBACK_MODES = ("estimated", "true")
 REFERENCE_FILTERS = ("none", "estimator")
 BOUNDARY_LAYERS = ("paper", "slotine")
 HOSM_ORDERS = (2, 3)
+YAW_SENSORS = ("magnetometer", "gyro")
+ALTITUDE_SENSORS = ("range", "barometer")
+DEFAULT_VEHICLE = "ardrone2"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -346,6 +349,14 @@ class SimConfig:
         reference_filter: ``"none"`` (every law reads the desired trajectory) or ``"estimator"``
             (it reads the trajectory passed through the estimator's nominal model, a
             two-degree-of-freedom option for any law: :mod:`mfsmc_jax.flight.prefilter`).
+        yaw_sensor: what corrects the yaw estimate: ``"magnetometer"`` (the complementary filter
+            of Eq. 17) or ``"gyro"`` (no magnetometer: yaw is the integrated gyro rate).
+        altitude_sensor: what measures z: ``"range"`` (a downward range sensor, ultrasonic or
+            time-of-flight: the slant range ``z / (cos phi cos theta)``) or ``"barometer"``
+            (``z`` itself); either is the ``sonar`` slot of :mod:`mfsmc_jax.flight.sensors`.
+        vehicle: the vehicle file the scenario started from (:mod:`mfsmc_jax.vehicles`); a label
+            for manifests, not compared or hashed (the vehicle's constants are parameters, so
+            vehicles share compiled kernels).
     """
 
     controller: str = "pid"
@@ -358,6 +369,9 @@ class SimConfig:
     boundary_layer: str = "paper"
     hosm_order: int = 2
     reference_filter: str = "none"
+    yaw_sensor: str = "magnetometer"
+    altitude_sensor: str = "range"
+    vehicle: str = dataclasses.field(default=DEFAULT_VEHICLE, compare=False)
 
     @property
     def dt(self) -> float:
@@ -414,6 +428,17 @@ estimator) for phase margin >= 45 deg, gain margins >= 6 dB both ways and no clo
 slower than 5 s; the derivative acts on the error (``rate_weight = 1``) and is taken from the
 estimate (``measured_rate = 0``). Not redesigned when
 ``model`` changes: set ``pid.design`` in the scenario for that."""
+
+
+# SimConfig fields added after the record layout was fixed: a manifest writes them only where
+# they differ from these defaults, so the digests of every earlier scenario stay what they were.
+LATER_SETTINGS = {"yaw_sensor": "magnetometer", "altitude_sensor": "range", "vehicle": DEFAULT_VEHICLE}
+
+
+def config_dict(config: SimConfig) -> dict[str, Any]:
+    """``config``'s fields as a dict, without the :data:`LATER_SETTINGS` at their defaults."""
+    out = dataclasses.asdict(config)
+    return {k: v for k, v in out.items() if not (k in LATER_SETTINGS and v == LATER_SETTINGS[k])}
 
 
 def default_params() -> Params:

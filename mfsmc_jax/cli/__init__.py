@@ -3,7 +3,7 @@
 Parse, validate, build, run. Each command is a module with an ``add_parser`` function that sets
 its ``run`` callable: :mod:`.simulate`, :mod:`.sweep`, :mod:`.plot`, :mod:`.report`,
 :mod:`.margin`, :mod:`.search` (``tune`` and ``falsify``, one command path),
-:mod:`.estimate` and :mod:`.sensitivity`; what they share
+:mod:`.estimate`, :mod:`.sensitivity` and :mod:`.vehicles`; what they share
 is in :mod:`.options`. The scenario arguments (CONFIG, ``--controller``, ``--set``) are a shared
 parent parser. User mistakes (a :class:`~mfsmc_jax.config.ConfigError`, bad arguments) print
 ``error: <message>`` on stderr and exit with status 2, without a traceback; Ctrl-C exits with 130.
@@ -20,7 +20,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from mfsmc_jax.cli import estimate, margin, plot, report, search, sensitivity, simulate, sweep
+from mfsmc_jax.cli import estimate, margin, plot, report, search, sensitivity, simulate, sweep, vehicles
 from mfsmc_jax.cli.options import (
     EXIT_INTERRUPTED,
     EXIT_USAGE,
@@ -76,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     search.add_falsify(subparsers)
     estimate.add_parser(subparsers)
     sensitivity.add_parser(subparsers)
+    vehicles.add_parser(subparsers)
     for command in subparsers.choices.values():  # every command loads plugin laws the same way
         command.add_argument(
             "--plugin",

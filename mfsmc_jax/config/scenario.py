@@ -49,6 +49,7 @@ import copy
 import dataclasses
 import math
 import re
+import sys
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
@@ -56,19 +57,23 @@ from typing import Any, NamedTuple
 
 from mfsmc_jax.config.errors import ConfigError, did_you_mean, fail, kind_of, unknown_key_error
 from mfsmc_jax.params import (
+    ALTITUDE_SENSORS,
     BOUNDARY_LAYERS,
+    DEFAULT_VEHICLE,
     FEEDBACK_MODES,
     HOSM_ORDERS,
     MAX_SMD_ORDER,
     NONNEG,
     POSITIVE,
     REFERENCE_FILTERS,
+    YAW_SENSORS,
     Interval,
     Params,
     Ramp,
     SimConfig,
     Sine,
     Step,
+    config_dict,
     default_params,
     limits_for,
     replace_path,
@@ -116,6 +121,17 @@ def _check_choice(path: str, value: Any, choices: tuple[str, ...], what: str) ->
 PID_DESIGN_KEY = "pid.design"  # a scenario key that is no parameter: the gains' design, by name
 PLUGINS_KEY = "plugins"  # a scenario key that is no parameter: the plugin modules, loaded first
 LAWS_GROUP = "laws"  # Params.laws: the plugin laws' gains
+VEHICLE_KEY = "vehicle"  # a shipped vehicle's name or a vehicle file: applied before every other key
+PID_TARGETS_KEY = "pid.targets"  # the loop-shaped design's targets (a vehicle's or the scenario's)
+PID_TARGETS = {  # name -> allowed range (controllers.pid_design.loop_shaped_design's arguments)
+    "phase_margin": Interval(0.0, 90.0, open_lo=True),  # deg
+    "gain_margin_db": Interval(0.0, open_lo=True),  # dB
+    "max_time_constant": POSITIVE,  # s
+}
+# The nominal model's keys that follow the plant's unless a scenario (or vehicle file) writes them.
+MODEL_FOLLOWS_PLANT = ("mass", "Ix", "Iy", "Iz", "g")
+# A nominal value further than this factor from the true plant's draws a warning.
+MODEL_WARN_FACTOR = 2.0
 
 
 def _pid_design_names() -> tuple[str, ...]:
@@ -142,6 +158,8 @@ _SETTING_RULES: dict[str, Callable[[str, Any], Any]] = {
     "boundary_layer": lambda k, v: _check_choice(k, v, BOUNDARY_LAYERS, "boundary layer"),
     "hosm_order": lambda k, v: _check_integer(k, v, min(HOSM_ORDERS), max(HOSM_ORDERS)),
     "reference_filter": lambda k, v: _check_choice(k, v, REFERENCE_FILTERS, "reference filter"),
+    "yaw_sensor": lambda k, v: _check_choice(k, v, YAW_SENSORS, "yaw sensor"),
+    "altitude_sensor": lambda k, v: _check_choice(k, v, ALTITUDE_SENSORS, "altitude sensor"),
 }
 
 
@@ -360,6 +378,21 @@ class _Scenario:
         self.pid_design: str | None = None  # PID_DESIGN_KEY, applied by finish()
         self.pid_gains: list[tuple[str, Any]] = []  # explicit pid.* assignments, kept over it
         self.plugins: list[str] = []  # PLUGINS_KEY, as written (loaded by add_plugins)
+        self.vehicle = DEFAULT_VEHICLE  # VEHICLE_KEY, as written (applied by add_vehicle)
+        self.vehicle_named = False  # whether the scenario has a vehicle key (check_hover: an error)
+        self.pid_targets: dict[str, float] = {}  # PID_TARGETS_KEY
+        self.model_written: set[str] = set()  # model.* keys written (MODEL_FOLLOWS_PLANT)
+
+    def add_vehicle(self, spec: Any) -> None:
+        """Apply a vehicle file's fragment (:mod:`mfsmc_jax.vehicles`), before any other key."""
+        from mfsmc_jax.vehicles import load_vehicle
+
+        vehicle = load_vehicle(spec, VEHICLE_KEY)
+        try:
+            self.assign_table(vehicle.fragment)
+        except ConfigError as e:
+            raise ConfigError(f"{vehicle.path}: {e}") from None
+        self.vehicle, self.vehicle_named = spec, True
 
     def add_plugins(self, value: Any) -> None:
         """Load the plugins of one ``plugins`` assignment and give their laws gains."""
@@ -373,8 +406,17 @@ class _Scenario:
 
     def assign(self, path: str, value: Any) -> None:
         head, _, rest = path.partition(".")
-        if path == PLUGINS_KEY:
-            return  # loaded before everything else (scenario_from_table)
+        if path in (PLUGINS_KEY, VEHICLE_KEY):
+            return  # applied before everything else (scenario_from_table)
+        if path == PID_TARGETS_KEY or path.startswith(PID_TARGETS_KEY + "."):
+            self.assign_targets(path, value)
+            return
+        if path == "pid" and isinstance(value, Mapping) and "targets" in value:  # [pid.targets]
+            value = dict(value)
+            self.assign(PID_TARGETS_KEY, value.pop("targets"))
+        if head == "model":
+            names = [rest.split(".")[0]] if rest else list(value) if isinstance(value, Mapping) else []
+            self.model_written.update(names)
         if head == LAWS_GROUP:  # [laws.NAME] or laws.NAME.gain: NAME a law of the plugins loaded
             names = [rest] if rest else list(value) if isinstance(value, Mapping) else []
             for name in names or ["<law>"] if self.params.laws == () else names:
@@ -401,24 +443,105 @@ class _Scenario:
                 path, value, "", tuple(self.settings) + (PLUGINS_KEY,) + self.params._fields
             )
 
+    def assign_targets(self, path: str, value: Any) -> None:
+        names = tuple(PID_TARGETS)
+        if path == PID_TARGETS_KEY:
+            if not isinstance(value, Mapping):
+                raise fail(
+                    path,
+                    value,
+                    f"wrong type, {kind_of(value)}",
+                    f"a table [{path}] with keys " + ", ".join(names),
+                )
+            for k, v in value.items():
+                self.assign_targets(f"{path}.{k}", v)
+            return
+        name = path[len(PID_TARGETS_KEY) + 1 :]
+        if name not in PID_TARGETS:
+            raise unknown_key_error(path, value, PID_TARGETS_KEY, names)
+        self.pid_targets[name] = _check_number(path, value, PID_TARGETS[name])
+
     def assign_table(self, table: Mapping[str, Any]) -> None:
         for key, value in table.items():
             self.assign(key, value)
 
     def finish(self) -> tuple[Params, SimConfig]:
         """The assembled scenario; a named PID design is computed here, on the final values."""
-        config = SimConfig(**self.settings)
+        config = SimConfig(**{**self.settings, VEHICLE_KEY: self.vehicle})
+        self.follow_plant()
+        try:
+            check_hover(self.params)
+        except ConfigError as e:
+            if self.vehicle_named:
+                raise
+            # no vehicle key: the previous release's scenario, flown (and falling) as data
+            print(f"warning: {e}", file=sys.stderr)
         if self.pid_design is not None:
-            from mfsmc_jax.controllers.pid_design import design_pid
+            from mfsmc_jax.controllers.pid_design import design_pid, loop_shaped_pid
 
-            self.params = self.params._replace(
-                pid=design_pid(self.pid_design, self.params, config.control_rate)
-            )
+            if self.pid_targets and self.pid_design == "loop_shaped":  # the only design with targets
+                pid = loop_shaped_pid(self.params, control_rate=config.control_rate, **self.pid_targets)
+            else:
+                pid = design_pid(self.pid_design, self.params, config.control_rate)
+            self.params = self.params._replace(pid=pid)
             gains, self.pid_gains = self.pid_gains, []
             for path, value in gains:
                 self.assign(path, value)
         check_controller("controller", config.controller, self.params)
+        warn_model_error(self.params)
         return self.params, config
+
+    def follow_plant(self) -> None:
+        """The nominal model's :data:`MODEL_FOLLOWS_PLANT` keys that nothing wrote take the
+        plant's nominal values (model error is then ``plant.*_scale``)."""
+        follow = {
+            k: getattr(self.params.plant, k) for k in MODEL_FOLLOWS_PLANT if k not in self.model_written
+        }
+        self.params = self.params._replace(model=self.params.model._replace(**follow))
+
+
+def check_hover(params: Params) -> None:
+    """ConfigError unless the four rotors can lift the true mass: ``m g < 4 t_max``."""
+    p = params.plant
+    weight = p.mass * p.mass_scale * p.g
+    if weight >= 4.0 * p.t_max:
+        scaled = f" x plant.mass_scale = {p.mass_scale:g}" if p.mass_scale != 1.0 else ""
+        raise fail(
+            "plant.mass",
+            p.mass,
+            f"the vehicle cannot hover: m g = {weight:.4g} N (plant.mass{scaled} x plant.g = {p.g:g}) "
+            f">= 4 plant.t_max = {4.0 * p.t_max:.4g} N",
+            f"m g < 4 t_max: plant.mass{' x mass_scale' if scaled else ''} < {4.0 * p.t_max / p.g:.4g} kg, "
+            f"or plant.t_max > {weight / 4.0:.4g} N",
+        )
+
+
+def model_errors(params: Params) -> list[str]:
+    """The nominal model's values more than :data:`MODEL_WARN_FACTOR` off the true plant's, one
+    line each (key, both values, the factor)."""
+    p, m = params.plant, params.model
+    pairs = [
+        ("model.mass", m.mass, "plant.mass x plant.mass_scale", p.mass * p.mass_scale),
+        ("model.Ix", m.Ix, "plant.Ix x plant.inertia_scale", p.Ix * p.inertia_scale),
+        ("model.Iy", m.Iy, "plant.Iy x plant.inertia_scale", p.Iy * p.inertia_scale),
+        ("model.Iz", m.Iz, "plant.Iz x plant.inertia_scale", p.Iz * p.inertia_scale),
+        ("model.tau", m.tau, "actuator.tau", params.actuator.tau),
+    ]
+    out = []
+    for key, nominal, what, true in pairs:
+        ratio = nominal / true if true > 0 else math.inf
+        if not 1.0 / MODEL_WARN_FACTOR <= ratio <= MODEL_WARN_FACTOR:
+            out.append(
+                f"{key} = {nominal:g} is {ratio:.3g}x the plant's {true:g} ({what}): the laws' nominal "
+                f"model is more than {MODEL_WARN_FACTOR:g}x off the plant"
+            )
+    return out
+
+
+def warn_model_error(params: Params) -> None:
+    """Print :func:`model_errors` on stderr as ``warning: ...`` lines."""
+    for line in model_errors(params):
+        print(f"warning: {line}", file=sys.stderr)
 
 
 # --------------------------------------------------------------------------------------------
@@ -610,6 +733,7 @@ def scenario_from_table(
             scenario.add_plugins(table[PLUGINS_KEY])
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+    vehicle, vehicle_source = table.get(VEHICLE_KEY), source
     for text in overrides:
         key, value = parse_override(text)
         if key == PLUGINS_KEY:
@@ -617,6 +741,14 @@ def scenario_from_table(
                 scenario.add_plugins(value)
             except ConfigError as e:
                 raise ConfigError(f"--set {e}") from None
+        if key == VEHICLE_KEY:
+            vehicle, vehicle_source = value, "--set"
+    if vehicle is not None:  # the vehicle's keys next: the scenario's own keys are written over them
+        try:
+            scenario.add_vehicle(vehicle)
+        except ConfigError as e:
+            where = vehicle_source if vehicle_source in (None, "--set") else f"{vehicle_source}:"
+            raise ConfigError(f"{where} {e}" if where else str(e)) from None
     try:
         scenario.assign_table(table)
     except ConfigError as e:
@@ -709,7 +841,7 @@ def scenario_dict(params: Params, config: SimConfig) -> dict[str, Any]:
             return [tables(c) for c in node]
         return float(node)
 
-    out = {**dataclasses.asdict(config), **tables(params)}
+    out = {**config_dict(config), **tables(params)}
     if params.laws == ():  # no plugins: the layout (and every digest of it) of the previous release
         del out[LAWS_GROUP]
     else:

@@ -45,7 +45,7 @@ from mfsmc_jax import controllers
 from mfsmc_jax.analysis.stability import Classify
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, did_you_mean, fail, other_command_error, unknown_key_error
-from mfsmc_jax.params import Params, SimConfig, get_path, leaf_paths, limits_for
+from mfsmc_jax.params import Params, SimConfig, config_dict, get_path, leaf_paths, limits_for
 from mfsmc_jax.streams import FLIGHT_STREAMS, SEED_RANGE, Stream, seed_allowed
 
 # Parameter groups that hold a law's gains: every group a law reads except the shared model.
@@ -215,7 +215,7 @@ class Sweep:
         each base parameter as the float32 the kernels get (written as a float, exact in JSON),
         the SimConfig of every law. Grid and random axes overwrite their paths per flight."""
         params = {path: float(np.float32(get_path(self.params, path))) for path in leaf_paths(self.params)}
-        config = {law: dataclasses.asdict(self.config_for(law)) for law in self.controllers}
+        config = {law: config_dict(self.config_for(law)) for law in self.controllers}
         return {"params": params, "config": config}
 
     def resolved_digest(self) -> str:

@@ -11,7 +11,9 @@ the exact steady-state gains of the continuous filters:
 Signals: altitude = low-passed ultrasonic range (no tilt correction, as in the paper); roll and
 pitch measurements from the accelerometer assuming no linear acceleration,
 ``phi_acc = atan2(a_y, a_z)``, ``theta_acc = atan2(-a_x, sqrt(a_y^2 + a_z^2))``; yaw measurement
-from the magnetometer; angular rates are the gyro readings; angular accelerations the filtered
+from the magnetometer (without one, ``SimConfig.yaw_sensor = "gyro"``: the integrated gyro rate,
+``psi_k = psi_{k-1} + T gyro_k``, the limit ``cf_tau -> inf`` of Eq. 17, so a gyro bias b makes
+the yaw drift at b); angular rates are the gyro readings; angular accelerations the filtered
 derivative of the gyro readings; vertical velocity and acceleration come from a Levant
 sliding-mode differentiator of order n on the altitude estimate (:func:`smd_step`).
 Yaw is not wrapped: flights stay far from +-pi.
@@ -211,7 +213,10 @@ def step(
     alt = lowpass(st.alt, m.sonar, p.alt_tau, dt)
     phi = complementary(st.phi, m.gyro_phi, phi_acc, p.cf_tau, dt)
     theta = complementary(st.theta, m.gyro_theta, theta_acc, p.cf_tau, dt)
-    psi = complementary(st.psi, m.gyro_psi, m.mag_psi, p.cf_tau, dt)
+    if config.yaw_sensor == "gyro":  # no magnetometer: dead reckoning on the gyro
+        psi = st.psi + dt * m.gyro_psi
+    else:
+        psi = complementary(st.psi, m.gyro_psi, m.mag_psi, p.cf_tau, dt)
     gp, gt, gs = st.gyro_prev
     acc_phi = filtered_derivative(st.acc_phi, m.gyro_phi, gp, p.angacc_tau, dt)
     acc_theta = filtered_derivative(st.acc_theta, m.gyro_theta, gt, p.angacc_tau, dt)

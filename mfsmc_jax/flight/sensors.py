@@ -9,6 +9,13 @@ magnetometer   yaw angle psi                                               mag_s
 ultrasonic     slant range to a flat floor, ``z / (cos phi cos theta)``     sonar_sigma [m]
 =============  ==========================================================  ====================
 
+The altitude slot ``sonar`` is a downward range sensor by default (ultrasonic, or the
+time-of-flight ranger of a Crazyflie's Flow deck: the same slant range); with
+``SimConfig.altitude_sensor = "barometer"`` it measures ``z`` itself (a pressure altitude, no
+tilt term). Without a magnetometer (``SimConfig.yaw_sensor = "gyro"``) the ``mag_psi`` slot is
+still sampled, so the noise streams do not depend on the sensor set, but the estimator does not
+read it.
+
 All sigmas are multiplied by ``noise_scale``. A sensor with rate ``r`` samples at the control
 ticks where ``floor(k r / f_c)`` increases (tick 0 included), and holds its value in between. The
 standard normals of tick k are a function of the flight's key and k alone
@@ -57,7 +64,14 @@ def samples_at(k, rate, control_rate: float):
     return (k == 0) | (now > before)
 
 
-def ideal(s: PlantState, p: QuadParams, sp: SensorParams, acc=None, tr: Trig | None = None) -> Measurement:
+def ideal(
+    s: PlantState,
+    p: QuadParams,
+    sp: SensorParams,
+    acc=None,
+    tr: Trig | None = None,
+    altitude_sensor: str = "range",
+) -> Measurement:
     """Noise-free sensor signals of the current true state (gyro bias included).
 
     ``acc``: the true accelerations of ``s`` (:func:`~mfsmc_jax.flight.plant.accelerations`) and
@@ -83,14 +97,13 @@ def ideal(s: PlantState, p: QuadParams, sp: SensorParams, acc=None, tr: Trig | N
         acc_y=r12 * ax + r22 * ay + r32 * az,
         acc_z=r13 * ax + r23 * ay + r33 * az,
         mag_psi=s.psi,
-        sonar=s.z / (cphi * cth),
+        sonar=s.z if altitude_sensor == "barometer" else s.z / (cphi * cth),
     )
 
 
 def init(s: PlantState, params: Params, config: SimConfig) -> Measurement:
     """Held outputs before the first tick (overwritten at tick 0, when every sensor samples)."""
-    del config
-    return ideal(s, params.plant, params.sensors)
+    return ideal(s, params.plant, params.sensors, altitude_sensor=config.altitude_sensor)
 
 
 def step(
@@ -102,7 +115,7 @@ def step(
     """
     p, sp, noise, k = params.plant, params.sensors, inputs.noise, inputs.k
     control_rate = config.control_rate
-    clean = ideal(inputs.plant, p, sp, inputs.accel, inputs.trig)
+    clean = ideal(inputs.plant, p, sp, inputs.accel, inputs.trig, config.altitude_sensor)
     sc = sp.noise_scale
     sig_g, sig_a = sc * sp.gyro_sigma, sc * sp.acc_sigma * p.g
     noisy = Measurement(

@@ -34,7 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("controllers",),
     ("flight.closed_loop", "flight"),
     ("analysis",),
-    ("config",),
+    ("config", "vehicles"),
     ("engine",),
     ("plotting",),
     ("outputs",),

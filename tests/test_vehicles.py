@@ -181,6 +181,13 @@ def test_the_targets_rule_for_the_slowest_pole():
         assert pid_targets(load_vehicle(name))["max_time_constant"] == pytest.approx(rule, abs=0.05)
 
 
+def test_the_differentiator_bound_rule():
+    """smd_L = 5 m/s^3 x (0.25 s / actuator.tau): the AR.Drone's bound, scaled with the rotor lag."""
+    for name in vehicle_names():
+        params = vehicle_scenario(name)[0]
+        assert params.estimator.smd_L == pytest.approx(5.0 * 0.25 / params.actuator.tau, rel=1e-3)
+
+
 def test_yaw_from_the_gyro_integrates_and_the_barometer_reads_z():
     params = default_params()
     s = PlantState(*([jnp.float32(0.0)] * 16))._replace(z=jnp.float32(1.0), phi=jnp.float32(0.3))

@@ -49,13 +49,19 @@ import copy
 import dataclasses
 import math
 import re
-import sys
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
 from mfsmc_jax.config.errors import ConfigError, did_you_mean, fail, kind_of, unknown_key_error
+from mfsmc_jax.config.vehicle_rules import (  # noqa: F401 - the scenario's vehicle rules, for callers
+    MODEL_FOLLOWS_PLANT,
+    PID_TARGETS,
+    check_hover,
+    model_errors,
+    warn_model_error,
+)
 from mfsmc_jax.params import (
     ALTITUDE_SENSORS,
     BOUNDARY_LAYERS,
@@ -123,15 +129,6 @@ PLUGINS_KEY = "plugins"  # a scenario key that is no parameter: the plugin modul
 LAWS_GROUP = "laws"  # Params.laws: the plugin laws' gains
 VEHICLE_KEY = "vehicle"  # a shipped vehicle's name or a vehicle file: applied before every other key
 PID_TARGETS_KEY = "pid.targets"  # the loop-shaped design's targets (a vehicle's or the scenario's)
-PID_TARGETS = {  # name -> allowed range (controllers.pid_design.loop_shaped_design's arguments)
-    "phase_margin": Interval(0.0, 90.0, open_lo=True),  # deg
-    "gain_margin_db": Interval(0.0, open_lo=True),  # dB
-    "max_time_constant": POSITIVE,  # s
-}
-# The nominal model's keys that follow the plant's unless a scenario (or vehicle file) writes them.
-MODEL_FOLLOWS_PLANT = ("mass", "Ix", "Iy", "Iz", "g")
-# A nominal value further than this factor from the true plant's draws a warning.
-MODEL_WARN_FACTOR = 2.0
 
 
 def _pid_design_names() -> tuple[str, ...]:
@@ -469,13 +466,7 @@ class _Scenario:
         """The assembled scenario; a named PID design is computed here, on the final values."""
         config = SimConfig(**{**self.settings, VEHICLE_KEY: self.vehicle})
         self.follow_plant()
-        try:
-            check_hover(self.params)
-        except ConfigError as e:
-            if self.vehicle_named:
-                raise
-            # no vehicle key: the previous release's scenario, flown (and falling) as data
-            print(f"warning: {e}", file=sys.stderr)
+        check_hover(self.params, strict=self.vehicle_named)  # without a vehicle key: a warning
         if self.pid_design is not None:
             from mfsmc_jax.controllers.pid_design import design_pid, loop_shaped_pid
 
@@ -498,50 +489,6 @@ class _Scenario:
             k: getattr(self.params.plant, k) for k in MODEL_FOLLOWS_PLANT if k not in self.model_written
         }
         self.params = self.params._replace(model=self.params.model._replace(**follow))
-
-
-def check_hover(params: Params) -> None:
-    """ConfigError unless the four rotors can lift the true mass: ``m g < 4 t_max``."""
-    p = params.plant
-    weight = p.mass * p.mass_scale * p.g
-    if weight >= 4.0 * p.t_max:
-        scaled = f" x plant.mass_scale = {p.mass_scale:g}" if p.mass_scale != 1.0 else ""
-        raise fail(
-            "plant.mass",
-            p.mass,
-            f"the vehicle cannot hover: m g = {weight:.4g} N (plant.mass{scaled} x plant.g = {p.g:g}) "
-            f">= 4 plant.t_max = {4.0 * p.t_max:.4g} N",
-            f"m g < 4 t_max: plant.mass{' x mass_scale' if scaled else ''} < {4.0 * p.t_max / p.g:.4g} kg, "
-            f"or plant.t_max > {weight / 4.0:.4g} N",
-        )
-
-
-def model_errors(params: Params) -> list[str]:
-    """The nominal model's values more than :data:`MODEL_WARN_FACTOR` off the true plant's, one
-    line each (key, both values, the factor)."""
-    p, m = params.plant, params.model
-    pairs = [
-        ("model.mass", m.mass, "plant.mass x plant.mass_scale", p.mass * p.mass_scale),
-        ("model.Ix", m.Ix, "plant.Ix x plant.inertia_scale", p.Ix * p.inertia_scale),
-        ("model.Iy", m.Iy, "plant.Iy x plant.inertia_scale", p.Iy * p.inertia_scale),
-        ("model.Iz", m.Iz, "plant.Iz x plant.inertia_scale", p.Iz * p.inertia_scale),
-        ("model.tau", m.tau, "actuator.tau", params.actuator.tau),
-    ]
-    out = []
-    for key, nominal, what, true in pairs:
-        ratio = nominal / true if true > 0 else math.inf
-        if not 1.0 / MODEL_WARN_FACTOR <= ratio <= MODEL_WARN_FACTOR:
-            out.append(
-                f"{key} = {nominal:g} is {ratio:.3g}x the plant's {true:g} ({what}): the laws' nominal "
-                f"model is more than {MODEL_WARN_FACTOR:g}x off the plant"
-            )
-    return out
-
-
-def warn_model_error(params: Params) -> None:
-    """Print :func:`model_errors` on stderr as ``warning: ...`` lines."""
-    for line in model_errors(params):
-        print(f"warning: {line}", file=sys.stderr)
 
 
 # --------------------------------------------------------------------------------------------

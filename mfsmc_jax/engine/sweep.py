@@ -49,7 +49,7 @@ from mfsmc_jax.engine.parallel import (
 )
 from mfsmc_jax.flight.trajectory import reference
 from mfsmc_jax.names import METRIC_NAMES
-from mfsmc_jax.params import Params, replace_path
+from mfsmc_jax.params import DEFAULT_VEHICLE, Params, replace_path
 from mfsmc_jax.runtime import Interrupted, build_versions, finished_value, run_interruptibly
 
 # --------------------------------------------------------------------------------------------
@@ -639,6 +639,8 @@ def run_sweep(
     }
     if sweep.params.laws != ():  # only with plugins: a folder without keeps its manifest's layout
         manifest["plugins"] = plugins.provenance(sweep.params)
+    if sweep.config.vehicle != DEFAULT_VEHICLE:  # likewise: the AR.Drone's folders keep their layout
+        manifest["vehicle"] = sweep.config.vehicle
     results.write_json(manifest_path, manifest)
     todo = [c for c in chunks(sweep, chunk_size) if not results.chunk_path(out, *c).exists()]
     done = sweep.n_flights - sum(b - a for _, a, b in todo)

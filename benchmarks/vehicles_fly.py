@@ -14,6 +14,11 @@ crazyflie2's gyro yaw and the hummingbird's barometer are static options, so eac
 compile of its own).
 
     nice -n 10 .venv/bin/python benchmarks/vehicles_fly.py      # about 15 min on 2 busy cores
+    nice -n 10 .venv/bin/python benchmarks/vehicles_fly.py --diagnose   # adds the failures' variants
+
+``--diagnose`` flies the variants behind docs/vehicles.md §6 (one change from a vehicle file per
+row, on the law and flight that fails there; the seeds of ``jax.random.key(1)``) and adds them to
+the stored JSON under ``diagnosis``.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mfsmc_jax.flight.closed_loop import simulate_batch
-from mfsmc_jax.params import hover_trajectory
+from mfsmc_jax.params import hover_trajectory, replace_path
 from mfsmc_jax.vehicles import design, load_vehicle, pid_targets, vehicle_names, vehicle_scenario
 
 ROOT = Path(__file__).resolve().parent
@@ -112,7 +117,73 @@ def fly(law: str, flight: str) -> dict:
     return out
 
 
+# (vehicle, law, flight, seeds) -> {label: {dotted path: value}}: docs/vehicles.md §6.
+DIAGNOSIS = {
+    ("hummingbird", "mfsmc_state", "hover", 8): {
+        "as shipped (L 250)": {},
+        "noise off": {"sensors.noise_scale": 0.0},
+        "noise and bias off": {"sensors.noise_scale": 0.0, "sensors.gyro_bias_scale": 0.0},
+        "baro sigma 4 mm": {"sensors.sonar_sigma": 0.004},
+        "model.tau 0.3": {"model.tau": 0.3},
+        "rotors 0.25/0.3, L 5": {"actuator.tau": 0.25, "model.tau": 0.3, "estimator.smd_L": 5.0},
+        "rotors 0.25/0.3, L 5, 4 mm": {
+            "actuator.tau": 0.25,
+            "model.tau": 0.3,
+            "estimator.smd_L": 5.0,
+            "sensors.sonar_sigma": 0.004,
+        },
+        "alt_tau 0.02": {"estimator.alt_tau": 0.02},
+    },
+    ("crazyflie2", "mfsmc_input", "default", 16): {
+        "as shipped (L 17.4)": {},
+        "noise off": {"sensors.noise_scale": 0.0},
+        "L 40": {"estimator.smd_L": 40.0},
+        "range sigma x0.25": {"sensors.sonar_sigma": 0.000625},
+        "rotors 0.25/0.3, L 5": {"actuator.tau": 0.25, "model.tau": 0.3, "estimator.smd_L": 5.0},
+        "model.tau 0.3": {"model.tau": 0.3},
+    },
+}
+
+
+def diagnose() -> dict:
+    out = {}
+    for (name, law, flight, n), variants in DIAGNOSIS.items():
+        params, config = vehicle_scenario(name, (f"controller={law}",))
+        if flight == "hover":
+            params = params._replace(trajectory=hover_trajectory(1.0))
+        flights = []
+        for changes in variants.values():
+            p = params
+            for path, value in changes.items():
+                p = replace_path(p, path, value)
+            flights += [p] * n
+        batch = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *flights)
+        keys = jnp.concatenate([jax.random.split(jax.random.key(1), n)] * len(variants))
+        m = jax.tree.map(np.asarray, jax.block_until_ready(simulate_batch(batch, keys, config)))
+        rows = {}
+        for i, label in enumerate(variants):
+            sl = slice(i * n, (i + 1) * n)
+            t_fail = float(np.min(m.t_fail[sl]))
+            rows[label] = {
+                "changes": variants[label],
+                "diverged": int(m.diverged[sl].sum()),
+                "seeds": n,
+                "max_z": float(m.max_z[sl].max()),
+                "max_phi": float(m.max_phi[sl].max()),
+                "sat_frac": float(m.sat_frac[sl].mean()),
+                "first_fall": t_fail if np.isfinite(t_fail) else None,
+            }
+            print(f"{name} {law} {flight} {label:28s} {rows[label]}")
+        out[f"{name} {law} {flight}"] = rows
+    return out
+
+
 def main() -> None:
+    if sys.argv[1:] == ["--diagnose"]:
+        stored = json.loads(OUT.read_text())
+        stored["diagnosis"] = diagnose()
+        OUT.write_text(json.dumps(stored, indent=1) + "\n")
+        return
     result: dict = {"seeds": SEEDS, "master_seed": MASTER_SEED, "laws": list(LAWS), "flights": list(FLIGHTS)}
     result["design"] = design_rows()
     print(

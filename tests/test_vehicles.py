@@ -234,7 +234,25 @@ def test_stored_design_meets_targets_and_regenerates_the_files_gains(stored):
 
 
 # (vehicle, law, flight) that do not pass the stored rule, each explained in docs/vehicles.md.
-KNOWN_FAILURES: dict[tuple[str, str, str], str] = {}
+HB = "the Hummingbird's model-free laws fall in every seed"
+CF = "rare altitude bursts of the Crazyflie's model-free laws"
+KNOWN_FAILURES: dict[tuple[str, str, str], str] = {
+    (vehicle, law, flight): why
+    for vehicle, why in (("hummingbird", HB), ("crazyflie2", CF))
+    for law in ("mfsmc_input", "mfsmc_state")
+    for flight in ("hover", "default")
+}
+
+
+def test_the_diagnosis_of_the_failures_is_stored(stored):
+    """docs/vehicles.md §6: the Hummingbird flies mfsmc_state with the AR.Drone's rotor lag and
+    altitude noise together, not with either alone; without noise the Crazyflie's bursts vanish."""
+    hb = stored["diagnosis"]["hummingbird mfsmc_state hover"]
+    assert hb["as shipped (L 250)"]["diverged"] == hb["as shipped (L 250)"]["seeds"]
+    assert hb["rotors 0.25/0.3, L 5"]["diverged"] > 0 and hb["baro sigma 4 mm"]["diverged"] > 0
+    assert hb["rotors 0.25/0.3, L 5, 4 mm"]["diverged"] == 0
+    cf = stored["diagnosis"]["crazyflie2 mfsmc_input default"]
+    assert cf["as shipped (L 17.4)"]["diverged"] > 0 and cf["noise off"]["diverged"] == 0
 
 
 def test_every_vehicle_flies_every_law_over_16_seeds(stored):

@@ -173,6 +173,30 @@ def test_the_stored_pid_gains_meet_the_vehicles_design_targets(name):
         assert m.slowest_time_constant <= targets["max_time_constant"], (ch, m)
 
 
+def test_a_scenarios_targets_reach_the_loop_shaped_design(monkeypatch):
+    """The wiring only (the design itself is test_pid_design's): a named design gets the
+    vehicle's targets with the scenario's written over them; pole placement gets none."""
+    from mfsmc_jax.controllers import pid_design
+
+    seen = {}
+
+    def fake(params, **options):
+        seen.update(options)
+        return params.pid
+
+    monkeypatch.setattr(pid_design, "loop_shaped_pid", fake)
+    load_scenario(None, ["vehicle=crazyflie2", "pid.design=loop_shaped", "pid.targets.phase_margin=50"])
+    assert seen == {
+        "control_rate": 400.0,
+        "phase_margin": 50.0,
+        "gain_margin_db": 6.0,
+        "max_time_constant": 10.2,
+    }
+    seen.clear()
+    load_scenario(None, ["vehicle=crazyflie2", "pid.design=pole_placement"])
+    assert seen == {}
+
+
 def test_the_targets_rule_for_the_slowest_pole():
     """max_time_constant = max(5 s, 1.25 x 2 m / kt): above the estimator's drag zeros (2 m / kt)."""
     for name in OTHERS:

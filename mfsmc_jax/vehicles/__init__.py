@@ -2,24 +2,24 @@
 
 A vehicle file is a scenario fragment plus a ``[vehicle]`` table::
 
+    yaw_sensor = "gyro"           # settings first: TOML puts keys after a header into its table
     [vehicle]
     name = "crazyflie2"
     description = "Bitcraze Crazyflie 2.x with the Flow deck"
-    [vehicle.sources]             # dotted key -> where its value comes from
+    [vehicle.sources]             # dotted key (or pattern) -> where its value comes from
     "plant.mass" = "RotorPy 3.0.0 rotorpy/vehicles/crazyflie_params.py: mass"
 
-    yaw_sensor = "gyro"           # any scenario key: settings and parameter tables
-    [plant]
+    [plant]                       # any scenario table: plant, actuator, sensors, estimator, ...
     mass = 0.03
-    [pid]
-    design = "loop_shaped"        # the vehicle's own gains, designed at load time
-    [pid.targets]                 # the design targets (controllers.pid_design.loop_shaped_design)
+    [pid.targets]                 # the loop-shaped design's targets (pid_design.loop_shaped_design)
     max_time_constant = 10.2
+    [pid.z]                       # the gains that design gives (:func:`design` regenerates them)
+    kp = 0.0284
 
 A scenario names one with ``vehicle = "NAME"`` (or the path of such a file); its keys are
 applied first, the scenario's own keys over them (:mod:`mfsmc_jax.config.scenario`). The default
-vehicle, ``ardrone2``, writes nothing: it is the package defaults (:func:`mfsmc_jax.params.default_params`),
-with the sources of its constants.
+vehicle, ``ardrone2``, writes every package default out (:func:`mfsmc_jax.params.default_params`,
+bit for bit), with the sources of its constants: the template for a vehicle of one's own.
 """
 
 from __future__ import annotations

@@ -327,6 +327,9 @@ HOSM_ORDERS = (2, 3)
 # The plant's attitude dynamics (SimConfig.kinematics, mfsmc_jax.flight.plant): the paper's model,
 # Euler rates taken for body rates, or the exact rigid body.
 KINEMATICS = ("euler_rates", "rigid_body")
+YAW_SENSORS = ("magnetometer", "gyro")
+ALTITUDE_SENSORS = ("range", "barometer")
+DEFAULT_VEHICLE = "ardrone2"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -353,6 +356,14 @@ class SimConfig:
             rates taken for body rates) or ``"rigid_body"`` (Euler's equations in the body rates
             with the exact ZYX kinematics; the gyro then measures the body rates):
             :mod:`mfsmc_jax.flight.plant`, docs/model.md §1.1.
+        yaw_sensor: what corrects the yaw estimate: ``"magnetometer"`` (the complementary filter
+            of Eq. 17) or ``"gyro"`` (no magnetometer: yaw is the integrated gyro rate).
+        altitude_sensor: what measures z: ``"range"`` (a downward range sensor, ultrasonic or
+            time-of-flight: the slant range ``z / (cos phi cos theta)``) or ``"barometer"``
+            (``z`` itself); either is the ``sonar`` slot of :mod:`mfsmc_jax.flight.sensors`.
+        vehicle: the vehicle file the scenario started from (:mod:`mfsmc_jax.vehicles`); a label
+            for manifests, not compared or hashed (the vehicle's constants are parameters, so
+            vehicles share compiled kernels).
     """
 
     controller: str = "pid"
@@ -366,6 +377,9 @@ class SimConfig:
     hosm_order: int = 2
     reference_filter: str = "none"
     kinematics: str = "euler_rates"
+    yaw_sensor: str = "magnetometer"
+    altitude_sensor: str = "range"
+    vehicle: str = dataclasses.field(default=DEFAULT_VEHICLE, compare=False)
 
     @property
     def dt(self) -> float:
@@ -384,7 +398,12 @@ class SimConfig:
 # SimConfig fields added after the release whose folders the tests keep (tests/test_plugins.py),
 # with their defaults: the layouts and digests of a scenario or sweep (config.scenario_dict,
 # Sweep.resolved) leave a field out while it has that value, so those folders keep their digests.
-LATER_SETTINGS = {"kinematics": "euler_rates"}
+LATER_SETTINGS = {
+    "kinematics": "euler_rates",
+    "yaw_sensor": "magnetometer",
+    "altitude_sensor": "range",
+    "vehicle": DEFAULT_VEHICLE,
+}
 
 
 def config_fields(config: SimConfig) -> dict[str, Any]:
@@ -436,6 +455,8 @@ estimate (``measured_rate = 0``). Not redesigned when
 ``model`` changes: set ``pid.design`` in the scenario for that."""
 
 
+# SimConfig fields added after the record layout was fixed: a manifest writes them only where
+# they differ from these defaults, so the digests of every earlier scenario stay what they were.
 def default_params() -> Params:
     """The paper's simulation conditions (docs/model.md §1-5) with the default scenario."""
     model = ModelParams()

@@ -15,6 +15,13 @@ it reads them, as before; in ``"rigid_body"`` it reads ``(p, q, r) = W eta'``
 (:func:`mfsmc_jax.flight.plant.body_rates`), which the estimator integrates as Euler rates (the
 small-angle reading then lives in the estimator, as on a real vehicle).
 
+The altitude slot ``sonar`` is a downward range sensor by default (ultrasonic, or the
+time-of-flight ranger of a Crazyflie's Flow deck: the same slant range); with
+``SimConfig.altitude_sensor = "barometer"`` it measures ``z`` itself (a pressure altitude, no
+tilt term). Without a magnetometer (``SimConfig.yaw_sensor = "gyro"``) the ``mag_psi`` slot is
+still sampled, so the noise streams do not depend on the sensor set, but the estimator does not
+read it.
+
 All sigmas are multiplied by ``noise_scale``. A sensor with rate ``r`` samples at the control
 ticks where ``floor(k r / f_c)`` increases (tick 0 included), and holds its value in between. The
 standard normals of tick k are a function of the flight's key and k alone
@@ -70,12 +77,14 @@ def ideal(
     acc=None,
     tr: Trig | None = None,
     kinematics: str = "euler_rates",
+    altitude_sensor: str = "range",
 ) -> Measurement:
     """Noise-free sensor signals of the current true state (gyro bias included).
 
     ``acc``: the true accelerations of ``s`` (:func:`~mfsmc_jax.flight.plant.accelerations`) and
     ``tr`` the sines and cosines of its angles, when the caller has computed them already.
-    ``kinematics`` (static): the plant model, which sets what the gyro reads (module docstring).
+    ``kinematics`` (static): the plant model, which sets what the gyro reads; ``altitude_sensor``
+    (static): what the ``sonar`` slot measures (module docstring).
     """
     tr = trig(s) if tr is None else tr
     xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p, tr, kinematics) if acc is None else acc
@@ -98,13 +107,15 @@ def ideal(
         acc_y=r12 * ax + r22 * ay + r32 * az,
         acc_z=r13 * ax + r23 * ay + r33 * az,
         mag_psi=s.psi,
-        sonar=s.z / (cphi * cth),
+        sonar=s.z if altitude_sensor == "barometer" else s.z / (cphi * cth),
     )
 
 
 def init(s: PlantState, params: Params, config: SimConfig) -> Measurement:
     """Held outputs before the first tick (overwritten at tick 0, when every sensor samples)."""
-    return ideal(s, params.plant, params.sensors, kinematics=config.kinematics)
+    return ideal(
+        s, params.plant, params.sensors, kinematics=config.kinematics, altitude_sensor=config.altitude_sensor
+    )
 
 
 def step(
@@ -116,7 +127,7 @@ def step(
     """
     p, sp, noise, k = params.plant, params.sensors, inputs.noise, inputs.k
     control_rate = config.control_rate
-    clean = ideal(inputs.plant, p, sp, inputs.accel, inputs.trig, config.kinematics)
+    clean = ideal(inputs.plant, p, sp, inputs.accel, inputs.trig, config.kinematics, config.altitude_sensor)
     sc = sp.noise_scale
     sig_g, sig_a = sc * sp.gyro_sigma, sc * sp.acc_sigma * p.g
     noisy = Measurement(

@@ -1,29 +1,24 @@
 """One HTML page per results folder: ``DIR/index.html``, what a person opens to read a sweep.
 
-The page is one file with inline CSS and script (no network) written beside
-``DIR/results.parquet``; the figures stay in ``DIR/figures/`` and are linked relatively, so the
-folder can be moved, zipped or served as it is, but the page alone shows no figures. It holds, in order:
+The page is one file with inline CSS and script (no network) written beside ``DIR/results.parquet``;
+the figures stay in ``DIR/figures/``, linked relatively, so the folder can be moved, zipped or
+served as it is (the page alone shows no figures). It holds, in order:
 
 1. the title (the sweep's name, when the manifest or config names it, and the folder name) and
    the comment block at the top of ``DIR/sweep.toml`` as a description, when there is one;
 2. the sweep: its grid axes with their values, its random axes with their distributions (from
    ``manifest["config"]["sweep"]``), the scenario settings and overrides, and the counts
    (controllers, flights per controller, seeds, grid points, flights, how many diverged);
-3. the summary, one row per controller (:func:`summary_table`), units in the headers, as two
-   tables that fit a 1200 px window: the outcome (status shares, divergence, t_fail) and the
-   tracking errors (each DOF's RMS median and p95);
+3. the summary, one row per controller (:func:`summary_table`), units in the headers, in two tables
+   that fit 1200 px: the outcome (status shares, divergence, t_fail), the errors (RMS median, p95);
 4. every figure with its title and caption, the png inline, a link to the pdf beside it;
-5. the provenance: a short table of the key facts (package and JAX versions, device, date,
-   command line, config path, git commit, config hash, timings: whatever of these the manifest
-   holds), the full manifest behind a ``<details>``.
+5. the provenance: the key facts (package and JAX versions, device, date, command line, config
+   path, git commit, config hash, timings: what the manifest holds), the manifest in ``<details>``.
 
-Everything that comes from data (names, values, manifest strings) is HTML-escaped. A small
-inline script runs after load and marks every image that failed to load with a visible
-"figure missing: NAME" note; it also sets ``data-images-broken`` and ``data-images-loaded`` on
-``<body>`` (the counts), and ``data-tables-wide`` (tables wider than the page), which is what a
-headless-browser test reads.
-
-This module imports neither JAX nor matplotlib: writing the page takes milliseconds.
+Everything that comes from data (names, values, manifest strings) is HTML-escaped. An inline
+script marks every image that failed to load with a visible "figure missing: NAME" note and sets
+``data-images-broken``, ``data-images-loaded`` and ``data-tables-wide`` on ``<body>`` (what a
+headless-browser test reads). No JAX nor matplotlib here: writing the page takes milliseconds.
 """
 
 from __future__ import annotations
@@ -401,16 +396,11 @@ def _counts_section(table: pd.DataFrame, manifest: Mapping[str, Any]) -> str:
 def _kinematics(scenario: Any, overrides: Any) -> str:
     """The plant model the flights flew (``SimConfig.kinematics``): the last ``--set`` of it, else
     the scenario's, else the default (the paper's)."""
-    value = scenario.get("kinematics") if isinstance(scenario, Mapping) else None
-    for text in overrides if isinstance(overrides, list) else ():
-        key, sep, raw = str(text).partition("=")
-        if sep and key.strip() == "kinematics":
-            value = raw.strip().strip("\"'")
-    if value is None or value == "euler_rates":
-        return "euler_rates (the paper's model: Euler rates taken for body rates)"
-    if value == "rigid_body":
-        return "rigid_body (the exact rigid body)"
-    return str(value)
+    labels = {"euler_rates": "the paper's model: Euler rates as body rates", "rigid_body": "exact"}
+    value = (scenario.get("kinematics") if isinstance(scenario, Mapping) else None) or "euler_rates"
+    for key, sep, raw in (str(t).partition("=") for t in (overrides if isinstance(overrides, list) else ())):
+        value = raw.strip().strip("\"'") if sep and key.strip() == "kinematics" else value
+    return f"{value} ({labels[value]})" if value in labels else str(value)
 
 
 def _is_error_column(column: str) -> bool:

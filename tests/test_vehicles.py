@@ -173,6 +173,30 @@ def test_the_stored_pid_gains_meet_the_vehicles_design_targets(name):
         assert m.slowest_time_constant <= targets["max_time_constant"], (ch, m)
 
 
+def test_a_scenarios_targets_reach_the_loop_shaped_design(monkeypatch):
+    """The wiring only (the design itself is test_pid_design's): a named design gets the
+    vehicle's targets with the scenario's written over them; pole placement gets none."""
+    from mfsmc_jax.controllers import pid_design
+
+    seen = {}
+
+    def fake(params, **options):
+        seen.update(options)
+        return params.pid
+
+    monkeypatch.setattr(pid_design, "loop_shaped_pid", fake)
+    load_scenario(None, ["vehicle=crazyflie2", "pid.design=loop_shaped", "pid.targets.phase_margin=50"])
+    assert seen == {
+        "control_rate": 400.0,
+        "phase_margin": 50.0,
+        "gain_margin_db": 6.0,
+        "max_time_constant": 10.2,
+    }
+    seen.clear()
+    load_scenario(None, ["vehicle=crazyflie2", "pid.design=pole_placement"])
+    assert seen == {}
+
+
 def test_the_targets_rule_for_the_slowest_pole():
     """max_time_constant = max(5 s, 1.25 x 2 m / kt): above the estimator's drag zeros (2 m / kt)."""
     for name in OTHERS:
@@ -234,7 +258,25 @@ def test_stored_design_meets_targets_and_regenerates_the_files_gains(stored):
 
 
 # (vehicle, law, flight) that do not pass the stored rule, each explained in docs/vehicles.md.
-KNOWN_FAILURES: dict[tuple[str, str, str], str] = {}
+HB = "the Hummingbird's model-free laws fall in every seed"
+CF = "rare altitude bursts of the Crazyflie's model-free laws"
+KNOWN_FAILURES: dict[tuple[str, str, str], str] = {
+    (vehicle, law, flight): why
+    for vehicle, why in (("hummingbird", HB), ("crazyflie2", CF))
+    for law in ("mfsmc_input", "mfsmc_state")
+    for flight in ("hover", "default")
+}
+
+
+def test_the_diagnosis_of_the_failures_is_stored(stored):
+    """docs/vehicles.md §6: the Hummingbird flies mfsmc_state with the AR.Drone's rotor lag and
+    altitude noise together, not with either alone; without noise the Crazyflie's bursts vanish."""
+    hb = stored["diagnosis"]["hummingbird mfsmc_state hover"]
+    assert hb["as shipped (L 250)"]["diverged"] == hb["as shipped (L 250)"]["seeds"]
+    assert hb["rotors 0.25/0.3, L 5"]["diverged"] > 0 and hb["baro sigma 4 mm"]["diverged"] > 0
+    assert hb["rotors 0.25/0.3, L 5, 4 mm"]["diverged"] == 0
+    cf = stored["diagnosis"]["crazyflie2 mfsmc_input default"]
+    assert cf["as shipped (L 17.4)"]["diverged"] > 0 and cf["noise off"]["diverged"] == 0
 
 
 def test_every_vehicle_flies_every_law_over_16_seeds(stored):

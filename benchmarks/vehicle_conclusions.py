@@ -28,7 +28,7 @@ Each run has its own folder under ``--work`` and is resumed or skipped when it i
 and an estimate resume; a finished margin search is read again; an unfinished one is flown
 again). Writes ``--json`` (``benchmarks/vehicle_conclusions.json``): per vehicle and part the
 numbers, the commands, the CPU seconds and the build stamp
-(:func:`mfsmc_jax.runtime.build_stamp` of :data:`DIGEST_MODULES` and :data:`DIGEST_FILES`);
+(:func:`mfsmc_jax.runtime.build_stamp` of the part's :data:`DIGEST_MODULES` and :data:`DIGEST_FILES`);
 parts and vehicles already stored and not re-run are kept. ``--table`` prints the markdown
 tables (:func:`tables`), ``--write-docs`` puts them into ``docs/results.md`` between its
 markers; ``tests/test_vehicle_conclusions.py`` checks the stamps and that the docs hold the
@@ -62,17 +62,44 @@ ESTIMATE_CONFIG = "sweeps/vehicles/estimate.toml"
 MARGIN_AXIS, MARGIN_LO, MARGIN_HI = "delay.input", 0.0, 0.4
 TAU_REL_SD, TAU_LO, TAU_HI = 0.12, 0.6, 1.4  # the rotor lag's relative spread and truncation
 ESTIMATE_SEED = 0
-DIGEST_MODULES = ("mfsmc_jax.cli", "mfsmc_jax.report.claims.pid_vs_mfsmc", "mfsmc_jax.vehicles")
-DIGEST_FILES = (
+# The sources behind each part's numbers (the engine and config modules it runs, the CLI command's
+# file, the report's claim module; not the whole CLI package, which would tie every part to every
+# command), and the files every part reads.
+_COMMON_MODULES = ("mfsmc_jax.config.scenario", "mfsmc_jax.vehicles")
+DIGEST_MODULES = {
+    "claim": (
+        "mfsmc_jax.engine.sweep",
+        "mfsmc_jax.report.runs",
+        "mfsmc_jax.report.claims.pid_vs_mfsmc",
+        *_COMMON_MODULES,
+    ),
+    "margins": (
+        "mfsmc_jax.engine.margin",
+        "mfsmc_jax.config.margin",
+        "mfsmc_jax.outputs.margin",
+        *_COMMON_MODULES,
+    ),
+    "estimate": (
+        "mfsmc_jax.engine.estimate",
+        "mfsmc_jax.config.estimate",
+        "mfsmc_jax.outputs.estimate",
+        *_COMMON_MODULES,
+    ),
+}
+_COMMON_FILES = (
     "benchmarks/vehicle_conclusions.py",
     PLUGIN,
-    CLAIM_CONFIG,
-    MARGIN_CONFIG,
-    ESTIMATE_CONFIG,
+    "mfsmc_jax/cli/__init__.py",
+    "mfsmc_jax/cli/options.py",
     "mfsmc_jax/vehicles/ardrone2.toml",
     "mfsmc_jax/vehicles/crazyflie2.toml",
     "mfsmc_jax/vehicles/hummingbird.toml",
 )
+DIGEST_FILES = {
+    "claim": ("mfsmc_jax/cli/sweep.py", CLAIM_CONFIG, *_COMMON_FILES),
+    "margins": ("mfsmc_jax/cli/margin.py", MARGIN_CONFIG, *_COMMON_FILES),
+    "estimate": ("mfsmc_jax/cli/estimate.py", ESTIMATE_CONFIG, *_COMMON_FILES),
+}
 DOCS = ROOT / "docs" / "results.md"
 BEGIN, END = "<!-- vehicle_conclusions: begin (generated) -->", "<!-- vehicle_conclusions: end -->"
 
@@ -277,14 +304,37 @@ def run_estimates(vehicle: str, work: Path) -> dict[str, Any]:
             rc, cpu = cli(args + resume, ok=(0, 3))  # 3: written, not trustworthy (data)
         e = json.loads((folder / "estimate.json").read_text())
         keep = ("p_fail", "ci_low", "ci_high", "cov", "flights", "method", "trustworthy", "reasons")
-        keep += ("ess", "failures", "budget", "target_cov", "distribution", "event", "upper_bound")
+        keep += ("ess", "failures", "budget", "target_cov", "distribution", "event", "upper_bound", "stage")
         out["laws"][law] = {
             "command": shown([a if a != str(folder) else "DIR" for a in args]),
             "cpu_s": cpu,
             "exit": rc,
             **{k: e[k] for k in keep if k in e},
         }
+        if e.get("stage") == "crude after the pilot":  # prior draws, unweighted: rates by bin
+            out["laws"][law]["crude_details"] = crude_details(folder)
     return out
+
+
+MASS_BINS = (0.75, 0.9, 0.95, 1.05, 1.1, 1.25)
+
+
+def crude_details(folder: Path) -> dict[str, Any]:
+    """Of an estimate whose flights are all prior draws: the failures' causes and the failure
+    fraction per bin ``[a, b)`` of the true mass scale (the last bin closed)."""
+    import pandas as pd
+
+    f = pd.read_parquet(folder / "flights.parquet")
+    if "used" in f:
+        f = f[f["used"].astype(bool)]
+    failed = f["failed"].astype(bool)
+    by_mass = []
+    for a, b in zip(MASS_BINS[:-1], MASS_BINS[1:]):
+        m = f["plant.mass_scale"]
+        inside = (m >= a) & ((m < b) if b < MASS_BINS[-1] else (m <= b))
+        by_mass.append({"lo": a, "hi": b, "flights": int(inside.sum()), "failed": int(failed[inside].sum())})
+    causes = f.loc[failed, "cause"].astype(str).value_counts()
+    return {"causes": {str(k): int(v) for k, v in causes.items()}, "by_mass": by_mass}
 
 
 # --------------------------------------------------------------------------------------------
@@ -479,7 +529,7 @@ def main() -> None:
             started = time.perf_counter()
             entry[part] = runners[part](vehicle, args.work)
             entry[part]["wall_s"] = round(time.perf_counter() - started, 1)
-            entry[part]["build"] = build_stamp(DIGEST_MODULES, DIGEST_FILES)
+            entry[part]["build"] = build_stamp(DIGEST_MODULES[part], DIGEST_FILES[part])
             record["vehicles"] = {v: record["vehicles"][v] for v in VEHICLES if v in record["vehicles"]} | {
                 v: e for v, e in record["vehicles"].items() if v not in VEHICLES
             }

@@ -47,7 +47,7 @@ def test_every_vehicle_and_part_is_stored():
 
 @pytest.mark.parametrize(("vehicle", "part"), PARTS)
 def test_the_record_is_of_this_build(vehicle, part):
-    digest = runtime.build_digest(HARNESS.DIGEST_MODULES, HARNESS.DIGEST_FILES)
+    digest = runtime.build_digest(HARNESS.DIGEST_MODULES[part], HARNESS.DIGEST_FILES[part])
     assert VEHICLES[vehicle][part]["build"]["digest"] == digest, (
         f"stale: re-run benchmarks/vehicle_conclusions.py --vehicles {vehicle} --parts {part}"
     )

@@ -46,7 +46,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -201,7 +201,7 @@ def judge_claim(folder: Path) -> dict[str, Any]:
         t = run.law(law)
         ok = not_diverged(t)
         rms[law] = {d: float(np.mean(ok[f"rms_{d}"].to_numpy())) if len(ok) else math.nan for d in DOFS}
-        diverged[law] = [int(t["diverged"].astype(bool).sum()), len(t)]
+        diverged[law] = [int(np.sum(t["diverged"].to_numpy(dtype=bool))), len(t)]
     return {
         "verdict": result.verdict,
         "checks": [{"text": c.text, "passed": c.passed} for c in result.checks],
@@ -322,17 +322,20 @@ MASS_BINS = (0.75, 0.9, 0.95, 1.05, 1.1, 1.25)
 def crude_details(folder: Path) -> dict[str, Any]:
     """Of an estimate whose flights are all prior draws: the failures' causes and the failure
     fraction per bin ``[a, b)`` of the true mass scale (the last bin closed)."""
+    import numpy as np
     import pandas as pd
 
     f = pd.read_parquet(folder / "flights.parquet")
     if "used" in f:
-        f = f[f["used"].astype(bool)]
-    failed = f["failed"].astype(bool)
+        f = cast(pd.DataFrame, f[f["used"].to_numpy(dtype=bool)])
+    failed = f["failed"].to_numpy(dtype=bool)
+    m = f["plant.mass_scale"].to_numpy(dtype=np.float64)
     by_mass = []
     for a, b in zip(MASS_BINS[:-1], MASS_BINS[1:]):
-        m = f["plant.mass_scale"]
         inside = (m >= a) & ((m < b) if b < MASS_BINS[-1] else (m <= b))
-        by_mass.append({"lo": a, "hi": b, "flights": int(inside.sum()), "failed": int(failed[inside].sum())})
+        by_mass.append(
+            {"lo": a, "hi": b, "flights": int(np.sum(inside)), "failed": int(np.sum(failed & inside))}
+        )
     causes = f.loc[failed, "cause"].astype(str).value_counts()
     return {"causes": {str(k): int(v) for k, v in causes.items()}, "by_mass": by_mass}
 
@@ -397,15 +400,14 @@ def margin_table(record: dict[str, Any]) -> list[str]:
         }
     )
     lines = [
-        "| vehicle | law | " + " | ".join(f"λ = {lam:g}" for lam in lams) + " |",
-        "| --- | --- | " + " | ".join("---:" for _ in lams) + " |",
+        "| vehicle | law | no λ (pid, lqr) | " + " | ".join(f"λ = {lam:g}" for lam in lams) + " |",
+        "| --- | --- | ---: | " + " | ".join("---:" for _ in lams) + " |",
     ]
 
     def cell(r: dict[str, Any]) -> str:
         if r["critical"] is None:
-            return {"stable throughout": "> 400", "unstable throughout": "none (unstable at 0)"}.get(
-                r["crossing"], r["crossing"]
-            )
+            words = {"stable throughout": "> 400", "unstable throughout": "none (unstable at 0)"}
+            return words.get(str(r["crossing"]), str(r["crossing"]))
         ci = ""
         if r["critical_ci_low"] is not None and r["critical_ci_high"] is not None:
             ci = f" [{_ms(r['critical_ci_low'])}, {_ms(r['critical_ci_high'])}]"
@@ -420,11 +422,11 @@ def margin_table(record: dict[str, Any]) -> list[str]:
             if not rows:
                 continue
             if rows[0]["lam"] is None:  # a law that does not read lambda: one search
-                lines.append(f"| {vehicle} | {law} (no λ) | {cell(rows[0])} |" + " |" * (len(lams) - 1))
+                lines.append(f"| {vehicle} | {law} | {cell(rows[0])} |" + " |" * len(lams))
                 continue
             by = {r["lam"]: r for r in rows}
             lines.append(
-                f"| {vehicle} | {law} | "
+                f"| {vehicle} | {law} | | "
                 + " | ".join(cell(by[lam]) if lam in by else "-" for lam in lams)
                 + " |"
             )
@@ -449,15 +451,30 @@ def estimate_table(record: dict[str, Any]) -> list[str]:
                 value = f"none; upper bound {_g(e.get('upper_bound'))}"
             else:
                 value = f"{_g(p)} [{_g(e['ci_low'])}, {_g(e['ci_high'])}]"
-            trust = "yes" if e["trustworthy"] else "no: " + "; ".join(_short(r) for r in e["reasons"])
+            trust = "yes" if e["trustworthy"] else "no: " + ", ".join(_short(r) for r in e["reasons"])
             lines.append(
                 f"| {vehicle} | {law} | {value} | {trust} | {e['flights']:,} | {e['method']} | {_g(est['tau0'])} |"
             )
     return lines
 
 
+_SHORT = (  # a reason's head (before its colon) -> a table cell
+    (r"the failure level was never reached.*", "failure level not reached"),
+    (r"(\d+) failing flight\(s\) seen, fewer than (\d+)", r"\1 failures < \2"),
+    (r"effective sample size ([\d.]+) below its floor (\d+)", r"ESS \1 < \2"),
+    (r"c\.o\.v\. ([\d.]+) above the target ([\d.]+)", r"c.o.v. \1 > \2"),
+    (r"no c\.o\.v\..*", "no c.o.v."),
+)
+
+
 def _short(reason: str) -> str:
-    return reason.split(":")[0]
+    import re
+
+    head = reason.split(":")[0]
+    for pattern, repl in _SHORT:
+        if re.fullmatch(pattern, head):
+            return re.sub(pattern, repl, head)
+    return head
 
 
 def tables(record: dict[str, Any]) -> str:
@@ -501,7 +518,7 @@ def write_docs(record: dict[str, Any]) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--vehicles", nargs="+", default=list(VEHICLES))
     ap.add_argument("--parts", nargs="+", default=list(PARTS), choices=PARTS)
     ap.add_argument("--work", type=Path, default=ROOT / "out" / "vehicle_conclusions")
@@ -527,8 +544,10 @@ def main() -> None:
         entry = record["vehicles"].setdefault(vehicle, {})
         for part in args.parts:
             started = time.perf_counter()
+            old = entry.get(part, {})
             entry[part] = runners[part](vehicle, args.work)
             entry[part]["wall_s"] = round(time.perf_counter() - started, 1)
+            _keep_costs(old, entry[part])
             entry[part]["build"] = build_stamp(DIGEST_MODULES[part], DIGEST_FILES[part])
             record["vehicles"] = {v: record["vehicles"][v] for v in VEHICLES if v in record["vehicles"]} | {
                 v: e for v, e in record["vehicles"].items() if v not in VEHICLES
@@ -536,6 +555,19 @@ def main() -> None:
             args.json.write_text(json.dumps(record, indent=1, default=_plain, ensure_ascii=False) + "\n")
             print(f"{vehicle} {part}: {entry[part]['wall_s']:.0f} s; wrote {args.json}", flush=True)
     print(tables(record), end="")
+
+
+def _keep_costs(old: dict[str, Any], new: dict[str, Any]) -> None:
+    """A part read again from its folders (nothing flown: CPU 0) keeps the stored run's CPU and
+    wall seconds, those of the flights."""
+    if new.get("cpu_s") == 0.0 and "cpu_s" in old:
+        new["cpu_s"], new["wall_s"] = old["cpu_s"], old.get("wall_s", new["wall_s"])
+    for law, e in new.get("laws", {}).items():
+        was = old.get("laws", {}).get(law, {})
+        if e.get("cpu_s") == 0.0 and "cpu_s" in was:
+            e["cpu_s"], e["exit"] = was["cpu_s"], was.get("exit")
+    if "laws" in new and "wall_s" in old and all(e.get("cpu_s") for e in new["laws"].values()):
+        new["wall_s"] = max(new["wall_s"], old["wall_s"])
 
 
 def _plain(x: Any) -> Any:

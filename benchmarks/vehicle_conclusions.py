@@ -18,7 +18,8 @@ baseline) and the laws ``pid``, ``mfsmc_input``, ``mfsmc_state`` and the example
   and is not flown, so ardrone2's verdict has 10 checks, not the report's 18.
 * **delay margins against lambda**: ``mfsmc-jax margin sweeps/vehicles/margins.toml --axis
   delay.input --lo 0 --hi 0.4`` (30 s hover, 8 seeds, lambda in {0.5, 1, 1.5, 2, 3}; resolution
-  6.25 ms; no ``--linear``: its compile costs more than the flights on the shared machine).
+  6.25 ms; no ``--linear``: its compile costs more than the flights on the shared machine), and
+  ``margins_fine``, the same over ``[0, 0.05]`` (0.78 ms) for the vehicles' small margins.
 * **P(unstable)**: ``mfsmc-jax estimate sweeps/vehicles/estimate.toml --controller LAW`` with the
   command's default method, budget and target c.o.v., seed 0, and the rotor lag's axis
   ``normal(tau0, 0.12 tau0)`` in ``[0.6, 1.4] tau0`` (:func:`tau_axis`) added by ``--set``; the
@@ -54,12 +55,16 @@ sys.path.insert(0, str(ROOT))
 VEHICLES = ("ardrone2", "crazyflie2", "hummingbird")
 LAWS = ("pid", "mfsmc_input", "mfsmc_state", "lqr")
 CLAIM_LAWS = ("pid", "mfsmc_input", "mfsmc_state")  # the laws claim (f) is about
-PARTS = ("claim", "margins", "estimate")
+PARTS = ("claim", "margins", "margins_fine", "estimate")
 PLUGIN = "examples/plugins/lqr.py"
 CLAIM_CONFIG = "sweeps/paper/pid_vs_mfsmc.toml"
 MARGIN_CONFIG = "sweeps/vehicles/margins.toml"
 ESTIMATE_CONFIG = "sweeps/vehicles/estimate.toml"
-MARGIN_AXIS, MARGIN_LO, MARGIN_HI = "delay.input", 0.0, 0.4
+MARGIN_AXIS, MARGIN_LO = "delay.input", 0.0
+MARGIN_HI = {
+    "margins": 0.4,
+    "margins_fine": 0.05,
+}  # s: the whole range, and the small margins'  (resolution hi / 64)
 TAU_REL_SD, TAU_LO, TAU_HI = 0.12, 0.6, 1.4  # the rotor lag's relative spread and truncation
 ESTIMATE_SEED = 0
 # The sources behind each part's numbers (the engine and config modules it runs, the CLI command's
@@ -100,6 +105,10 @@ DIGEST_FILES = {
     "margins": ("mfsmc_jax/cli/margin.py", MARGIN_CONFIG, *_COMMON_FILES),
     "estimate": ("mfsmc_jax/cli/estimate.py", ESTIMATE_CONFIG, *_COMMON_FILES),
 }
+DIGEST_MODULES["margins_fine"], DIGEST_FILES["margins_fine"] = (
+    DIGEST_MODULES["margins"],
+    DIGEST_FILES["margins"],
+)
 DOCS = ROOT / "docs" / "results.md"
 BEGIN, END = "<!-- vehicle_conclusions: begin (generated) -->", "<!-- vehicle_conclusions: end -->"
 
@@ -217,10 +226,10 @@ def judge_claim(folder: Path) -> dict[str, Any]:
 # delay margins against lambda
 
 
-def run_margins(vehicle: str, work: Path) -> dict[str, Any]:
+def run_margins(vehicle: str, work: Path, part: str = "margins") -> dict[str, Any]:
     import pandas as pd
 
-    folder = work / f"margins_{vehicle}"
+    folder = work / f"{part}_{vehicle}"
     args = [
         "margin",
         MARGIN_CONFIG,
@@ -233,7 +242,7 @@ def run_margins(vehicle: str, work: Path) -> dict[str, Any]:
         "--lo",
         f"{MARGIN_LO:g}",
         "--hi",
-        f"{MARGIN_HI:g}",
+        f"{MARGIN_HI[part]:g}",
         "--out",
         str(folder),
         "--quiet",
@@ -353,8 +362,8 @@ def _g(x: float | None, digits: int = 3) -> str:
     return f"{x:.{digits}g}"
 
 
-def _ms(x: float | None) -> str:
-    return "-" if x is None else f"{1000 * x:.0f}"
+def _ms(x: float | None, digits: int = 0) -> str:
+    return "-" if x is None else f"{1000 * x:.{digits}f}"
 
 
 def claim_table(record: dict[str, Any]) -> list[str]:
@@ -389,13 +398,14 @@ def claim_table(record: dict[str, Any]) -> list[str]:
     return lines
 
 
-def margin_table(record: dict[str, Any]) -> list[str]:
+def margin_table(record: dict[str, Any], part: str = "margins") -> list[str]:
+    digits = 0 if part == "margins" else 1  # ms shown
     lams: list[float] = sorted(
         {
             r["lam"]
             for v in record["vehicles"].values()
-            if "margins" in v
-            for r in v["margins"]["rows"]
+            if part in v
+            for r in v[part]["rows"]
             if r["lam"] is not None
         }
     )
@@ -406,15 +416,18 @@ def margin_table(record: dict[str, Any]) -> list[str]:
 
     def cell(r: dict[str, Any]) -> str:
         if r["critical"] is None:
-            words = {"stable throughout": "> 400", "unstable throughout": "none (unstable at 0)"}
+            words = {
+                "stable throughout": f"> {1000 * MARGIN_HI[part]:.0f}",
+                "unstable throughout": "none (unstable at 0)",
+            }
             return words.get(str(r["crossing"]), str(r["crossing"]))
         ci = ""
         if r["critical_ci_low"] is not None and r["critical_ci_high"] is not None:
-            ci = f" [{_ms(r['critical_ci_low'])}, {_ms(r['critical_ci_high'])}]"
-        return f"{_ms(r['critical'])}{ci}"
+            ci = f" [{_ms(r['critical_ci_low'], digits)}, {_ms(r['critical_ci_high'], digits)}]"
+        return f"{_ms(r['critical'], digits)}{ci}"
 
     for vehicle, v in record["vehicles"].items():
-        m = v.get("margins")
+        m = v.get(part)
         if m is None:
             continue
         for law in LAWS:
@@ -478,7 +491,7 @@ def _short(reason: str) -> str:
 
 
 def tables(record: dict[str, Any]) -> str:
-    """The generated markdown (three tables), as docs/results.md holds it between its markers."""
+    """The generated markdown (four tables), as docs/results.md holds it between its markers."""
     out = [
         "Claim (f): the ratio of mean RMS true tracking error law / PID per DOF over the paired flights "
         "[95% bootstrap interval] (✗: upper bound above 1.25, the claim's 'approaches or exceeds' "
@@ -490,6 +503,10 @@ def tables(record: dict[str, Any]) -> str:
         "[95% interval of the seeds' median]; resolution 6.25 ms; '> 400': stable over the whole range):",
         "",
         *margin_table(record),
+        "",
+        "The same search over [0, 50 ms], resolution 0.78 ms, where the margins are small:",
+        "",
+        *margin_table(record, "margins_fine"),
         "",
         "P(unstable) under the same relative uncertainty (the command's default method, seed 0):",
         "",
@@ -538,7 +555,12 @@ def main() -> None:
 
     from mfsmc_jax.runtime import build_stamp
 
-    runners = {"claim": run_claim, "margins": run_margins, "estimate": run_estimates}
+    runners = {
+        "claim": run_claim,
+        "margins": run_margins,
+        "margins_fine": lambda v, w: run_margins(v, w, "margins_fine"),
+        "estimate": run_estimates,
+    }
     args.work.mkdir(parents=True, exist_ok=True)
     for vehicle in args.vehicles:
         entry = record["vehicles"].setdefault(vehicle, {})

@@ -3,11 +3,17 @@
 =============  ==========================================================  ====================
 sensor         signal                                                      noise sigma
 =============  ==========================================================  ====================
-gyroscope      Euler rates (phid, thetad, psid) + bias x gyro_bias_scale   gyro_sigma [rad/s]
+gyroscope      body rates + bias x gyro_bias_scale (see below)               gyro_sigma [rad/s]
 accelerometer  specific force in the body frame, ``R^T (a + g e_z)``        acc_sigma [g]
 magnetometer   yaw angle psi                                               mag_sigma [rad]
 ultrasonic     slant range to a flat floor, ``z / (cos phi cos theta)``     sonar_sigma [m]
 =============  ==========================================================  ====================
+
+The gyroscope measures the body angular velocity in both plant models (``SimConfig.kinematics``):
+in the paper's ``"euler_rates"`` model the body rates ARE the Euler rates (phid, thetad, psid), so
+it reads them, as before; in ``"rigid_body"`` it reads ``(p, q, r) = W eta'``
+(:func:`mfsmc_jax.flight.plant.body_rates`), which the estimator integrates as Euler rates (the
+small-angle reading then lives in the estimator, as on a real vehicle).
 
 The altitude slot ``sonar`` is a downward range sensor by default (ultrasonic, or the
 time-of-flight ranger of a Crazyflie's Flow deck: the same slant range); with
@@ -29,7 +35,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from mfsmc_jax.flight.plant import PlantState, Trig, rigid_body_accelerations, trig
+from mfsmc_jax.flight.plant import PlantState, Trig, body_rates, rigid_body_accelerations, trig
 from mfsmc_jax.params import Params, QuadParams, SensorParams, SimConfig
 
 
@@ -70,15 +76,18 @@ def ideal(
     sp: SensorParams,
     acc=None,
     tr: Trig | None = None,
+    kinematics: str = "euler_rates",
     altitude_sensor: str = "range",
 ) -> Measurement:
     """Noise-free sensor signals of the current true state (gyro bias included).
 
     ``acc``: the true accelerations of ``s`` (:func:`~mfsmc_jax.flight.plant.accelerations`) and
     ``tr`` the sines and cosines of its angles, when the caller has computed them already.
+    ``kinematics`` (static): the plant model, which sets what the gyro reads; ``altitude_sensor``
+    (static): what the ``sonar`` slot measures (module docstring).
     """
     tr = trig(s) if tr is None else tr
-    xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p, tr) if acc is None else acc
+    xdd, ydd, zdd, *_ = rigid_body_accelerations(s, p, tr, kinematics) if acc is None else acc
     sphi, cphi, sth, cth, spsi, cpsi = tr
     ax, ay, az = xdd, ydd, zdd + p.g
     # R^T a with R = Rz(psi) Ry(theta) Rx(phi): rows of R^T are the columns of R.
@@ -89,10 +98,11 @@ def ideal(
     r13 = cphi * sth * cpsi + sphi * spsi
     r23 = cphi * sth * spsi - sphi * cpsi
     r33 = cphi * cth
+    rates = (s.phid, s.thetad, s.psid) if kinematics == "euler_rates" else body_rates(s, tr)
     return Measurement(
-        gyro_phi=s.phid + sp.gyro_bias_scale * sp.gyro_bias_phi,
-        gyro_theta=s.thetad + sp.gyro_bias_scale * sp.gyro_bias_theta,
-        gyro_psi=s.psid + sp.gyro_bias_scale * sp.gyro_bias_psi,
+        gyro_phi=rates[0] + sp.gyro_bias_scale * sp.gyro_bias_phi,
+        gyro_theta=rates[1] + sp.gyro_bias_scale * sp.gyro_bias_theta,
+        gyro_psi=rates[2] + sp.gyro_bias_scale * sp.gyro_bias_psi,
         acc_x=r11 * ax + r21 * ay + r31 * az,
         acc_y=r12 * ax + r22 * ay + r32 * az,
         acc_z=r13 * ax + r23 * ay + r33 * az,
@@ -103,7 +113,9 @@ def ideal(
 
 def init(s: PlantState, params: Params, config: SimConfig) -> Measurement:
     """Held outputs before the first tick (overwritten at tick 0, when every sensor samples)."""
-    return ideal(s, params.plant, params.sensors, altitude_sensor=config.altitude_sensor)
+    return ideal(
+        s, params.plant, params.sensors, kinematics=config.kinematics, altitude_sensor=config.altitude_sensor
+    )
 
 
 def step(
@@ -115,7 +127,7 @@ def step(
     """
     p, sp, noise, k = params.plant, params.sensors, inputs.noise, inputs.k
     control_rate = config.control_rate
-    clean = ideal(inputs.plant, p, sp, inputs.accel, inputs.trig, config.altitude_sensor)
+    clean = ideal(inputs.plant, p, sp, inputs.accel, inputs.trig, config.kinematics, config.altitude_sensor)
     sc = sp.noise_scale
     sig_g, sig_a = sc * sp.gyro_sigma, sc * sp.acc_sigma * p.g
     noisy = Measurement(

@@ -27,13 +27,14 @@ baseline) and the laws ``pid``, ``mfsmc_input``, ``mfsmc_state`` and the example
 
 Each run has its own folder under ``--work`` and is resumed or skipped when it is there (a sweep
 and an estimate resume; a finished margin search is read again; an unfinished one is flown
-again). Writes ``--json`` (``benchmarks/vehicle_conclusions.json``): per vehicle and part the
-numbers, the commands, the CPU seconds and the build stamp
-(:func:`mfsmc_jax.runtime.build_stamp` of the part's :data:`DIGEST_MODULES` and :data:`DIGEST_FILES`);
-parts and vehicles already stored and not re-run are kept. ``--table`` prints the markdown
-tables (:func:`tables`), ``--write-docs`` puts them into ``docs/results.md`` between its
-markers; ``tests/test_vehicle_conclusions.py`` checks the stamps and that the docs hold the
-tables of the stored JSON.
+again; so after a change of the package delete ``--work`` first, or its old flights are read with
+the new build's stamp). Writes ``--json`` (``benchmarks/vehicle_conclusions.json``): per vehicle
+and part the numbers, the commands, the CPU seconds and the build stamp
+(:func:`mfsmc_jax.runtime.build_stamp` of the part's :data:`DIGEST_MODULES` and
+:data:`DIGEST_FILES`); parts and vehicles already stored and not re-run are kept. ``--table``
+prints the markdown tables (:func:`tables`), ``--write-docs`` puts them into ``docs/results.md``
+between its markers; ``tests/test_vehicle_conclusions.py`` checks the stamps and that the docs hold
+the tables of the stored JSON.
 """
 
 from __future__ import annotations

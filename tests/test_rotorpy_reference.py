@@ -44,6 +44,7 @@ import math
 import jax
 import numpy as np
 import pytest
+import rigid_body_reference as rb
 from rotorpy.vehicles import multirotor  # the [test] extra
 from scipy.integrate import simpson, solve_ivp
 from scipy.interpolate import CubicSpline
@@ -67,29 +68,9 @@ ROTORPY_INTEGRATOR = {"method": "DOP853", "rtol": 1e-11, "atol": 1e-13}
 
 
 def _rotorpy_params(p: QuadParams) -> dict:
-    a = p.arm / math.sqrt(2.0)
-    return {
-        "mass": p.mass,
-        "Ixx": p.Ix,
-        "Iyy": p.Iy,
-        "Izz": p.Iz,
-        "Ixy": 0.0,
-        "Ixz": 0.0,
-        "Iyz": 0.0,
-        "num_rotors": 4,
-        "rotor_pos": {  # our T1..T4, in our order (module docstring)
-            "r1": np.array([a, a, 0.0]),
-            "r2": np.array([a, -a, 0.0]),
-            "r3": np.array([-a, -a, 0.0]),
-            "r4": np.array([-a, a, 0.0]),
-        },
-        "rotor_directions": np.array([1, -1, 1, -1]),
-        "k_eta": p.cf,
-        "k_m": p.ct,
-        "tau_m": ACT.tau,  # unused in effect: every rotor starts at its command
-        "rotor_speed_min": 0.0,
-        "rotor_speed_max": 1e4,
-    }
+    """RotorPy's dict of our plant (:func:`rigid_body_reference.to_rotorpy`); every rotor starts
+    at its command, so the lag is unused in effect, and the speed bound is lifted."""
+    return {**rb.to_rotorpy(p, ACT.tau), "rotor_speed_max": 1e4}
 
 
 def _rotor_thrusts(dU: Inputs) -> np.ndarray:

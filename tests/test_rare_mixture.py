@@ -151,3 +151,67 @@ def test_components_must_be_a_positive_integer(bad):
     }
     with pytest.raises(ecfg.ConfigError, match="estimate.components"):
         ecfg.estimate_from_table(raw, "pid")
+
+
+def test_crude_after_the_pilot_counts_only_its_fresh_draws():
+    """The pilot (its first ``batch`` prior draws) only chooses ``N_2 = max(n, ceil(1.5 n_c))``:
+    the estimate is ``k_2 / N_2`` over the flights after it, the pilot's flights not used."""
+    from mfsmc_jax.analysis.rare_mixture import CRUDE_MARGIN
+
+    p, c = 3e-2, 0.15
+    b = float(ndtri(1 - p))
+    rec = rare.Recorder(lambda z, ids: z[:, 0] / b, 2)
+    e = rare.estimate("mixture", rec, rare.Draws(3, 4), budget=20000, target_cov=c)
+    t = rec.table()
+    stage = t["stage"].to_numpy()
+    failed, used = t["failed"].to_numpy(dtype=bool), t["used"].to_numpy(dtype=bool)
+    pilot, rest = stage == 0, stage > 0
+    n, k0, k2 = int(pilot.sum()), int(failed[pilot].sum()), int(failed[rest].sum())
+    n_2 = max(n, math.ceil(CRUDE_MARGIN * (1 - k0 / n) / (k0 / n * c**2)))
+    assert e.info["stage"] == "crude after the pilot" and e.info["pilot_failures"] == k0
+    assert e.info["fixed_n"] == n_2 == int(rest.sum()) and e.flights == n + n_2
+    assert not used[pilot].any() and used[rest].all()
+    assert e.p == k2 / n_2 and e.info["failures"] == k2
+
+
+def _two_stage(
+    p: float, margin: float, first: bool = False, n: int = 1000, c: float = 0.15, budget: int = 20000
+):
+    """Exact sums over the pilot's ``k0 ~ Bin(n, p)`` (the runs with k0 >= 10 that take the crude
+    route) and the fresh draws' ``k2 ~ Bin(N_2, p)``: (mean estimate / p, P(c.o.v. <= c)).
+    ``first``: the first version, ``N = max(n, min(budget, ceil(1.1 n_c)))`` flights in all, the
+    pilot's counted, ``(k0 + k2) / N``."""
+    from scipy import stats
+
+    mass = mean = hit = 0.0
+    for k0 in range(rare.MIN_FAILURES, n + 1):
+        w = float(stats.binom.pmf(k0, n, p))
+        p0 = k0 / n
+        n_c = (1 - p0) / (p0 * c**2)
+        if first:
+            n_2, ok = max(n, min(budget, math.ceil(1.1 * n_c))) - n, n_c <= budget
+        else:
+            n_2 = max(n, math.ceil(margin * n_c))
+            ok = n + n_2 <= budget
+        if w < 1e-13 or not ok:
+            continue
+        k2 = np.arange(n_2 + 1)
+        pk = stats.binom.pmf(k2, n_2, p)
+        k, m = (k0 + k2, n + n_2) if first else (k2, n_2)
+        cov = np.sqrt((1 - k / m) / np.maximum(k, 1))
+        mass, mean, hit = mass + w, mean + w * float(pk @ (k / m)), hit + w * float(pk @ (cov <= c))
+    return mean / mass / p, hit / mass
+
+
+def test_the_two_stage_crude_is_unbiased_and_its_margin_reaches_the_target():
+    """Exact binomial sums: the fresh draws alone are unbiased given the route; the first version
+    (the pilot's flights counted in a total of 1.1 n_c) was biased up by more than 5% at 1e-2
+    and reached the target in under half the runs at 1e-2 (under 80% at 2e-2); the margin 1.5
+    reaches it in at least 80% of runs at p = 1e-2 to 0.1."""
+    from mfsmc_jax.analysis.rare_mixture import CRUDE_MARGIN
+
+    for p in (1e-2, 2e-2, 3e-2, 5e-2, 0.1):
+        mean, hit = _two_stage(p, CRUDE_MARGIN)
+        assert mean == pytest.approx(1.0, abs=1e-9) and hit >= 0.8, (p, mean, hit)
+    assert _two_stage(1e-2, 1.1, first=True)[0] > 1.05
+    assert _two_stage(1e-2, 1.1, first=True)[1] < 0.5 and _two_stage(2e-2, 1.1, first=True)[1] < 0.8

@@ -40,9 +40,14 @@ sign in its weights). The share keeps sampling them, so that their failures join
 
 1. *Pilot*: ``n`` prior draws (``k_0`` failures). When ``k_0 >= 10`` and crude Monte Carlo's
    flights to the target, ``n_c = (1 - p_0) / (p_0 c^2)`` (``p_0 = k_0 / n``, ``c`` the target
-   c.o.v.), fit within the budget, the run is crude Monte Carlo with ``N = min(budget, 1.1 n_c)``
-   flights fixed after the pilot (the pilot's flights included): ``p = k / N``, the exact
-   (Clopper-Pearson) interval.
+   c.o.v.), with margin, fit within the budget, the run is crude Monte Carlo on ``N_2 =
+   max(n, ceil(CRUDE_MARGIN n_c))`` fresh prior draws (``n + N_2 <= budget``): ``p = k_2 / N_2``
+   from them alone, the exact (Clopper-Pearson) interval of ``(k_2, N_2)``. The pilot only
+   chooses ``N_2``: given the pilot, the fresh draws are a fixed-n sample, so ``p`` is unbiased
+   (the pilot's flights, which chose both the route and ``N``, counted in ``k / N`` with
+   ``N = 1.1 n_c`` in all, biased it up by 6.8% at p = 1e-2 and 2.2% at 2e-2: exact binomial
+   sums). ``CRUDE_MARGIN`` (1.5) makes the c.o.v. reach the target in 82% of such runs at
+   p = 1e-2, 95% at 2e-2 and 98-100% at 5e-2 to 0.1 (that first version: 42%, 75%, 100%).
 2. *Adaptation* (cross-entropy, each generation ``n`` draws from the current ``q``): the level
    ``b_t = min(1, (1 - rho) quantile of the generation's scores)``; the elites are the points
    with ``s >= b_t`` and (``smooth``) the top ``rho`` by :func:`~mfsmc_jax.analysis.rare.
@@ -302,14 +307,13 @@ def mixture(
     prop = Mixture.prior(d, alpha)
     z = prop.sample(draws, min(n, budget))
     s = rec.evaluate(z, stage=0, weight=1.0, used=False)
-    pilot_ids = np.arange(rec.flights - len(s), rec.flights)
     k0 = int(np.sum(s >= THRESHOLD))
     p0 = k0 / len(s)
     note(p0, *clopper_pearson(k0, len(s)), binomial_cov(k0, len(s)))
     if pilot_crude and k0 >= MIN_FAILURES:
-        n_c = (1 - p0) / (p0 * target_cov**2)
-        if n_c <= budget:
-            return _crude_after_pilot(rec, draws, s, pilot_ids, budget, target_cov, n, n_c, history)
+        n_2 = max(len(s), math.ceil(CRUDE_MARGIN * (1 - p0) / (p0 * target_cov**2)))
+        if len(s) + n_2 <= budget:
+            return _crude_after_pilot(rec, draws, k0, target_cov, n, n_2, history)
 
     # 2. the cross-entropy adaptation with the mixture
     seen_z, seen_s, seen_w = [z], [s], [np.ones(len(s))]
@@ -430,24 +434,24 @@ def _linear_fit(z_fit: np.ndarray, s_fit: np.ndarray, z: np.ndarray) -> np.ndarr
     return np.hstack([np.ones((len(z), 1)), z]) @ coef
 
 
+CRUDE_MARGIN = 1.5  # N_2 over crude's flights to the target at the pilot's p_0 (stage 1 above)
+
+
 def _crude_after_pilot(
     rec: Recorder,
     draws: Draws,
-    s0: np.ndarray,
-    pilot_ids: np.ndarray,
-    budget: int,
+    k0: int,
     target_cov: float,
     n: int,
-    n_c: float,
+    n_2: int,
     history: list[dict[str, float]],
 ) -> Estimate:
-    """Crude Monte Carlo with ``N = min(budget, 1.1 n_c)`` flights fixed after the pilot ``s0``
-    (its flights included): ``p = k / N``, the Clopper-Pearson interval."""
-    total = min(budget, int(math.ceil(1.1 * n_c)))
-    k, m = int(np.sum(s0 >= THRESHOLD)), len(s0)
+    """Crude Monte Carlo on ``n_2`` fresh prior draws, fixed after the pilot (its ``k0`` failures
+    chose ``n_2`` and are not counted): ``p = k / n_2``, the Clopper-Pearson interval."""
+    k = m = 0
     stage = 1
-    while m < total:
-        b = min(n, total - m)
+    while m < n_2:
+        b = min(n, n_2 - m)
         s = rec.evaluate(draws.normal((b, rec.d)), stage=stage, weight=1.0, used=True)
         k, m, stage = k + int(np.sum(s >= THRESHOLD)), m + b, stage + 1
         history.append(
@@ -458,12 +462,11 @@ def _crude_after_pilot(
                 "cov": binomial_cov(k, m),
             }
         )
-    rec.label(pilot_ids, "used", True)
     lo, hi = clopper_pearson(k, m)
     cov = binomial_cov(k, m)
     info = {
         "failures": k,
-        "pilot_failures": int(np.sum(s0 >= THRESHOLD)),
+        "pilot_failures": k0,
         "interval": "Clopper-Pearson",
         "stage": "crude after the pilot",
         "fixed_n": m,

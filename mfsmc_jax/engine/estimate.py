@@ -40,6 +40,7 @@ import pandas as pd
 
 from mfsmc_jax import __version__, streams
 from mfsmc_jax.analysis import rare
+from mfsmc_jax.analysis.score_check import poor_score_reason, score_share
 from mfsmc_jax.config import ConfigError
 from mfsmc_jax.config.estimate import EstimateJob
 from mfsmc_jax.controllers import plugins
@@ -301,6 +302,8 @@ def run(
         interrupted = True
     seconds = time.perf_counter() - started
     labels = rec.table()
+    if est is not None:
+        check_score(est, labels, len(job.paths))
     if folder is not None:
         flown = read_chunks(folder)
     else:
@@ -313,6 +316,21 @@ def run(
         seconds_this_run=round(seconds, 3),
     )
     return EstimateRun(job, est, table, seconds, rec.flown, interrupted, device, manifest)
+
+
+FOLLOWS_THE_SCORE = ("importance", "subset", "mixture")  # their estimates depend on the score's levels
+
+
+def check_score(est: rare.Estimate, labels: pd.DataFrame, d: int) -> None:
+    """Record the score's quality on ``est`` (:func:`mfsmc_jax.analysis.score_check.score_share`:
+    ``info["score_check"]``) and, for a method that followed the score to its failures (not crude,
+    nor ``mixture``'s crude run after its pilot), the reason "a poor score" where the rule finds one."""
+    check = score_share(labels, d)
+    est.info["score_check"] = check
+    crude = est.method == "crude" or est.info.get("stage") == "crude after the pilot"
+    reason = poor_score_reason(check)
+    if reason is not None and not crude and est.method in FOLLOWS_THE_SCORE:
+        est.reasons.append(reason)
 
 
 def _merge(labels: pd.DataFrame, flown: pd.DataFrame, job: EstimateJob) -> pd.DataFrame:

@@ -40,7 +40,7 @@ def estimate_record(run: EstimateRun) -> dict[str, Any]:
         "seed": job.seed,
         "duration": job.sweep.config.duration,
         "half_width": e.half_width(),
-        "advice": [] if e.trustworthy else rare.advice(e, target_cov=job.target_cov),
+        "advice": [] if e.trustworthy else advice(run),
         "history": e.history,
     }
 
@@ -114,6 +114,21 @@ def summary(run: EstimateRun) -> str:
     return "\n".join(lines)
 
 
+def advice(run: EstimateRun) -> list[str]:
+    """What to do about an untrustworthy estimate (:func:`mfsmc_jax.analysis.rare.advice`), and
+    after a poor score (:mod:`mfsmc_jax.analysis.score_check`) what does not follow the score."""
+    e = run.estimate
+    assert e is not None
+    out = rare.advice(e, target_cov=run.job.target_cov)
+    if any(r.startswith("a poor score") for r in e.reasons):
+        out.insert(
+            0,
+            "a method that does not follow the score: the crude run below, or `[estimate] score_dofs` "
+            "naming only the DOFs whose errors lead to the failures",
+        )
+    return out
+
+
 def warning(run: EstimateRun) -> str:
     """The stderr warning of an untrustworthy estimate: each reason, then what to do
     (:func:`mfsmc_jax.analysis.rare.advice`)."""
@@ -122,6 +137,6 @@ def warning(run: EstimateRun) -> str:
     lines = [f"warning: this estimate is not to be trusted ({e.method}, {e.flights} flights):"]
     lines += [f"  - {r}" for r in e.reasons]
     lines.append("what to do:")
-    lines += [f"  - {a}" for a in rare.advice(e, target_cov=run.job.target_cov)]
+    lines += [f"  - {a}" for a in advice(run)]
     lines.append("(exit status 3: a result was written, but not one to act on)")
     return "\n".join(lines)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from scipy.special import ndtr
+from scipy.special import ndtr, ndtri
 
 from mfsmc_jax import runtime
 from mfsmc_jax.analysis import limit_states, rare
@@ -202,3 +202,79 @@ def test_openturns_agrees_with_the_truths():
     assert refs["parabola"]["SORM"]["p"] == pytest.approx(float(ndtr(-b)) / math.sqrt(1 - b * k), rel=1e-3)
     # Breitung's asymptotics measured 5.6% high (this tolerance was set after that look)
     assert abs(refs["parabola"]["SORM"]["p"] / truth - 1) < 0.1
+
+
+# UQpy's references (benchmarks/uqpy_references.py; UQpy itself is not imported here): the rules
+# are that script's docstring's, fixed before its replicates ran.
+UQPY_PATH = ROOT / "benchmarks" / "uqpy_references.json"
+UQPY: dict[str, Any] = json.loads(UQPY_PATH.read_text()) if UQPY_PATH.exists() else {}
+UQPY_ROWS = {r["case"]: r for r in UQPY.get("rows", [])}
+LINEAR = ("plane_1e-3", "plane_1e-5", "plane_1e-7", "linear_10", "linear_50", "noisy")
+
+
+def test_uqpy_record_is_of_this_build_and_complete():
+    """The stored UQpy record was made by this build's limit states and script (its digest: fails
+    on another build), has every case with FORM, SORM and a subset row of 200 runs, and its
+    summaries are those of its stored runs (errors counted, an errored run not covering)."""
+    stamp = UQPY["build"]
+    assert stamp["digest"] == runtime.build_digest(
+        ("mfsmc_jax.analysis.limit_states",), ("benchmarks/uqpy_references.py",)
+    )
+    assert UQPY["uqpy"].startswith("4.")
+    assert set(UQPY_ROWS) == set(CASES)
+    replicates = UQPY["rules"]["replicates"]
+    assert replicates == 200
+    for name, row in UQPY_ROWS.items():
+        truth = CASES[name].truth
+        assert row["p_true"] == truth, name
+        assert row["FORM"]["p"] > 0 and row["FORM"]["converged"], name
+        assert "SORM" in row, name
+        s = row["subset"]
+        runs = s["runs"]
+        p = np.array(runs["p"])
+        assert s["replicates"] == replicates and len(p) + s["errors"] == replicates, name
+        assert s["mean_over_true"] == pytest.approx(np.mean(p) / truth, rel=1e-8), name
+        assert s["median_calls"] == np.median(runs["calls"]), name
+        for kind in ("independent", "dependent"):
+            cov = np.array(runs[f"cov_{kind}"])
+            z = float(ndtri(0.975))
+            covered = (p * (1 - z * cov) <= truth) & (truth <= p * (1 + z * cov))
+            assert s[f"coverage_{kind}"] == pytest.approx(np.sum(covered) / replicates), (name, kind)
+
+
+def test_uqpy_form_agrees_with_the_truths():
+    """UQpy's FORM (HLRF from 0.1 in each coordinate, its own search) gives every linear case's
+    truth to a relative 1e-3, and ``Phi(-beta)`` on the parabola to 1e-2 (both fixed before the
+    run)."""
+    for name in LINEAR:
+        assert UQPY_ROWS[name]["FORM"]["over_true"] == pytest.approx(1.0, rel=1e-3), name
+    b = limit_states.PARABOLA_BETA
+    assert UQPY_ROWS["parabola"]["FORM"]["p"] == pytest.approx(float(ndtr(-b)), rel=1e-2)
+
+
+# UQpy 4.2.1's SORM (read from its source): the Hessian is divided by the norm of the gradients its
+# FORM recorded at the iterates before the last two (rows 0..k-1 of a record whose row 0 is zeros),
+# not by |grad g(u*)| (the misses below were seen in the one-run timing, before the rules' commit).
+@pytest.mark.xfail(
+    strict=True,
+    reason="UQpy's SORM raises (LinAlgError, NaN curvatures) on every case whose FORM converged at "
+    "k = 1 (the six linear cases, two_regions, four_branch): the norm it divides by is of the zero row only",
+)
+def test_uqpy_sorm_is_form_on_the_linear_cases():
+    """Where the limit state is linear (no curvature) SORM is FORM's value (relative 1e-3)."""
+    for name in LINEAR:
+        assert UQPY_ROWS[name]["SORM"]["p"] == pytest.approx(UQPY_ROWS[name]["FORM"]["p"], rel=1e-3), name
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="UQpy's SORM on the parabola (k = 11) divides the curvature by the norm of ten gradients "
+    "(about sqrt(10) |grad g|): 0.616 of the truth where Breitung's value is 1.057",
+)
+def test_uqpy_sorm_gives_breitung_on_the_parabola():
+    """SORM is Breitung's ``Phi(-beta) / sqrt(1 - beta kappa)`` on the parabola (relative 1e-2,
+    fixed before the run)."""
+    b, k = limit_states.PARABOLA_BETA, limit_states.PARABOLA_KAPPA
+    assert UQPY_ROWS["parabola"]["SORM"]["p"] == pytest.approx(
+        float(ndtr(-b)) / math.sqrt(1 - b * k), rel=1e-2
+    )

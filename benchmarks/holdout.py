@@ -44,6 +44,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from mfsmc_jax import runtime  # noqa: E402
 from mfsmc_jax.analysis import rare  # noqa: E402
 
 CASES = ("p1e-2", "p1e-3", "p2e-4")
@@ -57,6 +58,10 @@ MISSES_PER_CASE, MISSES_ALL = 2, 4  # rule 1
 TRUSTED_HALF_WIDTH = 0.35  # rule 2
 GOALS = {"p1e-2": 5000, "p1e-3": 8000, "p2e-4": 20000}  # rule 3: flights for +-30%
 GOAL_HALF_WIDTH, GOAL_RUNS = 0.30, 8
+# the sources behind a judge's numbers: the command's estimate chain and its cases (the record's
+# build; tests/test_holdout.py fails when they change: a changed default is judged again)
+JUDGE_MODULES = ("mfsmc_jax.cli.estimate", "mfsmc_jax.engine.estimate", "mfsmc_jax.outputs.estimate")
+JUDGE_FILES = tuple(f"sweeps/holdout/estimate_{case}.toml" for case in CASES)
 
 
 def config(case: str) -> Path:
@@ -238,7 +243,13 @@ def judge(root: Path, truth_file: Path, out: Path) -> int:
         print(case, verdict[case])
     all_misses = sum(r["misses"] for r in rows if r["exit"] == 0)
     ok &= all_misses <= MISSES_ALL and len(verdict) == len(CASES)
-    record = {"pass": ok, "misses_exit0_all": all_misses, "cases": verdict, "runs": rows}
+    record = {
+        "pass": ok,
+        "misses_exit0_all": all_misses,
+        "cases": verdict,
+        "runs": rows,
+        "build": runtime.build_stamp(JUDGE_MODULES, JUDGE_FILES),
+    }
     out.write_text(json.dumps(record, indent=1, default=float) + "\n")
     print(f"pass: {ok}; wrote {out}")
     return 0 if ok else 1

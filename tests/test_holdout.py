@@ -32,3 +32,46 @@ def test_the_stored_truth_is_the_exact_interval_of_its_counts(case):
     assert config.parent == ROOT / "sweeps" / "holdout" and "estimate" not in tomllib.loads(
         config.read_text()
     )
+
+
+JUDGE = json.loads((ROOT / "benchmarks" / "holdout_judge.json").read_text())
+
+
+def test_the_judge_is_of_this_build_and_of_the_stored_truth():
+    """The judge record (``benchmarks/holdout.py judge``) was made by this build's estimate
+    command on every case, ten seeds each, with the stored truth: a changed default is judged
+    again (the earlier record kept beside it)."""
+    import sys
+
+    from mfsmc_jax import runtime
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import holdout
+
+    assert JUDGE["build"]["digest"] == runtime.build_digest(holdout.JUDGE_MODULES, holdout.JUDGE_FILES)
+    assert sorted(JUDGE["cases"]) == sorted(holdout.CASES) == sorted(STORED["cases"])
+    for case in holdout.CASES:
+        runs = [r for r in JUDGE["runs"] if r["case"] == case]
+        assert sorted(r["seed"] for r in runs) == list(holdout.JUDGE_SEEDS)
+        t = STORED["cases"][case]
+        assert t["half_width"] <= holdout.TRUTH_MAX_HALF_WIDTH
+        for r in runs:
+            assert r["covers"] == (r["ci_low"] <= t["p"] <= r["ci_high"])
+            assert r["misses"] == (r["ci_high"] < t["ci_low"] or r["ci_low"] > t["ci_high"])
+
+
+def test_the_judge_rule_recounted_from_its_runs():
+    """sweeps/holdout/README.md's rule, recounted here from the stored runs: among the runs that
+    exit 0, at most 2 misses per case and 4 in all, each within +-35%; exit 3 exactly where the
+    run gave reasons not to trust it."""
+    runs = JUDGE["runs"]
+    for r in runs:
+        assert (r["exit"] == 0) == (r["trustworthy"] is True and not r["reasons"]), r
+        assert r["exit"] in (0, 3)
+    trusted = [r for r in runs if r["exit"] == 0]
+    by_case = {c: [r for r in trusted if r["case"] == c] for c in JUDGE["cases"]}
+    ok = all(sum(r["misses"] for r in rs) <= 2 for rs in by_case.values())
+    ok &= sum(r["misses"] for r in trusted) <= 4 and all(
+        r["p"] > 0 and r["half_width"] <= 0.35 for r in trusted
+    )
+    assert JUDGE["pass"] is ok is True

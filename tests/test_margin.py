@@ -237,6 +237,22 @@ def test_shipped_config_validates_with_pid_searched_once():
     assert "mfsmc-jax margin sweeps/margins.toml --axis delay.input" in SHIPPED.read_text()
 
 
+def test_sweep_overrides_apply_once_before_the_laws_plans():
+    """``--set sweep.controllers=[...]`` picks the laws (each law's plan is not given the
+    override again, which reset its controllers to the list and refused the config's mfsmc.lam
+    grid with pid: found in issue 35); ``sweep.seeds`` and a grid axis set by ``--set`` reach
+    every plan."""
+    sets = ('sweep.controllers=["pid", "mfsmc_state"]', "sweep.seeds=3", "sweep.grid.mfsmc.lam=[0.5, 1.0]")
+    s = margin.load(SHIPPED, "delay.input", 0.0, 0.4, overrides=sets)
+    plans = {p.law: p for p in s.plans}
+    assert s.controllers == ("pid", "mfsmc_state") == tuple(plans)
+    assert [p.sweep.controllers for p in s.plans] == [("pid",), ("mfsmc_state",)]
+    assert plans["pid"].unread == ("mfsmc.lam",) and plans["mfsmc_state"].n_points == 2
+    assert all(p.sweep.seeds == 3 for p in s.plans) and s.seeds == 3
+    with pytest.raises(ConfigError, match=r"sweep\.controllers"):
+        margin.load(SHIPPED, "delay.input", 0.0, 0.4, overrides=('sweep.controllers=["nope"]',))
+
+
 # --------------------------------------------------------------------------------------------
 # One real search
 

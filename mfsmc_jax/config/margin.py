@@ -20,7 +20,13 @@ from typing import Any
 
 from mfsmc_jax.config import scenario as cfgmod
 from mfsmc_jax.config.errors import ConfigError, require_new_folder
-from mfsmc_jax.config.sweep import Sweep, check_axis_applies, linearisable, sweep_from_table
+from mfsmc_jax.config.sweep import (
+    Sweep,
+    apply_sweep_overrides,
+    check_axis_applies,
+    linearisable,
+    sweep_from_table,
+)
 from mfsmc_jax.params import replace_path
 
 DEFAULT_DIVISIONS = 64  # default tolerance: (B - A) / 64
@@ -156,11 +162,21 @@ def prepare(
     before anything compiles (see the module docstring for the rules).
     """
 
+    def sourced(e: ConfigError) -> ConfigError:
+        return ConfigError(f"{source}: {e}" if source else str(e))
+
+    # the sweep.* overrides written into [sweep] once, before the per-law plans (applied again
+    # to each law's table they would reset its controllers and grid)
+    try:
+        raw, scenario_overrides = apply_sweep_overrides(raw, overrides)
+    except ConfigError as e:
+        raise sourced(e) from None
+
     def as_sweep(table: Mapping[str, Any]):
         try:
-            return sweep_from_table(table, tuple(overrides))
+            return sweep_from_table(table, scenario_overrides)
         except ConfigError as e:
-            raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+            raise sourced(e) from None
 
     sw_table = raw.get("sweep")
     grid = sw_table.get("grid", {}) if isinstance(sw_table, Mapping) else None
@@ -188,7 +204,7 @@ def prepare(
             try:
                 check_axis_applies(k, laws_all)
             except ConfigError as e:
-                raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+                raise sourced(e) from None
     plans, skipped = [], []
     for law in laws_all:
         if not _applies(axis, law):

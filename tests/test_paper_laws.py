@@ -42,11 +42,6 @@ def above(design: dict, metric: str, a: str, b: str) -> bool:
     return rows[a]["ST_lo"] > rows[b]["ST_hi"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="stale record: benchmarks/paper_laws.json carries no build digest (made before "
-    "issue 32); re-run benchmarks/paper_laws.py",
-)
 def test_the_record_is_of_this_build():
     stamp = RECORD.get("build")
     assert stamp is not None and stamp["digest"] == runtime.build_digest(DIGEST_MODULES, DIGEST_FILES)

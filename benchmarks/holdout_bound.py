@@ -62,7 +62,11 @@ def analytic() -> dict[str, dict]:
         b = math.sqrt(2 + sigma**2) * float(ndtri(1 - p))  # z1 + z2 + sigma e > b; u = (z1 + z2) / sqrt 2
 
         def f(u: float, b: float = b, sigma: float = sigma) -> float:
-            return math.exp(-u * u / 2) / math.sqrt(2 * math.pi) * math.sqrt(ndtr((math.sqrt(2) * u - b) / sigma))
+            return (
+                math.exp(-u * u / 2)
+                / math.sqrt(2 * math.pi)
+                * math.sqrt(ndtr((math.sqrt(2) * u - b) / sigma))
+            )
 
         e_sqrt = integrate.quad(f, -10, 15, limit=200, points=[b / math.sqrt(2)])[0]
         out[name] = {"p": p, "budget": budget, **needs(e_sqrt**2 / p**2)}
@@ -118,7 +122,8 @@ def simulator(root: Path) -> dict[str, dict]:
         for degree in (1, 2, 3):
             x = features(z, degree)
             cv = sum(
-                loglik(x[folds == f], y[folds == f], fit_logistic(x[folds != f], y[folds != f])) for f in range(5)
+                loglik(x[folds == f], y[folds == f], fit_logistic(x[folds != f], y[folds != f]))
+                for f in range(5)
             )
             pi = expit(x @ fit_logistic(x, y))
             r = float(np.mean(np.sqrt(pi)) ** 2 / np.mean(pi) ** 2)

@@ -60,8 +60,14 @@ GOALS = {"p1e-2": 5000, "p1e-3": 8000, "p2e-4": 20000}  # rule 3: flights for +-
 GOAL_HALF_WIDTH, GOAL_RUNS = 0.30, 8
 # the sources behind a judge's numbers: the command's estimate chain and its cases (the record's
 # build; tests/test_holdout.py fails when they change: a changed default is judged again)
-JUDGE_MODULES = ("mfsmc_jax.cli.estimate", "mfsmc_jax.engine.estimate", "mfsmc_jax.outputs.estimate")
-JUDGE_FILES = tuple(f"sweeps/holdout/estimate_{case}.toml" for case in CASES)
+# (the modules with their imports; the command's own files as files: the CLI package imports
+# every command, which would tie a judge to them all)
+JUDGE_MODULES = ("mfsmc_jax.engine.estimate", "mfsmc_jax.config.estimate", "mfsmc_jax.outputs.estimate")
+JUDGE_FILES = (
+    "mfsmc_jax/cli/estimate.py",
+    "mfsmc_jax/cli/options.py",
+    *(f"sweeps/holdout/estimate_{case}.toml" for case in CASES),
+)
 
 
 def config(case: str) -> Path:

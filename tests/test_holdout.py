@@ -75,3 +75,40 @@ def test_the_judge_rule_recounted_from_its_runs():
         r["p"] > 0 and r["half_width"] <= 0.35 for r in trusted
     )
     assert JUDGE["pass"] is ok is True
+
+
+def test_the_stored_bound_on_any_sampler_over_the_parameters():
+    """benchmarks/holdout_bound.json: the analytic noisy plane's exact ``R = (E sqrt(pi))^2 / p^2``
+    recomputed here by the trapezoid rule over ``u = (z1 + z2) / sqrt 2`` (within 1e-6);
+    every row's flights from its ``R`` as documented; ``1 <= R <= 1 / p`` (Cauchy-Schwarz) for the
+    estimated simulator rows; and the docs' conclusion: for ESS 200, more flights than the goal
+    at p1e-3 and p2e-4 at every fitted degree."""
+    import math
+
+    import numpy as np
+    from scipy.special import ndtr, ndtri
+
+    bound = json.loads((ROOT / "benchmarks" / "holdout_bound.json").read_text())
+    c, m = bound["target_cov"], bound["min_ess"]
+    u = np.linspace(-10.0, 15.0, 500_001)  # the trapezoid rule on a fine grid, not scipy's quad
+    phi = np.exp(-u * u / 2) / math.sqrt(2 * math.pi)
+    for name, p, sigma in (
+        ("noisy 2-D sigma 1 2e-3 (tuning)", 2e-3, 1.0),
+        ("noisy (validation, 1e-4)", 1e-4, 1.0),
+    ):
+        b = math.sqrt(2 + sigma**2) * float(ndtri(1 - p))
+        e_sqrt = float(np.trapezoid(phi * np.sqrt(ndtr((math.sqrt(2) * u - b) / sigma)), u))
+        assert bound["analytic_exact"][name]["R"] == pytest.approx(e_sqrt**2 / p**2, rel=1e-6)
+    rows = [*bound["analytic_exact"].values(), *bound["simulator_estimated"].values()]
+    for row in rows:
+        assert row["flights_for_cov"] == pytest.approx((row["R"] - 1) / c**2)
+        assert row["flights_for_ess"] == pytest.approx(m * row["R"])
+    for case, row in bound["simulator_estimated"].items():
+        assert (
+            row["p"] == pytest.approx(STORED["cases"][case]["p"])
+            and row["flights"] == STORED["cases"][case]["flights"]
+        )
+        for fit in row["by_degree"].values():
+            assert 1 <= fit["R"] <= 1 / row["p"]
+            if case in ("p1e-3", "p2e-4"):
+                assert fit["flights_for_ess"] > row["budget"]

@@ -123,7 +123,7 @@ def truth_run(root: Path, runs: int, cases: tuple[str, ...]) -> None:
         rc = proc.wait()
         lock.unlink(missing_ok=True)
         print(f"{case} seed {seed}: exit {rc}, {time.perf_counter() - started:.0f} s", flush=True)
-        if rc != 0:
+        if rc not in (0, 3):  # 3: a fixed-n run's c.o.v. is above its 1e-9 target, as meant
             raise SystemExit(rc)
 
 

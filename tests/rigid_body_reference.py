@@ -280,6 +280,13 @@ def scipy_rigid_body(T: np.ndarray, qp: dict) -> dict[str, np.ndarray]:
     return _samples(Y[:, 0:3], Y[:, 3:6], euler, Y[:, 15:18])
 
 
+def rotorpy_rest(rotor_speeds: np.ndarray) -> dict:
+    """RotorPy's state dict at the origin, level and at rest, no wind, the rotors at ``rotor_speeds``
+    (every array its own: RotorPy's steps may write into them)."""
+    state = {k: np.zeros(3) for k in ("x", "v", "w", "wind")}
+    return {**state, "q": np.array([0.0, 0.0, 0.0, 1.0]), "rotor_speeds": np.array(rotor_speeds, dtype=float)}
+
+
 def rotorpy_flight(T: np.ndarray, qp: dict) -> dict[str, np.ndarray]:
     """RotorPy's ``Multirotor`` (``aero=False``) through the schedule, a step of EVERY periods at a
     time; at each step the rotor speeds are set to the command (``sqrt(T / k_eta)``), so its
@@ -288,14 +295,7 @@ def rotorpy_flight(T: np.ndarray, qp: dict) -> dict[str, np.ndarray]:
 
     params = {**qp, "rotor_speed_max": 1e5}  # no clip of the command (ours does not clip here)
     speeds = np.sqrt(T / qp["k_eta"])
-    state = {
-        "x": np.zeros(3),
-        "v": np.zeros(3),
-        "q": np.array([0.0, 0.0, 0.0, 1.0]),
-        "w": np.zeros(3),
-        "wind": np.zeros(3),
-        "rotor_speeds": speeds[0].copy(),
-    }
+    state = rotorpy_rest(speeds[0])
     vehicle = multirotor.Multirotor(
         params, state, "cmd_motor_speeds", aero=False, integrator_kwargs=ROTORPY_TOL
     )

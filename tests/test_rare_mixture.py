@@ -210,6 +210,8 @@ def test_the_two_stage_crude_is_unbiased_and_its_margin_reaches_the_target():
     reaches it in at least 80% of runs at p = 1e-2 to 0.1."""
     from mfsmc_jax.analysis.rare_mixture import CRUDE_MARGIN
 
+    # exact sums, not samples: the bounds are the design's stated properties, written after the
+    # sums were computed (1.5: 0.82-1.00; the first version: 1.068 and 0.42 at 1e-2, 0.75 at 2e-2)
     for p in (1e-2, 2e-2, 3e-2, 5e-2, 0.1):
         mean, hit = _two_stage(p, CRUDE_MARGIN)
         assert mean == pytest.approx(1.0, abs=1e-9) and hit >= 0.8, (p, mean, hit)

@@ -207,7 +207,7 @@ def test_openturns_agrees_with_the_truths():
 # UQpy's references (benchmarks/uqpy_references.py; UQpy itself is not imported here): the rules
 # are that script's docstring's, fixed before its replicates ran.
 UQPY_PATH = ROOT / "benchmarks" / "uqpy_references.json"
-UQPY: dict[str, Any] = json.loads(UQPY_PATH.read_text()) if UQPY_PATH.exists() else {}
+UQPY: dict[str, Any] = json.loads(UQPY_PATH.read_text())
 UQPY_ROWS = {r["case"]: r for r in UQPY.get("rows", [])}
 LINEAR = ("plane_1e-3", "plane_1e-5", "plane_1e-7", "linear_10", "linear_50", "noisy")
 

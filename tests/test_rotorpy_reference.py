@@ -101,14 +101,7 @@ def _ours(T: np.ndarray) -> np.ndarray:
 def _rotorpy(T: np.ndarray) -> dict:
     """RotorPy from hover at the origin, sampled every EVERY periods (t = 0 included)."""
     speeds = np.sqrt(T / P.cf)
-    state = {
-        "x": np.zeros(3),
-        "v": np.zeros(3),
-        "q": np.array([0.0, 0.0, 0.0, 1.0]),
-        "w": np.zeros(3),
-        "wind": np.zeros(3),
-        "rotor_speeds": speeds.copy(),
-    }
+    state = rb.rotorpy_rest(speeds)
     vehicle = multirotor.Multirotor(
         _rotorpy_params(P), state, "cmd_motor_speeds", aero=False, integrator_kwargs=ROTORPY_INTEGRATOR
     )
